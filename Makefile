@@ -1,6 +1,6 @@
 # vsibf: the compendium's commands.  See README.md.
 #   make reproduce   regenerate every figure and table (creates .venv if missing)
-#   make test        unit tests + notebooks with quick parameters
+#   make test        ruff (lint, format), unit tests + notebooks with quick parameters
 #   make lab         JupyterLab on notebooks/ (for teaching)
 PYTHON ?= python3
 VENV   := .venv
@@ -24,7 +24,10 @@ venv: $(STAMP)
 reproduce: $(STAMP)
 	$(PY) -m vsibf reproduce $(ARGS)
 
+# Style first (seconds), then the suite: ruff lint + format check, then pytest.
 test: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
 	$(PY) -m pytest $(ARGS)
 
 $(LABSTAMP): $(STAMP)

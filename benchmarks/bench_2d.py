@@ -30,7 +30,8 @@ def surface(n, length, pv_nm=None):
     return random_rough_surface(n, length, 12.9, cl, seed=3, pv_nm=pv_nm)
 
 
-def prepared(z, spec, st=f2.FiguringSettings()):
+def prepared(z, spec, st=None):
+    st = f2.FiguringSettings() if st is None else st
     desired, progs, piston = f2.build_programmings(z, spec, st)
     jobs = f2.line_jobs(progs, f2._speeds(progs, spec, st), st)
     return desired, progs, jobs
@@ -52,10 +53,15 @@ def main():
         t0 = time.perf_counter()
         f2.run_line_job(optimize_line, j)
         times.append(time.perf_counter() - t0)
-    print(f"per line (case 2, 300 mm + 2 x 30 mm, v = {jobs[0].v_scan_mm_s:.3f} mm/s, one core): "
-          f"mean {np.mean(times):.2f} s, min {np.min(times):.2f} s, max {np.max(times):.2f} s over {len(times)} lines")
-    print(f"case 2: {len(jobs)} lines; programming {t_prog:.2f} s; "
-          f"line optimisation estimate {len(jobs) * np.mean(times) / 2:.0f} s on 2 cores")
+    print(
+        f"per line (case 2, 300 mm + 2 x 30 mm, v = {jobs[0].v_scan_mm_s:.3f} mm/s, one core): "
+        f"mean {np.mean(times):.2f} s, min {np.min(times):.2f} s, max {np.max(times):.2f} s over "
+        f"{len(times)} lines"
+    )
+    print(
+        f"case 2: {len(jobs)} lines; programming {t_prog:.2f} s; "
+        f"line optimisation estimate {len(jobs) * np.mean(times) / 2:.0f} s on 2 cores"
+    )
 
     if not args.no_case:
         t0 = time.perf_counter()
@@ -64,10 +70,16 @@ def main():
         t0 = time.perf_counter()
         f2.predict_programming(res.programmings[0], res.trajectories[0], 36.0)
         t_pred = time.perf_counter() - t0
-        print(f"case 2 full run (process pool): {wall:.1f} s wall ({wall / len(jobs):.2f} s per line), "
-              f"prediction {t_pred:.2f} s; centre RMS {res.row()['rms_centre_nm']:.3f} nm")
+        print(
+            f"case 2 full run (process pool): {wall:.1f} s wall ({wall / len(jobs):.2f} s per "
+            "line), "
+            f"prediction {t_pred:.2f} s; centre RMS {res.row()['rms_centre_nm']:.3f} nm"
+        )
 
-    print("\nprogramming + 2-D prediction of already optimised lines vs map size (1 mm cells, case 2):")
+    print(
+        "\nprogramming + 2-D prediction of already optimised lines vs map size (1 mm cells, case "
+        "2):"
+    )
     ref = None
     for L in (100, 200, 300):
         zz = surface(L, float(L))
@@ -77,7 +89,9 @@ def main():
         t0 = time.perf_counter()
         d, pr, jb = prepared(zz, spec)
         f2.predict_programming(pr[0], [ref] * len(pr[0].path.lines), 36.0)
-        print(f"  {L:4d} mm: {len(jb):3d} lines, {L * L:6d} cells: {time.perf_counter() - t0:.2f} s")
+        print(
+            f"  {L:4d} mm: {len(jb):3d} lines, {L * L:6d} cells: {time.perf_counter() - t0:.2f} s"
+        )
 
     print("programming + prediction vs cell size (300 mm map, case 2):")
     for n in (300, 150, 100):

@@ -39,7 +39,9 @@ def main():
         return w @ B
 
     td, Td = best_of(dense)
-    print(f"line: {s.size} positions, {t.size} time samples (300 mm part, 372 mm path, v = {v} mm/s)")
+    print(
+        f"line: {s.size} positions, {t.size} time samples (300 mm part, 372 mm path, v = {v} mm/s)"
+    )
     print(f"etching_time (banded, cutoff 3 FWHM): {1e3 * tb:8.2f} ms")
     print(f"dense reference (all pairs)          : {1e3 * td:8.2f} ms")
     print(f"speed-up                             : {td / tb:8.1f} x")

@@ -32,7 +32,10 @@ def main():
             best = min(best, time.perf_counter() - t0)
         rows.append((name, best, tr.search.n_iter, tr.search.n_evals, 100 * tr.relative_rmsd))
     print("one 300 mm line, 240 iterations max (Table 1 limits, v_scan from eq. 6, r = 0.9):")
-    print(f"{'target':15s} {'time (s)':>9s} {'iters':>6s} {'evals':>7s} {'evals/s':>9s} {'RMSD % range':>13s}")
+    print(
+        f"{'target':15s} {'time (s)':>9s} {'iters':>6s} {'evals':>7s} {'evals/s':>9s} "
+        f"{'RMSD % range':>13s}"
+    )
     for name, sec, it, ev, rel in rows:
         print(f"{name:15s} {sec:9.3f} {it:6d} {ev:7d} {ev / sec:9.0f} {rel:13.2f}")
 
@@ -68,8 +71,11 @@ def main():
     for _ in range(20):
         etching_time(s, tr.t_s, tr.center_mm, tr.phi1_mm, phi2=36.0, phi0=36.0)
     t_full = (time.perf_counter() - t0) / 20
-    print(f"\nper evaluation: incremental model {1e6 * t_inc:.0f} us, full etching_time {1e6 * t_full:.0f} us "
-          f"(ratio {t_full / t_inc:.1f} x)")
+    print(
+        f"\nper evaluation: incremental model {1e6 * t_inc:.0f} us, full etching_time "
+        f"{1e6 * t_full:.0f} us "
+        f"(ratio {t_full / t_inc:.1f} x)"
+    )
 
 
 if __name__ == "__main__":

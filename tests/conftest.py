@@ -2,21 +2,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import pytest  # noqa: E402
-
-# tools/ is not a package: expose tools/nbwrite.py as ``tools_nbwrite`` for the tests.
-_tools = Path(__file__).resolve().parents[1] / "tools"
-if str(_tools) not in sys.path:
-    sys.path.insert(0, str(_tools))
-import importlib.util  # noqa: E402
-
-_spec = importlib.util.spec_from_file_location("tools_nbwrite", _tools / "nbwrite.py")
-_mod = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_mod)
-sys.modules["tools_nbwrite"] = _mod
+import pytest  # noqa: E402  (after the backend is chosen)
 
 
 @pytest.fixture

@@ -60,7 +60,9 @@ def test_rl_recovers_exact_convolution():
 def test_rl_plateau_stop_returns_best_iterate():
     s = _line()
     target, _ = _exact_target(s)
-    sol = richardson_lucy_dwell(s, target, fwhm_mm=FWHM, phi0_mm=PHI0, n_iter=5000, stop="plateau", rtol=1e-2)
+    sol = richardson_lucy_dwell(
+        s, target, fwhm_mm=FWHM, phi0_mm=PHI0, n_iter=5000, stop="plateau", rtol=1e-2
+    )
     assert sol.n_iter < 5000 and "rtol" in sol.info["reason"]
     assert sol.residual_rms_nm == pytest.approx(np.min(sol.history_rms_nm))
 
@@ -69,10 +71,14 @@ def test_rl_non_negative_and_volume_conserving():
     s = _line()
     # Hard target: steps and zeros; exact positivity is by construction of the update.
     target = np.where((s > 30) & (s < 50), 5.0, 0.0) + np.where(s > 90, 2.0, 0.0)
-    sol = richardson_lucy_dwell(s, target, fwhm_mm=FWHM, phi0_mm=PHI0, r_etch_max_nm_s=2.0, n_iter=200)
+    sol = richardson_lucy_dwell(
+        s, target, fwhm_mm=FWHM, phi0_mm=PHI0, r_etch_max_nm_s=2.0, n_iter=200
+    )
     assert np.all(sol.dwell_s >= 0)
     assert np.sum(sol.removal_ca_nm) == pytest.approx(np.sum(target), rel=1e-10)
-    sol_p = richardson_lucy_dwell(s, target - 1.0, fwhm_mm=FWHM, phi0_mm=PHI0, piston_nm=1.0, n_iter=50)
+    sol_p = richardson_lucy_dwell(
+        s, target - 1.0, fwhm_mm=FWHM, phi0_mm=PHI0, piston_nm=1.0, n_iter=50
+    )
     assert np.sum(sol_p.removal_ca_nm) == pytest.approx(np.sum(target), rel=1e-10)
 
 
@@ -119,7 +125,10 @@ def test_unlimited_motion_reproduces_dwell_model():
     target, _ = _exact_target(s)
     sol = richardson_lucy_dwell(s, target, fwhm_mm=FWHM, phi0_mm=PHI0, n_iter=300)
     v_cmd, a_cmd = commanded_kinematics(sol.dwell_s, sol.pitch_mm)
-    for lim in (StageLimits.unlimited(), StageLimits(v_max_mm_s=2 * v_cmd.max(), a_max_mm_s2=math.inf)):
+    for lim in (
+        StageLimits.unlimited(),
+        StageLimits(v_max_mm_s=2 * v_cmd.max(), a_max_mm_s2=math.inf),
+    ):
         m = plan_motion(sol.s_mm, sol.dwell_s, fwhm_mm=FWHM, phi0_mm=PHI0, limits=lim)
         assert m.duration_s == pytest.approx(sol.total_dwell_s, rel=1e-12)
         np.testing.assert_allclose(m.knot_v_mm_s, np.repeat(v_cmd, 4), rtol=1e-12)
@@ -130,8 +139,13 @@ def test_unlimited_motion_reproduces_dwell_model():
         np.testing.assert_allclose(direct, sol.removal_ca_nm, rtol=2e-4, atol=1e-6)
     # With an acceleration limit far above what the dwell map needs, the motion deviates
     # only at the speed steps between pixels.
-    m = plan_motion(sol.s_mm, sol.dwell_s, fwhm_mm=FWHM, phi0_mm=PHI0,
-                    limits=StageLimits(math.inf, 1e3 * np.nanmax(np.abs(a_cmd))))
+    m = plan_motion(
+        sol.s_mm,
+        sol.dwell_s,
+        fwhm_mm=FWHM,
+        phi0_mm=PHI0,
+        limits=StageLimits(math.inf, 1e3 * np.nanmax(np.abs(a_cmd))),
+    )
     np.testing.assert_allclose(m.removal_nm(s, 1.0), sol.removal_ca_nm, rtol=1e-3)
 
 

@@ -11,7 +11,9 @@ def constant_pass(phi1, v, length=300.0, dt=0.5, margin=120.0):
     return t, -margin + v * t, np.full(t.size, phi1)
 
 
-@pytest.mark.parametrize("phi1, v, dt", [(18.0, 1.1, 0.5), (3.0, 1.1, 2.0), (36.0, 0.4, 5.0), (10.0, 3.0, 0.1)])
+@pytest.mark.parametrize(
+    "phi1, v, dt", [(18.0, 1.1, 0.5), (3.0, 1.1, 2.0), (36.0, 0.4, 5.0), (10.0, 3.0, 0.1)]
+)
 def test_analytic_plateau(phi1, v, dt):
     t, c, p = constant_pass(phi1, v, dt=dt)
     s = np.linspace(50, 250, 41)
@@ -28,7 +30,9 @@ def test_two_passes_add():
     p2 = np.concatenate([p, np.full(t.size, 20.0)])
     s = np.linspace(60, 240, 10)
     T = etching_time(s, t2, c2, p2, phi2=24.0, phi0=36.0)
-    expected = plateau_etching_time(12.0, 24.0, 36.0, 1.5) + plateau_etching_time(20.0, 24.0, 36.0, 1.5)
+    expected = plateau_etching_time(12.0, 24.0, 36.0, 1.5) + plateau_etching_time(
+        20.0, 24.0, 36.0, 1.5
+    )
     np.testing.assert_allclose(T, expected, rtol=1e-6)
 
 
@@ -43,14 +47,20 @@ def test_stationary_beam_is_dwell_times_removal():
 def test_varying_trajectory_against_fine_quadrature():
     # Variable speed and aperture (a smooth analytic trajectory) sampled every 0.5 s,
     # against adaptive quadrature of the analytic integrand.
-    c_of = lambda tt: 20 + 1.2 * tt + 15 * np.sin(tt / 25)
-    p_of = lambda tt: 10 + 8 * np.sin(tt / 30) ** 2
+    def c_of(tt):
+        return 20 + 1.2 * tt + 15 * np.sin(tt / 25)
+
+    def p_of(tt):
+        return 10 + 8 * np.sin(tt / 30) ** 2
+
     t = np.arange(0, 200.0 + 1e-9, 0.5)
     s = np.linspace(0, 300, 61)
     T = etching_time(s, t, c_of(t), p_of(t), phi2=24.0, phi0=36.0)
 
     def ref(si):
-        f = lambda tt: normalized_removal_1d(si, c_of(tt), p_of(tt), 24.0, 36.0)
+        def f(tt):
+            return normalized_removal_1d(si, c_of(tt), p_of(tt), 24.0, 36.0)
+
         return quad(f, 0, 200, limit=500, epsabs=1e-13, epsrel=1e-10)[0]
 
     R = np.array([ref(si) for si in s])
@@ -104,7 +114,14 @@ def test_scanning_velocity_eq6():
     ],
 )
 def test_bad_input(change, name):
-    args = dict(s=[0.0, 1.0], t=[0.0, 1.0, 2.0], center=[0.0, 1.0, 2.0], phi1=[5.0, 5.0, 5.0], phi2=10.0, phi0=36.0)
+    args = dict(
+        s=[0.0, 1.0],
+        t=[0.0, 1.0, 2.0],
+        center=[0.0, 1.0, 2.0],
+        phi1=[5.0, 5.0, 5.0],
+        phi2=10.0,
+        phi0=36.0,
+    )
     args.update(change)
     s, t, c, p = args.pop("s"), args.pop("t"), args.pop("center"), args.pop("phi1")
     with pytest.raises(ValueError, match=name):

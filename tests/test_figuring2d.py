@@ -12,7 +12,6 @@ from vsibf.motion import MachineLimits
 from vsibf.removal import GAUSS_AREA_PER_FWHM, normalized_removal_2d
 from vsibf.surface import random_rough_surface
 
-
 # --------------------------------------------------------------------------- stand-in optimiser
 
 
@@ -34,9 +33,23 @@ class StandInTrajectory:
     history: tuple = ()
 
 
-def standin_optimize_line(s_mm, target_etching_time_s, *, phi2_mm, phi0_mm=None, limits=MachineLimits(),
-                          v_scan_mm_s=None, r=0.9, max_iter=240, start_mm=None, end_mm=None, direction=+1, dt_s=2.0):
-    """Constant speed, ``phi1(s) = clip(sqrt(T v phi0^2 / (1.0645 phi2)))`` (the plateau inverse)."""
+def standin_optimize_line(
+    s_mm,
+    target_etching_time_s,
+    *,
+    phi2_mm,
+    phi0_mm=None,
+    limits=None,
+    v_scan_mm_s=None,
+    r=0.9,
+    max_iter=240,
+    start_mm=None,
+    end_mm=None,
+    direction=+1,
+    dt_s=2.0,
+):
+    """Constant speed, ``phi1(s) = clip(sqrt(T v phi0^2 / (1.0645 phi2)))`` (plateau inverse)."""
+    limits = MachineLimits() if limits is None else limits
     s = np.asarray(s_mm, float)
     T = np.asarray(target_etching_time_s, float)
     phi0 = limits.phi_max_mm if phi0_mm is None else phi0_mm
@@ -47,10 +60,16 @@ def standin_optimize_line(s_mm, target_etching_time_s, *, phi2_mm, phi0_mm=None,
     L = abs(end - start)
     t = np.linspace(0, L / v, max(2, int(np.ceil(L / v / dt_s)) + 1))
     c = start + direction * v * t
-    phi_s = np.clip(np.sqrt(T * v * phi0**2 / (GAUSS_AREA_PER_FWHM * phi2_mm)), limits.phi_min_mm, limits.phi_max_mm)
+    phi_s = np.clip(
+        np.sqrt(T * v * phi0**2 / (GAUSS_AREA_PER_FWHM * phi2_mm)),
+        limits.phi_min_mm,
+        limits.phi_max_mm,
+    )
     p = np.interp(c, s, phi_s)
     et = etching_time(s, t, c, p, phi2=phi2_mm, phi0=phi0)
-    return StandInTrajectory(t, c, p, s, T, et, float(np.sqrt(np.mean((et - T) ** 2))), v, phi2_mm, phi0, L, L / v)
+    return StandInTrajectory(
+        t, c, p, s, T, et, float(np.sqrt(np.mean((et - T) ** 2))), v, phi2_mm, phi0, L, L / v
+    )
 
 
 def failing_optimizer(s_mm, target, **kw):
@@ -107,20 +126,33 @@ def test_separable_prediction_equals_brute_force_2d_quadrature():
     for crossed in (False, True):
         progs = pg.program(d, 24.0, 2, crossed=crossed, margin_mm=12.0)
         for prog in progs:
-            trajs = [standin_optimize_line(pg.map_coords(prog.depth)[0], prog.target_etching_time_s.values[ln.index],
-                                           phi2_mm=24.0, limits=lim, v_scan_mm_s=2.0, start_mm=ln.start_mm,
-                                           end_mm=ln.end_mm, direction=ln.direction, dt_s=0.1)
-                     for ln in prog.path.lines]
+            trajs = [
+                standin_optimize_line(
+                    pg.map_coords(prog.depth)[0],
+                    prog.target_etching_time_s.values[ln.index],
+                    phi2_mm=24.0,
+                    limits=lim,
+                    v_scan_mm_s=2.0,
+                    start_mm=ln.start_mm,
+                    end_mm=ln.end_mm,
+                    direction=ln.direction,
+                    dt_s=0.1,
+                )
+                for ln in prog.path.lines
+            ]
             got = f2.predict_programming(prog, trajs, 36.0)
             x1, x2 = d.x1.values, d.x2.values
             ref = np.zeros((x1.size, x2.size))
             for ln, tr in zip(prog.path.lines, trajs):
                 if not prog.rotated:
-                    ref += brute_force_removal(x1, x2, tr, along_x1=True, line_c=ln.center_mm, phi2=24.0, phi0=36.0)
+                    ref += brute_force_removal(
+                        x1, x2, tr, along_x1=True, line_c=ln.center_mm, phi2=24.0, phi0=36.0
+                    )
                 else:
                     # Turned frame: u1 = x2 (along the line), u2 = L - x1 (the line's position).
-                    ref += brute_force_removal(x1, x2, tr, along_x1=False, line_c=48.0 - ln.center_mm,
-                                               phi2=24.0, phi0=36.0)
+                    ref += brute_force_removal(
+                        x1, x2, tr, along_x1=False, line_c=48.0 - ln.center_mm, phi2=24.0, phi0=36.0
+                    )
             np.testing.assert_allclose(got.transpose("x1", "x2").values, ref, rtol=2e-4)
 
 
@@ -132,7 +164,9 @@ def test_flat_map_figures_to_flat_residual():
     st = f2.FiguringSettings(piston_nm=10.0)
     for crossed in (False, True):
         spec = f2.CaseSpec("flat", 2, 20.0, crossed=crossed, margin_mm=80.0)
-        res = f2.run_case(z, spec, st, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False)
+        res = f2.run_case(
+            z, spec, st, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False
+        )
         err = res.error.values
         np.testing.assert_allclose(res.desired.values, 10.0)
         assert np.ptp(err) < 1e-4 * 10.0
@@ -142,7 +176,9 @@ def test_flat_map_figures_to_flat_residual():
 
 def test_run_case_row_time_and_columns(surface):
     spec = f2.CaseSpec("c", 2, 24.0, crossed=True, margin_mm=30.0)
-    res = f2.run_case(surface, spec, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False)
+    res = f2.run_case(
+        surface, spec, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False
+    )
     row = res.row()
     assert list(row) == list(f2.TABLE2_COLUMNS)
     assert row["crossed"] is True and row["layers"] == 2
@@ -157,15 +193,21 @@ def test_run_case_row_time_and_columns(surface):
     assert 0 < row["rms_centre_nm"] < 3.0
     ds = res.to_dataset()
     assert {"unit_map_1_nm", "unit_map_2_nm", "predicted_nm"} <= set(ds.data_vars)
-    np.testing.assert_allclose(ds.predicted_nm.values, (ds.unit_map_1_nm + ds.unit_map_2_nm).values, rtol=1e-5)
+    np.testing.assert_allclose(
+        ds.predicted_nm.values, (ds.unit_map_1_nm + ds.unit_map_2_nm).values, rtol=1e-5
+    )
 
 
 def test_per_line_speed_cuts_time_and_piston_keeps_targets_reachable(surface):
     st = f2.FiguringSettings()
     g = f2.CaseSpec("g", 2, 24.0)
     pl = f2.CaseSpec("p", 2, 24.0, speed="per_line")
-    rg = f2.run_case(surface, g, st, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False)
-    rp = f2.run_case(surface, pl, st, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False)
+    rg = f2.run_case(
+        surface, g, st, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False
+    )
+    rp = f2.run_case(
+        surface, pl, st, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False
+    )
     assert rp.total_time_s < rg.total_time_s
     for res in (rg, rp):
         T = res.programmings[0].target_etching_time_s.values
@@ -176,7 +218,9 @@ def test_per_line_speed_cuts_time_and_piston_keeps_targets_reachable(surface):
 
 def test_deconvolution_case_beats_belt_programming(surface):
     belt = f2.build_programmings(surface, f2.CaseSpec("b", 2, 24.0), f2.FiguringSettings())
-    dec = f2.build_programmings(surface, f2.CaseSpec("d", 2, 24.0, method="deconvolution"), f2.FiguringSettings())
+    dec = f2.build_programmings(
+        surface, f2.CaseSpec("d", 2, 24.0, method="deconvolution"), f2.FiguringSettings()
+    )
     x1, x2 = pg.map_coords(belt[0])
     sup = pg.superpose_lines(belt[1][0].target_etching_time_s.values, x2, belt[1][0].path, 1.0)
     e_belt = np.sqrt(np.mean((sup - belt[0].values) ** 2))
@@ -184,33 +228,54 @@ def test_deconvolution_case_beats_belt_programming(surface):
     assert e_dec < 0.5 * e_belt
 
 
-@pytest.mark.parametrize("kw, name", [({"layers": 3}, "layers"), ({"width_mm": 120.0}, "width_mm"),
-                                      ({"margin_mm": 5.0}, "margin_mm")])
+@pytest.mark.parametrize(
+    "kw, name",
+    [
+        ({"layers": 3}, "layers"),
+        ({"width_mm": 120.0}, "width_mm"),
+        ({"margin_mm": 5.0}, "margin_mm"),
+    ],
+)
 def test_bad_input_rejected_before_optimising(surface, kw, name):
     args = {"name": "bad", "layers": 2, "width_mm": 24.0, "margin_mm": 30.0} | kw
     with pytest.raises(ValueError, match=name):
         spec = f2.CaseSpec(**args)
-        f2.run_case(surface, spec, optimizer=must_not_run, executor=InlineExecutor(), progress=False)
+        f2.run_case(
+            surface, spec, optimizer=must_not_run, executor=InlineExecutor(), progress=False
+        )
     with pytest.raises(ValueError, match=name):
         specs = [f2.CaseSpec("ok", 2, 24.0), f2.CaseSpec(**args)]
-        f2.run_cases(surface, specs, optimizer=must_not_run, executor=InlineExecutor(), progress=False)
+        f2.run_cases(
+            surface, specs, optimizer=must_not_run, executor=InlineExecutor(), progress=False
+        )
 
 
 # --------------------------------------------------------------------------- parallel lines
 
 
 def _jobs(surface):
-    desired, progs, _ = f2.build_programmings(surface, f2.CaseSpec("j", 2, 24.0), f2.FiguringSettings())
-    return f2.line_jobs(progs, f2._speeds(progs, f2.CaseSpec("j", 2, 24.0), f2.FiguringSettings()),
-                        f2.FiguringSettings())
+    desired, progs, _ = f2.build_programmings(
+        surface, f2.CaseSpec("j", 2, 24.0), f2.FiguringSettings()
+    )
+    return f2.line_jobs(
+        progs,
+        f2._speeds(progs, f2.CaseSpec("j", 2, 24.0), f2.FiguringSettings()),
+        f2.FiguringSettings(),
+    )
 
 
 def test_process_pool_threads_and_inline_agree(surface):
     jobs = _jobs(surface)
-    inline = f2.optimize_lines(jobs, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False)
+    inline = f2.optimize_lines(
+        jobs, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False
+    )
     with cf.ThreadPoolExecutor(2) as ex:
-        threads = f2.optimize_lines(jobs, optimizer=standin_optimize_line, executor=ex, progress=False)
-    pool = f2.optimize_lines(jobs, optimizer=standin_optimize_line, progress=False)  # default process pool
+        threads = f2.optimize_lines(
+            jobs, optimizer=standin_optimize_line, executor=ex, progress=False
+        )
+    pool = f2.optimize_lines(
+        jobs, optimizer=standin_optimize_line, progress=False
+    )  # default process pool
     assert set(inline) == set(pool) == {j.key for j in jobs}
     for k in inline:
         np.testing.assert_array_equal(inline[k].phi1_mm, threads[k].phi1_mm)
@@ -221,12 +286,20 @@ def test_failed_lines_are_named_and_finished_ones_kept(surface, tmp_path):
     jobs = _jobs(surface)
     part = tmp_path / "build" / "partial_case.nc"
     with pytest.raises(f2.LineOptimizationError, match=r"line 1: RuntimeError: boom") as info:
-        f2.optimize_lines(jobs, optimizer=failing_optimizer, executor=InlineExecutor(), progress=False,
-                          partial_path=part, desc="case x")
+        f2.optimize_lines(
+            jobs,
+            optimizer=failing_optimizer,
+            executor=InlineExecutor(),
+            progress=False,
+            partial_path=part,
+            desc="case x",
+        )
     assert str(part) in str(info.value)
     ds = xr.open_dataset(part, engine="scipy")
     n_ok = sum(j.direction == 1 for j in jobs)
-    assert ds.sizes["line"] == n_ok and sorted(info.value.failed) == [j.key for j in jobs if j.direction == -1]
+    assert ds.sizes["line"] == n_ok and sorted(info.value.failed) == [
+        j.key for j in jobs if j.direction == -1
+    ]
     assert set(ds.line_index.values.tolist()) == {j.key[1] for j in jobs if j.direction == 1}
     ds.close()
 
@@ -246,7 +319,10 @@ def test_closed_form_etch_rate_equals_grid_optimum():
     i, j = np.unravel_index(int(np.argmin(g.values)), g.shape)
     assert 0 < i < g.shape[0] - 1 and 0 < j < g.shape[1] - 1  # inside the grid
     step1, step2 = 0.02, 0.025
-    assert abs(g.rate1_nm_s.values[i] - rates[0]) <= 2 * step1 and abs(g.rate2_nm_s.values[j] - rates[1]) <= 2 * step2
+    assert (
+        abs(g.rate1_nm_s.values[i] - rates[0]) <= 2 * step1
+        and abs(g.rate2_nm_s.values[j] - rates[1]) <= 2 * step2
+    )
     assert rmsd <= float(g.min()) + 1e-12
     q1, q2, qr = f2.grid_quadratic_optimum(g)
     assert (q1, q2) == pytest.approx(tuple(rates), rel=1e-6)
@@ -258,10 +334,22 @@ def test_closed_form_etch_rate_equals_grid_optimum():
 
 def test_fine_tune_never_worse_than_programmed_rate(surface):
     st = f2.FiguringSettings()
-    a = f2.run_case(surface, f2.CaseSpec("a", 2, 24.0, crossed=True), st, optimizer=standin_optimize_line,
-                    executor=InlineExecutor(), progress=False)
-    b = f2.run_case(surface, f2.CaseSpec("b", 2, 24.0, crossed=True, fine_tune=True), st,
-                    optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False)
+    a = f2.run_case(
+        surface,
+        f2.CaseSpec("a", 2, 24.0, crossed=True),
+        st,
+        optimizer=standin_optimize_line,
+        executor=InlineExecutor(),
+        progress=False,
+    )
+    b = f2.run_case(
+        surface,
+        f2.CaseSpec("b", 2, 24.0, crossed=True, fine_tune=True),
+        st,
+        optimizer=standin_optimize_line,
+        executor=InlineExecutor(),
+        progress=False,
+    )
     rmsd = lambda r: float(np.sqrt((r.error**2).mean()))  # noqa: E731
     assert rmsd(b) <= rmsd(a) + 1e-12
     assert b.total_time_s == pytest.approx(a.total_time_s)
@@ -290,8 +378,17 @@ def test_nonnegative_closed_form():
 def test_compare_with_paper_table():
     import pandas as pd
 
-    t = pd.DataFrame([{**{"case": "case 2"}, **{k: 2 * v if isinstance(v, float) else v
-                                                 for k, v in f2.PAPER_TABLE2["case 2"].items()}}])
+    t = pd.DataFrame(
+        [
+            {
+                **{"case": "case 2"},
+                **{
+                    k: 2 * v if isinstance(v, float) else v
+                    for k, v in f2.PAPER_TABLE2["case 2"].items()
+                },
+            }
+        ]
+    )
     c = f2.compare_with_paper(t[list(f2.TABLE2_COLUMNS)])
     assert list(c.columns) == ["case", "quantity", "ours", "paper", "ratio"]
     np.testing.assert_allclose(c["ratio"], 2.0)

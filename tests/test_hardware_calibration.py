@@ -8,8 +8,14 @@ import pytest
 
 import vsibf.hardware as hw
 from vsibf.hardware.calibration import (
-    TraverseConfig, fit_linearity, fit_trapezoid, iso230_2, read_readings, run_traverse,
-    save_dataset, trapezoid_position,
+    TraverseConfig,
+    fit_linearity,
+    fit_trapezoid,
+    iso230_2,
+    read_readings,
+    run_traverse,
+    save_dataset,
+    trapezoid_position,
 )
 from vsibf.hardware.emulator import forget_device
 
@@ -31,10 +37,18 @@ def test_iso230_2_hand_computed():
     np.testing.assert_allclose(st["B_i"], [3.0, -3.0])
     np.testing.assert_allclose(st["R_i"], [5.0, 2 * r3 + 4 + 3])
     assert st["B"] == 3.0 and st["B_mean"] == 0.0
-    assert st["R_up"] == pytest.approx(4 * r3) and st["R_down"] == 8.0 and st["R"] == pytest.approx(7 + 2 * r3)
+    assert (
+        st["R_up"] == pytest.approx(4 * r3)
+        and st["R_down"] == 8.0
+        and st["R"] == pytest.approx(7 + 2 * r3)
+    )
     assert st["E_up"] == 1.0 and st["E_down"] == 5.0 and st["E"] == 5.0
     assert st["M"] == 2.0
-    assert st["A_up"] == pytest.approx(4 * r3) and st["A_down"] == 9.0 and st["A"] == pytest.approx(7 + 2 * r3)
+    assert (
+        st["A_up"] == pytest.approx(4 * r3)
+        and st["A_down"] == 9.0
+        and st["A"] == pytest.approx(7 + 2 * r3)
+    )
     with pytest.raises(ValueError, match="shape"):
         iso230_2(up, down[:, :2])
 
@@ -50,12 +64,16 @@ def test_fit_linearity_and_trapezoid_exact():
     s = trapezoid_position(t, 20.0, 0.6, 0.03, 0.5)
     assert s[-1] == pytest.approx(20.0) and s[0] == 0.0
     fit = fit_trapezoid(t, s, 20.0, 0.5, 0.02)
-    assert fit["v_mm_s"] == pytest.approx(0.6, rel=1e-4) and fit["a_mm_s2"] == pytest.approx(0.03, rel=1e-4)
+    assert fit["v_mm_s"] == pytest.approx(0.6, rel=1e-4) and fit["a_mm_s2"] == pytest.approx(
+        0.03, rel=1e-4
+    )
     assert fit["latency_s"] == pytest.approx(0.5, abs=1e-3)
 
 
 def test_config_checks_travel_before_moving():
-    with pytest.raises(ValueError, match=r"targets_mm\[-1\] \+ overrun_mm = 36.5 mm lies outside travel_mm"):
+    with pytest.raises(
+        ValueError, match=r"targets_mm\[-1\] \+ overrun_mm = 36.5 mm lies outside travel_mm"
+    ):
         TraverseConfig(targets_mm=(3.0, 10.0, 20.0, 30.0, 35.5), overrun_mm=1.0)
     with pytest.raises(ValueError, match="at least 5 targets"):
         TraverseConfig(targets_mm=(3.0, 10.0, 20.0, 30.0))
@@ -79,8 +97,12 @@ def test_traverse_recovers_planted_gear_and_backlash(tmp_path):
     assert abs(a["gear_ratio"] - 0.9985) < 4 * a["gear_ratio_se"] and a["gear_ratio_se"] < 2e-5
     assert abs(a["backlash_mm"] - 0.02) < 4 * a["backlash_se_mm"] and a["backlash_se_mm"] < 5e-4
     assert a["corrected_steps_per_mm"] == pytest.approx(1000 / 0.9985, rel=5e-5)
-    assert abs(a["B_mean_um"] + 20.0) < 2.0 and a["R_up_um"] < 12 and a["R_down_um"] < 12  # 4 s, s ~ 1 um, max of 5
-    assert a["v_fit_mm_s"] == pytest.approx(0.6, rel=2e-3) and a["a_fit_mm_s2"] == pytest.approx(0.03, rel=1e-2)
+    assert (
+        abs(a["B_mean_um"] + 20.0) < 2.0 and a["R_up_um"] < 12 and a["R_down_um"] < 12
+    )  # 4 s, s ~ 1 um, max of 5
+    assert a["v_fit_mm_s"] == pytest.approx(0.6, rel=2e-3) and a["a_fit_mm_s2"] == pytest.approx(
+        0.03, rel=1e-2
+    )
     assert r.dataset["deviation_um"].shape == (5, 2, 5) and len(r.readings) == 50
     t = r.table.set_index("symbol")
     assert t.loc["g", "planted"] == 0.9985 and t.loc["b", "planted"] == pytest.approx(20.0)
@@ -105,11 +127,15 @@ def test_resume_after_disconnect_loses_and_duplicates_nothing(tmp_path):
     plant = "gear=1.002&backlash=0.015&noise=0.0005&seed=9&homing=1"
     work = tmp_path / "w"
     with pytest.raises(hw.GrblDisconnected):
-        with hw.GrblMotor(f"emulator://bench?{plant}&disconnect_after=60", poll_interval_s=0.25) as m:
+        with hw.GrblMotor(
+            f"emulator://bench?{plant}&disconnect_after=60", poll_interval_s=0.25
+        ) as m:
             run_traverse(m, _cfg(), work)
     before = read_readings(work)
     assert 0 < len(before) < 50
-    with hw.GrblMotor(f"emulator://bench?{plant}", poll_interval_s=0.25) as m:  # same bench, cable back in
+    with hw.GrblMotor(
+        f"emulator://bench?{plant}", poll_interval_s=0.25
+    ) as m:  # same bench, cable back in
         assert m.alarm_locked  # power-cycled: the traverse re-homes
         r = run_traverse(m, _cfg(), work, resume=True)
     assert r.resumed_from == len(before)
@@ -128,7 +154,9 @@ def test_resume_with_other_parameters_is_refused(tmp_path):
     with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
         run_traverse(m, _cfg(dynamics_distance_mm=0.0), tmp_path / "w")
         with pytest.raises(ValueError, match="parameters differ"):
-            run_traverse(m, _cfg(dynamics_distance_mm=0.0, repetitions=6), tmp_path / "w", resume=True)
+            run_traverse(
+                m, _cfg(dynamics_distance_mm=0.0, repetitions=6), tmp_path / "w", resume=True
+            )
 
 
 def test_interrupt_stops_motion_and_keeps_readings(tmp_path):
@@ -147,8 +175,11 @@ def test_interrupt_stops_motion_and_keeps_readings(tmp_path):
         with pytest.raises(KeyboardInterrupt):
             run_traverse(m, _cfg(dynamics_distance_mm=0.0), tmp_path / "w")
         fw = m.serial.firmware
-        assert fw.state == "Idle" and fw.engine.empty() and fw.engine.v == 0.0  # stopped, queue flushed
-        # waits: datum 2, reading 0: 2, readings 1-4: 4, overrun 1, readings 5-6: 2; the 12th is the 8th approach
+        assert (
+            fw.state == "Idle" and fw.engine.empty() and fw.engine.v == 0.0
+        )  # stopped, queue flushed
+        # waits: datum 2, reading 0: 2, readings 1-4: 4, overrun 1, readings 5-6: 2;
+        # the 12th is the 8th approach
         assert len(read_readings(tmp_path / "w")) == 7
 
 

@@ -9,7 +9,6 @@ import vsibf.hardware as hw
 from vsibf.hardware.grbl import TravelLimitError, program_to_gcode
 from vsibf.motion import MachineLimits, MotorProgram, fastest_move, timed_move
 
-
 pytestmark = pytest.mark.usefixtures("deadline")
 
 
@@ -59,7 +58,9 @@ def test_move_by_and_jog_to(motor):
 
 def test_travel_limits_never_sent(motor):
     n = motor.serial.firmware.lines_received
-    with pytest.raises(TravelLimitError, match=r"x_mm=36.5 mm is outside the configured travel \[0.0, 36.0\]"):
+    with pytest.raises(
+        TravelLimitError, match=r"x_mm=36.5 mm is outside the configured travel \[0.0, 36.0\]"
+    ):
         motor.move_to(36.5)
     with pytest.raises(TravelLimitError):
         motor.move_by(-1.0)
@@ -113,7 +114,9 @@ def test_home_clears_power_up_alarm():
 
 
 def test_home_disabled_is_error5(motor):
-    with pytest.raises(hw.GrblErrorReply, match=r"error:5 \(Setting disabled: Homing cycle failure"):
+    with pytest.raises(
+        hw.GrblErrorReply, match=r"error:5 \(Setting disabled: Homing cycle failure"
+    ):
         motor.home()
 
 
@@ -123,7 +126,9 @@ def test_error_reply_names_code_and_meaning(motor):
     assert e.value.code == 20 and "Unsupported command" in str(e.value) and "'G5'" in str(e.value)
     with pytest.raises(hw.GrblErrorReply, match=r"error:22 \(Undefined feed rate"):
         motor.command("G1 X1")
-    assert motor.command("$G")[0].startswith("[GC:G0 G54 G17 G21 G90 G94")  # a rejected block changes nothing
+    assert motor.command("$G")[0].startswith(
+        "[GC:G0 G54 G17 G21 G90 G94"
+    )  # a rejected block changes nothing
     assert motor.command("$I")[0].startswith("[VER:1.1h")
 
 
@@ -144,8 +149,11 @@ def test_no_banner_times_out():
 
 
 def test_parse_status_all_fields():
-    st = hw.parse_status("<Hold:0|WPos:1.000,2.000,3.000|Bf:14,100|Ln:99|F:500|Pn:XZ|WCO:0.500,0.000,0.000|"
-                         "Ov:100,90,80|A:SFM>", t_s=1.5)
+    st = hw.parse_status(
+        "<Hold:0|WPos:1.000,2.000,3.000|Bf:14,100|Ln:99|F:500|Pn:XZ|WCO:0.500,0.000,0.000|"
+        "Ov:100,90,80|A:SFM>",
+        t_s=1.5,
+    )
     assert st.state == "Hold" and st.substate == 0 and st.hold_complete
     assert st.wpos_mm == (1.0, 2.0, 3.0) and st.mpos_mm == (1.5, 2.0, 3.0) and st.x_mm == 1.5
     assert st.planner_blocks_free == 14 and st.rx_bytes_free == 100 and st.line_number == 99
@@ -154,7 +162,13 @@ def test_parse_status_all_fields():
     st2 = hw.parse_status("<Run|MPos:3.210,0.000,0.000|FS:36,0>")
     assert st2.x_mm == 3.21 and st2.feed_mm_min == 36 and st2.spindle_rpm == 0
     assert hw.parse_status("<Jog|WPos:1.000,0,0>", wco_mm=(2.0, 0, 0)).x_mm == 3.0
-    for bad in ("<Flying|MPos:0,0,0>", "<Idle|FS:0,0>", "<Idle|MPos:a,b,c>", "Idle|MPos:0,0,0", "<Idle|Bf:1>"):
+    for bad in (
+        "<Flying|MPos:0,0,0>",
+        "<Idle|FS:0,0>",
+        "<Idle|MPos:a,b,c>",
+        "Idle|MPos:0,0,0",
+        "<Idle|Bf:1>",
+    ):
         with pytest.raises(hw.GrblProtocolError):
             hw.parse_status(bad)
 
@@ -173,8 +187,15 @@ def _program():
 def _stream_and_compare(motor, program, compensate):
     motor.set_setting(10, 3)  # Bf field: check the character counting
     motor.move_to(program.moves[0].x0_steps / 1000)
-    lines = program_to_gcode(program, motor.steps_per_mm, sample_dt_s=1.0, max_rate_mm_min=motor.max_rate_mm_min,
-                             accel_mm_s2=motor.accel_mm_s2, travel_mm=motor.travel_mm, compensate=compensate)
+    lines = program_to_gcode(
+        program,
+        motor.steps_per_mm,
+        sample_dt_s=1.0,
+        max_rate_mm_min=motor.max_rate_mm_min,
+        accel_mm_s2=motor.accel_mm_s2,
+        travel_mm=motor.travel_mm,
+        compensate=compensate,
+    )
     motor.status_log = []
     t0 = motor.clock.now()
     motor.poll_interval_s = 0.05

@@ -8,7 +8,6 @@ import serial
 import vsibf.hardware  # noqa: F401  (registers emulator://)
 from vsibf.hardware.emulator import BANNER, device, forget_device
 
-
 pytestmark = pytest.mark.usefixtures("deadline")
 
 
@@ -54,10 +53,31 @@ def test_settings_listing_has_table1_machine():
 
 @pytest.mark.parametrize(
     "line, code",
-    [(b"G5", 20), (b"X", 2), (b"1", 1), (b"G1 X1 X2", 25), (b"G0 G1 X1", 21), (b"G4", 28), (b"G4 P-1", 4),
-     (b"G1 P1", 36), (b"$H", 5), (b"$99=1", 3), (b"$100=-1", 4), (b"$0=2", 6), (b"$20=1", 10),
-     (b"G1 X5", 22), (b"G93 G1 X1", 22), (b"$J=X1", 22), (b"$J=G4 X1 F10", 16), (b"$J=F10", 26),
-     (b"G1 Y1 F10", 20), (b"N99999999 G0 X1", 27), (b"G0 X" + b"1" * 90, 11), (b"$Q", 3), (b"$100=x", 2)],
+    [
+        (b"G5", 20),
+        (b"X", 2),
+        (b"1", 1),
+        (b"G1 X1 X2", 25),
+        (b"G0 G1 X1", 21),
+        (b"G4", 28),
+        (b"G4 P-1", 4),
+        (b"G1 P1", 36),
+        (b"$H", 5),
+        (b"$99=1", 3),
+        (b"$100=-1", 4),
+        (b"$0=2", 6),
+        (b"$20=1", 10),
+        (b"G1 X5", 22),
+        (b"G93 G1 X1", 22),
+        (b"$J=X1", 22),
+        (b"$J=G4 X1 F10", 16),
+        (b"$J=F10", 26),
+        (b"G1 Y1 F10", 20),
+        (b"N99999999 G0 X1", 27),
+        (b"G0 X" + b"1" * 90, 11),
+        (b"$Q", 3),
+        (b"$100=x", 2),
+    ],
 )
 def test_malformed_or_unsupported_lines(line, code):
     s = open_port()

@@ -1,11 +1,11 @@
-"""Injected faults end in a clear exception or a successful retry: never a hang or a wrong position."""
+"""Injected faults end in a clear exception or a successful retry, never a hang or a wrong
+position."""
 
 import time
 
 import pytest
 
 import vsibf.hardware as hw
-
 
 pytestmark = pytest.mark.usefixtures("deadline")
 

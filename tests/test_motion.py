@@ -16,7 +16,12 @@ LIM = MachineLimits()
 
 
 def test_defaults_are_table1():
-    assert (LIM.v_max_steps_s, LIM.a_max_steps_s2, LIM.mm_per_step, LIM.phi_max_mm) == (600, 30, 0.001, 36)
+    assert (LIM.v_max_steps_s, LIM.a_max_steps_s2, LIM.mm_per_step, LIM.phi_max_mm) == (
+        600,
+        30,
+        0.001,
+        36,
+    )
     assert LIM.v_max_mm_s == pytest.approx(0.6)
     assert LIM.a_max_mm_s2 == pytest.approx(0.03)
     assert LIM.mm_to_steps(36.0) == pytest.approx(36000)
@@ -28,7 +33,9 @@ def test_fastest_trapezoid_kinematics():
     assert m.t_accel_s == pytest.approx(20.0)  # full-speed ramp takes 20 s
     assert m.move_time_s == pytest.approx(30000 / 600 + 600 / 30)
     assert m.move_time_s == pytest.approx(min_move_time_s(30000, LIM))
-    pos, vel, acc = MotorProgram((m,)).sample(np.array([0, 10, 20, 40, m.move_time_s, m.move_time_s + 5]))
+    pos, vel, acc = MotorProgram((m,)).sample(
+        np.array([0, 10, 20, 40, m.move_time_s, m.move_time_s + 5])
+    )
     assert pos[0] == 3000 and pos[-1] == pytest.approx(33000)
     assert pos[1] == pytest.approx(3000 + 0.5 * 30 * 100)
     assert vel[1] == pytest.approx(300) and vel[3] == pytest.approx(600) and vel[-1] == 0
@@ -77,11 +84,15 @@ def test_limit_violations_are_reported():
 
 
 def test_program_chain_is_continuous_and_feasible():
-    prog = program_from_waypoints([0, 70, 150, 200], [5000, 20000, 8000, 8000], [30, 20, 1], [25, 20, 1])
+    prog = program_from_waypoints(
+        [0, 70, 150, 200], [5000, 20000, 8000, 8000], [30, 20, 1], [25, 20, 1]
+    )
     assert prog.is_feasible(LIM)
     t = np.linspace(0, 200, 20001)
     pos, vel, _ = prog.sample(t)
-    assert np.max(np.abs(np.diff(pos))) <= LIM.v_max_steps_s * (t[1] - t[0]) * 1.001  # no jumps at the joints
+    assert (
+        np.max(np.abs(np.diff(pos))) <= LIM.v_max_steps_s * (t[1] - t[0]) * 1.001
+    )  # no jumps at the joints
     for tk, xk in [(70, 20000), (150, 8000), (200, 8000)]:
         assert pos[np.searchsorted(t, tk)] == pytest.approx(xk, abs=1e-6)
     assert len(prog.as_table()) == 3

@@ -6,7 +6,6 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from tools_nbwrite import convert  # noqa: F401  (see conftest path setup below)
 from vsibf.manifest import MANIFEST, NOTEBOOK_DIR
 from vsibf.reproduce import ReproduceError, notebook_parameters, run_notebook, validate
 
@@ -27,17 +26,41 @@ def test_manifest_parameters_exist_in_notebook(e):
 
 
 @pytest.mark.parametrize("e", MANIFEST, ids=lambda e: e.name)
-def test_committed_notebook_is_clean_and_matches_source(e):
+def test_committed_notebook_is_clean(e):
     nb = json.loads(e.path.read_text())
     assert nb["metadata"]["kernelspec"]["name"] == "python3"
     for cell in nb["cells"]:
         if cell["cell_type"] == "code":
             assert cell.get("outputs", []) == [], f"{e.name}: committed notebook has outputs"
-    src = Path(__file__).resolve().parents[1] / "tools" / "notebook_sources" / f"{e.name}.py"
-    if src.exists():
-        expected = convert(src.read_text())
-        got = [("".join(c["source"]) if isinstance(c["source"], list) else c["source"]) for c in nb["cells"]]
-        assert got == [c.source for c in expected.cells], f"{e.name}.ipynb differs from {src.name}"
+            assert cell.get("execution_count") is None, f"{e.name}: committed notebook was run"
+    tagged = [c for c in nb["cells"] if "parameters" in c.get("metadata", {}).get("tags", [])]
+    assert len(tagged) == 1, f"{e.name}: needs exactly one cell tagged 'parameters'"
+
+
+def test_every_notebook_has_its_jupytext_pair():
+    ipynb = sorted(p.stem for p in NOTEBOOK_DIR.glob("*.ipynb"))
+    py = sorted(p.stem for p in NOTEBOOK_DIR.glob("*.py"))
+    assert ipynb == py, f"unpaired: {sorted(set(ipynb) ^ set(py))}"
+
+
+def test_jupytext_sync_leaves_the_pairs_unchanged(tmp_path):
+    """``jupytext --sync`` on a copy of the tree changes nothing: no pair has drifted."""
+    import shutil
+    import subprocess
+    import sys
+
+    repo = NOTEBOOK_DIR.parent
+    shutil.copy(repo / "jupytext.toml", tmp_path / "jupytext.toml")
+    nbdir = shutil.copytree(NOTEBOOK_DIR, tmp_path / "notebooks", ignore=shutil.ignore_patterns(".*"))
+    before = {p.name: p.read_bytes() for p in nbdir.iterdir() if p.suffix in (".py", ".ipynb")}
+    notebooks = sorted(str(p) for p in nbdir.glob("*.ipynb"))
+    run = subprocess.run(
+        [sys.executable, "-m", "jupytext", "--sync", *notebooks], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    after = {p.name: p.read_bytes() for p in nbdir.iterdir() if p.suffix in (".py", ".ipynb")}
+    drifted = sorted(k for k in before if before[k] != after.get(k))
+    assert not drifted, f"pairs out of sync (run `jupytext --sync notebooks/*.ipynb`): {drifted}"
 
 
 def test_unknown_parameter_is_rejected_before_running():
@@ -76,11 +99,21 @@ def test_runner_reports_missing_output(tmp_path, monkeypatch):
 def test_conventional_vs_variable_spot_table(quick_outputs):
     df = pd.read_csv(quick_outputs / "paper_tables" / "conventional_vs_variable_spot.csv")
     assert list(df.columns) == [
-        "process", "residual_rms_nm", "residual_rmsd_nm", "process_time_s", "moving_axis",
-        "v_peak_mm_s", "v_limit_mm_s", "a_peak_mm_s2", "a_limit_mm_s2",
+        "process",
+        "residual_rms_nm",
+        "residual_rmsd_nm",
+        "process_time_s",
+        "moving_axis",
+        "v_peak_mm_s",
+        "v_limit_mm_s",
+        "a_peak_mm_s2",
+        "a_limit_mm_s2",
     ]
     assert len(df) == 4
-    assert df["process"].str.contains("ideal").iloc[0] and df["process"].str.contains("variable spot").iloc[-1]
+    assert (
+        df["process"].str.contains("ideal").iloc[0]
+        and df["process"].str.contains("variable spot").iloc[-1]
+    )
     assert (df["residual_rms_nm"] >= 0).all() and (df["residual_rms_nm"] < 10).all()
     assert (df["residual_rmsd_nm"] >= df["residual_rms_nm"] - 1e-4).all()
     assert (df["process_time_s"] > 0).all()
@@ -94,7 +127,13 @@ def test_conventional_vs_variable_spot_table(quick_outputs):
 
 def test_programming_rmsd_table(quick_outputs):
     df = pd.read_csv(quick_outputs / "paper_tables" / "fig09_programming_rmsd.csv")
-    assert list(df.columns) == ["width_mm", "layers", "crossed", "rmsd_programmed_nm", "rmsd_superposed_nm"]
+    assert list(df.columns) == [
+        "width_mm",
+        "layers",
+        "crossed",
+        "rmsd_programmed_nm",
+        "rmsd_superposed_nm",
+    ]
     assert (df["rmsd_programmed_nm"] > 0).all() and (df["layers"] % 2 == 0).all()
     # More layers at the same width never programs worse.
     for w, g in df[~df["crossed"]].groupby("width_mm"):
@@ -123,7 +162,13 @@ def test_table2_columns_and_values(quick_outputs):
     import xarray as xr
 
     with xr.open_dataset(quick_outputs / "paper_tables" / "maps_case1.nc", engine="scipy") as ds:
-        assert {"desired_nm", "programmed_nm", "predicted_nm", "unit_map_1_nm", "unit_map_2_nm"} <= set(ds.data_vars)
+        assert {
+            "desired_nm",
+            "programmed_nm",
+            "predicted_nm",
+            "unit_map_1_nm",
+            "unit_map_2_nm",
+        } <= set(ds.data_vars)
         assert ds["desired_nm"].dims == ("x1", "x2") and ds["x1"].attrs["units"] == "mm"
 
 
@@ -138,7 +183,10 @@ def test_etch_rate_grid_optimum_inside_and_equal_to_closed_form(quick_outputs):
     assert r1[0] < best["rate1_nm_s"] < r1[-1] and r2[0] < best["rate2_nm_s"] < r2[-1]
     opt = pd.read_csv(quick_outputs / "paper_tables" / "etch_rate_optimum.csv").set_index("source")
     cf, fit = opt.loc["closed form"], opt.loc["grid quadratic fit"]
-    assert abs(fit["rate1_nm_s"] - cf["rate1_nm_s"]) < 1e-3 and abs(fit["rate2_nm_s"] - cf["rate2_nm_s"]) < 1e-3
+    assert (
+        abs(fit["rate1_nm_s"] - cf["rate1_nm_s"]) < 1e-3
+        and abs(fit["rate2_nm_s"] - cf["rate2_nm_s"]) < 1e-3
+    )
     assert cf["rmsd_nm"] <= best["rmsd_nm"] + 1e-4
     assert best["rmsd_nm"] - cf["rmsd_nm"] < 0.01 * cf["rmsd_nm"]
     assert r1[0] < cf["rate1_nm_s"] < r1[-1] and r2[0] < cf["rate2_nm_s"] < r2[-1]

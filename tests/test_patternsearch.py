@@ -6,7 +6,10 @@ from vsibf.patternsearch import pattern_search, positive_spanning_set
 
 def test_quadratic_converges_to_minimiser():
     c = np.array([1.3, -2.7, 0.4])
-    f = lambda x: float(np.sum((x - c) ** 2 * [1.0, 4.0, 0.5]))
+
+    def f(x):
+        return float(np.sum((x - c) ** 2 * [1.0, 4.0, 0.5]))
+
     res = pattern_search(f, np.zeros(3), mesh_size=1.0, mesh_tol=1e-7, max_iter=5000)
     assert res.converged
     np.testing.assert_allclose(res.x, c, atol=1e-6)
@@ -15,8 +18,12 @@ def test_quadratic_converges_to_minimiser():
 
 @pytest.mark.parametrize("barrier", ["extreme", "project"])
 def test_bounded_optimum_on_the_bound(barrier):
-    f = lambda x: (x[0] - 3.0) ** 2 + (x[1] + 1.0) ** 2
-    res = pattern_search(f, [0.0, 0.0], lower=[-5, -5], upper=[2.0, 5], mesh_tol=1e-8, max_iter=5000, barrier=barrier)
+    def f(x):
+        return (x[0] - 3.0) ** 2 + (x[1] + 1.0) ** 2
+
+    res = pattern_search(
+        f, [0.0, 0.0], lower=[-5, -5], upper=[2.0, 5], mesh_tol=1e-8, max_iter=5000, barrier=barrier
+    )
     np.testing.assert_allclose(res.x, [2.0, -1.0], atol=1e-7)
     assert np.all(res.x <= 2.0)
 
@@ -24,14 +31,22 @@ def test_bounded_optimum_on_the_bound(barrier):
 @pytest.mark.parametrize("basis", ["2n", "n+1"])
 @pytest.mark.parametrize("search", [None, "sweep"])
 def test_bases_and_search(basis, search):
-    f = lambda x: float((x[0] - 0.5) ** 2 + 3 * (x[1] - 0.25) ** 2 + (x[2] + 1) ** 2)
-    res = pattern_search(f, [2.0, 2.0, 2.0], poll_basis=basis, search=search, mesh_tol=1e-6, max_iter=10000)
+    def f(x):
+        return float((x[0] - 0.5) ** 2 + 3 * (x[1] - 0.25) ** 2 + (x[2] + 1) ** 2)
+
+    res = pattern_search(
+        f, [2.0, 2.0, 2.0], poll_basis=basis, search=search, mesh_tol=1e-6, max_iter=10000
+    )
     np.testing.assert_allclose(res.x, [0.5, 0.25, -1.0], atol=1e-5)
 
 
 def test_history_monotone_and_mesh_updates():
-    f = lambda x: float(np.sum(np.abs(x - 0.3)))
-    res = pattern_search(f, [5.0, -5.0], mesh_size=1.0, max_mesh_size=4.0, mesh_tol=1e-4, max_iter=500)
+    def f(x):
+        return float(np.sum(np.abs(x - 0.3)))
+
+    res = pattern_search(
+        f, [5.0, -5.0], mesh_size=1.0, max_mesh_size=4.0, mesh_tol=1e-4, max_iter=500
+    )
     h = res.history
     assert h["fun"].size == res.n_iter + 1
     assert np.all(np.diff(h["fun"]) <= 0)

@@ -12,7 +12,10 @@ def depth():
     return z - float(z.min())
 
 
-@pytest.mark.parametrize("width, layers, crossed", [(24.0, 2, False), (24.0, 4, False), (10.0, 2, True), (17.0, 6, False), (12.0, 2, True)])
+@pytest.mark.parametrize(
+    "width, layers, crossed",
+    [(24.0, 2, False), (24.0, 4, False), (10.0, 2, True), (17.0, 6, False), (12.0, 2, True)],
+)
 def test_belt_programming_conserves_volume(depth, width, layers, crossed):
     progs = pg.program(depth, width, layers, crossed=crossed, margin_mm=20.0)
     prog = pg.programmed_map(progs)
@@ -20,7 +23,9 @@ def test_belt_programming_conserves_volume(depth, width, layers, crossed):
     # Every single belt-like surface conserves it too (layers tile the part).
     for p in progs:
         belts = pg.belt_maps(p.depth, p.path)
-        np.testing.assert_allclose(belts.mean(dim=("x1", "x2")).values, float(p.depth.mean()), rtol=1e-12)
+        np.testing.assert_allclose(
+            belts.mean(dim=("x1", "x2")).values, float(p.depth.mean()), rtol=1e-12
+        )
     assert float(np.abs(prog - depth).mean()) > 1e-3  # not a copy of the map
 
 

@@ -58,8 +58,14 @@ def test_metric_helpers():
 
 @pytest.mark.parametrize(
     "kw, name",
-    [(dict(n=4), "n"), (dict(rms_nm=0.0), "rms_nm"), (dict(corr_length_mm=-1.0), "corr_length_mm"),
-     (dict(pv_nm=10.0), "pv_nm"), (dict(seed=-1), "seed"), (dict(corr_length_mm=0.1), "corr_length_mm")],
+    [
+        (dict(n=4), "n"),
+        (dict(rms_nm=0.0), "rms_nm"),
+        (dict(corr_length_mm=-1.0), "corr_length_mm"),
+        (dict(pv_nm=10.0), "pv_nm"),
+        (dict(seed=-1), "seed"),
+        (dict(corr_length_mm=0.1), "corr_length_mm"),
+    ],
 )
 def test_bad_input(kw, name):
     args = dict(n=64, length_mm=64.0, rms_nm=12.9, corr_length_mm=8.0, seed=0)

@@ -1,4 +1,3 @@
-
 import numpy as np
 import pytest
 
@@ -28,13 +27,21 @@ def test_demo_quality_and_speed(demo):
 
 def test_reported_etching_time_is_recomputable(demo):
     T, tr = demo
-    again = etching_time(tr.s_mm, tr.t_s, tr.center_mm, tr.phi1_mm, phi2=tr.phi2_mm, phi0=tr.phi0_mm)
+    again = etching_time(
+        tr.s_mm, tr.t_s, tr.center_mm, tr.phi1_mm, phi2=tr.phi2_mm, phi0=tr.phi0_mm
+    )
     np.testing.assert_allclose(tr.etching_time_s, again, rtol=1e-12)
     # independent of the output sampling: resample the motor program 4x finer
     tf = np.linspace(tr.t_s[0], tr.t_s[-1], 4 * tr.t_s.size)
     pos, _, _ = tr.program.sample(tf)
-    fine = etching_time(tr.s_mm, tf, tr.start_mm + tr.direction * tr.v_scan_mm_s * tf, pos * LIM.mm_per_step,
-                        phi2=tr.phi2_mm, phi0=tr.phi0_mm)
+    fine = etching_time(
+        tr.s_mm,
+        tf,
+        tr.start_mm + tr.direction * tr.v_scan_mm_s * tf,
+        pos * LIM.mm_per_step,
+        phi2=tr.phi2_mm,
+        phi0=tr.phi0_mm,
+    )
     np.testing.assert_allclose(tr.etching_time_s, fine, rtol=1e-5, atol=1e-6)
     assert tr.rmsd_s == pytest.approx(np.sqrt(np.mean((fine - T) ** 2)), rel=1e-4)
     assert tr.search.fun == pytest.approx(tr.rmsd_s, rel=1e-4)  # optimiser's model = reported
@@ -47,7 +54,9 @@ def test_limits_respected(demo):
     assert np.max(np.abs(v)) <= LIM.v_max_mm_s * (1 + 1e-9)
     assert np.max(np.abs(a)) <= LIM.a_max_mm_s2 * (1 + 1e-6)
     assert tr.phi1_mm.min() >= LIM.phi_min_mm and tr.phi1_mm.max() <= LIM.phi_max_mm
-    np.testing.assert_allclose(np.diff(tr.center_mm) / np.diff(tr.t_s), tr.v_scan_mm_s)  # constant speed
+    np.testing.assert_allclose(
+        np.diff(tr.center_mm) / np.diff(tr.t_s), tr.v_scan_mm_s
+    )  # constant speed
     assert tr.t_s.size == tr.center_mm.size == tr.phi1_mm.size
 
 

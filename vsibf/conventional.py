@@ -117,7 +117,9 @@ def convolve_dwell(dwell_s: ArrayLike, kernel: ArrayLike) -> np.ndarray:
 # ----------------------------------------------------------------------- dwell grid
 
 
-def _check_line(s_mm: ArrayLike, target_removal_nm: ArrayLike) -> tuple[np.ndarray, np.ndarray, float]:
+def _check_line(
+    s_mm: ArrayLike, target_removal_nm: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, float]:
     s = as_float_array("s_mm", s_mm, ndim=1)
     z = as_float_array("target_removal_nm", target_removal_nm, ndim=1)
     check_same_length(s_mm=s, target_removal_nm=z)
@@ -128,7 +130,8 @@ def _check_line(s_mm: ArrayLike, target_removal_nm: ArrayLike) -> tuple[np.ndarr
     pitch = float(np.mean(d))
     if np.max(np.abs(d - pitch)) > 1e-6 * pitch:
         raise ValueError(
-            f"s_mm must be uniformly spaced (dwell grid), got spacings from {d.min()!r} to {d.max()!r} mm"
+            f"s_mm must be uniformly spaced (dwell grid), got spacings from {d.min()!r} to "
+            f"{d.max()!r} mm"
         )
     return s, z, pitch
 
@@ -227,7 +230,9 @@ class DwellSolution:
         return float(np.sum(self.dwell_s))
 
 
-def _prepare(s_mm, target_removal_nm, fwhm_mm, phi0_mm, r_etch_max_nm_s, piston_nm, extension_mm, cutoff_fwhm):
+def _prepare(
+    s_mm, target_removal_nm, fwhm_mm, phi0_mm, r_etch_max_nm_s, piston_nm, extension_mm, cutoff_fwhm
+):
     s, z, pitch = _check_line(s_mm, target_removal_nm)
     fwhm = check_scalar("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
     phi0 = check_scalar("phi0_mm", phi0_mm, lo=0, lo_open=True)
@@ -235,9 +240,15 @@ def _prepare(s_mm, target_removal_nm, fwhm_mm, phi0_mm, r_etch_max_nm_s, piston_
         raise ValueError(f"fwhm_mm must not exceed phi0_mm={phi0!r} mm, got {fwhm!r}")
     rate = check_scalar("r_etch_max_nm_s", r_etch_max_nm_s, lo=0, lo_open=True)
     piston = check_scalar("piston_nm", piston_nm, lo=0)
-    ext = RADIUS_FWHM * fwhm if extension_mm is None else check_scalar("extension_mm", extension_mm, lo=0)
+    ext = (
+        RADIUS_FWHM * fwhm
+        if extension_mm is None
+        else check_scalar("extension_mm", extension_mm, lo=0)
+    )
     if pitch > 0.5 * fwhm:
-        raise ValueError(f"the pitch of s_mm must be <= fwhm_mm/2 = {fwhm / 2!r} mm, got {pitch!r} mm")
+        raise ValueError(
+            f"the pitch of s_mm must be <= fwhm_mm/2 = {fwhm / 2!r} mm, got {pitch!r} mm"
+        )
     s_d, in_ca = dwell_grid(s, ext)
     _, kernel = gaussian_kernel(pitch, fwhm, phi0, cutoff_fwhm)
     return s, z, pitch, fwhm, phi0, rate, piston, s_d, in_ca, kernel
@@ -310,7 +321,14 @@ def richardson_lucy_dwell(
     DwellSolution
     """
     s, z, pitch, fwhm, phi0, rate, piston, s_d, in_ca, kernel = _prepare(
-        s_mm, target_removal_nm, fwhm_mm, phi0_mm, r_etch_max_nm_s, piston_nm, extension_mm, cutoff_fwhm
+        s_mm,
+        target_removal_nm,
+        fwhm_mm,
+        phi0_mm,
+        r_etch_max_nm_s,
+        piston_nm,
+        extension_mm,
+        cutoff_fwhm,
     )
     n_iter = check_int("n_iter", n_iter, lo=1)
     check_choice("stop", stop, ("fixed", "plateau"))
@@ -332,7 +350,7 @@ def richardson_lucy_dwell(
     t = _extend_edges(T_ca, in_ca) / kernel.sum()
     history: list[float] = []
     best_t, best_rms, reason = t, math.inf, "n_iter reached"
-    for k in range(n_iter):
+    for _ in range(n_iter):
         est = _conv_same(t, kernel)
         # Where the estimate is 0 the target there is 0 too (z >= 0, t > 0 nearby):
         # the ratio's limit is taken as 0, not NaN.
@@ -355,9 +373,18 @@ def richardson_lucy_dwell(
     t_out = best_t if stop == "plateau" else t
     removal = rate * _conv_same(t_out, kernel)
     return DwellSolution(
-        s_mm=s_d, dwell_s=t_out, in_ca=in_ca, target_removal_nm=z, piston_nm=piston,
-        removal_nm=removal, fwhm_mm=fwhm, phi0_mm=phi0, r_etch_max_nm_s=rate,
-        method="richardson_lucy", n_iter=len(history), history_rms_nm=np.asarray(history),
+        s_mm=s_d,
+        dwell_s=t_out,
+        in_ca=in_ca,
+        target_removal_nm=z,
+        piston_nm=piston,
+        removal_nm=removal,
+        fwhm_mm=fwhm,
+        phi0_mm=phi0,
+        r_etch_max_nm_s=rate,
+        method="richardson_lucy",
+        n_iter=len(history),
+        history_rms_nm=np.asarray(history),
         info={"stop": stop, "reason": reason if stop == "plateau" else "n_iter reached"},
     )
 
@@ -380,7 +407,9 @@ def _otf(kernel: np.ndarray, n_fft: int) -> np.ndarray:
 def _inverse_filter(T_d: np.ndarray, otf: np.ndarray, n_pad: int, gamma: float) -> np.ndarray:
     """``max(0, IFFT(H FFT(T)))`` with ``H = 1/B`` where ``|B| gamma > 1``, else ``gamma``."""
     n_fft = 2 * (otf.size - 1)
-    x = np.pad(T_d, (n_pad, n_fft - T_d.size - n_pad), mode="reflect" if n_pad < T_d.size else "edge")
+    x = np.pad(
+        T_d, (n_pad, n_fft - T_d.size - n_pad), mode="reflect" if n_pad < T_d.size else "edge"
+    )
     mag = np.abs(otf)
     with np.errstate(divide="ignore"):
         H = np.where(mag * gamma > 1.0, 1.0 / np.where(mag > 0, otf, 1.0), gamma)
@@ -430,7 +459,7 @@ def inverse_filter_dwell(
         T_ca = (z + piston) / rate
         T_d = _extend_edges(T_ca, in_ca)
 
-        def ca_rms(g: float) -> float:
+        def ca_rms(g: float, T_d=T_d, T_ca=T_ca) -> float:
             t = _inverse_filter(T_d, otf, n_pad, g)
             return rms(_conv_same(t, kernel)[in_ca] - T_ca)
 
@@ -439,8 +468,12 @@ def inverse_filter_dwell(
             spread = np.std(_conv_same(t1, kernel)[in_ca])
             g0 = float(np.std(T_ca) / spread) if spread > 0 else 1.0
             g0 = g0 if g0 > 0 else 1.0
-            opt = minimize_scalar(lambda lg: ca_rms(math.exp(lg)), bounds=(math.log(g0) - 8, math.log(g0) + 8),
-                                  method="bounded", options={"xatol": 1e-3})
+            opt = minimize_scalar(
+                lambda lg: ca_rms(math.exp(lg)),
+                bounds=(math.log(g0) - 8, math.log(g0) + 8),
+                method="bounded",
+                options={"xatol": 1e-3},
+            )
             g = math.exp(opt.x)
         else:
             g = gamma
@@ -460,9 +493,18 @@ def inverse_filter_dwell(
         piston += over
     _, t, removal, piston_best, g_best = best
     return DwellSolution(
-        s_mm=s_d, dwell_s=t, in_ca=in_ca, target_removal_nm=z, piston_nm=piston_best,
-        removal_nm=removal, fwhm_mm=fwhm, phi0_mm=phi0, r_etch_max_nm_s=rate,
-        method="inverse_filter", n_iter=len(history), history_rms_nm=np.asarray(history),
+        s_mm=s_d,
+        dwell_s=t,
+        in_ca=in_ca,
+        target_removal_nm=z,
+        piston_nm=piston_best,
+        removal_nm=removal,
+        fwhm_mm=fwhm,
+        phi0_mm=phi0,
+        r_etch_max_nm_s=rate,
+        method="inverse_filter",
+        n_iter=len(history),
+        history_rms_nm=np.asarray(history),
         info={"gamma": g_best},
     )
 
@@ -507,7 +549,7 @@ class StageLimits:
         _check_limit("a_max_mm_s2", self.a_max_mm_s2)
 
     @classmethod
-    def unlimited(cls) -> "StageLimits":
+    def unlimited(cls) -> StageLimits:
         """No velocity or acceleration limit (the ideal conversion)."""
         return cls(math.inf, math.inf)
 
@@ -612,8 +654,10 @@ class StageMotion:
         return float(np.max(np.abs(a))) if a.size else 0.0
 
     def etching_time_s(self, s_mm: ArrayLike) -> np.ndarray:
-        """Integral etching time (s) at ``s_mm`` (paper eq. 4, :func:`vsibf.etching.etching_time`)."""
-        return etching_time(s_mm, self.t_s, self.center_mm, self.fwhm_mm, phi2=self.fwhm_mm, phi0=self.phi0_mm)
+        """Integral etching time (s) at ``s_mm`` (eq. 4, :func:`vsibf.etching.etching_time`)."""
+        return etching_time(
+            s_mm, self.t_s, self.center_mm, self.fwhm_mm, phi2=self.fwhm_mm, phi0=self.phi0_mm
+        )
 
     def removal_nm(self, s_mm: ArrayLike, r_etch_max_nm_s: float) -> np.ndarray:
         """Removal (nm) at ``s_mm``: ``r_etch_max * T_etch`` (paper eq. 5)."""
@@ -638,7 +682,8 @@ def plan_motion(
     (clipped to ``v_max``) and changes ``v**2`` by at most ``2 a_max`` per mm
     (time-optimal feed-rate planning): a forward and a backward pass fix the speeds at
     the pixel boundaries, and inside each pixel the stage ramps at ``a_max`` to the
-    largest allowed speed, cruises, and ramps to the next boundary speed.  Slowing down where the stage cannot follow means dwelling longer, i.e.
+    largest allowed speed, cruises, and ramps to the next boundary speed.  Slowing down
+    where the stage cannot follow means dwelling longer, i.e.
     over-removal there; without active limits the motion reproduces the commanded
     speeds exactly.  The stage enters the first and leaves the last pixel at their
     (clipped) commanded speeds: run-in and run-out outside the dwell grid are assumed
@@ -727,11 +772,20 @@ def plan_motion(
         t_now += dt
     t_arr, c_arr = np.asarray(ts), np.asarray(cs)
     if np.any(np.diff(t_arr) <= 0):
-        raise ValueError("dwell_s is so short somewhere that the trajectory's time steps vanish; "
-                         f"lower limits.v_max_mm_s (got {limits.v_max_mm_s!r})")
+        raise ValueError(
+            "dwell_s is so short somewhere that the trajectory's time steps vanish; "
+            f"lower limits.v_max_mm_s (got {limits.v_max_mm_s!r})"
+        )
     return StageMotion(
-        t_s=t_arr, center_mm=c_arr, knot_s_mm=knot_s, knot_v_mm_s=v, commanded_v_mm_s=v_cmd,
-        pixel_edges_mm=edges, limits=limits, fwhm_mm=fwhm, phi0_mm=phi0,
+        t_s=t_arr,
+        center_mm=c_arr,
+        knot_s_mm=knot_s,
+        knot_v_mm_s=v,
+        commanded_v_mm_s=v_cmd,
+        pixel_edges_mm=edges,
+        limits=limits,
+        fwhm_mm=fwhm,
+        phi0_mm=phi0,
     )
 
 
@@ -812,40 +866,60 @@ def compare_processes(
     v_cmd, a_cmd = commanded_kinematics(dwell.dwell_s, dwell.pitch_mm)
     lim = limited.limits
     stage = "stage (beam centre)"
-    rows = [{
-        "process": f"{dwell.method} dwell (ideal)",
-        **_residual_stats(dwell.removal_ca_nm, z + dwell.piston_nm),
-        "process_time_s": dwell.total_dwell_s, "moving_axis": stage,
-        "v_peak_mm_s": float(np.max(v_cmd)), "v_limit_mm_s": lim.v_max_mm_s,
-        "a_peak_mm_s2": float(np.nanmax(np.abs(a_cmd))), "a_limit_mm_s2": lim.a_max_mm_s2,
-    }]
+    rows = [
+        {
+            "process": f"{dwell.method} dwell (ideal)",
+            **_residual_stats(dwell.removal_ca_nm, z + dwell.piston_nm),
+            "process_time_s": dwell.total_dwell_s,
+            "moving_axis": stage,
+            "v_peak_mm_s": float(np.max(v_cmd)),
+            "v_limit_mm_s": lim.v_max_mm_s,
+            "a_peak_mm_s2": float(np.nanmax(np.abs(a_cmd))),
+            "a_limit_mm_s2": lim.a_max_mm_s2,
+        }
+    ]
     if unlimited is not None:
-        rows.append({
-            "process": f"{dwell.method} dwell -> motion, no limits",
-            **_residual_stats(unlimited.removal_nm(s, rate), z + dwell.piston_nm),
-            "process_time_s": unlimited.duration_s, "moving_axis": stage,
-            "v_peak_mm_s": unlimited.v_peak_mm_s, "v_limit_mm_s": math.inf,
-            "a_peak_mm_s2": unlimited.a_peak_mm_s2, "a_limit_mm_s2": math.inf,
-        })
-    rows.append({
-        "process": f"{dwell.method} dwell -> motion within stage limits (realised)",
-        **_residual_stats(limited.removal_nm(s, rate), z + dwell.piston_nm),
-        "process_time_s": limited.duration_s, "moving_axis": stage,
-        "v_peak_mm_s": limited.v_peak_mm_s, "v_limit_mm_s": lim.v_max_mm_s,
-        "a_peak_mm_s2": limited.a_peak_mm_s2, "a_limit_mm_s2": lim.a_max_mm_s2,
-    })
+        rows.append(
+            {
+                "process": f"{dwell.method} dwell -> motion, no limits",
+                **_residual_stats(unlimited.removal_nm(s, rate), z + dwell.piston_nm),
+                "process_time_s": unlimited.duration_s,
+                "moving_axis": stage,
+                "v_peak_mm_s": unlimited.v_peak_mm_s,
+                "v_limit_mm_s": math.inf,
+                "a_peak_mm_s2": unlimited.a_peak_mm_s2,
+                "a_limit_mm_s2": math.inf,
+            }
+        )
+    rows.append(
+        {
+            "process": f"{dwell.method} dwell -> motion within stage limits (realised)",
+            **_residual_stats(limited.removal_nm(s, rate), z + dwell.piston_nm),
+            "process_time_s": limited.duration_s,
+            "moving_axis": stage,
+            "v_peak_mm_s": limited.v_peak_mm_s,
+            "v_limit_mm_s": lim.v_max_mm_s,
+            "a_peak_mm_s2": limited.a_peak_mm_s2,
+            "a_limit_mm_s2": lim.a_max_mm_s2,
+        }
+    )
     if variable_spot is not None:
         vs = variable_spot
         if np.size(vs.s_mm) != s.size or not np.allclose(vs.s_mm, s):
             raise ValueError("variable_spot must be optimised on s_mm (its s_mm differs)")
         v_pk, a_pk = program_peaks_mm(vs.program, vs.limits.mm_per_step)
-        rows.append({
-            "process": "variable spot (optimised, constant scan speed)",
-            **_residual_stats(rate * np.asarray(vs.etching_time_s), z),
-            "process_time_s": float(vs.duration_s), "moving_axis": "diaphragm (Phi1)",
-            "v_peak_mm_s": v_pk, "v_limit_mm_s": vs.limits.v_max_mm_s,
-            "a_peak_mm_s2": a_pk, "a_limit_mm_s2": vs.limits.a_max_mm_s2,
-        })
+        rows.append(
+            {
+                "process": "variable spot (optimised, constant scan speed)",
+                **_residual_stats(rate * np.asarray(vs.etching_time_s), z),
+                "process_time_s": float(vs.duration_s),
+                "moving_axis": "diaphragm (Phi1)",
+                "v_peak_mm_s": v_pk,
+                "v_limit_mm_s": vs.limits.v_max_mm_s,
+                "a_peak_mm_s2": a_pk,
+                "a_limit_mm_s2": vs.limits.a_max_mm_s2,
+            }
+        )
     return rows
 
 
@@ -869,8 +943,17 @@ def acceleration_sweep(
     rate = check_scalar("r_etch_max_nm_s", r_etch_max_nm_s, lo=0, lo_open=True)
     res, dur = [], []
     for a in a_vals:
-        m = plan_motion(dwell.s_mm, dwell.dwell_s, fwhm_mm=dwell.fwhm_mm, phi0_mm=dwell.phi0_mm,
-                        limits=StageLimits(v_max_mm_s, float(a)))
+        m = plan_motion(
+            dwell.s_mm,
+            dwell.dwell_s,
+            fwhm_mm=dwell.fwhm_mm,
+            phi0_mm=dwell.phi0_mm,
+            limits=StageLimits(v_max_mm_s, float(a)),
+        )
         res.append(rms(m.removal_nm(s, rate) - z))
         dur.append(m.duration_s)
-    return {"a_max_mm_s2": a_vals, "residual_rms_nm": np.asarray(res), "process_time_s": np.asarray(dur)}
+    return {
+        "a_max_mm_s2": a_vals,
+        "residual_rms_nm": np.asarray(res),
+        "process_time_s": np.asarray(dur),
+    }

@@ -31,6 +31,7 @@ from ._validation import (
 )
 from .removal import FOUR_LN2, GAUSS_AREA_PER_FWHM, _check_apertures
 
+
 def plateau_etching_time(phi1_mm: float, phi2_mm: float, phi0_mm: float, v_mm_s: float) -> float:
     """Etching time (s) far from the ends of a constant-aperture, constant-speed pass.
 
@@ -76,7 +77,12 @@ def _endpoint_correction(s, t, c, p, phi2, phi0) -> np.ndarray:
         x = s - c[k]
         g = np.exp(-FOUR_LN2 * (x / p[k]) ** 2)
         # f = p g phi2/phi0^2; df/dt = phi2/phi0^2 * g * [dp (1 + 2 K x^2/p^2) + 2 K x dc / p]
-        df = phi2 / phi0**2 * g * (dp * (1 + 2 * FOUR_LN2 * x * x / p[k] ** 2) + 2 * FOUR_LN2 * x * dc / p[k])
+        df = (
+            phi2
+            / phi0**2
+            * g
+            * (dp * (1 + 2 * FOUR_LN2 * x * x / p[k] ** 2) + 2 * FOUR_LN2 * x * dc / p[k])
+        )
         out += sign * (h * h / 12.0) * df
     return out
 
@@ -166,7 +172,11 @@ def etching_time(
     if t_arr.size < 2:
         raise ValueError(f"t must hold at least 2 samples, got {t_arr.size}")
     check_increasing("t", t_arr)
-    _check_apertures(p_arr, check_scalar("phi2", phi2, lo=0, lo_open=True), check_scalar("phi0", phi0, lo=0, lo_open=True))
+    _check_apertures(
+        p_arr,
+        check_scalar("phi2", phi2, lo=0, lo_open=True),
+        check_scalar("phi0", phi0, lo=0, lo_open=True),
+    )
     check_scalar("cutoff_fwhm", cutoff_fwhm, lo=1.0)
     check_scalar("max_step_fwhm", max_step_fwhm, lo=0, hi=1.0, lo_open=True)
 

@@ -39,9 +39,10 @@ from __future__ import annotations
 import concurrent.futures as cf
 import math
 import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -69,21 +70,57 @@ from .removal import GAUSS_AREA_PER_FWHM
 
 #: Table 2 columns (in order).
 TABLE2_COLUMNS = (
-    "case", "layers", "width_mm", "crossed", "rms_whole_nm", "pv_whole_nm", "rms_centre_nm",
-    "pv_centre_nm", "rms_margin_nm", "pv_margin_nm", "total_time_min",
+    "case",
+    "layers",
+    "width_mm",
+    "crossed",
+    "rms_whole_nm",
+    "pv_whole_nm",
+    "rms_centre_nm",
+    "pv_centre_nm",
+    "rms_margin_nm",
+    "pv_margin_nm",
+    "total_time_min",
 )
 
 #: The paper's Table 2 (RMS/PV in nm, time in min).
 PAPER_TABLE2 = {
-    "case 1": {"layers": 2, "width_mm": 24.0, "crossed": True, "rms_whole_nm": 0.91, "pv_whole_nm": 11.47,
-               "rms_centre_nm": 0.66, "pv_centre_nm": 4.91, "rms_margin_nm": 1.23, "pv_margin_nm": 11.42,
-               "total_time_min": 220.6},
-    "case 2": {"layers": 4, "width_mm": 24.0, "crossed": False, "rms_whole_nm": 0.74, "pv_whole_nm": 9.17,
-               "rms_centre_nm": 0.40, "pv_centre_nm": 2.78, "rms_margin_nm": 1.10, "pv_margin_nm": 9.17,
-               "total_time_min": 221.0},
-    "case 3": {"layers": 2, "width_mm": 12.0, "crossed": False, "rms_whole_nm": 1.54, "pv_whole_nm": 19.04,
-               "rms_centre_nm": 1.24, "pv_centre_nm": 7.44, "rms_margin_nm": 1.98, "pv_margin_nm": 19.04,
-               "total_time_min": 791.2},
+    "case 1": {
+        "layers": 2,
+        "width_mm": 24.0,
+        "crossed": True,
+        "rms_whole_nm": 0.91,
+        "pv_whole_nm": 11.47,
+        "rms_centre_nm": 0.66,
+        "pv_centre_nm": 4.91,
+        "rms_margin_nm": 1.23,
+        "pv_margin_nm": 11.42,
+        "total_time_min": 220.6,
+    },
+    "case 2": {
+        "layers": 4,
+        "width_mm": 24.0,
+        "crossed": False,
+        "rms_whole_nm": 0.74,
+        "pv_whole_nm": 9.17,
+        "rms_centre_nm": 0.40,
+        "pv_centre_nm": 2.78,
+        "rms_margin_nm": 1.10,
+        "pv_margin_nm": 9.17,
+        "total_time_min": 221.0,
+    },
+    "case 3": {
+        "layers": 2,
+        "width_mm": 12.0,
+        "crossed": False,
+        "rms_whole_nm": 1.54,
+        "pv_whole_nm": 19.04,
+        "rms_centre_nm": 1.24,
+        "pv_centre_nm": 7.44,
+        "rms_margin_nm": 1.98,
+        "pv_margin_nm": 19.04,
+        "total_time_min": 791.2,
+    },
 }
 
 #: The paper's etch-rate optimum (fig. 11), nm/s, and its RMSD, nm.
@@ -200,7 +237,7 @@ class FiguringSettings:
 
     @property
     def floor_ratio(self) -> float:
-        """Smallest reachable target relative to the line's largest: ``safety (phi_min/phi0)^2 / r``."""
+        """Smallest reachable target over the line's largest: ``safety (phi_min/phi0)^2 / r``."""
         return self.floor_safety * (self.limits.phi_min_mm / self.limits.phi_max_mm) ** 2 / self.r
 
 
@@ -227,7 +264,9 @@ def auto_piston_nm(depth: xr.DataArray, spec: CaseSpec, settings: FiguringSettin
     c = settings.floor_ratio
     if c >= 1:
         raise ValueError(f"floor ratio {c!r} >= 1: phi_min too close to phi0 for r={settings.r!r}")
-    progs = program(depth, spec.width_mm, spec.layers, crossed=spec.crossed, margin_mm=spec.margin_mm)
+    progs = program(
+        depth, spec.width_mm, spec.layers, crossed=spec.crossed, margin_mm=spec.margin_mm
+    )
     prof = np.concatenate([p.profiles_nm.values for p in progs])
     lo, hi = prof.min(axis=1), prof.max(axis=1)
     top = hi.max() if spec.speed == "global" else hi
@@ -268,9 +307,18 @@ class LineJob:
 def run_line_job(optimizer: Callable, job: LineJob) -> Any:
     """Call the line optimiser on one job (module level, so process pools can pickle it)."""
     return optimizer(
-        job.s_mm, job.target_etching_time_s, phi2_mm=job.phi2_mm, phi0_mm=job.phi0_mm, limits=job.limits,
-        v_scan_mm_s=job.v_scan_mm_s, r=job.r, max_iter=job.max_iter, start_mm=job.start_mm,
-        end_mm=job.end_mm, direction=job.direction, **job.options,
+        job.s_mm,
+        job.target_etching_time_s,
+        phi2_mm=job.phi2_mm,
+        phi0_mm=job.phi0_mm,
+        limits=job.limits,
+        v_scan_mm_s=job.v_scan_mm_s,
+        r=job.r,
+        max_iter=job.max_iter,
+        start_mm=job.start_mm,
+        end_mm=job.end_mm,
+        direction=job.direction,
+        **job.options,
     )
 
 
@@ -284,7 +332,11 @@ def default_optimizer() -> Callable:
 def default_executor(max_workers: int | None = None) -> cf.Executor:
     """A process pool on the available cores."""
     if max_workers is None:
-        max_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        max_workers = (
+            len(os.sched_getaffinity(0))
+            if hasattr(os, "sched_getaffinity")
+            else (os.cpu_count() or 1)
+        )
     return cf.ProcessPoolExecutor(max_workers=max_workers)
 
 
@@ -310,11 +362,20 @@ def trajectories_dataset(jobs: Sequence[LineJob], results: dict) -> xr.Dataset:
 
     data = {}
     for name in ("t_s", "center_mm", "phi1_mm"):
-        data[name] = (("line", "sample"), np.array([pad(getattr(results[j.key], name), n) for j in done]).reshape(len(done), n))
-    data["target_etching_time_s"] = (("line", "s"), np.array([pad(j.target_etching_time_s, ns) for j in done]).reshape(len(done), ns))
+        data[name] = (
+            ("line", "sample"),
+            np.array([pad(getattr(results[j.key], name), n) for j in done]).reshape(len(done), n),
+        )
+    data["target_etching_time_s"] = (
+        ("line", "s"),
+        np.array([pad(j.target_etching_time_s, ns) for j in done]).reshape(len(done), ns),
+    )
     return xr.Dataset(
         data,
-        coords={"programming": ("line", [j.key[0] for j in done]), "line_index": ("line", [j.key[1] for j in done])},
+        coords={
+            "programming": ("line", [j.key[0] for j in done]),
+            "line_index": ("line", [j.key[1] for j in done]),
+        },
     )
 
 
@@ -373,9 +434,10 @@ def optimize_lines(
         first = sorted(failed)[:5]
         detail = "; ".join(f"{desc} programming {k[0]} line {k[1]}: {failed[k]}" for k in first)
         raise LineOptimizationError(
-            f"{len(failed)} of {len(jobs)} line(s) failed ({detail}); {len(results)} finished line(s) "
-            + (f"saved to {path}" if path else "not saved (no partial_path)"),
-            failed, path,
+            f"{len(failed)} of {len(jobs)} line(s) failed ({detail}); {len(results)} finished "
+            "line(s) " + (f"saved to {path}" if path else "not saved (no partial_path)"),
+            failed,
+            path,
         )
     return results
 
@@ -388,21 +450,26 @@ def line_etching_profile(traj: Any, s_mm: np.ndarray, phi2_mm: float, phi0_mm: f
     return etching_time(s_mm, traj.t_s, traj.center_mm, traj.phi1_mm, phi2=phi2_mm, phi0=phi0_mm)
 
 
-def predict_programming(prog: Programming, trajectories: Sequence[Any], phi0_mm: float) -> xr.DataArray:
+def predict_programming(
+    prog: Programming, trajectories: Sequence[Any], phi0_mm: float
+) -> xr.DataArray:
     """Removal (nm) of one programming's lines at unit etch rate (1 nm/s), workpiece frame.
 
     ``sum_j T_j(x1) exp(-4 ln2 ((x2-c_j)/W)^2)`` with ``T_j`` from each trajectory.
     """
     if len(trajectories) != len(prog.path.lines):
-        raise ValueError(f"need one trajectory per line ({len(prog.path.lines)}), got {len(trajectories)}")
+        raise ValueError(
+            f"need one trajectory per line ({len(prog.path.lines)}), got {len(trajectories)}"
+        )
     x1, x2 = map_coords(prog.depth)
     T = np.array([line_etching_profile(tr, x1, prog.path.width_mm, phi0_mm) for tr in trajectories])
     m = make_map(superpose_lines(T, x2, prog.path, 1.0), x1, x2, "removal_unit_rate_nm")
     return unrotate_quarter(m) if prog.rotated else m
 
 
-def etch_rate_closed_form(desired: xr.DataArray, unit_maps: Sequence[xr.DataArray], *,
-                          nonnegative: bool = False) -> tuple[np.ndarray, float]:
+def etch_rate_closed_form(
+    desired: xr.DataArray, unit_maps: Sequence[xr.DataArray], *, nonnegative: bool = False
+) -> tuple[np.ndarray, float]:
     """Least-squares etch rates (nm/s) of the programmings and the RMSD (nm) they give.
 
     Minimises ``mean((desired - sum_p rate_p M_p)^2)`` (no piston removed): the normal
@@ -413,7 +480,9 @@ def etch_rate_closed_form(desired: xr.DataArray, unit_maps: Sequence[xr.DataArra
     ``nonnegative=True`` solves with ``rates >= 0`` instead.
     """
     d = np.asarray(desired.transpose("x1", "x2").values, float).ravel()
-    A = np.stack([np.asarray(m.transpose("x1", "x2").values, float).ravel() for m in unit_maps], axis=1)
+    A = np.stack(
+        [np.asarray(m.transpose("x1", "x2").values, float).ravel() for m in unit_maps], axis=1
+    )
     G = A.T @ A
     if nonnegative:
         from scipy.optimize import nnls
@@ -428,7 +497,11 @@ def etch_rate_closed_form(desired: xr.DataArray, unit_maps: Sequence[xr.DataArra
 
 
 def etch_rate_grid(
-    desired: xr.DataArray, m1: xr.DataArray, m2: xr.DataArray, rate1_nm_s: np.ndarray, rate2_nm_s: np.ndarray
+    desired: xr.DataArray,
+    m1: xr.DataArray,
+    m2: xr.DataArray,
+    rate1_nm_s: np.ndarray,
+    rate2_nm_s: np.ndarray,
 ) -> xr.DataArray:
     """RMSD (nm) of ``desired - (r1 M1 + r2 M2)`` on a grid of rates (direct evaluation)."""
     d = np.asarray(desired.transpose("x1", "x2").values, float).ravel()
@@ -443,14 +516,27 @@ def etch_rate_grid(
         res = base[None, :] - r2[:, None] * b[None, :]
         out[i] = np.sqrt(np.mean(res * res, axis=1))
     return xr.DataArray(
-        out, dims=("rate1_nm_s", "rate2_nm_s"),
-        coords={"rate1_nm_s": ("rate1_nm_s", r1, {"units": "nm/s"}), "rate2_nm_s": ("rate2_nm_s", r2, {"units": "nm/s"})},
-        name="rmsd_nm", attrs={"units": "nm", "long_name": "RMSD of desired and predicted maps (no piston removed)"},
+        out,
+        dims=("rate1_nm_s", "rate2_nm_s"),
+        coords={
+            "rate1_nm_s": ("rate1_nm_s", r1, {"units": "nm/s"}),
+            "rate2_nm_s": ("rate2_nm_s", r2, {"units": "nm/s"}),
+        },
+        name="rmsd_nm",
+        attrs={
+            "units": "nm",
+            "long_name": "RMSD of desired and predicted maps (no piston removed)",
+        },
     )
 
 
-def etch_rate_axes(optimum_nm_s: Sequence[float], *, pad_nm_s: float = 0.5, n: int = 41,
-                   include: Sequence[float] = (1.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+def etch_rate_axes(
+    optimum_nm_s: Sequence[float],
+    *,
+    pad_nm_s: float = 0.5,
+    n: int = 41,
+    include: Sequence[float] = (1.0, 1.0),
+) -> tuple[np.ndarray, np.ndarray]:
     """Grid axes (nm/s) spanning ``optimum`` and ``include`` with ``pad_nm_s`` on every side.
 
     Both axes get the same span (the larger one), so the lowlands keep their true slope.
@@ -461,7 +547,10 @@ def etch_rate_axes(optimum_nm_s: Sequence[float], *, pad_nm_s: float = 0.5, n: i
     lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
     span = float(np.max(hi - lo))
     mid = 0.5 * (lo + hi)
-    return (np.linspace(mid[0] - span / 2, mid[0] + span / 2, n), np.linspace(mid[1] - span / 2, mid[1] + span / 2, n))
+    return (
+        np.linspace(mid[0] - span / 2, mid[0] + span / 2, n),
+        np.linspace(mid[1] - span / 2, mid[1] + span / 2, n),
+    )
 
 
 def grid_quadratic_optimum(grid: xr.DataArray) -> tuple[float, float, float]:
@@ -477,7 +566,14 @@ def grid_quadratic_optimum(grid: xr.DataArray) -> tuple[float, float, float]:
     c = np.linalg.lstsq(A, z, rcond=None)[0]
     H = np.array([[2 * c[3], c[4]], [c[4], 2 * c[5]]])
     opt = np.linalg.solve(H, -c[1:3])
-    val = c[0] + c[1] * opt[0] + c[2] * opt[1] + c[3] * opt[0] ** 2 + c[4] * opt[0] * opt[1] + c[5] * opt[1] ** 2
+    val = (
+        c[0]
+        + c[1] * opt[0]
+        + c[2] * opt[1]
+        + c[3] * opt[0] ** 2
+        + c[4] * opt[0] * opt[1]
+        + c[5] * opt[1] ** 2
+    )
     return float(opt[0]), float(opt[1]), float(math.sqrt(max(val, 0.0)))
 
 
@@ -518,7 +614,12 @@ class CaseResult:
     @property
     def total_time_s(self) -> float:
         """``sum over lines of path_length / v_scan``, s."""
-        return float(sum(np.sum(p.path.path_lengths_mm / v) for p, v in zip(self.programmings, self.v_scan_mm_s)))
+        return float(
+            sum(
+                np.sum(p.path.path_lengths_mm / v)
+                for p, v in zip(self.programmings, self.v_scan_mm_s)
+            )
+        )
 
     @property
     def line_rmsd_s(self) -> np.ndarray:
@@ -531,30 +632,52 @@ class CaseResult:
     def row(self) -> dict:
         """Table 2 row (:data:`TABLE2_COLUMNS`)."""
         m = self.metrics()
-        return {"case": self.spec.name, "layers": self.spec.layers, "width_mm": float(self.spec.width_mm),
-                "crossed": bool(self.spec.crossed), **m, "total_time_min": self.total_time_s / 60.0}
+        return {
+            "case": self.spec.name,
+            "layers": self.spec.layers,
+            "width_mm": float(self.spec.width_mm),
+            "crossed": bool(self.spec.crossed),
+            **m,
+            "total_time_min": self.total_time_s / 60.0,
+        }
 
     def to_dataset(self, *, float32: bool = True) -> xr.Dataset:
         """Maps and per-line data for netCDF (``engine="scipy"``)."""
         dt = np.float32 if float32 else np.float64
-        ds = xr.Dataset({
-            "desired_nm": self.desired.astype(dt), "programmed_nm": self.programmed.astype(dt),
-            "predicted_nm": self.predicted.astype(dt),
-        })
+        ds = xr.Dataset(
+            {
+                "desired_nm": self.desired.astype(dt),
+                "programmed_nm": self.programmed.astype(dt),
+                "predicted_nm": self.predicted.astype(dt),
+            }
+        )
         for i, m in enumerate(self.unit_maps, 1):
             ds[f"unit_map_{i}_nm"] = m.transpose("x1", "x2").astype(dt)
-            ds[f"unit_map_{i}_nm"].attrs = {"units": "nm", "long_name": f"removal of programming {i} at 1 nm/s"}
+            ds[f"unit_map_{i}_nm"].attrs = {
+                "units": "nm",
+                "long_name": f"removal of programming {i} at 1 nm/s",
+            }
         for v in ds.data_vars:
             ds[v].attrs.setdefault("units", "nm")
-        ds.attrs = {"case": self.spec.name, "layers": self.spec.layers, "width_mm": float(self.spec.width_mm),
-                    "crossed": int(self.spec.crossed), "method": self.spec.method, "speed": self.spec.speed,
-                    "margin_mm": float(self.spec.margin_mm), "piston_nm": self.piston_nm,
-                    "rates_nm_s": np.asarray(self.rates_nm_s, float), "total_time_s": self.total_time_s,
-                    "path_length_mm": self.path_length_mm}
+        ds.attrs = {
+            "case": self.spec.name,
+            "layers": self.spec.layers,
+            "width_mm": float(self.spec.width_mm),
+            "crossed": int(self.spec.crossed),
+            "method": self.spec.method,
+            "speed": self.spec.speed,
+            "margin_mm": float(self.spec.margin_mm),
+            "piston_nm": self.piston_nm,
+            "rates_nm_s": np.asarray(self.rates_nm_s, float),
+            "total_time_s": self.total_time_s,
+            "path_length_mm": self.path_length_mm,
+        }
         return ds
 
 
-def _speeds(progs: Sequence[Programming], spec: CaseSpec, settings: FiguringSettings) -> list[np.ndarray]:
+def _speeds(
+    progs: Sequence[Programming], spec: CaseSpec, settings: FiguringSettings
+) -> list[np.ndarray]:
     """Eq.-6 scanning speed of every line, mm/s (global or per line)."""
     k = settings.r * GAUSS_AREA_PER_FWHM * spec.width_mm
     tmax = [np.max(p.target_etching_time_s.values, axis=1) for p in progs]
@@ -566,17 +689,30 @@ def _speeds(progs: Sequence[Programming], spec: CaseSpec, settings: FiguringSett
     return [k / t for t in tmax]
 
 
-def build_programmings(surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings
-                       ) -> tuple[xr.DataArray, list[Programming], float]:
-    """Desired map (with piston) and the case's programmings: ``(desired, programmings, piston_nm)``."""
+def build_programmings(
+    surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings
+) -> tuple[xr.DataArray, list[Programming], float]:
+    """Desired map (with piston) and the case's programmings: ``(desired, progs, piston_nm)``."""
     base = desired_depth(surface, 0.0)
-    raster(base, spec.width_mm, spec.layers, spec.margin_mm)  # validates W and margin before any work
-    piston = settings.piston_nm if settings.piston_nm is not None else auto_piston_nm(base, spec, settings)
+    raster(
+        base, spec.width_mm, spec.layers, spec.margin_mm
+    )  # validates W and margin before any work
+    piston = (
+        settings.piston_nm
+        if settings.piston_nm is not None
+        else auto_piston_nm(base, spec, settings)
+    )
     piston += spec.extra_piston_nm
     desired = desired_depth(surface, piston)
     if spec.method == "belt":
-        progs = program(desired, spec.width_mm, spec.layers, crossed=spec.crossed, margin_mm=spec.margin_mm,
-                        r_etch_nm_s=settings.r_etch_nm_s)
+        progs = program(
+            desired,
+            spec.width_mm,
+            spec.layers,
+            crossed=spec.crossed,
+            margin_mm=spec.margin_mm,
+            r_etch_nm_s=settings.r_etch_nm_s,
+        )
     else:
         # Floor of each line = floor ratio x the largest target (the case's or the line's);
         # the largest comes from the previous solve (first unbounded), repeated twice.
@@ -584,33 +720,59 @@ def build_programmings(surface: xr.DataArray, spec: CaseSpec, settings: Figuring
         turns = (False, True) if spec.crossed else (False,)
 
         def solve(floors):
-            return [program_deconvolution(desired * share, spec.width_mm, spec.layers, margin_mm=spec.margin_mm,
-                                          r_etch_nm_s=settings.r_etch_nm_s, floor_s=f,
-                                          regularization=spec.regularization, rotated=t)
-                    for t, f in zip(turns, floors)]
+            return [
+                program_deconvolution(
+                    desired * share,
+                    spec.width_mm,
+                    spec.layers,
+                    margin_mm=spec.margin_mm,
+                    r_etch_nm_s=settings.r_etch_nm_s,
+                    floor_s=f,
+                    regularization=spec.regularization,
+                    rotated=t,
+                )
+                for t, f in zip(turns, floors)
+            ]
 
         progs = solve([0.0] * len(turns))
         for _ in range(2):
             tmax = [np.max(p.target_etching_time_s.values, axis=1) for p in progs]
             top = max(float(t.max()) for t in tmax)
-            progs = solve([settings.floor_ratio * (np.full(t.size, top) if spec.speed == "global" else t)
-                           for t in tmax])
+            progs = solve(
+                [
+                    settings.floor_ratio * (np.full(t.size, top) if spec.speed == "global" else t)
+                    for t in tmax
+                ]
+            )
     return desired, progs, piston
 
 
-def line_jobs(progs: Sequence[Programming], speeds: Sequence[np.ndarray], settings: FiguringSettings) -> list[LineJob]:
+def line_jobs(
+    progs: Sequence[Programming], speeds: Sequence[np.ndarray], settings: FiguringSettings
+) -> list[LineJob]:
     """One :class:`LineJob` per line of every programming."""
     jobs = []
     for pi, (p, v) in enumerate(zip(progs, speeds)):
         x1, _ = map_coords(p.depth)
         T = p.target_etching_time_s.values
         for ln in p.path.lines:
-            jobs.append(LineJob(
-                key=(pi, ln.index), s_mm=x1, target_etching_time_s=np.array(T[ln.index]), phi2_mm=p.path.width_mm,
-                phi0_mm=settings.phi0_mm, limits=settings.limits, v_scan_mm_s=float(v[ln.index]), r=settings.r,
-                max_iter=settings.max_iter, start_mm=ln.start_mm, end_mm=ln.end_mm, direction=ln.direction,
-                options=dict(settings.optimizer_options),
-            ))
+            jobs.append(
+                LineJob(
+                    key=(pi, ln.index),
+                    s_mm=x1,
+                    target_etching_time_s=np.array(T[ln.index]),
+                    phi2_mm=p.path.width_mm,
+                    phi0_mm=settings.phi0_mm,
+                    limits=settings.limits,
+                    v_scan_mm_s=float(v[ln.index]),
+                    r=settings.r,
+                    max_iter=settings.max_iter,
+                    start_mm=ln.start_mm,
+                    end_mm=ln.end_mm,
+                    direction=ln.direction,
+                    options=dict(settings.optimizer_options),
+                )
+            )
     return jobs
 
 
@@ -648,10 +810,19 @@ def run_case(
     jobs = line_jobs(progs, speeds, settings)
     safe = "".join(ch if ch.isalnum() else "_" for ch in spec.name)
     partial = Path(partial_dir) / f"partial_{safe}.nc" if partial_dir is not None else None
-    res = optimize_lines(jobs, optimizer=optimizer, executor=executor, progress=progress, desc=spec.name,
-                         partial_path=partial)
+    res = optimize_lines(
+        jobs,
+        optimizer=optimizer,
+        executor=executor,
+        progress=progress,
+        desc=spec.name,
+        partial_path=partial,
+    )
     trajs = [[res[(pi, ln.index)] for ln in p.path.lines] for pi, p in enumerate(progs)]
-    unit = [predict_programming(p, t, settings.phi0_mm).transpose("x1", "x2") for p, t in zip(progs, trajs)]
+    unit = [
+        predict_programming(p, t, settings.phi0_mm).transpose("x1", "x2")
+        for p, t in zip(progs, trajs)
+    ]
     if spec.fine_tune:
         rates, _ = etch_rate_closed_form(desired, unit, nonnegative=True)
     else:
@@ -661,8 +832,19 @@ def run_case(
     x1, _ = map_coords(desired)
     lo, hi = part_extent(x1)
     centre = settings.centre_size_mm if settings.centre_size_mm is not None else 0.8 * (hi - lo)
-    return CaseResult(spec, desired, programmed_map(progs), pred, unit, np.asarray(rates, float), progs, trajs,
-                      speeds, piston, centre)
+    return CaseResult(
+        spec,
+        desired,
+        programmed_map(progs),
+        pred,
+        unit,
+        np.asarray(rates, float),
+        progs,
+        trajs,
+        speeds,
+        piston,
+        centre,
+    )
 
 
 def run_cases(
@@ -681,21 +863,35 @@ def run_cases(
     own = executor is None
     ex = default_executor() if own else executor
     try:
-        return [run_case(surface, s, settings, optimizer=optimizer, executor=ex, progress=progress,
-                         partial_dir=partial_dir) for s in specs]
+        return [
+            run_case(
+                surface,
+                s,
+                settings,
+                optimizer=optimizer,
+                executor=ex,
+                progress=progress,
+                partial_dir=partial_dir,
+            )
+            for s in specs
+        ]
     finally:
         if own:
             ex.shutdown()
 
 
-def fine_tuned(result: CaseResult, name: str | None = None, *, nonnegative: bool = True) -> CaseResult:
+def fine_tuned(
+    result: CaseResult, name: str | None = None, *, nonnegative: bool = True
+) -> CaseResult:
     """The same case with its programmings' etch rates set to the closed-form optimum.
 
     The trajectories stay as they are (sec. 5.2.2: only the source-workpiece distance
     changes), so the total time is unchanged; the rates are kept non-negative.
     """
     rates, _ = etch_rate_closed_form(result.desired, result.unit_maps, nonnegative=nonnegative)
-    pred = sum((r * m for r, m in zip(rates[1:], result.unit_maps[1:])), rates[0] * result.unit_maps[0])
+    pred = sum(
+        (r * m for r, m in zip(rates[1:], result.unit_maps[1:])), rates[0] * result.unit_maps[0]
+    )
     pred.name, pred.attrs = "predicted_nm", {"units": "nm"}
     spec = replace(result.spec, name=name or f"{result.spec.name} fine-tuned", fine_tune=True)
     return replace(result, spec=spec, predicted=pred, rates_nm_s=np.asarray(rates, float))
@@ -715,13 +911,24 @@ def compare_with_paper(table: pd.DataFrame) -> pd.DataFrame:
             continue
         o = ours.iloc[0]
         for q in TABLE2_COLUMNS[4:]:
-            rows.append({"case": name, "quantity": q, "ours": float(o[q]), "paper": float(ref[q]),
-                         "ratio": float(o[q]) / float(ref[q])})
+            rows.append(
+                {
+                    "case": name,
+                    "quantity": q,
+                    "ours": float(o[q]),
+                    "paper": float(ref[q]),
+                    "ratio": float(o[q]) / float(ref[q]),
+                }
+            )
     return pd.DataFrame(rows, columns=["case", "quantity", "ours", "paper", "ratio"])
 
 
 def programming_rmsd_grid(
-    surface: xr.DataArray, widths_mm: Sequence[float], layers: Sequence[int], *, margin_mm: float = DEFAULT_MARGIN_MM
+    surface: xr.DataArray,
+    widths_mm: Sequence[float],
+    layers: Sequence[int],
+    *,
+    margin_mm: float = DEFAULT_MARGIN_MM,
 ) -> pd.DataFrame:
     """Fig. 9 data: RMSD (nm) of desired and programmed maps over ``W`` and ``2n``, crossed or not.
 
@@ -738,10 +945,19 @@ def programming_rmsd_grid(
     for w in widths_mm:
         for n in layers:
             for crossed in (False, True):
-                rows.append({"width_mm": float(w), "layers": int(n), "crossed": crossed,
-                             "rmsd_programmed_nm": programming_rmsd(d, w, n, crossed=crossed, margin_mm=margin_mm),
-                             "rmsd_superposed_nm": programming_rmsd(d, w, n, crossed=crossed, margin_mm=margin_mm,
-                                                                    superposed=True)})
+                rows.append(
+                    {
+                        "width_mm": float(w),
+                        "layers": int(n),
+                        "crossed": crossed,
+                        "rmsd_programmed_nm": programming_rmsd(
+                            d, w, n, crossed=crossed, margin_mm=margin_mm
+                        ),
+                        "rmsd_superposed_nm": programming_rmsd(
+                            d, w, n, crossed=crossed, margin_mm=margin_mm, superposed=True
+                        ),
+                    }
+                )
     return pd.DataFrame(rows)
 
 
@@ -755,14 +971,24 @@ def case_details(results: Sequence[CaseResult], reference: str | None = None) ->
     for r in results:
         v = np.concatenate(r.v_scan_mm_s)
         rates = list(np.asarray(r.rates_nm_s, float)) + [float("nan")]
-        rows.append({
-            "case": r.spec.name, "method": r.spec.method, "speed": r.spec.speed, "fine_tune": bool(r.spec.fine_tune),
-            "lines": r.n_lines, "path_length_mm": r.path_length_mm, "v_scan_min_mm_s": float(v.min()),
-            "v_scan_max_mm_s": float(v.max()), "piston_nm": r.piston_nm, "rate1_nm_s": rates[0],
-            "rate2_nm_s": rates[1], "line_rmsd_mean_s": float(np.mean(r.line_rmsd_s)),
-            "line_rmsd_max_s": float(np.max(r.line_rmsd_s)),
-            "time_ratio": r.total_time_s / ref if ref else float("nan"),
-        })
+        rows.append(
+            {
+                "case": r.spec.name,
+                "method": r.spec.method,
+                "speed": r.spec.speed,
+                "fine_tune": bool(r.spec.fine_tune),
+                "lines": r.n_lines,
+                "path_length_mm": r.path_length_mm,
+                "v_scan_min_mm_s": float(v.min()),
+                "v_scan_max_mm_s": float(v.max()),
+                "piston_nm": r.piston_nm,
+                "rate1_nm_s": rates[0],
+                "rate2_nm_s": rates[1],
+                "line_rmsd_mean_s": float(np.mean(r.line_rmsd_s)),
+                "line_rmsd_max_s": float(np.max(r.line_rmsd_s)),
+                "time_ratio": r.total_time_s / ref if ref else float("nan"),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -784,9 +1010,36 @@ def load_unit_maps(path: str | Path) -> tuple[xr.DataArray, list[xr.DataArray]]:
 
 
 __all__ = [
-    "CaseResult", "CaseSpec", "FiguringSettings", "LineJob", "LineOptimizationError", "PAPER_ETCH_RATE_OPTIMUM",
-    "PAPER_TABLE2", "TABLE2_COLUMNS", "auto_piston_nm", "build_programmings", "case_details", "compare_with_paper",
-    "default_executor", "default_optimizer", "desired_depth", "etch_rate_axes", "fine_tuned", "etch_rate_closed_form", "etch_rate_grid",
-    "grid_quadratic_optimum", "line_etching_profile", "line_jobs", "load_unit_maps", "optimize_lines", "predict_programming",
-    "programming_rmsd_grid", "run_case", "run_cases", "run_line_job", "save_case_maps", "table2", "trajectories_dataset",
+    "CaseResult",
+    "CaseSpec",
+    "FiguringSettings",
+    "LineJob",
+    "LineOptimizationError",
+    "PAPER_ETCH_RATE_OPTIMUM",
+    "PAPER_TABLE2",
+    "TABLE2_COLUMNS",
+    "auto_piston_nm",
+    "build_programmings",
+    "case_details",
+    "compare_with_paper",
+    "default_executor",
+    "default_optimizer",
+    "desired_depth",
+    "etch_rate_axes",
+    "fine_tuned",
+    "etch_rate_closed_form",
+    "etch_rate_grid",
+    "grid_quadratic_optimum",
+    "line_etching_profile",
+    "line_jobs",
+    "load_unit_maps",
+    "optimize_lines",
+    "predict_programming",
+    "programming_rmsd_grid",
+    "run_case",
+    "run_cases",
+    "run_line_job",
+    "save_case_maps",
+    "table2",
+    "trajectories_dataset",
 ]

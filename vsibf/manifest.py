@@ -89,7 +89,8 @@ MANIFEST: tuple[NotebookEntry, ...] = (
     ),
     NotebookEntry(
         name="04_spatiotemporal",
-        description="Fig. 3: spatio-temporal view of conventional (RL dwell) and variable-spot 1-D IBF, "
+        description="Fig. 3: spatio-temporal view of conventional (RL dwell) and variable-spot "
+        "1-D IBF, "
         "and their comparison",
         outputs=(
             "figures/fig03_spatiotemporal.png",
@@ -98,14 +99,29 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/conventional_vs_variable_spot.md",
             "paper_tables/conventional_vs_variable_spot.tex",
         ),
-        defaults={"line_length_mm": 300.0, "period_mm": 150.0, "spot_fwhm_mm": 36.0, "pitch_mm": 0.5,
-                  "rl_iterations": 500, "vs_max_iter": 240, "stage_v_max_mm_s": 20.0, "stage_a_max_mm_s2": 2.0},
-        quick={"pitch_mm": 1.0, "rl_iterations": 100, "vs_max_iter": 10, "sweep_n_accel": 4, "sweep_n_periods": 3},
+        defaults={
+            "line_length_mm": 300.0,
+            "period_mm": 150.0,
+            "spot_fwhm_mm": 36.0,
+            "pitch_mm": 0.5,
+            "rl_iterations": 500,
+            "vs_max_iter": 240,
+            "stage_v_max_mm_s": 20.0,
+            "stage_a_max_mm_s2": 2.0,
+        },
+        quick={
+            "pitch_mm": 1.0,
+            "rl_iterations": 100,
+            "vs_max_iter": 10,
+            "sweep_n_accel": 4,
+            "sweep_n_periods": 3,
+        },
         est_minutes=0.6,
     ),
     NotebookEntry(
         name="05_trajectory_optimisation",
-        description="Figs. 5, 6 and convergence: 1-D trajectory optimisation (Table 1), motor program, "
+        description="Figs. 5, 6 and convergence: 1-D trajectory optimisation (Table 1), "
+        "motor program, "
         "quality on several targets",
         outputs=(
             "figures/fig05_trajectory_iteration.png",
@@ -124,7 +140,8 @@ MANIFEST: tuple[NotebookEntry, ...] = (
     ),
     NotebookEntry(
         name="06_scan_path_programming",
-        description="Figs 4 and 9: scan path programming (rastering, grouping, superposing) and its RMSD over W and 2n",
+        description="Figs 4 and 9: scan path programming (rastering, grouping, superposing) "
+        "and its RMSD over W and 2n",
         outputs=(
             "figures/fig04_scan_path_programming.png",
             "figures/fig09_programming_rmsd.png",
@@ -132,14 +149,26 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/fig09_programming_rmsd.md",
             "paper_tables/fig09_programming_rmsd.tex",
         ),
-        defaults={"n_cells": 300, "length_mm": 300.0, "corr_length_mm": 50.0, "seed": 3, "margin_mm": 30.0},
-        quick={"n_cells": 32, "length_mm": 96.0, "corr_length_mm": 16.0, "widths_mm": [12.0, 24.0],
-               "layers_list": [2, 4]},
+        defaults={
+            "n_cells": 300,
+            "length_mm": 300.0,
+            "corr_length_mm": 50.0,
+            "seed": 3,
+            "margin_mm": 30.0,
+        },
+        quick={
+            "n_cells": 32,
+            "length_mm": 96.0,
+            "corr_length_mm": 16.0,
+            "widths_mm": [12.0, 24.0],
+            "layers_list": [2, 4],
+        },
         est_minutes=0.3,
     ),
     NotebookEntry(
         name="07_figuring_2d",
-        description="Table 2 (three cases + improved rows, vs the paper), figs 7, 8, 10: 2-D variable-spot figuring",
+        description="Table 2 (three cases + improved rows, vs the paper), figs 7, 8, 10: "
+        "2-D variable-spot figuring",
         outputs=(
             "paper_tables/table2_three_cases.csv",
             "paper_tables/table2_three_cases.md",
@@ -157,15 +186,29 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "figures/fig08_error_distribution.png",
             "figures/fig10_centre_margin.png",
         ),
-        defaults={"n_cells": 300, "length_mm": 300.0, "corr_length_mm": 50.0, "seed": 3, "margin_mm": 30.0,
-                  "centre_size_mm": 240.0, "max_iter": 240},
-        quick={"n_cells": 32, "length_mm": 96.0, "corr_length_mm": 16.0, "margin_mm": 15.0,
-               "centre_size_mm": 72.0, "max_iter": 4},
+        defaults={
+            "n_cells": 300,
+            "length_mm": 300.0,
+            "corr_length_mm": 50.0,
+            "seed": 3,
+            "margin_mm": 30.0,
+            "centre_size_mm": 240.0,
+            "max_iter": 240,
+        },
+        quick={
+            "n_cells": 32,
+            "length_mm": 96.0,
+            "corr_length_mm": 16.0,
+            "margin_mm": 15.0,
+            "centre_size_mm": 72.0,
+            "max_iter": 4,
+        },
         est_minutes=4.0,
     ),
     NotebookEntry(
         name="08_etch_rate_tuning",
-        description="Fig. 11: fine tuning of the two programmings' maximum etch rates (grid and closed form)",
+        description="Fig. 11: fine tuning of the two programmings' maximum etch rates "
+        "(grid and closed form)",
         outputs=(
             "paper_tables/etch_rate_tuning.csv",
             "paper_tables/etch_rate_tuning.nc",
@@ -198,7 +241,11 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "repetitions": 5,
             "dynamics_distance_mm": 20.0,
         },
-        quick={"targets_mm": [3.0, 10.5, 18.0, 25.5, 33.0], "dwell_s": 0.5, "dynamics_distance_mm": 13.0},
+        quick={
+            "targets_mm": [3.0, 10.5, 18.0, 25.5, 33.0],
+            "dwell_s": 0.5,
+            "dynamics_distance_mm": 13.0,
+        },
         est_minutes=0.2,
         optional=True,
     ),

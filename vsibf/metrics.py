@@ -57,7 +57,8 @@ def centre_mask(da: xr.DataArray, centre_size_mm: float = 240.0) -> xr.DataArray
         mid = 0.5 * (lo + hi)
         if size > (hi - lo + dx) * (1 + 1e-12):
             raise ValueError(
-                f"centre_size_mm={size!r} exceeds the map's extent along {dim} ({hi - lo + dx:g} mm)"
+                f"centre_size_mm={size!r} exceeds the map's extent along {dim} ({hi - lo + dx:g} "
+                "mm)"
             )
         masks.append(np.abs(x - mid) <= 0.5 * size)
     return masks[0] & masks[1]

@@ -10,8 +10,8 @@ chain of such moves, position-continuous at the joints.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -145,11 +145,17 @@ class TrapezoidalMove:
         tol = 1 + LIMIT_RTOL
         if self.distance_steps != 0:
             if self.v_cruise_steps_s > limits.v_max_steps_s * tol:
-                out.append(f"v_cruise {self.v_cruise_steps_s:.6g} > v_max {limits.v_max_steps_s:g} steps/s")
+                out.append(
+                    f"v_cruise {self.v_cruise_steps_s:.6g} > v_max {limits.v_max_steps_s:g} steps/s"
+                )
             if self.accel_steps_s2 > limits.a_max_steps_s2 * tol:
-                out.append(f"accel {self.accel_steps_s2:.6g} > a_max {limits.a_max_steps_s2:g} steps/s^2")
+                out.append(
+                    f"accel {self.accel_steps_s2:.6g} > a_max {limits.a_max_steps_s2:g} steps/s^2"
+                )
             if self.decel_steps_s2 > limits.a_max_steps_s2 * tol:
-                out.append(f"decel {self.decel_steps_s2:.6g} > a_max {limits.a_max_steps_s2:g} steps/s^2")
+                out.append(
+                    f"decel {self.decel_steps_s2:.6g} > a_max {limits.a_max_steps_s2:g} steps/s^2"
+                )
         lo = limits.mm_to_steps(limits.phi_min_mm) / tol
         hi = limits.mm_to_steps(limits.phi_max_mm) * tol
         for name, x in (("start", self.x0_steps), ("end", self.x1_steps)):
@@ -221,7 +227,9 @@ def timed_move(
             f"accel={accel_steps_s2!r}, decel={decel_steps_s2!r} steps/s^2 (needs >= {need:.6g} s)"
         )
     if distance_steps == 0:
-        return TrapezoidalMove(t0_s, x0_steps, 0.0, 0.0, accel_steps_s2, decel_steps_s2, hold_s=duration_s)
+        return TrapezoidalMove(
+            t0_s, x0_steps, 0.0, 0.0, accel_steps_s2, decel_steps_s2, hold_s=duration_s
+        )
     return TrapezoidalMove(t0_s, x0_steps, float(distance_steps), v, accel_steps_s2, decel_steps_s2)
 
 
@@ -241,10 +249,13 @@ class MotorProgram:
         for i in range(1, len(self.moves)):
             a, b = self.moves[i - 1], self.moves[i]
             if not math.isclose(a.t1_s, b.t0_s, rel_tol=1e-9, abs_tol=1e-9):
-                raise ValueError(f"moves[{i}] starts at t={b.t0_s!r} s, previous ends at {a.t1_s!r} s")
+                raise ValueError(
+                    f"moves[{i}] starts at t={b.t0_s!r} s, previous ends at {a.t1_s!r} s"
+                )
             if not math.isclose(a.x1_steps, b.x0_steps, rel_tol=1e-12, abs_tol=1e-6):
                 raise ValueError(
-                    f"moves[{i}] starts at {b.x0_steps!r} steps, previous ends at {a.x1_steps!r} steps"
+                    f"moves[{i}] starts at {b.x0_steps!r} steps, previous ends at {a.x1_steps!r} "
+                    "steps"
                 )
 
     @property
@@ -319,10 +330,19 @@ def sample_moves(
     s_cru = vi * np.clip(u - tai, 0.0, tci)
     wd = np.clip(w, 0.0, tdi)
     s_dec = vi * wd - 0.5 * di * wd**2
-    travelled = np.where(in_acc, s_acc, np.where(in_cru, 0.5 * ai * tai**2 + s_cru,
-                         np.where(in_dec, 0.5 * ai * tai**2 + vi * tci + s_dec, dist[i])))
+    travelled = np.where(
+        in_acc,
+        s_acc,
+        np.where(
+            in_cru,
+            0.5 * ai * tai**2 + s_cru,
+            np.where(in_dec, 0.5 * ai * tai**2 + vi * tci + s_dec, dist[i]),
+        ),
+    )
     pos = x0[i] + sign[i] * travelled
-    vel = sign[i] * np.where(in_acc, ai * u, np.where(in_cru, vi, np.where(in_dec, vi - di * w, 0.0)))
+    vel = sign[i] * np.where(
+        in_acc, ai * u, np.where(in_cru, vi, np.where(in_dec, vi - di * w, 0.0))
+    )
     acc = sign[i] * np.where(in_acc, ai, np.where(in_cru, 0.0, np.where(in_dec, -di, 0.0)))
     return pos, vel, acc
 

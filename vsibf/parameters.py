@@ -46,15 +46,60 @@ class SimulationParameters:
         """Table 1 as rows ``symbol, description, value, unit`` (paper order)."""
         lim = self.limits
         return [
-            {"symbol": "v_scan", "description": "beam scanning velocity", "value": self.v_scan_mm_s, "unit": "mm/s"},
-            {"symbol": "k", "description": "gear ratio", "value": lim.mm_per_step, "unit": "mm/step"},
-            {"symbol": "v_u", "description": "upper velocity limit", "value": lim.v_max_steps_s, "unit": "steps/s"},
-            {"symbol": "a_u", "description": "upper acceleration limit", "value": lim.a_max_steps_s2, "unit": "steps/s^2"},
-            {"symbol": "Phi_0", "description": "limit of aperture diameter", "value": lim.phi_max_mm, "unit": "mm"},
-            {"symbol": "r", "description": "empirical factor of eq. 6", "value": self.r, "unit": "1"},
-            {"symbol": "N_iter,max", "description": "maximum number of iterations", "value": self.n_iter_max, "unit": "1"},
-            {"symbol": "r_etch,max", "description": "maximum etch rate", "value": self.r_etch_max_nm_s, "unit": "nm/s"},
-            {"symbol": "Phi_min", "description": "smallest aperture (our choice; not in the paper)", "value": lim.phi_min_mm, "unit": "mm"},
+            {
+                "symbol": "v_scan",
+                "description": "beam scanning velocity",
+                "value": self.v_scan_mm_s,
+                "unit": "mm/s",
+            },
+            {
+                "symbol": "k",
+                "description": "gear ratio",
+                "value": lim.mm_per_step,
+                "unit": "mm/step",
+            },
+            {
+                "symbol": "v_u",
+                "description": "upper velocity limit",
+                "value": lim.v_max_steps_s,
+                "unit": "steps/s",
+            },
+            {
+                "symbol": "a_u",
+                "description": "upper acceleration limit",
+                "value": lim.a_max_steps_s2,
+                "unit": "steps/s^2",
+            },
+            {
+                "symbol": "Phi_0",
+                "description": "limit of aperture diameter",
+                "value": lim.phi_max_mm,
+                "unit": "mm",
+            },
+            {
+                "symbol": "r",
+                "description": "empirical factor of eq. 6",
+                "value": self.r,
+                "unit": "1",
+            },
+            {
+                "symbol": "N_iter,max",
+                "description": "maximum number of iterations",
+                "value": self.n_iter_max,
+                "unit": "1",
+            },
+            {
+                "symbol": "r_etch,max",
+                "description": "maximum etch rate",
+                "value": self.r_etch_max_nm_s,
+                "unit": "nm/s",
+            },
+            {
+                "symbol": "Phi_min",
+                "description": "smallest aperture (our choice; not in the paper)",
+                "value": lim.phi_min_mm,
+                "unit": "mm",
+            },
         ]
 
 

@@ -29,8 +29,8 @@ and the history records the objective, mesh size and evaluation count per iterat
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -191,17 +191,31 @@ def pattern_search(
     n = x.size
     if n == 0:
         raise ValueError("x0 must have at least one variable")
-    lo = np.full(n, -np.inf) if lower is None else np.broadcast_to(np.asarray(lower, float), (n,)).copy()
-    hi = np.full(n, np.inf) if upper is None else np.broadcast_to(np.asarray(upper, float), (n,)).copy()
+    lo = (
+        np.full(n, -np.inf)
+        if lower is None
+        else np.broadcast_to(np.asarray(lower, float), (n,)).copy()
+    )
+    hi = (
+        np.full(n, np.inf)
+        if upper is None
+        else np.broadcast_to(np.asarray(upper, float), (n,)).copy()
+    )
     if np.any(lo > hi):
         i = int(np.flatnonzero(lo > hi)[0])
-        raise ValueError(f"lower must not exceed upper; lower[{i}]={lo[i]!r} > upper[{i}]={hi[i]!r}")
+        raise ValueError(
+            f"lower must not exceed upper; lower[{i}]={lo[i]!r} > upper[{i}]={hi[i]!r}"
+        )
     sc = np.ones(n) if scale is None else np.broadcast_to(np.asarray(scale, float), (n,)).copy()
     if np.any(~np.isfinite(sc)) or np.any(sc <= 0):
         raise ValueError(f"scale must be finite and > 0, got {sc!r}")
     mesh_size = check_scalar("mesh_size", mesh_size, lo=0, lo_open=True)
     mesh_tol = check_scalar("mesh_tol", mesh_tol, lo=0, lo_open=True)
-    max_mesh = mesh_size if max_mesh_size is None else check_scalar("max_mesh_size", max_mesh_size, lo=mesh_size)
+    max_mesh = (
+        mesh_size
+        if max_mesh_size is None
+        else check_scalar("max_mesh_size", max_mesh_size, lo=mesh_size)
+    )
     max_iter = check_int("max_iter", max_iter, lo=0)
     if max_evals is not None:
         max_evals = check_int("max_evals", max_evals, lo=1)
@@ -223,7 +237,13 @@ def pattern_search(
         raise ValueError("fun(x0) must be finite: the starting point must be feasible")
 
     delta = mesh_size
-    hist = {"fun": [fx], "mesh_size": [delta], "n_evals": [ev.n_evals], "success": [False], "step": [0]}
+    hist = {
+        "fun": [fx],
+        "mesh_size": [delta],
+        "n_evals": [ev.n_evals],
+        "success": [False],
+        "step": [0],
+    }
     last_dir = 0
     message, converged = f"reached max_iter={max_iter}", False
     it = 0
@@ -285,6 +305,13 @@ def pattern_search(
             break
     history = {k: np.asarray(v) for k, v in hist.items()}
     return PatternSearchResult(
-        x=x, fun=fx, n_iter=len(hist["fun"]) - 1, n_evals=ev.n_evals, n_cache_hits=ev.n_hits,
-        mesh_size=delta, converged=converged, message=message, history=history,
+        x=x,
+        fun=fx,
+        n_iter=len(hist["fun"]) - 1,
+        n_evals=ev.n_evals,
+        n_cache_hits=ev.n_hits,
+        mesh_size=delta,
+        converged=converged,
+        message=message,
+        history=history,
     )

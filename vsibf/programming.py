@@ -74,7 +74,9 @@ def map_coords(da: xr.DataArray) -> tuple[np.ndarray, np.ndarray]:
             raise ValueError(f"map needs at least 2 cells along {dim}, got {x.size}")
         d = np.diff(x)
         if np.any(d <= 0) or not np.allclose(d, d[0], rtol=1e-6, atol=1e-9):
-            raise ValueError(f"map coordinate {dim} must be uniform and increasing (cell centres, mm)")
+            raise ValueError(
+                f"map coordinate {dim} must be uniform and increasing (cell centres, mm)"
+            )
         out.append(x)
     return out[0], out[1]
 
@@ -91,16 +93,24 @@ def part_extent(x: np.ndarray) -> tuple[float, float]:
     return float(e[0]), float(e[-1])
 
 
-def make_map(values: np.ndarray, x1: np.ndarray, x2: np.ndarray, name: str, units: str = "nm",
-             attrs: dict | None = None) -> xr.DataArray:
+def make_map(
+    values: np.ndarray,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    name: str,
+    units: str = "nm",
+    attrs: dict | None = None,
+) -> xr.DataArray:
     """A ``(x1, x2)`` map with mm coordinates (the compendium's map convention)."""
     a = {"units": units}
     a.update(attrs or {})
     return xr.DataArray(
         np.asarray(values, dtype=float),
         dims=("x1", "x2"),
-        coords={"x1": ("x1", np.asarray(x1, float), {"units": "mm"}),
-                "x2": ("x2", np.asarray(x2, float), {"units": "mm"})},
+        coords={
+            "x1": ("x1", np.asarray(x1, float), {"units": "mm"}),
+            "x2": ("x2", np.asarray(x2, float), {"units": "mm"}),
+        },
         name=name,
         attrs=a,
     )
@@ -115,8 +125,14 @@ def rotate_quarter(da: xr.DataArray) -> xr.DataArray:
     x1, x2 = map_coords(da)
     lo, hi = part_extent(x1)
     v = np.asarray(da.transpose("x1", "x2").values)
-    return make_map(v[::-1, :].T, x2, (lo + hi) - x1[::-1], da.name or "map",
-                    da.attrs.get("units", "nm"), {k: w for k, w in da.attrs.items() if k != "units"})
+    return make_map(
+        v[::-1, :].T,
+        x2,
+        (lo + hi) - x1[::-1],
+        da.name or "map",
+        da.attrs.get("units", "nm"),
+        {k: w for k, w in da.attrs.items() if k != "units"},
+    )
 
 
 def unrotate_quarter(da: xr.DataArray) -> xr.DataArray:
@@ -124,8 +140,14 @@ def unrotate_quarter(da: xr.DataArray) -> xr.DataArray:
     u1, u2 = map_coords(da)
     lo, hi = part_extent(u2)
     v = np.asarray(da.transpose("x1", "x2").values)
-    return make_map(v[:, ::-1].T, (lo + hi) - u2[::-1], u1, da.name or "map",
-                    da.attrs.get("units", "nm"), {k: w for k, w in da.attrs.items() if k != "units"})
+    return make_map(
+        v[:, ::-1].T,
+        (lo + hi) - u2[::-1],
+        u1,
+        da.name or "map",
+        da.attrs.get("units", "nm"),
+        {k: w for k, w in da.attrs.items() if k != "units"},
+    )
 
 
 # --------------------------------------------------------------------------- rastering
@@ -133,8 +155,15 @@ def unrotate_quarter(da: xr.DataArray) -> xr.DataArray:
 
 def check_layers(layers) -> int:
     """``2n``: a positive even integer (else ``ValueError`` naming ``layers``)."""
-    if isinstance(layers, bool) or not isinstance(layers, (int, np.integer)) or layers < 2 or layers % 2:
-        raise ValueError(f"layers (2n) must be a positive even integer (2, 4, 6, ...), got {layers!r}")
+    if (
+        isinstance(layers, bool)
+        or not isinstance(layers, (int, np.integer))
+        or layers < 2
+        or layers % 2
+    ):
+        raise ValueError(
+            f"layers (2n) must be a positive even integer (2, 4, 6, ...), got {layers!r}"
+        )
     return int(layers)
 
 
@@ -218,7 +247,9 @@ class ScanPath:
         return [ln for ln in self.lines if ln.layer == layer]
 
 
-def raster(depth: xr.DataArray, width_mm: float, layers: int, margin_mm: float = DEFAULT_MARGIN_MM) -> ScanPath:
+def raster(
+    depth: xr.DataArray, width_mm: float, layers: int, margin_mm: float = DEFAULT_MARGIN_MM
+) -> ScanPath:
     """Boustrophedon raster along ``x1`` over a map, grouped into ``2n`` layers.
 
     Parameters
@@ -244,10 +275,15 @@ def raster(depth: xr.DataArray, width_mm: float, layers: int, margin_mm: float =
     lo2, hi2 = part_extent(x2)
     w = check_scalar("width_mm", width_mm, lo=0, lo_open=True)
     if w > (hi2 - lo2) * (1 + 1e-12):
-        raise ValueError(f"width_mm={width_mm!r} is larger than the part ({hi2 - lo2:g} mm along x2)")
+        raise ValueError(
+            f"width_mm={width_mm!r} is larger than the part ({hi2 - lo2:g} mm along x2)"
+        )
     m = check_scalar("margin_mm", margin_mm, lo=0)
     if m < w / 2 * (1 - 1e-12):
-        raise ValueError(f"margin_mm must be >= width_mm/2 = {w / 2:g} mm (layers must cover the part), got {margin_mm!r}")
+        raise ValueError(
+            f"margin_mm must be >= width_mm/2 = {w / 2:g} mm (layers must cover the part), got "
+            f"{margin_mm!r}"
+        )
     p = w / layers
     mid = 0.5 * (lo2 + hi2)
     kmax = int(math.floor(((hi2 - lo2) / 2 + m) / p + 1e-9))
@@ -292,10 +328,15 @@ def belt_profiles(depth: xr.DataArray, path: ScanPath) -> xr.DataArray:
         col = 0 if path.lines[j].center_mm < x2[0] else -1
         prof[j] = v[:, col]
     return xr.DataArray(
-        prof, dims=("line", "x1"),
-        coords={"line": np.arange(len(path.lines)), "x1": ("x1", x1, {"units": "mm"}),
-                "center_mm": ("line", path.centers_mm)},
-        name="belt_profile_nm", attrs={"units": "nm"},
+        prof,
+        dims=("line", "x1"),
+        coords={
+            "line": np.arange(len(path.lines)),
+            "x1": ("x1", x1, {"units": "mm"}),
+            "center_mm": ("line", path.centers_mm),
+        },
+        name="belt_profile_nm",
+        attrs={"units": "nm"},
     )
 
 
@@ -313,16 +354,23 @@ def belt_maps(depth: xr.DataArray, path: ScanPath) -> xr.DataArray:
     prof = belt_profiles(depth, path)
     maps = np.stack([belt_map(prof, path, k, x2) for k in range(path.layers)])
     return xr.DataArray(
-        maps, dims=("layer", "x1", "x2"),
-        coords={"layer": np.arange(path.layers), "x1": ("x1", x1, {"units": "mm"}),
-                "x2": ("x2", x2, {"units": "mm"})},
-        name="belt_nm", attrs={"units": "nm"},
+        maps,
+        dims=("layer", "x1", "x2"),
+        coords={
+            "layer": np.arange(path.layers),
+            "x1": ("x1", x1, {"units": "mm"}),
+            "x2": ("x2", x2, {"units": "mm"}),
+        },
+        name="belt_nm",
+        attrs={"units": "nm"},
     )
 
 
 def line_cross_profiles(x2: np.ndarray, path: ScanPath) -> np.ndarray:
     """Gaussian cross-profiles ``exp(-4 ln2 ((x2 - c)/W)**2)`` of the lines, ``(n_lines, n_x2)``."""
-    return np.exp(-FOUR_LN2 * ((np.asarray(x2)[None, :] - path.centers_mm[:, None]) / path.width_mm) ** 2)
+    return np.exp(
+        -FOUR_LN2 * ((np.asarray(x2)[None, :] - path.centers_mm[:, None]) / path.width_mm) ** 2
+    )
 
 
 # --------------------------------------------------------------------------- programmings
@@ -469,19 +517,36 @@ def program_deconvolution(
     d = _to_frame(depth, rotated)
     path = raster(d, width_mm, layers, margin_mm)
     x1, x2 = map_coords(d)
-    T = deconvolve_lines(np.asarray(d.values, float), x2, path, r_etch_nm_s=r, floor_s=floor_s,
-                         regularization=regularization)
-    coords = {"line": np.arange(len(path.lines)), "x1": ("x1", x1, {"units": "mm"}),
-              "center_mm": ("line", path.centers_mm)}
-    Tda = xr.DataArray(T, dims=("line", "x1"), coords=coords, name="target_etching_time_s",
-                       attrs={"units": "s"})
-    prof = xr.DataArray(T * r * GAUSS_AREA_PER_FWHM * path.layers, dims=("line", "x1"), coords=coords,
-                        name="line_profile_nm", attrs={"units": "nm"})
+    T = deconvolve_lines(
+        np.asarray(d.values, float),
+        x2,
+        path,
+        r_etch_nm_s=r,
+        floor_s=floor_s,
+        regularization=regularization,
+    )
+    coords = {
+        "line": np.arange(len(path.lines)),
+        "x1": ("x1", x1, {"units": "mm"}),
+        "center_mm": ("line", path.centers_mm),
+    }
+    Tda = xr.DataArray(
+        T, dims=("line", "x1"), coords=coords, name="target_etching_time_s", attrs={"units": "s"}
+    )
+    prof = xr.DataArray(
+        T * r * GAUSS_AREA_PER_FWHM * path.layers,
+        dims=("line", "x1"),
+        coords=coords,
+        name="line_profile_nm",
+        attrs={"units": "nm"},
+    )
     prog = make_map(superpose_lines(T, x2, path, r), x1, x2, "programmed_nm")
     return Programming(path, rotated, "deconvolution", d, prof, Tda, _from_frame(prog, rotated), r)
 
 
-def superpose_lines(times_s: np.ndarray, x2: np.ndarray, path: ScanPath, r_etch_nm_s: float) -> np.ndarray:
+def superpose_lines(
+    times_s: np.ndarray, x2: np.ndarray, path: ScanPath, r_etch_nm_s: float
+) -> np.ndarray:
     """``r * sum_j T_j(x1) * exp(-4 ln2 ((x2-c_j)/W)^2)`` (nm), array ``(n_x1, n_x2)``."""
     return r_etch_nm_s * np.asarray(times_s).T @ line_cross_profiles(x2, path)
 
@@ -511,10 +576,18 @@ def program(
     if method == "belt":
         if kwargs:
             raise ValueError(f"belt programming takes no options {sorted(kwargs)}")
-        return [program_belt(d, width_mm, layers, margin_mm=margin_mm, r_etch_nm_s=r_etch_nm_s, rotated=t)
-                for t in turns]
-    return [program_deconvolution(d, width_mm, layers, margin_mm=margin_mm, r_etch_nm_s=r_etch_nm_s,
-                                  rotated=t, **kwargs) for t in turns]
+        return [
+            program_belt(
+                d, width_mm, layers, margin_mm=margin_mm, r_etch_nm_s=r_etch_nm_s, rotated=t
+            )
+            for t in turns
+        ]
+    return [
+        program_deconvolution(
+            d, width_mm, layers, margin_mm=margin_mm, r_etch_nm_s=r_etch_nm_s, rotated=t, **kwargs
+        )
+        for t in turns
+    ]
 
 
 def programmed_map(programmings: list[Programming]) -> xr.DataArray:
@@ -526,8 +599,15 @@ def programmed_map(programmings: list[Programming]) -> xr.DataArray:
     return out
 
 
-def programming_rmsd(depth: xr.DataArray, width_mm: float, layers: int, *, crossed: bool = False,
-                     margin_mm: float = DEFAULT_MARGIN_MM, superposed: bool = False) -> float:
+def programming_rmsd(
+    depth: xr.DataArray,
+    width_mm: float,
+    layers: int,
+    *,
+    crossed: bool = False,
+    margin_mm: float = DEFAULT_MARGIN_MM,
+    superposed: bool = False,
+) -> float:
     """RMSD (nm) of the desired map and its belt-programmed map (fig. 9).
 
     ``superposed=True`` uses instead what the lines deliver if every 1-D target is met:
@@ -539,18 +619,45 @@ def programming_rmsd(depth: xr.DataArray, width_mm: float, layers: int, *, cross
         maps = []
         for p in progs:
             x1, x2 = map_coords(p.depth)
-            m = make_map(superpose_lines(p.target_etching_time_s.values, x2, p.path, p.r_etch_nm_s), x1, x2, "m")
+            m = make_map(
+                superpose_lines(p.target_etching_time_s.values, x2, p.path, p.r_etch_nm_s),
+                x1,
+                x2,
+                "m",
+            )
             maps.append(_from_frame(m, p.rotated))
         prog = sum(maps[1:], maps[0])
     else:
         prog = programmed_map(progs)
-    diff = np.asarray(depth.transpose("x1", "x2").values) - np.asarray(prog.transpose("x1", "x2").values)
+    diff = np.asarray(depth.transpose("x1", "x2").values) - np.asarray(
+        prog.transpose("x1", "x2").values
+    )
     return float(np.sqrt(np.mean(diff * diff)))
 
 
 __all__ = [
-    "DEFAULT_MARGIN_MM", "Programming", "ScanLine", "ScanPath", "band_overlaps", "belt_map", "belt_maps",
-    "belt_profiles", "cell_edges", "check_layers", "deconvolve_lines", "line_cross_profiles", "make_map",
-    "map_coords", "part_extent", "program", "program_belt", "program_deconvolution", "programmed_map",
-    "programming_rmsd", "raster", "rotate_quarter", "superpose_lines", "unrotate_quarter",
+    "DEFAULT_MARGIN_MM",
+    "Programming",
+    "ScanLine",
+    "ScanPath",
+    "band_overlaps",
+    "belt_map",
+    "belt_maps",
+    "belt_profiles",
+    "cell_edges",
+    "check_layers",
+    "deconvolve_lines",
+    "line_cross_profiles",
+    "make_map",
+    "map_coords",
+    "part_extent",
+    "program",
+    "program_belt",
+    "program_deconvolution",
+    "programmed_map",
+    "programming_rmsd",
+    "raster",
+    "rotate_quarter",
+    "superpose_lines",
+    "unrotate_quarter",
 ]

@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, TextIO
+from typing import TextIO
 
 from .manifest import MANIFEST, NOTEBOOK_DIR, REPO_ROOT, NotebookEntry, entry
 
@@ -116,9 +117,12 @@ def run_notebook(
             record_timing=False,
         )
     except PapermillExecutionError as exc:
-        kept = [p for p in e.outputs if (out_root / p).exists() and (out_root / p).stat().st_mtime >= t0]
+        kept = [
+            p for p in e.outputs if (out_root / p).exists() and (out_root / p).stat().st_mtime >= t0
+        ]
         raise ReproduceError(
-            f"notebook {e.name!r} failed in cell {exc.cell_index} (execution count {exc.exec_count}): "
+            f"notebook {e.name!r} failed in cell {exc.cell_index} (execution count "
+            f"{exc.exec_count}): "
             f"{exc.ename}: {exc.evalue}\n  partially executed notebook saved at {executed}\n"
             f"  outputs written before the failure: {kept or 'none'}"
         ) from exc
@@ -160,9 +164,11 @@ def reproduce(
     mode = "quick" if quick else "full"
     print(
         f"vsibf reproduce ({mode}): {len(entries)} notebook(s) into {out_root.resolve()}"
-        f" (about {total_est:.0f} min on 2 cores)" if not quick else
-        f"vsibf reproduce ({mode}): {len(entries)} notebook(s) into {out_root.resolve()}",
-        file=stream, flush=True,
+        f" (about {total_est:.0f} min on 2 cores)"
+        if not quick
+        else f"vsibf reproduce ({mode}): {len(entries)} notebook(s) into {out_root.resolve()}",
+        file=stream,
+        flush=True,
     )
     results: list[RunResult] = []
     t_start = time.time()
@@ -174,14 +180,16 @@ def reproduce(
             done = ", ".join(x.name for x in results) or "none"
             print(
                 f"FAILED {exc}\n  notebooks completed before it: {done}; their outputs are kept.",
-                file=stream, flush=True,
+                file=stream,
+                flush=True,
             )
             raise
         results.append(r)
         print(
             f"      done in {r.seconds:.1f} s (elapsed {time.time() - t_start:.1f} s); "
             f"wrote {len(r.outputs)} file(s)",
-            file=stream, flush=True,
+            file=stream,
+            flush=True,
         )
     print("\nSummary of files written:", file=stream)
     for r in results:
@@ -191,6 +199,10 @@ def reproduce(
             except ValueError:
                 shown = p
             print(f"  {shown}  ({p.stat().st_size} bytes)  [{r.name}]", file=stream)
-    print(f"Total: {len(results)} notebook(s) in {time.time() - t_start:.1f} s; "
-          f"executed notebooks in {out_root / 'build' / 'notebooks'}", file=stream, flush=True)
+    print(
+        f"Total: {len(results)} notebook(s) in {time.time() - t_start:.1f} s; "
+        f"executed notebooks in {out_root / 'build' / 'notebooks'}",
+        file=stream,
+        flush=True,
+    )
     return results

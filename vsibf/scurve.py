@@ -70,7 +70,9 @@ def stationary_points(spline: BSpline, s_lo: float, s_hi: float) -> DivisionPoin
     out_s, out_k = [], []
     for r, k in zip(roots, kind):
         if out_k and out_k[-1] == k:
-            if (k > 0 and spline(r) > spline(out_s[-1])) or (k < 0 and spline(r) < spline(out_s[-1])):
+            if (k > 0 and spline(r) > spline(out_s[-1])) or (
+                k < 0 and spline(r) < spline(out_s[-1])
+            ):
                 out_s[-1] = r
             continue
         out_s.append(r)

@@ -28,12 +28,21 @@ def grid_coords(n: int, length_mm: float) -> np.ndarray:
     return (np.arange(n) + 0.5) * (length_mm / n)
 
 
-def _rsg_field(n: int, length_mm: float, corr_length_mm: float, rng: np.random.Generator) -> np.ndarray:
+def _rsg_field(
+    n: int, length_mm: float, corr_length_mm: float, rng: np.random.Generator
+) -> np.ndarray:
     x = np.linspace(-length_mm / 2, length_mm / 2, n)
     X, Y = np.meshgrid(x, x, indexing="ij")
     Z = rng.standard_normal((n, n))
     F = np.exp(-(X**2 + Y**2) / (corr_length_mm**2 / 2))
-    f = 2 / math.sqrt(math.pi) * length_mm / n / corr_length_mm * np.fft.ifft2(np.fft.fft2(Z) * np.fft.fft2(F))
+    f = (
+        2
+        / math.sqrt(math.pi)
+        * length_mm
+        / n
+        / corr_length_mm
+        * np.fft.ifft2(np.fft.fft2(Z) * np.fft.fft2(F))
+    )
     return np.real(f)
 
 
@@ -55,7 +64,8 @@ def _stretch_to_ratio(u: np.ndarray, ratio: float) -> tuple[np.ndarray, float]:
     if f(beta_lo) * f(beta_hi) > 0:
         raise ValueError(
             f"pv_nm/rms_nm={ratio:.4g} cannot be reached from this seed's natural ratio {r0:.4g} "
-            f"by a monotone stretch (reachable about [{ratio_of(beta_lo):.4g}, {ratio_of(beta_hi):.4g}]);"
+            f"by a monotone stretch (reachable about [{ratio_of(beta_lo):.4g}, "
+            f"{ratio_of(beta_hi):.4g}]);"
             " choose another seed or correlation length"
         )
     beta = brentq(f, beta_lo, beta_hi, xtol=1e-14, rtol=1e-13, maxiter=200)
@@ -100,10 +110,14 @@ def random_rough_surface(
     if pv_nm is not None:
         pv_nm = check_scalar("pv_nm", pv_nm, lo=0, lo_open=True)
         if pv_nm <= 2 * rms_nm:
-            raise ValueError(f"pv_nm must exceed 2*rms_nm={2 * rms_nm!r} for a surface, got {pv_nm!r}")
+            raise ValueError(
+                f"pv_nm must exceed 2*rms_nm={2 * rms_nm!r} for a surface, got {pv_nm!r}"
+            )
     dx = length_mm / n
     if corr_length_mm < dx:
-        raise ValueError(f"corr_length_mm must be >= the cell size {dx!r} mm, got {corr_length_mm!r}")
+        raise ValueError(
+            f"corr_length_mm must be >= the cell size {dx!r} mm, got {corr_length_mm!r}"
+        )
 
     rng = np.random.default_rng(seed)
     z = _rsg_field(n, length_mm, corr_length_mm, rng)
@@ -159,7 +173,9 @@ def autocorrelation_length_mm(da: xr.DataArray) -> float:
         dx = float(np.median(np.diff(da[dim].values)))
         below = np.flatnonzero(prof < math.exp(-1))
         if below.size == 0:
-            raise ValueError("autocorrelation never falls below 1/e: map too small for its correlation length")
+            raise ValueError(
+                "autocorrelation never falls below 1/e: map too small for its correlation length"
+            )
         i = int(below[0])
         # Linear interpolation of the 1/e crossing between lags i-1 and i.
         f0, f1 = prof[i - 1], prof[i]

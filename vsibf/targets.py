@@ -13,12 +13,16 @@ from numpy.typing import ArrayLike
 from .removal import GAUSS_AREA_PER_FWHM
 
 
-def fig5_max_etching_time_s(v_scan_mm_s: float = 1.10, r: float = 0.9, phi2_mm: float = 36.0) -> float:
+def fig5_max_etching_time_s(
+    v_scan_mm_s: float = 1.10, r: float = 0.9, phi2_mm: float = 36.0
+) -> float:
     """Largest target etching time (s) for which eq. 6 gives ``v_scan_mm_s``."""
     return r * GAUSS_AREA_PER_FWHM * phi2_mm / v_scan_mm_s
 
 
-def fig5_demo_target(s_mm: ArrayLike, length_mm: float = 300.0, t_max_s: float | None = None) -> np.ndarray:
+def fig5_demo_target(
+    s_mm: ArrayLike, length_mm: float = 300.0, t_max_s: float | None = None
+) -> np.ndarray:
     """Fig. 5 demo target (s): four interior extrema over ``[0, length_mm]``.
 
     A sum of Gaussian bumps on a base level, normalised to ``t_max_s``
@@ -34,13 +38,17 @@ def fig5_demo_target(s_mm: ArrayLike, length_mm: float = 300.0, t_max_s: float |
     return tmax * f / f.max()
 
 
-def sinusoidal_target(s_mm: ArrayLike, mean_s: float, amplitude_s: float, period_mm: float, phase: float = 0.0) -> np.ndarray:
+def sinusoidal_target(
+    s_mm: ArrayLike, mean_s: float, amplitude_s: float, period_mm: float, phase: float = 0.0
+) -> np.ndarray:
     """``mean + amplitude * sin(2 pi s / period + phase)``, s (fig. 3's target shape)."""
     s = np.asarray(s_mm, dtype=float)
     return mean_s + amplitude_s * np.sin(2 * np.pi * s / period_mm + phase)
 
 
-def planted_target(s_mm: ArrayLike, v_scan_mm_s: float = 1.1, phi2_mm: float = 36.0, phi0_mm: float = 36.0):
+def planted_target(
+    s_mm: ArrayLike, v_scan_mm_s: float = 1.1, phi2_mm: float = 36.0, phi0_mm: float = 36.0
+):
     """Etching time (s) of a known feasible trapezoid chain (a planted solution).
 
     Returns ``(target_s, start_mm, end_mm)``: the beam runs from ``start_mm`` at

@@ -33,13 +33,19 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import as_float_array, check_choice, check_increasing, check_int, check_same_length, check_scalar
+from ._validation import (
+    as_float_array,
+    check_choice,
+    check_increasing,
+    check_int,
+    check_same_length,
+    check_scalar,
+)
 from .etching import beam_scanning_velocity, etching_time, plateau_etching_time
 from .motion import MachineLimits, MotorProgram, program_from_waypoints
 from .patternsearch import PatternSearchResult, pattern_search
 from .removal import FOUR_LN2, GAUSS_AREA_PER_FWHM
 from .scurve import division_points, target_spline
-
 
 #: Smallest ramp fraction (keeps accelerations finite).
 RAMP_FRACTION_MIN = 0.02
@@ -135,13 +141,15 @@ class LineTrajectory:
 def aperture_guess_mm(
     target_s: ArrayLike, v_scan_mm_s: float, phi2_mm: float, phi0_mm: float, limits: MachineLimits
 ) -> np.ndarray:
-    """Plateau inversion ``phi1 = sqrt(T v phi0^2 / (1.0645 phi2))`` clipped to the aperture range (mm)."""
+    """Plateau inversion ``phi1 = sqrt(T v phi0^2 / (1.0645 phi2))`` clipped to the range (mm)."""
     T = np.maximum(np.asarray(target_s, dtype=float), 0.0)
     phi = np.sqrt(T * v_scan_mm_s * phi0_mm**2 / (GAUSS_AREA_PER_FWHM * phi2_mm))
     return np.clip(phi, limits.phi_min_mm, limits.phi_max_mm)
 
 
-def ramps_from_fractions(A_mm, div_t_s, p, q, limits: MachineLimits) -> tuple[np.ndarray, np.ndarray]:
+def ramps_from_fractions(
+    A_mm, div_t_s, p, q, limits: MachineLimits
+) -> tuple[np.ndarray, np.ndarray]:
     """Accelerations and decelerations (steps/s^2) of the moves through apertures ``A_mm``."""
     acc, dec = np.empty(len(p)), np.empty(len(p))
     for i in range(len(p)):
@@ -179,7 +187,11 @@ def move_ramps(dist_steps: float, duration_s: float, p: float, q: float, limits:
     v = dist_steps / (duration_s - 0.5 * (ta + td))
     acc, dec = v / ta, v / td
     tol = 1 + 1e-12
-    if v > limits.v_max_steps_s * tol or acc > limits.a_max_steps_s2 * tol or dec > limits.a_max_steps_s2 * tol:
+    if (
+        v > limits.v_max_steps_s * tol
+        or acc > limits.a_max_steps_s2 * tol
+        or dec > limits.a_max_steps_s2 * tol
+    ):
         return None
     return v, acc, dec, ta, duration_s - ta - td
 
@@ -187,8 +199,22 @@ def move_ramps(dist_steps: float, duration_s: float, p: float, q: float, limits:
 class _LineModel:
     """Incremental forward model of one line for the pattern search (see module doc)."""
 
-    def __init__(self, s, target, v, start, direction, div_t, A0_mm, phi2, phi0, limits, node_spacing, cutoff,
-                 shift_times=False):
+    def __init__(
+        self,
+        s,
+        target,
+        v,
+        start,
+        direction,
+        div_t,
+        A0_mm,
+        phi2,
+        phi0,
+        limits,
+        node_spacing,
+        cutoff,
+        shift_times=False,
+    ):
         self.s, self.target = s, target
         self.n_seg = div_t.size - 1
         self.div_t = div_t
@@ -243,8 +269,13 @@ class _LineModel:
             return None
         v, acc, dec, ta, tc = ramps
         pos = np.where(
-            u < ta, 0.5 * acc * u * u,
-            np.where(u < ta + tc, 0.5 * acc * ta * ta + v * (u - ta), dist - 0.5 * dec * np.maximum(T - u, 0.0) ** 2),
+            u < ta,
+            0.5 * acc * u * u,
+            np.where(
+                u < ta + tc,
+                0.5 * acc * ta * ta + v * (u - ta),
+                dist - 0.5 * dec * np.maximum(T - u, 0.0) ** 2,
+            ),
         )
         return A_a + math.copysign(self.k, A_b - A_a) * pos
 
@@ -255,7 +286,11 @@ class _LineModel:
         _, A_a, A_b, p, q, t_a, t_b = key
         k0 = int(np.searchsorted(self.t_nodes, t_a, side="left"))
         # Nodes t_a <= t < t_b belong to this move; the last move keeps the end node.
-        k1 = self.t_nodes.size if i == self.n_seg - 1 else int(np.searchsorted(self.t_nodes, t_b, side="left"))
+        k1 = (
+            self.t_nodes.size
+            if i == self.n_seg - 1
+            else int(np.searchsorted(self.t_nodes, t_b, side="left"))
+        )
         u = self.t_nodes[k0:k1] - t_a
         phi = self.segment_phi(A_a, A_b, p, q, t_b - t_a, u)
         if phi is None:
@@ -368,7 +403,10 @@ def _end_rests(end_rest, spline, s, T, dp) -> tuple[bool, bool]:
         return bool(end_rest), bool(end_rest)
     out = []
     d1 = spline.derivative()
-    for end, nxt in ((s[0], dp.s_mm[0] if dp.s_mm.size else s[-1]), (s[-1], dp.s_mm[-1] if dp.s_mm.size else s[0])):
+    for end, nxt in (
+        (s[0], dp.s_mm[0] if dp.s_mm.size else s[-1]),
+        (s[-1], dp.s_mm[-1] if dp.s_mm.size else s[0]),
+    ):
         mean_slope = abs(float(spline(nxt) - spline(end))) / max(abs(nxt - end), 1e-9)
         out.append(abs(float(d1(end))) <= 0.5 * mean_slope)
     return out[0], out[1]
@@ -517,11 +555,14 @@ def optimize_line(
     if np.any(T < 0):
         i = int(np.argmin(T))
         raise ValueError(
-            f"target_etching_time_s must be >= 0 (etching cannot deposit), got {T[i]!r} s at s_mm={s[i]!r}"
+            f"target_etching_time_s must be >= 0 (etching cannot deposit), got {T[i]!r} s at "
+            f"s_mm={s[i]!r}"
         )
     if T.max() <= 0:
         raise ValueError("target_etching_time_s must have a positive maximum, got all zeros")
-    phi0 = lim.phi_max_mm if phi0_mm is None else check_scalar("phi0_mm", phi0_mm, lo=0, lo_open=True)
+    phi0 = (
+        lim.phi_max_mm if phi0_mm is None else check_scalar("phi0_mm", phi0_mm, lo=0, lo_open=True)
+    )
     if lim.phi_max_mm > phi0 * (1 + 1e-12):
         raise ValueError(f"limits.phi_max_mm={lim.phi_max_mm!r} must not exceed phi0_mm={phi0!r}")
     phi2 = check_scalar("phi2_mm", phi2_mm, lo=0, hi=phi0, lo_open=True)
@@ -536,7 +577,11 @@ def optimize_line(
     dt_out_s = check_scalar("dt_out_s", dt_out_s, lo=0, lo_open=True)
     min_segment_mm = check_scalar("min_segment_mm", min_segment_mm, lo=0)
     cutoff_fwhm = check_scalar("cutoff_fwhm", cutoff_fwhm, lo=1.0)
-    h = lim.phi_min_mm / 3 if node_spacing_mm is None else check_scalar("node_spacing_mm", node_spacing_mm, lo=0, lo_open=True)
+    h = (
+        lim.phi_min_mm / 3
+        if node_spacing_mm is None
+        else check_scalar("node_spacing_mm", node_spacing_mm, lo=0, lo_open=True)
+    )
     margin = lim.phi_max_mm if margin_mm is None else check_scalar("margin_mm", margin_mm, lo=0)
 
     if v_scan_mm_s is None:
@@ -551,10 +596,18 @@ def optimize_line(
             "lower v_scan_mm_s (or r), or scale the target"
         )
     lo_end, hi_end = (s[0] - margin, s[-1] + margin)
-    start = (lo_end if direction == 1 else hi_end) if start_mm is None else check_scalar("start_mm", start_mm)
-    end = (hi_end if direction == 1 else lo_end) if end_mm is None else check_scalar("end_mm", end_mm)
+    start = (
+        (lo_end if direction == 1 else hi_end)
+        if start_mm is None
+        else check_scalar("start_mm", start_mm)
+    )
+    end = (
+        (hi_end if direction == 1 else lo_end) if end_mm is None else check_scalar("end_mm", end_mm)
+    )
     if direction * (end - start) <= 0:
-        raise ValueError(f"with direction={direction}, end_mm={end!r} must lie beyond start_mm={start!r}")
+        raise ValueError(
+            f"with direction={direction}, end_mm={end!r} must lie beyond start_mm={start!r}"
+        )
     if min(start, end) > s[0] or max(start, end) < s[-1]:
         raise ValueError(
             f"the beam path [{min(start, end)!r}, {max(start, end)!r}] mm must cover s_mm "
@@ -572,14 +625,22 @@ def optimize_line(
     else:
         lam = check_scalar("smoothing", smoothing, lo=0)
     spline = target_spline(s, T, lam)
-    dp = division_points(spline, s[0], s[-1], min_segment_mm=min_segment_mm, min_prominence=min_prominence,
-                         shoulder_slope_ratio=shoulder_slope_ratio)
+    dp = division_points(
+        spline,
+        s[0],
+        s[-1],
+        min_segment_mm=min_segment_mm,
+        min_prominence=min_prominence,
+        shoulder_slope_ratio=shoulder_slope_ratio,
+    )
     # Division points along the path: beam start, [target end], extrema, [other
     # target end], beam end.  The run-in and run-out are moves of their own; a target
     # end is a rest point only where the target is nearly flat there (see end_rest).
     rest_lo, rest_hi = _end_rests(end_rest, spline, s, T, dp)
     inner = np.concatenate([[s[0]] if rest_lo else [], dp.s_mm, [s[-1]] if rest_hi else []])
-    inner_T = np.concatenate([[T[0]] if rest_lo else [], np.maximum(dp.value_s, 0.0), [T[-1]] if rest_hi else []])
+    inner_T = np.concatenate(
+        [[T[0]] if rest_lo else [], np.maximum(dp.value_s, 0.0), [T[-1]] if rest_hi else []]
+    )
     if inner.size == 0:  # a monotone target without rest points: rest half-way
         inner = np.array([0.5 * (s[0] + s[-1])])
         inner_T = np.array([float(np.interp(inner[0], s, T))])
@@ -629,15 +690,26 @@ def optimize_line(
     model = _LineModel(s, T, v, start, direction, div_t, A0, phi2, phi0, lim, h, cutoff_fwhm, shift)
     if init_iterations:
         A0 = _refine_start(model, x0, div_c, s, T, A0, tau, lim, init_iterations)
-        model = _LineModel(s, T, v, start, direction, div_t, A0, phi2, phi0, lim, h, cutoff_fwhm, shift)
+        model = _LineModel(
+            s, T, v, start, direction, div_t, A0, phi2, phi0, lim, h, cutoff_fwhm, shift
+        )
         lower[: m + 1] = lim.phi_min_mm - A0
         upper[: m + 1] = lim.phi_max_mm - A0
     f0 = model(x0)
     if not np.isfinite(f0):  # pragma: no cover - the projection above guarantees feasibility
         raise RuntimeError("internal error: starting pattern is infeasible")
     res = pattern_search(
-        model, x0, lower=lower, upper=upper, scale=scale, mesh_size=1.0, max_mesh_size=2.0,
-        mesh_tol=mesh_tol, max_iter=max_iter, poll_basis=poll_basis, search=search,
+        model,
+        x0,
+        lower=lower,
+        upper=upper,
+        scale=scale,
+        mesh_size=1.0,
+        max_mesh_size=2.0,
+        mesh_tol=mesh_tol,
+        max_iter=max_iter,
+        poll_basis=poll_basis,
+        search=search,
     )
     A, p_frac, q_frac, div_t = model.split(res.x)
     div_c = start + direction * v * div_t
@@ -654,16 +726,34 @@ def optimize_line(
     T_out = etching_time(s, t_out, center, phi1, phi2=phi2, phi0=phi0, cutoff_fwhm=cutoff_fwhm)
     rmsd = float(np.sqrt(np.mean((T_out - T) ** 2)))
     traj = LineTrajectory(
-        s_mm=s, target_etching_time_s=T, etching_time_s=T_out, rmsd_s=rmsd, t_s=t_out, center_mm=center,
-        phi1_mm=phi1, v_scan_mm_s=v, phi2_mm=phi2, phi0_mm=phi0, limits=lim, program=program,
-        division_center_mm=div_c, division_t_s=div_t, division_phi1_mm=A, start_mm=start, end_mm=end,
-        direction=direction, history=res.history["fun"], search=res, initial_rmsd_s=f0,
+        s_mm=s,
+        target_etching_time_s=T,
+        etching_time_s=T_out,
+        rmsd_s=rmsd,
+        t_s=t_out,
+        center_mm=center,
+        phi1_mm=phi1,
+        v_scan_mm_s=v,
+        phi2_mm=phi2,
+        phi0_mm=phi0,
+        limits=lim,
+        program=program,
+        division_center_mm=div_c,
+        division_t_s=div_t,
+        division_phi1_mm=A,
+        start_mm=start,
+        end_mm=end,
+        direction=direction,
+        history=res.history["fun"],
+        search=res,
+        initial_rmsd_s=f0,
         stationary_s_mm=dp.s_mm,
     )
     span = float(np.ptp(T))
     if span > 0 and rmsd > warn_relative_rmsd * span:
         warnings.warn(
-            f"target not reached: RMSD {rmsd:.4g} s = {100 * rmsd / span:.2f} % of the target's range "
+            f"target not reached: RMSD {rmsd:.4g} s = {100 * rmsd / span:.2f} % of the target's "
+            "range "
             f"after {res.n_iter} iterations (the motor limits or the smallest aperture "
             f"{lim.phi_min_mm:g} mm cannot follow this shape at v_scan={v:.4g} mm/s)",
             UnreachableTargetWarning,

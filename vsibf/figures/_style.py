@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import re
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 # No backend is forced here: inside Jupyter the inline backend must stay in charge,
 # and headless scripts/tests get Agg automatically.

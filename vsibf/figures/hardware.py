@@ -45,44 +45,89 @@ def calibration_figure(ds: xr.Dataset) -> Figure:
                 x = dev - np.asarray(line)[:, None]
                 mean, s = x.mean(axis=1), x.std(axis=1, ddof=1)
                 off = 0.12 * d
-                ax.plot(np.repeat(P + off, x.shape[1]), x.ravel(), ".", ms=2.5, color=_COLORS[d], alpha=0.6)
+                ax.plot(
+                    np.repeat(P + off, x.shape[1]),
+                    x.ravel(),
+                    ".",
+                    ms=2.5,
+                    color=_COLORS[d],
+                    alpha=0.6,
+                )
                 ax.plot(P + off, mean, "-", color=_COLORS[d], lw=1, label=_LABELS[d])
-                ax.fill_between(P + off, mean - 2 * s, mean + 2 * s, color=_COLORS[d], alpha=0.15, lw=0)
+                ax.fill_between(
+                    P + off, mean - 2 * s, mean + 2 * s, color=_COLORS[d], alpha=0.15, lw=0
+                )
             if not residual:
                 for d in (1, -1):
-                    ax.plot(xx, ((g - 1) * xx + c - d * b / 2) * 1000, ":", color=_COLORS[d], lw=0.8)
+                    ax.plot(
+                        xx, ((g - 1) * xx + c - d * b / 2) * 1000, ":", color=_COLORS[d], lw=0.8
+                    )
             ax.axhline(0, color="0.6", lw=0.5)
             ax.set_xlabel("target position P (mm)")
         axes[0].set_ylabel("deviation (um)")
         axes[0].set_title("(a) ISO 230-2 deviations")
-        axes[0].text(0.97, 0.04, f"g = {g:.5f}\nE = {ds.attrs['E_um']:.1f} um\nA = {ds.attrs['A_um']:.1f} um",
-                     transform=axes[0].transAxes, ha="right", va="bottom", fontsize=7)
+        axes[0].text(
+            0.97,
+            0.04,
+            f"g = {g:.5f}\nE = {ds.attrs['E_um']:.1f} um\nA = {ds.attrs['A_um']:.1f} um",
+            transform=axes[0].transAxes,
+            ha="right",
+            va="bottom",
+            fontsize=7,
+        )
         axes[1].set_ylabel("residual of the linear fit (um)")
         axes[1].set_title("(b) after gear, offset, backlash")
-        axes[1].text(0.03, 0.96, f"b = {1000 * b:.1f} um, R = {ds.attrs['R_um']:.1f} um",
-                     transform=axes[1].transAxes, ha="left", va="top", fontsize=7)
+        axes[1].text(
+            0.03,
+            0.96,
+            f"b = {1000 * b:.1f} um, R = {ds.attrs['R_um']:.1f} um",
+            transform=axes[1].transAxes,
+            ha="left",
+            va="top",
+            fontsize=7,
+        )
         axes[0].legend(loc="best", frameon=False)
         ax = axes[2]
         if ds.sizes.get("dyn_sample", 0):
             t, x, run = ds["dyn_t_s"].values, ds["dyn_x_mm"].values, ds["dyn_run"].values
-            v_fit, a_fit, lat = ds.attrs["v_fit_mm_s"], ds.attrs["a_fit_mm_s2"], ds.attrs["latency_s"]
+            v_fit, a_fit, lat = (
+                ds.attrs["v_fit_mm_s"],
+                ds.attrs["a_fit_mm_s2"],
+                ds.attrs["latency_s"],
+            )
             for d in (1, -1):
                 sel = run == d
                 ts, xs = t[sel], x[sel]
                 # speed over ~0.5 s windows of the status polls (positions are whole steps)
                 w = max(1, int(round(0.5 / max(np.median(np.diff(ts)), 1e-9))))
                 v = (xs[w:] - xs[:-w]) / (ts[w:] - ts[:-w]) * spm * d
-                ax.plot(0.5 * (ts[w:] + ts[:-w]), v, ".", ms=1.5, color=_COLORS[d], label=f"polled {_LABELS[d]}")
+                ax.plot(
+                    0.5 * (ts[w:] + ts[:-w]),
+                    v,
+                    ".",
+                    ms=1.5,
+                    color=_COLORS[d],
+                    label=f"polled {_LABELS[d]}",
+                )
                 D = abs(xs[-1] - xs[0])
                 tt = np.linspace(ts.min(), ts.max(), 400)
                 s = trapezoid_position(tt, D, v_fit, a_fit, lat)
                 ax.plot(tt[1:], np.diff(s) / np.diff(tt) * spm, "-", color="k", lw=0.8)
             vnom = ds.attrs["setting_110_mm_min"] / 60 * spm
             ax.axhline(vnom, color="0.4", ls="--", lw=0.7)
-            ax.text(0.02, vnom, "  $110", va="bottom", fontsize=7, transform=ax.get_yaxis_transform())
+            ax.text(
+                0.02, vnom, "  $110", va="bottom", fontsize=7, transform=ax.get_yaxis_transform()
+            )
             ax.set_title("(c) fitted trapezoid")
-            ax.text(0.5, 0.45, f"v = {v_fit * spm:.1f} steps/s\na = {a_fit * spm:.2f} steps/s$^2$",
-                    transform=ax.transAxes, ha="center", va="center", fontsize=7)
+            ax.text(
+                0.5,
+                0.45,
+                f"v = {v_fit * spm:.1f} steps/s\na = {a_fit * spm:.2f} steps/s$^2$",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+                fontsize=7,
+            )
             ax.set_xlabel("time after command (s)")
             ax.set_ylabel("speed (steps/s)")
             ax.legend(loc="lower center", frameon=False, fontsize=7)

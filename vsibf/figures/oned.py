@@ -27,9 +27,11 @@ def removal_track(traj: LineTrajectory, ds_mm: float = 1.0, dt_s: float = 1.0) -
     p = np.interp(t, traj.t_s, traj.phi1_mm)
     b = normalized_removal_1d(s[None, :], c[:, None], p[:, None], traj.phi2_mm, traj.phi0_mm)
     return xr.DataArray(
-        b, dims=("t", "s"),
+        b,
+        dims=("t", "s"),
         coords={"t": ("t", t, {"units": "s"}), "s": ("s", s, {"units": "mm"})},
-        name="B_n", attrs={"units": "1"},
+        name="B_n",
+        attrs={"units": "1"},
     )
 
 
@@ -104,12 +106,16 @@ def fig05b_convergence(traj: LineTrajectory) -> Figure:
         ax2 = ax.twinx()
         ax2.semilogy(it, h["mesh_size"], "C1:", label="mesh size")
         ax2.set_ylabel("mesh size $\\Delta$", color="C1")
-        ax.set_title(f"pattern search: {traj.search.n_evals} evaluations, {traj.search.message}", fontsize=7)
+        ax.set_title(
+            f"pattern search: {traj.search.n_evals} evaluations, {traj.search.message}", fontsize=7
+        )
         fig.tight_layout()
     return fig
 
 
-def fig06_etching_time_calculation(traj: LineTrajectory, probes_mm: tuple[float, ...] | None = None) -> Figure:
+def fig06_etching_time_calculation(
+    traj: LineTrajectory, probes_mm: tuple[float, ...] | None = None
+) -> Figure:
     """Paper Fig. 6: (a) the scanning track mapped by normalized 1-D removal functions
     in the (s, t) plane; (b) the etching-time profiles ``B_n(s_i; t)`` at a few
     positions, whose integrals over t are the etching times ``T(s_i)``."""
@@ -119,7 +125,9 @@ def fig06_etching_time_calculation(traj: LineTrajectory, probes_mm: tuple[float,
         probes_mm = tuple(np.linspace(s0, s1, 7)[1:-1].round())
     with style_context():
         fig, (ax, bx) = plt.subplots(1, 2, figsize=(7.2, 3.4))
-        im = ax.pcolormesh(track.s, track.t, track.values, shading="auto", cmap="turbo", rasterized=True)
+        im = ax.pcolormesh(
+            track.s, track.t, track.values, shading="auto", cmap="turbo", rasterized=True
+        )
         ax.plot(traj.center_mm, traj.t_s, "w-", lw=0.6)
         fig.colorbar(im, ax=ax, label="$B_n(s;t)$")
         for p in probes_mm:
@@ -129,7 +137,9 @@ def fig06_etching_time_calculation(traj: LineTrajectory, probes_mm: tuple[float,
         ax.set_title("(a) scanning track of the variable spot")
         dense_t = traj.t_s
         for i, p in enumerate(probes_mm):
-            prof = normalized_removal_1d(p, traj.center_mm, traj.phi1_mm, traj.phi2_mm, traj.phi0_mm)
+            prof = normalized_removal_1d(
+                p, traj.center_mm, traj.phi1_mm, traj.phi2_mm, traj.phi0_mm
+            )
             area = float(np.trapezoid(prof, dense_t))
             bx.plot(dense_t, prof, color=f"C{i}", label=f"s = {p:g} mm: T = {area:.2f} s")
             bx.fill_between(dense_t, prof, color=f"C{i}", alpha=0.15)

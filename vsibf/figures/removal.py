@@ -12,16 +12,20 @@ from ..removal import normalized_removal_2d
 from ._style import style_context
 
 
-def removal_function_map(phi1_mm: float, phi2_mm: float, phi0_mm: float, grid_step_mm: float = 0.5) -> xr.DataArray:
+def removal_function_map(
+    phi1_mm: float, phi2_mm: float, phi0_mm: float, grid_step_mm: float = 0.5
+) -> xr.DataArray:
     """Normalized removal ``B_n(x1, x2)`` (dimensionless) centred at 0 on a square grid (mm)."""
     half = 1.25 * phi0_mm
     x = np.arange(-half, half + grid_step_mm / 2, grid_step_mm)
     X1, X2 = np.meshgrid(x, x, indexing="ij")
     b = normalized_removal_2d(X1, X2, 0.0, 0.0, phi1_mm, phi2_mm, phi0_mm)
     return xr.DataArray(
-        b, dims=("x1", "x2"),
+        b,
+        dims=("x1", "x2"),
         coords={"x1": ("x1", x, {"units": "mm"}), "x2": ("x2", x, {"units": "mm"})},
-        name="B_n", attrs={"units": "1", "phi1_mm": phi1_mm, "phi2_mm": phi2_mm, "phi0_mm": phi0_mm},
+        name="B_n",
+        attrs={"units": "1", "phi1_mm": phi1_mm, "phi2_mm": phi2_mm, "phi0_mm": phi0_mm},
     )
 
 
@@ -41,7 +45,9 @@ def fig02_removal_function(
     with style_context():
         fig = plt.figure(figsize=(7.2, 3.3))
         ax = fig.add_subplot(1, 2, 1, projection="3d")
-        ax.plot_surface(X1, X2, b.values, cmap="viridis", rstride=2, cstride=2, linewidth=0, antialiased=False)
+        ax.plot_surface(
+            X1, X2, b.values, cmap="viridis", rstride=2, cstride=2, linewidth=0, antialiased=False
+        )
         ax.set_xlabel("$x_1$ (mm)")
         ax.set_ylabel("$x_2$ (mm)")
         ax.set_zlabel("$B_n$")
@@ -49,10 +55,24 @@ def fig02_removal_function(
         ax.view_init(elev=28, azim=-60)
         ax2 = fig.add_subplot(1, 2, 2)
         cs = ax2.contourf(x1, x2, b.values.T, levels=np.linspace(0, peak, 11), cmap="viridis")
-        ax2.contour(x1, x2, b.values.T, levels=[peak / 2], colors="w", linewidths=1.0, linestyles="--")
-        ax2.add_patch(Rectangle((-phi1_mm / 2, -phi2_mm / 2), phi1_mm, phi2_mm, fill=False, ec="r", lw=1.5))
-        ax2.text(0, -phi2_mm / 2 - 3, f"$\\Phi_1$ = {phi1_mm:g} mm", ha="center", va="top", color="r")
-        ax2.text(phi1_mm / 2 + 2, 0, f"$\\Phi_2$ = {phi2_mm:g} mm", ha="left", va="center", color="r", rotation=90)
+        ax2.contour(
+            x1, x2, b.values.T, levels=[peak / 2], colors="w", linewidths=1.0, linestyles="--"
+        )
+        ax2.add_patch(
+            Rectangle((-phi1_mm / 2, -phi2_mm / 2), phi1_mm, phi2_mm, fill=False, ec="r", lw=1.5)
+        )
+        ax2.text(
+            0, -phi2_mm / 2 - 3, f"$\\Phi_1$ = {phi1_mm:g} mm", ha="center", va="top", color="r"
+        )
+        ax2.text(
+            phi1_mm / 2 + 2,
+            0,
+            f"$\\Phi_2$ = {phi2_mm:g} mm",
+            ha="left",
+            va="center",
+            color="r",
+            rotation=90,
+        )
         ax2.set_aspect("equal")
         ax2.set_xlabel("$x_1$ (mm)")
         ax2.set_ylabel("$x_2$ (mm)")

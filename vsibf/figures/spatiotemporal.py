@@ -10,7 +10,7 @@ the image of the removal-function track.
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -56,7 +56,9 @@ def removal_track(
     check_same_length(t_s=t, center_mm=c, phi1_mm=p)
     tg = np.linspace(t[0], t[-1], n_t)
     cg, pg = np.interp(tg, t, c), np.interp(tg, t, p)
-    track = normalized_removal_1d(s[None, :], cg[:, None], pg[:, None], process.phi2_mm, process.phi0_mm)
+    track = normalized_removal_1d(
+        s[None, :], cg[:, None], pg[:, None], process.phi2_mm, process.phi0_mm
+    )
     return tg - t[0], s, track
 
 
@@ -65,7 +67,13 @@ def _track_image(ax, process, s_img, n_t, vmax):
     img = np.ma.masked_less(B, TRACK_FLOOR * vmax)
     ds, dt = sg[1] - sg[0], tg[1] - tg[0]
     return ax.imshow(
-        img, origin="lower", aspect="auto", cmap=TRACK_CMAP, vmin=0.0, vmax=vmax, interpolation="nearest",
+        img,
+        origin="lower",
+        aspect="auto",
+        cmap=TRACK_CMAP,
+        vmin=0.0,
+        vmax=vmax,
+        interpolation="nearest",
         extent=(sg[0] - ds / 2, sg[-1] + ds / 2, tg[0] - dt / 2, tg[-1] + dt / 2),
     )
 
@@ -106,7 +114,9 @@ def fig03_spatiotemporal(
     z = as_float_array("target_removal_nm", target_removal_nm, ndim=1)
     r_c = as_float_array("conventional_removal_nm", conventional_removal_nm, ndim=1)
     r_v = as_float_array("variable_spot_removal_nm", variable_spot_removal_nm, ndim=1)
-    check_same_length(s_mm=s, target_removal_nm=z, conventional_removal_nm=r_c, variable_spot_removal_nm=r_v)
+    check_same_length(
+        s_mm=s, target_removal_nm=z, conventional_removal_nm=r_c, variable_spot_removal_nm=r_v
+    )
     procs = (conventional, variable_spot)
     lo = min(float(np.min(p.center_mm)) for p in procs) - 0.6 * max(p.phi0_mm for p in procs)
     hi = max(float(np.max(p.center_mm)) for p in procs) + 0.6 * max(p.phi0_mm for p in procs)
@@ -117,10 +127,17 @@ def fig03_spatiotemporal(
     pad = 0.08 * (zhi - zlo)
     with style_context():
         fig, axes = plt.subplots(
-            2, 2, figsize=(7.2, 5.4), sharex=True, gridspec_kw={"height_ratios": [3.0, 1.3], "hspace": 0.08},
+            2,
+            2,
+            figsize=(7.2, 5.4),
+            sharex=True,
+            gridspec_kw={"height_ratios": [3.0, 1.3], "hspace": 0.08},
             layout="constrained",
         )
-        titles = ("(a) conventional: fixed spot, variable speed", "(b) variable spot: constant speed")
+        titles = (
+            "(a) conventional: fixed spot, variable speed",
+            "(b) variable spot: constant speed",
+        )
         removals = (r_c, r_v)
         for k, (proc, title, rem) in enumerate(zip(procs, titles, removals)):
             ax, axr = axes[0, k], axes[1, k]
@@ -131,14 +148,25 @@ def fig03_spatiotemporal(
             speed = np.diff(np.asarray(proc.center_mm)) / np.diff(np.asarray(proc.t_s))
             phi1 = np.broadcast_to(proc.phi1_mm, np.shape(proc.t_s))
             ax.text(
-                0.02, 0.98,
+                0.02,
+                0.98,
                 f"duration {dur:.0f} s\nspeed {speed.min():.2f}-{speed.max():.2f} mm/s\n"
                 f"$\\Phi_1$ {float(np.min(phi1)):.1f}-{float(np.max(phi1)):.1f} mm",
-                transform=ax.transAxes, va="top", ha="left", fontsize=7.5,
+                transform=ax.transAxes,
+                va="top",
+                ha="left",
+                fontsize=7.5,
                 bbox={"boxstyle": "round", "fc": "white", "ec": "0.7", "alpha": 0.9},
             )
             axr.plot(s, z, "k-", lw=1.4, label="target")
-            axr.plot(s, rem, ":", color="C3", lw=2.0, label=f"calculated (RMS error {rms(rem - z):.3f} nm)")
+            axr.plot(
+                s,
+                rem,
+                ":",
+                color="C3",
+                lw=2.0,
+                label=f"calculated (RMS error {rms(rem - z):.3f} nm)",
+            )
             for a in (ax, axr):
                 for edge in (s[0], s[-1]):
                     a.axvline(edge, color="0.4", ls="--", lw=0.7)
@@ -185,7 +213,8 @@ def fig03x_conventional_vs_variable_spot(
     stage_v_max_mm_s : float
         Stage speed limit drawn in (a), mm/s.
     accel_sweep : mapping
-        ``a_max_mm_s2`` and ``residual_rms_nm`` arrays (:func:`vsibf.conventional.acceleration_sweep`).
+        ``a_max_mm_s2`` and ``residual_rms_nm`` arrays
+        (:func:`vsibf.conventional.acceleration_sweep`).
     reference_rms_nm : mapping
         Label -> residual RMS (nm) drawn as horizontal lines in (c).
     period_sweep : mapping
@@ -201,7 +230,14 @@ def fig03x_conventional_vs_variable_spot(
         ax = axes[0, 0]
         for i, (label, (pos, v)) in enumerate(speeds.items()):
             # Wide, pale first curve (commanded) so that a coinciding realised one shows.
-            ax.plot(pos, v, color=colors[i], lw=3.0 if i == 0 else 1.2, alpha=0.45 if i == 0 else 1.0, label=label)
+            ax.plot(
+                pos,
+                v,
+                color=colors[i],
+                lw=3.0 if i == 0 else 1.2,
+                alpha=0.45 if i == 0 else 1.0,
+                label=label,
+            )
         ax.axhline(stage_v_max_mm_s, color="k", ls="--", lw=0.8, label="stage $v_{max}$")
         ax.set_yscale("log")
         ax.set_xlabel("position $s$ (mm)")
@@ -220,12 +256,23 @@ def fig03x_conventional_vs_variable_spot(
         ax.legend(frameon=False, fontsize=7)
         ax = axes[1, 0]
         a = np.asarray(accel_sweep["a_max_mm_s2"], float)
-        ax.loglog(a, accel_sweep["residual_rms_nm"], "o-", color="C1", ms=3.5, lw=1.2,
-                  label="conventional, realised")
+        ax.loglog(
+            a,
+            accel_sweep["residual_rms_nm"],
+            "o-",
+            color="C1",
+            ms=3.5,
+            lw=1.2,
+            label="conventional, realised",
+        )
         for j, (label, val) in enumerate(reference_rms_nm.items()):
-            ax.axhline(val, color=colors[(j * 2) % 10], ls=("--" if j == 0 else "-."), lw=1.0, label=label)
+            ax.axhline(
+                val, color=colors[(j * 2) % 10], ls=("--" if j == 0 else "-."), lw=1.0, label=label
+            )
         if stage_a_max_mm_s2 is not None:
-            ax.axvline(stage_a_max_mm_s2, color="0.5", ls=":", lw=0.8, label="default stage $a_{max}$")
+            ax.axvline(
+                stage_a_max_mm_s2, color="0.5", ls=":", lw=0.8, label="default stage $a_{max}$"
+            )
         ax.set_xlabel("stage acceleration limit $a_{max}$ (mm/s$^2$)")
         ax.set_ylabel("residual RMS (nm)")
         ax.set_title(f"(c) vs stage $a_{{max}}$ ($v_{{max}}$ = {stage_v_max_mm_s:g} mm/s)")
@@ -237,7 +284,9 @@ def fig03x_conventional_vs_variable_spot(
         for label, vals in period_sweep.items():
             if label == "period_mm":
                 continue
-            ax.semilogy(p, vals, marker=markers[k % 5], ms=3.5, lw=1.2, color=colors[k], label=label)
+            ax.semilogy(
+                p, vals, marker=markers[k % 5], ms=3.5, lw=1.2, color=colors[k], label=label
+            )
             k += 1
         ax.set_xlabel("target period (mm)")
         ax.set_ylabel("residual RMS (nm)")

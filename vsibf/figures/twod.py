@@ -5,7 +5,7 @@ Maps are drawn with ``x1`` horizontal and ``x2`` vertical (mm), origin lower lef
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -16,7 +16,15 @@ from matplotlib.patches import Rectangle
 from matplotlib.ticker import FormatStrFormatter
 
 from ..metrics import centre_mask
-from ..programming import belt_maps, cell_edges, map_coords, part_extent, program, programmed_map, raster
+from ..programming import (
+    belt_maps,
+    cell_edges,
+    map_coords,
+    part_extent,
+    program,
+    programmed_map,
+    raster,
+)
 from ._style import style_context
 
 
@@ -26,9 +34,25 @@ def _extent(da: xr.DataArray) -> list[float]:
     return [e1[0], e1[-1], e2[0], e2[-1]]
 
 
-def _show(ax, da: xr.DataArray, title: str, *, cmap: str = "viridis", vmin=None, vmax=None, label: str = "nm"):
-    im = ax.imshow(np.asarray(da.transpose("x1", "x2").values).T, origin="lower", extent=_extent(da),
-                   cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
+def _show(
+    ax,
+    da: xr.DataArray,
+    title: str,
+    *,
+    cmap: str = "viridis",
+    vmin=None,
+    vmax=None,
+    label: str = "nm",
+):
+    im = ax.imshow(
+        np.asarray(da.transpose("x1", "x2").values).T,
+        origin="lower",
+        extent=_extent(da),
+        cmap=cmap,
+        vmin=vmin,
+        vmax=vmax,
+        interpolation="nearest",
+    )
     ax.set_title(title)
     ax.set_xlabel("$x_1$ (mm)")
     ax.set_ylabel("$x_2$ (mm)")
@@ -37,8 +61,13 @@ def _show(ax, da: xr.DataArray, title: str, *, cmap: str = "viridis", vmin=None,
     return im
 
 
-def fig04_scan_path_programming(depth: xr.DataArray, width_mm: float = 24.0, layers: int = 2,
-                                margin_mm: float = 30.0, show_lines: int | None = None) -> Figure:
+def fig04_scan_path_programming(
+    depth: xr.DataArray,
+    width_mm: float = 24.0,
+    layers: int = 2,
+    margin_mm: float = 30.0,
+    show_lines: int | None = None,
+) -> Figure:
     """Scan path programming on a real map: rastering, grouping, belt-like surfaces, superposing.
 
     (a) the desired map with the boustrophedon raster (lines coloured by layer, run into
@@ -60,26 +89,43 @@ def fig04_scan_path_programming(depth: xr.DataArray, width_mm: float = 24.0, lay
             ys += [ln.center_mm, ln.center_mm]
         axs[0].plot(xs, ys, color="0.85", lw=0.5, zorder=2)  # the zig-zag, turnarounds included
         for ln in lines:
-            axs[0].plot([ln.start_mm, ln.end_mm], [ln.center_mm] * 2, color=colors(ln.layer % 10), lw=0.9, zorder=3)
+            axs[0].plot(
+                [ln.start_mm, ln.end_mm],
+                [ln.center_mm] * 2,
+                color=colors(ln.layer % 10),
+                lw=0.9,
+                zorder=3,
+            )
         lo1, hi1 = path.x1_extent_mm
         lo2, hi2 = path.x2_extent_mm
-        axs[0].add_patch(Rectangle((lo1, lo2), hi1 - lo1, hi2 - lo2, fill=False, ec="k", lw=0.8, zorder=4))
+        axs[0].add_patch(
+            Rectangle((lo1, lo2), hi1 - lo1, hi2 - lo2, fill=False, ec="k", lw=0.8, zorder=4)
+        )
         axs[0].set_xlim(lo1 - margin_mm - 5, hi1 + margin_mm + 5)
         axs[0].set_ylim(lo2 - margin_mm - 5, hi2 + margin_mm + 5)
         for k, ax in zip(range(min(2, layers)), axs[1:3]):
-            _show(ax, belts.isel(layer=k).rename("belt"), f"({'bc'[k]}) belt-like surface, layer {k + 1}",
-                  vmin=vmin, vmax=vmax)
+            _show(
+                ax,
+                belts.isel(layer=k).rename("belt"),
+                f"({'bc'[k]}) belt-like surface, layer {k + 1}",
+                vmin=vmin,
+                vmax=vmax,
+            )
             for ln in path.layer_lines(k):
                 ax.axhline(ln.center_mm - width_mm / 2, color="w", lw=0.4)
                 ax.axhline(ln.center_mm, color=colors(k % 10), lw=0.6, ls="--")
             ax.set_ylim(lo2, hi2)
         _show(axs[3], prog, f"(d) superposed ({layers} layers)", vmin=vmin, vmax=vmax)
-        fig.suptitle(f"Scan path programming, W = {width_mm:g} mm, 2n = {layers}, spacing {path.pitch_mm:g} mm")
+        fig.suptitle(
+            f"Scan path programming, W = {width_mm:g} mm, 2n = {layers}, spacing "
+            f"{path.pitch_mm:g} mm"
+        )
     return fig
 
 
-def fig07_error_maps(desired: xr.DataArray, programmed: xr.DataArray, predicted: xr.DataArray,
-                     title: str = "") -> Figure:
+def fig07_error_maps(
+    desired: xr.DataArray, programmed: xr.DataArray, predicted: xr.DataArray, title: str = ""
+) -> Figure:
     """(a) desired, (b) programmed, (c) predicted and (d) error (desired - predicted) maps."""
     err = desired - predicted
     vmin, vmax = float(desired.min()), float(desired.max())
@@ -90,7 +136,14 @@ def fig07_error_maps(desired: xr.DataArray, programmed: xr.DataArray, predicted:
         _show(axs[1, 0], predicted, "(c) predicted", vmin=vmin, vmax=vmax)
         lim = float(np.max(np.abs(err.values - float(err.mean()))))
         m = float(err.mean())
-        _show(axs[1, 1], err, f"(d) error (mean {m:.2f} nm)", cmap="RdBu_r", vmin=m - lim, vmax=m + lim)
+        _show(
+            axs[1, 1],
+            err,
+            f"(d) error (mean {m:.2f} nm)",
+            cmap="RdBu_r",
+            vmin=m - lim,
+            vmax=m + lim,
+        )
         if title:
             fig.suptitle(title)
     return fig
@@ -100,20 +153,30 @@ def fig08_error_distribution(errors: Mapping[str, xr.DataArray], bins: int = 80)
     """Histogram of the etch-depth differences (desired - predicted), piston removed, per case."""
     with style_context():
         fig, ax = plt.subplots(figsize=(5.6, 3.6), constrained_layout=True)
-        all_v = np.concatenate([np.asarray(e.values).ravel() - float(e.mean()) for e in errors.values()])
+        all_v = np.concatenate(
+            [np.asarray(e.values).ravel() - float(e.mean()) for e in errors.values()]
+        )
         lim = float(np.percentile(np.abs(all_v), 99.9))
         edges = np.linspace(-lim, lim, bins + 1)
         for name, e in errors.items():
             v = np.asarray(e.values).ravel() - float(e.mean())
-            ax.hist(v, bins=edges, histtype="step", lw=1.2, density=True,
-                    label=f"{name}: RMS {np.sqrt(np.mean(v * v)):.2f} nm")
+            ax.hist(
+                v,
+                bins=edges,
+                histtype="step",
+                lw=1.2,
+                density=True,
+                label=f"{name}: RMS {np.sqrt(np.mean(v * v)):.2f} nm",
+            )
         ax.set_xlabel("etch-depth difference about its mean (nm)")
         ax.set_ylabel("probability density (1/nm)")
         ax.legend(loc="upper left", frameon=False)
     return fig
 
 
-def fig09_programming_rmsd(df: pd.DataFrame, cases: Sequence[tuple[str, float, int, bool]] = ()) -> Figure:
+def fig09_programming_rmsd(
+    df: pd.DataFrame, cases: Sequence[tuple[str, float, int, bool]] = ()
+) -> Figure:
     """RMSD of desired and programmed maps over ``W`` and ``2n``, crossed (dashed) or not.
 
     ``df`` from :func:`vsibf.figuring2d.programming_rmsd_grid`; ``cases`` are
@@ -123,14 +186,25 @@ def fig09_programming_rmsd(df: pd.DataFrame, cases: Sequence[tuple[str, float, i
     ns = sorted(df["layers"].unique())
     with style_context():
         fig, axs = plt.subplots(1, 2, figsize=(8.4, 3.5), constrained_layout=True, sharey=True)
-        for ax, col, title in ((axs[0], "rmsd_programmed_nm", "(a) belt-averaged programmed map"),
-                               (axs[1], "rmsd_superposed_nm", "(b) superposed line cross-profiles")):
+        for ax, col, title in (
+            (axs[0], "rmsd_programmed_nm", "(a) belt-averaged programmed map"),
+            (axs[1], "rmsd_superposed_nm", "(b) superposed line cross-profiles"),
+        ):
             for i, n in enumerate(ns):
                 c = colors(i / max(1, len(ns) - 1) * 0.85)
                 for crossed, ls in ((False, "-"), (True, "--")):
-                    sub = df[(df["layers"] == n) & (df["crossed"] == crossed)].sort_values("width_mm")
-                    ax.plot(sub["width_mm"], sub[col], ls, marker="o", ms=3, color=c,
-                            label=f"2n = {n}{' crossed' if crossed else ''}")
+                    sub = df[(df["layers"] == n) & (df["crossed"] == crossed)].sort_values(
+                        "width_mm"
+                    )
+                    ax.plot(
+                        sub["width_mm"],
+                        sub[col],
+                        ls,
+                        marker="o",
+                        ms=3,
+                        color=c,
+                        label=f"2n = {n}{' crossed' if crossed else ''}",
+                    )
             for label, w, n, crossed in cases:
                 row = df[(df["width_mm"] == w) & (df["layers"] == n) & (df["crossed"] == crossed)]
                 if not row.empty:
@@ -149,7 +223,9 @@ def fig09_programming_rmsd(df: pd.DataFrame, cases: Sequence[tuple[str, float, i
     return fig
 
 
-def fig10_centre_and_margin(error: xr.DataArray, centre_size_mm: float = 240.0, title: str = "") -> Figure:
+def fig10_centre_and_margin(
+    error: xr.DataArray, centre_size_mm: float = 240.0, title: str = ""
+) -> Figure:
     """(a) centre square and (b) margin of an error map (piston removed over the whole map)."""
     e = error - float(error.mean())
     c = centre_mask(e, centre_size_mm).transpose("x1", "x2")
@@ -158,10 +234,24 @@ def fig10_centre_and_margin(error: xr.DataArray, centre_size_mm: float = 240.0, 
     lim = float(np.nanmax(np.abs(e.values)))
     with style_context():
         fig, axs = plt.subplots(1, 2, figsize=(8.2, 3.6), constrained_layout=True)
-        _show(axs[0], centre, f"(a) centre {centre_size_mm:g} x {centre_size_mm:g} mm: RMS "
-              f"{float(np.sqrt(((centre - centre.mean()) ** 2).mean())):.2f} nm", cmap="RdBu_r", vmin=-lim, vmax=lim)
+        _show(
+            axs[0],
+            centre,
+            f"(a) centre {centre_size_mm:g} x {centre_size_mm:g} mm: RMS "
+            f"{float(np.sqrt(((centre - centre.mean()) ** 2).mean())):.2f} nm",
+            cmap="RdBu_r",
+            vmin=-lim,
+            vmax=lim,
+        )
         mv = margin.values[np.isfinite(margin.values)]
-        _show(axs[1], margin, f"(b) margin: RMS {float(np.std(mv)):.2f} nm", cmap="RdBu_r", vmin=-lim, vmax=lim)
+        _show(
+            axs[1],
+            margin,
+            f"(b) margin: RMS {float(np.std(mv)):.2f} nm",
+            cmap="RdBu_r",
+            vmin=-lim,
+            vmax=lim,
+        )
         x1, x2 = map_coords(e)
         lo1, hi1 = part_extent(x1)
         axs[1].set_xlim(lo1, hi1)
@@ -170,9 +260,12 @@ def fig10_centre_and_margin(error: xr.DataArray, centre_size_mm: float = 240.0, 
     return fig
 
 
-def fig11_etch_rate_tuning(grid: xr.DataArray, closed_form: tuple[float, float, float],
-                           paper: tuple[float, float] | None = None) -> Figure:
-    """RMSD over the two programmings' maximum etch rates: lowlands, grid and closed-form optimum."""
+def fig11_etch_rate_tuning(
+    grid: xr.DataArray,
+    closed_form: tuple[float, float, float],
+    paper: tuple[float, float] | None = None,
+) -> Figure:
+    """RMSD over the two programmings' maximum etch rates: lowlands, grid, closed-form optimum."""
     r1, r2 = grid.rate1_nm_s.values, grid.rate2_nm_s.values
     i, j = np.unravel_index(int(np.argmin(grid.values)), grid.shape)
     with style_context():
@@ -184,12 +277,35 @@ def fig11_etch_rate_tuning(grid: xr.DataArray, closed_form: tuple[float, float, 
         s = closed_form[0] + closed_form[1]
         xx = np.array([r1.min(), r1.max()])
         ax.plot(xx, s - xx, "w--", lw=1, label=f"$r_1 + r_2$ = {s:.2f} nm/s")
-        ax.plot(r1[i], r2[j], "s", mfc="none", mec="w", ms=9, mew=1.5,
-                label=f"grid min ({r1[i]:.3f}, {r2[j]:.3f}): {grid.values[i, j]:.3f} nm")
-        ax.plot(closed_form[0], closed_form[1], "x", color="r", ms=10, mew=2,
-                label=f"closed form ({closed_form[0]:.3f}, {closed_form[1]:.3f}): {closed_form[2]:.3f} nm")
-        if paper is not None and r1.min() <= paper[0] <= r1.max() and r2.min() <= paper[1] <= r2.max():
-            ax.plot(*paper, "+", color="orange", ms=10, mew=2, label=f"paper ({paper[0]}, {paper[1]})")
+        ax.plot(
+            r1[i],
+            r2[j],
+            "s",
+            mfc="none",
+            mec="w",
+            ms=9,
+            mew=1.5,
+            label=f"grid min ({r1[i]:.3f}, {r2[j]:.3f}): {grid.values[i, j]:.3f} nm",
+        )
+        ax.plot(
+            closed_form[0],
+            closed_form[1],
+            "x",
+            color="r",
+            ms=10,
+            mew=2,
+            label=(
+                f"closed form ({closed_form[0]:.3f}, {closed_form[1]:.3f}): {closed_form[2]:.3f} nm"
+            ),
+        )
+        if (
+            paper is not None
+            and r1.min() <= paper[0] <= r1.max()
+            and r2.min() <= paper[1] <= r2.max()
+        ):
+            ax.plot(
+                *paper, "+", color="orange", ms=10, mew=2, label=f"paper ({paper[0]}, {paper[1]})"
+            )
         ax.set_xlim(r1.min(), r1.max())
         ax.set_ylim(r2.min(), r2.max())
         ax.set_xlabel("max. etch rate, programming #1 (nm/s)")
@@ -198,5 +314,11 @@ def fig11_etch_rate_tuning(grid: xr.DataArray, closed_form: tuple[float, float, 
     return fig
 
 
-__all__ = ["fig04_scan_path_programming", "fig07_error_maps", "fig08_error_distribution", "fig09_programming_rmsd",
-           "fig10_centre_and_margin", "fig11_etch_rate_tuning"]
+__all__ = [
+    "fig04_scan_path_programming",
+    "fig07_error_maps",
+    "fig08_error_distribution",
+    "fig09_programming_rmsd",
+    "fig10_centre_and_margin",
+    "fig11_etch_rate_tuning",
+]

@@ -33,8 +33,23 @@ from .grbl import (  # noqa: E402
 )
 
 __all__ = [
-    "ALARM_CODES", "ERROR_CODES", "SETTING_CODES", "GrblAlarm", "GrblDisconnected", "GrblError",
-    "GrblErrorReply", "GrblMotor", "GrblPositionError", "GrblProtocolError", "GrblResetDetected",
-    "GrblStatus", "GrblTimeout", "ScaledClock", "TravelLimitError", "VirtualClock", "WallClock", "parse_status",
+    "ALARM_CODES",
+    "ERROR_CODES",
+    "SETTING_CODES",
+    "GrblAlarm",
+    "GrblDisconnected",
+    "GrblError",
+    "GrblErrorReply",
+    "GrblMotor",
+    "GrblPositionError",
+    "GrblProtocolError",
+    "GrblResetDetected",
+    "GrblStatus",
+    "GrblTimeout",
+    "ScaledClock",
+    "TravelLimitError",
+    "VirtualClock",
+    "WallClock",
+    "parse_status",
     "program_to_gcode",
 ]

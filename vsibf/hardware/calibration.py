@@ -31,9 +31,9 @@ import json
 import logging
 import math
 import os
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -41,13 +41,27 @@ import xarray as xr
 
 from .._validation import check_int, check_scalar
 from .grbl import (
-    GrblAlarm, GrblDisconnected, GrblMotor, GrblPositionError, GrblProtocolError, GrblResetDetected,
+    GrblAlarm,
+    GrblDisconnected,
+    GrblMotor,
+    GrblPositionError,
+    GrblProtocolError,
+    GrblResetDetected,
     GrblTimeout,
 )
 
 log = logging.getLogger(__name__)
 
-READING_FIELDS = ("seq", "cycle", "direction", "target_index", "target_mm", "grbl_mm", "reference_mm", "t_s")
+READING_FIELDS = (
+    "seq",
+    "cycle",
+    "direction",
+    "target_index",
+    "target_mm",
+    "grbl_mm",
+    "reference_mm",
+    "t_s",
+)
 DYN_FIELDS = ("run", "t_s", "x_mm", "state")
 
 
@@ -219,7 +233,9 @@ def iso230_2(dev_up: np.ndarray, dev_down: np.ndarray) -> dict[str, np.ndarray |
     up = np.asarray(dev_up, dtype=float)
     dn = np.asarray(dev_down, dtype=float)
     if up.ndim != 2 or up.shape != dn.shape or up.shape[1] < 2:
-        raise ValueError(f"dev_up and dev_down must both have shape (m, n>=2), got {up.shape} and {dn.shape}")
+        raise ValueError(
+            f"dev_up and dev_down must both have shape (m, n>=2), got {up.shape} and {dn.shape}"
+        )
     xu, xd = up.mean(axis=1), dn.mean(axis=1)
     su, sd = up.std(axis=1, ddof=1), dn.std(axis=1, ddof=1)
     B_i = xu - xd
@@ -228,20 +244,36 @@ def iso230_2(dev_up: np.ndarray, dev_down: np.ndarray) -> dict[str, np.ndarray |
     xbar = 0.5 * (xu + xd)
     both = np.r_[xu, xd]
     return {
-        "xbar_up": xu, "xbar_down": xd, "xbar": xbar, "s_up": su, "s_down": sd,
-        "B_i": B_i, "R_up_i": Ru_i, "R_down_i": Rd_i, "R_i": R_i,
-        "B": float(np.max(np.abs(B_i))), "B_mean": float(np.mean(B_i)),
-        "R_up": float(Ru_i.max()), "R_down": float(Rd_i.max()), "R": float(R_i.max()),
-        "E_up": float(xu.max() - xu.min()), "E_down": float(xd.max() - xd.min()),
+        "xbar_up": xu,
+        "xbar_down": xd,
+        "xbar": xbar,
+        "s_up": su,
+        "s_down": sd,
+        "B_i": B_i,
+        "R_up_i": Ru_i,
+        "R_down_i": Rd_i,
+        "R_i": R_i,
+        "B": float(np.max(np.abs(B_i))),
+        "B_mean": float(np.mean(B_i)),
+        "R_up": float(Ru_i.max()),
+        "R_down": float(Rd_i.max()),
+        "R": float(R_i.max()),
+        "E_up": float(xu.max() - xu.min()),
+        "E_down": float(xd.max() - xd.min()),
         "E": float(both.max() - both.min()),
         "M": float(xbar.max() - xbar.min()),
         "A_up": float((xu + 2 * su).max() - (xu - 2 * su).min()),
         "A_down": float((xd + 2 * sd).max() - (xd - 2 * sd).min()),
-        "A": float(max((xu + 2 * su).max(), (xd + 2 * sd).max()) - min((xu - 2 * su).min(), (xd - 2 * sd).min())),
+        "A": float(
+            max((xu + 2 * su).max(), (xd + 2 * sd).max())
+            - min((xu - 2 * su).min(), (xd - 2 * sd).min())
+        ),
     }
 
 
-def fit_linearity(target_mm: np.ndarray, measured_mm: np.ndarray, direction: np.ndarray) -> dict[str, float]:
+def fit_linearity(
+    target_mm: np.ndarray, measured_mm: np.ndarray, direction: np.ndarray
+) -> dict[str, float]:
     """Least squares ``measured = g target + c + h direction``; returns g, c, backlash ``-2h``.
 
     Also returns standard errors (``*_se``) from the residual variance.
@@ -256,16 +288,23 @@ def fit_linearity(target_mm: np.ndarray, measured_mm: np.ndarray, direction: np.
     s2 = float(res @ res) / dof
     cov = s2 * np.linalg.inv(X.T @ X)
     se = np.sqrt(np.diag(cov))
-    return {"gear": float(coef[0]), "offset_mm": float(coef[1]), "backlash_mm": float(-2 * coef[2]),
-            "gear_se": float(se[0]), "offset_se_mm": float(se[1]), "backlash_se_mm": float(2 * se[2]),
-            "residual_rms_mm": float(np.sqrt(s2))}
+    return {
+        "gear": float(coef[0]),
+        "offset_mm": float(coef[1]),
+        "backlash_mm": float(-2 * coef[2]),
+        "gear_se": float(se[0]),
+        "offset_se_mm": float(se[1]),
+        "backlash_se_mm": float(2 * se[2]),
+        "residual_rms_mm": float(np.sqrt(s2)),
+    }
 
 
 # --------------------------------------------------------------------------------------
 # Dynamics
 # --------------------------------------------------------------------------------------
-def trapezoid_position(t_s: np.ndarray, distance_mm: float, v_mm_s: float, a_mm_s2: float,
-                       t0_s: float = 0.0) -> np.ndarray:
+def trapezoid_position(
+    t_s: np.ndarray, distance_mm: float, v_mm_s: float, a_mm_s2: float, t0_s: float = 0.0
+) -> np.ndarray:
     """Travelled distance (mm) of a rest-to-rest trapezoid starting at ``t0_s``."""
     D, v, a = abs(distance_mm), v_mm_s, a_mm_s2
     v = min(v, math.sqrt(a * D))
@@ -279,8 +318,9 @@ def trapezoid_position(t_s: np.ndarray, distance_mm: float, v_mm_s: float, a_mm_
     return np.minimum(s_acc + s_cru + s_dec, D)
 
 
-def fit_trapezoid(t_s: np.ndarray, travelled_mm: np.ndarray, distance_mm: float,
-                  v0_mm_s: float, a0_mm_s2: float) -> dict[str, float]:
+def fit_trapezoid(
+    t_s: np.ndarray, travelled_mm: np.ndarray, distance_mm: float, v0_mm_s: float, a0_mm_s2: float
+) -> dict[str, float]:
     """Fit latency, peak speed and acceleration of a rest-to-rest move to sampled positions."""
     from scipy.optimize import least_squares
 
@@ -290,10 +330,18 @@ def fit_trapezoid(t_s: np.ndarray, travelled_mm: np.ndarray, distance_mm: float,
     def resid(p):
         return trapezoid_position(t, distance_mm, p[1], p[2], p[0]) - s
 
-    r = least_squares(resid, x0=[0.0, v0_mm_s, a0_mm_s2], x_scale=[0.01, v0_mm_s, a0_mm_s2],
-                      bounds=([-1.0, 1e-6, 1e-6], [10.0, 100 * v0_mm_s, 100 * a0_mm_s2]))
-    return {"latency_s": float(r.x[0]), "v_mm_s": float(r.x[1]), "a_mm_s2": float(r.x[2]),
-            "rms_mm": float(np.sqrt(np.mean(r.fun ** 2)))}
+    r = least_squares(
+        resid,
+        x0=[0.0, v0_mm_s, a0_mm_s2],
+        x_scale=[0.01, v0_mm_s, a0_mm_s2],
+        bounds=([-1.0, 1e-6, 1e-6], [10.0, 100 * v0_mm_s, 100 * a0_mm_s2]),
+    )
+    return {
+        "latency_s": float(r.x[0]),
+        "v_mm_s": float(r.x[1]),
+        "a_mm_s2": float(r.x[2]),
+        "rms_mm": float(np.sqrt(np.mean(r.fun**2))),
+    }
 
 
 # --------------------------------------------------------------------------------------
@@ -330,7 +378,8 @@ def _prepare_workdir(workdir: Path, meta: dict, resume: bool) -> pd.DataFrame:
             diff = sorted(k for k in set(old) | set(meta) if old.get(k) != meta.get(k))
             raise ValueError(
                 f"cannot resume the traverse in {workdir}: its parameters differ in {diff}; "
-                "use the same parameters or resume=False to start over")
+                "use the same parameters or resume=False to start over"
+            )
         return read_readings(workdir)
     for p in files:
         if p.exists():
@@ -354,7 +403,9 @@ class TraverseResult:
     faults_recovered: list[str] = field(default_factory=list)
 
 
-def _retry_moves(motor: GrblMotor, cfg: TraverseConfig, recovered: list[str], what: str, moves) -> None:
+def _retry_moves(
+    motor: GrblMotor, cfg: TraverseConfig, recovered: list[str], what: str, moves
+) -> None:
     """Run ``moves(attempt)``; on a recoverable fault stop the axis and try again.
 
     The one retry mechanism of the traverse: up to ``cfg.retries`` retries, a reset
@@ -375,8 +426,14 @@ def _retry_moves(motor: GrblMotor, cfg: TraverseConfig, recovered: list[str], wh
                 motor.soft_reset()
 
 
-def _approach(motor: GrblMotor, cfg: TraverseConfig, target: float, direction: int,
-              recovered: list[str], pre_position: bool) -> None:
+def _approach(
+    motor: GrblMotor,
+    cfg: TraverseConfig,
+    target: float,
+    direction: int,
+    recovered: list[str],
+    pre_position: bool,
+) -> None:
     """Move to ``target`` arriving in ``direction``; retry recoverable faults."""
     pre = target - cfg.overrun_mm if direction > 0 else target + cfg.overrun_mm
 
@@ -388,8 +445,9 @@ def _approach(motor: GrblMotor, cfg: TraverseConfig, target: float, direction: i
     _retry_moves(motor, cfg, recovered, f"the approach to {target:.4f} mm", moves)
 
 
-def _dynamics_run(motor: GrblMotor, cfg: TraverseConfig, run: int, start: float, end: float,
-                  dyn_path: Path) -> list[dict]:
+def _dynamics_run(
+    motor: GrblMotor, cfg: TraverseConfig, run: int, start: float, end: float, dyn_path: Path
+) -> list[dict]:
     motor.move_to(start, feed_mm_min=cfg.feed_mm_min)
     motor.clock.sleep(cfg.dwell_s)
     t_cmd = motor.clock.now()
@@ -439,7 +497,9 @@ def run_traverse(
     """
     lo, hi = config.travel_mm
     if lo < motor.travel_mm[0] - 1e-9 or hi > motor.travel_mm[1] + 1e-9:
-        raise ValueError(f"config.travel_mm={config.travel_mm} exceeds the driver's travel_mm={motor.travel_mm}")
+        raise ValueError(
+            f"config.travel_mm={config.travel_mm} exceeds the driver's travel_mm={motor.travel_mm}"
+        )
     ref_kind = reference if isinstance(reference, str) else getattr(reference, "kind", "callable")
     ref = make_reference(reference, motor) if isinstance(reference, str) else reference
     workdir = Path(workdir)
@@ -449,7 +509,9 @@ def run_traverse(
     resumed_from = len(done)
     for k, row in enumerate(done.itertuples()):
         if k >= len(plan) or (row.cycle, row.direction, row.target_index) != plan[k]:
-            raise ValueError(f"{workdir / 'readings.csv'} row {k} does not match the traverse plan; start over")
+            raise ValueError(
+                f"{workdir / 'readings.csv'} row {k} does not match the traverse plan; start over"
+            )
     recovered: list[str] = []
     targets = config.targets_mm
     try:
@@ -457,8 +519,11 @@ def run_traverse(
             if int(motor._settings.get(22, 0)):
                 motor.home()
             else:
-                raise GrblAlarm(motor.alarm_code or 0, "controller is alarm-locked and homing is disabled; "
-                                "check the axis, then unlock ($X) and run again")
+                raise GrblAlarm(
+                    motor.alarm_code or 0,
+                    "controller is alarm-locked and homing is disabled; "
+                    "check the axis, then unlock ($X) and run again",
+                )
         datum_path = workdir / "datum.json"
         if resumed_from and datum_path.exists():
             datum = json.loads(datum_path.read_text())["reference_mm"]
@@ -466,7 +531,9 @@ def run_traverse(
             _approach(motor, config, targets[0], +1, recovered, pre_position=True)
             motor.clock.sleep(config.dwell_s)
             datum = float(np.mean([ref() for _ in range(config.datum_readings)]))
-            datum_path.write_text(json.dumps({"reference_mm": datum, "target_mm": targets[0]}) + "\n")
+            datum_path.write_text(
+                json.dumps({"reference_mm": datum, "target_mm": targets[0]}) + "\n"
+            )
         seq = resumed_from
         prev: tuple[int, int, int] | None = plan[seq - 1] if seq else None
         first = True
@@ -474,20 +541,35 @@ def run_traverse(
             new_pass = prev is None or prev[1] != direction or prev[0] != cycle or first
             if new_pass and not first and prev is not None:
                 # overrun beyond the end target before reversing (ISO 230-2)
-                over = targets[-1] + config.overrun_mm if prev[1] > 0 else targets[0] - config.overrun_mm
+                over = (
+                    targets[-1] + config.overrun_mm
+                    if prev[1] > 0
+                    else targets[0] - config.overrun_mm
+                )
                 _safe_move(motor, config, over, recovered)
             _approach(motor, config, targets[i], direction, recovered, pre_position=first)
             first = False
             motor.clock.sleep(config.dwell_s)
             r = float(ref())
             st = motor.status()
-            row = {"seq": seq, "cycle": cycle, "direction": direction, "target_index": i,
-                   "target_mm": targets[i], "grbl_mm": st.x_mm, "reference_mm": r, "t_s": st.t_s}
+            row = {
+                "seq": seq,
+                "cycle": cycle,
+                "direction": direction,
+                "target_index": i,
+                "target_mm": targets[i],
+                "grbl_mm": st.x_mm,
+                "reference_mm": r,
+                "t_s": st.t_s,
+            }
             _append(workdir / "readings.csv", READING_FIELDS, row)
             seq += 1
             prev = (cycle, direction, i)
             if progress:
-                progress(f"reading {seq}/{len(plan)}: P{i + 1}={targets[i]:g} mm {'up' if direction > 0 else 'down'}")
+                progress(
+                    f"reading {seq}/{len(plan)}: P{i + 1}={targets[i]:g} mm "
+                    f"{'up' if direction > 0 else 'down'}"
+                )
         dyn_path = workdir / "dynamics.csv"
         if config.dynamics_distance_mm and not _dynamics_complete(dyn_path):
             if dyn_path.exists():
@@ -500,17 +582,33 @@ def run_traverse(
         _stop_quietly(motor, exc)
         raise
     readings = read_readings(workdir)
-    dynamics = pd.read_csv(dyn_path) if config.dynamics_distance_mm else pd.DataFrame(columns=list(DYN_FIELDS))
+    dynamics = (
+        pd.read_csv(dyn_path)
+        if config.dynamics_distance_mm
+        else pd.DataFrame(columns=list(DYN_FIELDS))
+    )
     dynamics = dynamics[dynamics["run"] != 0]
-    ds, table = analyse(readings, dynamics, config, datum, motor_settings=motor._settings,
-                        port=motor.port, reference_kind=ref_kind)
+    ds, table = analyse(
+        readings,
+        dynamics,
+        config,
+        datum,
+        motor_settings=motor._settings,
+        port=motor.port,
+        reference_kind=ref_kind,
+    )
     return TraverseResult(ds, table, readings, dynamics, resumed_from, recovered)
 
 
 def _safe_move(motor: GrblMotor, cfg: TraverseConfig, x: float, recovered: list[str]) -> None:
     """Move to ``x`` (mm); retry recoverable faults."""
-    _retry_moves(motor, cfg, recovered, f"the move to {x:.4f} mm",
-                 lambda attempt: motor.move_to(x, feed_mm_min=cfg.feed_mm_min))
+    _retry_moves(
+        motor,
+        cfg,
+        recovered,
+        f"the move to {x:.4f} mm",
+        lambda attempt: motor.move_to(x, feed_mm_min=cfg.feed_mm_min),
+    )
 
 
 def _dynamics_complete(path: Path) -> bool:
@@ -552,7 +650,9 @@ def analyse(
     """
     m, n = len(config.targets_mm), config.repetitions
     if len(readings) != len(config.plan()):
-        raise ValueError(f"need {len(config.plan())} readings for the analysis, have {len(readings)}")
+        raise ValueError(
+            f"need {len(config.plan())} readings for the analysis, have {len(readings)}"
+        )
     P = np.array(config.targets_mm)
     meas = np.full((m, 2, n), np.nan)
     grbl = np.full((m, 2, n), np.nan)
@@ -582,55 +682,122 @@ def analyse(
             trav = (x_dyn[sel] - x0) * run
             f = fit_trapezoid(t_dyn[sel], trav, D, v_nom, a_nom)
             fits.append(f)
-            fit_dyn[sel] = x0 + run * trapezoid_position(t_dyn[sel], D, f["v_mm_s"], f["a_mm_s2"], f["latency_s"])
+            fit_dyn[sel] = x0 + run * trapezoid_position(
+                t_dyn[sel], D, f["v_mm_s"], f["a_mm_s2"], f["latency_s"]
+            )
         dyn_fit = {k: float(np.mean([f[k] for f in fits])) for k in fits[0]}
 
     planted = _planted(port)
     ds = xr.Dataset(
         data_vars={
-            "reading_mm": (("target", "direction", "approach"), meas, {"units": "mm", "long_name": "position by the reference"}),
-            "grbl_mm": (("target", "direction", "approach"), grbl, {"units": "mm", "long_name": "position reported by GRBL"}),
-            "deviation_um": (("target", "direction", "approach"), dev_um, {"units": "um", "long_name": "x_ij = measured - target"}),
-            "mean_deviation_um": (("target", "direction"), np.column_stack([st["xbar_up"], st["xbar_down"]]), {"units": "um"}),
-            "std_um": (("target", "direction"), np.column_stack([st["s_up"], st["s_down"]]), {"units": "um"}),
-            "repeatability_unidirectional_um": (("target", "direction"), np.column_stack([st["R_up_i"], st["R_down_i"]]), {"units": "um"}),
+            "reading_mm": (
+                ("target", "direction", "approach"),
+                meas,
+                {"units": "mm", "long_name": "position by the reference"},
+            ),
+            "grbl_mm": (
+                ("target", "direction", "approach"),
+                grbl,
+                {"units": "mm", "long_name": "position reported by GRBL"},
+            ),
+            "deviation_um": (
+                ("target", "direction", "approach"),
+                dev_um,
+                {"units": "um", "long_name": "x_ij = measured - target"},
+            ),
+            "mean_deviation_um": (
+                ("target", "direction"),
+                np.column_stack([st["xbar_up"], st["xbar_down"]]),
+                {"units": "um"},
+            ),
+            "std_um": (
+                ("target", "direction"),
+                np.column_stack([st["s_up"], st["s_down"]]),
+                {"units": "um"},
+            ),
+            "repeatability_unidirectional_um": (
+                ("target", "direction"),
+                np.column_stack([st["R_up_i"], st["R_down_i"]]),
+                {"units": "um"},
+            ),
             "mean_bidirectional_deviation_um": (("target",), st["xbar"], {"units": "um"}),
             "reversal_um": (("target",), st["B_i"], {"units": "um"}),
             "repeatability_um": (("target",), st["R_i"], {"units": "um"}),
-            "dyn_t_s": (("dyn_sample",), t_dyn, {"units": "s", "long_name": "time after the move command"}),
+            "dyn_t_s": (
+                ("dyn_sample",),
+                t_dyn,
+                {"units": "s", "long_name": "time after the move command"},
+            ),
             "dyn_x_mm": (("dyn_sample",), x_dyn, {"units": "mm"}),
             "dyn_run": (("dyn_sample",), run_dyn.astype(np.int32), {"long_name": "+1 up, -1 down"}),
-            "dyn_fit_x_mm": (("dyn_sample",), fit_dyn, {"units": "mm", "long_name": "fitted trapezoid"}),
+            "dyn_fit_x_mm": (
+                ("dyn_sample",),
+                fit_dyn,
+                {"units": "mm", "long_name": "fitted trapezoid"},
+            ),
         },
         coords={
             "target": ("target", np.arange(m, dtype=np.int32)),
             "target_mm": ("target", P, {"units": "mm"}),
-            "direction": ("direction", np.array([1, -1], dtype=np.int32), {"flag_meanings": "up down"}),
+            "direction": (
+                "direction",
+                np.array([1, -1], dtype=np.int32),
+                {"flag_meanings": "up down"},
+            ),
             "approach": ("approach", np.arange(1, n + 1, dtype=np.int32)),
         },
     )
     scalars = {
-        "gear_ratio": lin["gear"], "gear_ratio_se": lin["gear_se"], "offset_mm": lin["offset_mm"],
-        "backlash_mm": lin["backlash_mm"], "backlash_se_mm": lin["backlash_se_mm"],
+        "gear_ratio": lin["gear"],
+        "gear_ratio_se": lin["gear_se"],
+        "offset_mm": lin["offset_mm"],
+        "backlash_mm": lin["backlash_mm"],
+        "backlash_se_mm": lin["backlash_se_mm"],
         "residual_rms_mm": lin["residual_rms_mm"],
-        "k_mm_per_step": lin["gear"] / spm, "corrected_steps_per_mm": spm / lin["gear"],
-        **{f"{k}_um": st[k] for k in ("B", "B_mean", "R", "R_up", "R_down", "E", "E_up", "E_down", "M", "A", "A_up", "A_down")},
-        "v_fit_mm_s": dyn_fit["v_mm_s"], "a_fit_mm_s2": dyn_fit["a_mm_s2"], "latency_s": dyn_fit["latency_s"],
+        "k_mm_per_step": lin["gear"] / spm,
+        "corrected_steps_per_mm": spm / lin["gear"],
+        **{
+            f"{k}_um": st[k]
+            for k in (
+                "B",
+                "B_mean",
+                "R",
+                "R_up",
+                "R_down",
+                "E",
+                "E_up",
+                "E_down",
+                "M",
+                "A",
+                "A_up",
+                "A_down",
+            )
+        },
+        "v_fit_mm_s": dyn_fit["v_mm_s"],
+        "a_fit_mm_s2": dyn_fit["a_mm_s2"],
+        "latency_s": dyn_fit["latency_s"],
         "dyn_fit_rms_mm": dyn_fit["rms_mm"],
-        "setting_100_steps_per_mm": spm, "setting_110_mm_min": v_nom * 60, "setting_120_mm_s2": a_nom,
+        "setting_100_steps_per_mm": spm,
+        "setting_110_mm_min": v_nom * 60,
+        "setting_120_mm_s2": a_nom,
         "datum_reference_mm": float(datum_reference_mm),
     }
     ds.attrs.update({k: float(v) for k, v in scalars.items()})
     ds.attrs.update({f"planted_{k}": float(v) for k, v in planted.items()})
-    ds.attrs.update({"port": port, "reference": reference_kind,
-                     "config": json.dumps(config.to_json(), sort_keys=True),
-                     "standard": "ISO 230-2 bidirectional linear cycle"})
+    ds.attrs.update(
+        {
+            "port": port,
+            "reference": reference_kind,
+            "config": json.dumps(config.to_json(), sort_keys=True),
+            "standard": "ISO 230-2 bidirectional linear cycle",
+        }
+    )
     table = _summary_table(scalars, planted)
     return ds, table
 
 
 def port_identity(port: str) -> str:
-    """``port`` without the emulator's fault, timing and clock parameters (what a resume must match)."""
+    """``port`` without the fault, timing and clock parameters (what a resume must match)."""
     if not port.startswith("emulator://"):
         return port
     from urllib.parse import parse_qsl, urlencode, urlsplit
@@ -638,8 +805,11 @@ def port_identity(port: str) -> str:
     from .emulator import _URL_PARAMS
 
     parts = urlsplit(port)
-    keep = [(k, v) for k, v in parse_qsl(parts.query, keep_blank_values=True)
-            if _URL_PARAMS.get(k, ("plant",))[0] in ("plant", "device") and k != "speedup"]
+    keep = [
+        (k, v)
+        for k, v in parse_qsl(parts.query, keep_blank_values=True)
+        if _URL_PARAMS.get(k, ("plant",))[0] in ("plant", "device") and k != "speedup"
+    ]
     return f"emulator://{parts.netloc}{parts.path}" + (f"?{urlencode(keep)}" if keep else "")
 
 
@@ -659,7 +829,14 @@ def _summary_table(s: dict, planted: dict) -> pd.DataFrame:
     pb = planted.get("backlash_mm", nan)
     rows = [
         ("gear ratio (actual / commanded travel)", "g", s["gear_ratio"], "1", 1.0, pg),
-        ("travel per step", "k", 1000.0 * s["k_mm_per_step"], "um/step", 1000.0 / spm, 1000.0 * pg / spm),
+        (
+            "travel per step",
+            "k",
+            1000.0 * s["k_mm_per_step"],
+            "um/step",
+            1000.0 / spm,
+            1000.0 * pg / spm,
+        ),
         ("corrected steps per mm", "$100", s["corrected_steps_per_mm"], "steps/mm", spm, spm / pg),
         ("offset at axis 0 (fit)", "phi_offset", 1000.0 * s["offset_mm"], "um", 0.0, nan),
         ("backlash (fit)", "b", 1000.0 * s["backlash_mm"], "um", 0.0, 1000.0 * pb),
@@ -671,8 +848,22 @@ def _summary_table(s: dict, planted: dict) -> pd.DataFrame:
         ("systematic deviation, bidirectional", "E", s["E_um"], "um", nan, nan),
         ("range of mean bidirectional deviation", "M", s["M_um"], "um", nan, nan),
         ("accuracy, bidirectional", "A", s["A_um"], "um", nan, nan),
-        ("peak speed (fitted trapezoid)", "v_max", s["v_fit_mm_s"] * spm, "steps/s", s["setting_110_mm_min"] / 60 * spm, nan),
-        ("acceleration (fitted trapezoid)", "a_max", s["a_fit_mm_s2"] * spm, "steps/s^2", s["setting_120_mm_s2"] * spm, nan),
+        (
+            "peak speed (fitted trapezoid)",
+            "v_max",
+            s["v_fit_mm_s"] * spm,
+            "steps/s",
+            s["setting_110_mm_min"] / 60 * spm,
+            nan,
+        ),
+        (
+            "acceleration (fitted trapezoid)",
+            "a_max",
+            s["a_fit_mm_s2"] * spm,
+            "steps/s^2",
+            s["setting_120_mm_s2"] * spm,
+            nan,
+        ),
         ("command-to-motion latency", "t_lat", s["latency_s"], "s", nan, nan),
     ]
     return pd.DataFrame(rows, columns=["quantity", "symbol", "value", "unit", "nominal", "planted"])
@@ -687,7 +878,18 @@ def save_dataset(ds: xr.Dataset, path: str | Path) -> Path:
 
 
 __all__ = [
-    "EmulatorGauge", "GrblReference", "ManualGauge", "TraverseConfig", "TraverseResult", "analyse",
-    "fit_linearity", "fit_trapezoid", "iso230_2", "make_reference", "read_readings", "run_traverse",
-    "save_dataset", "trapezoid_position",
+    "EmulatorGauge",
+    "GrblReference",
+    "ManualGauge",
+    "TraverseConfig",
+    "TraverseResult",
+    "analyse",
+    "fit_linearity",
+    "fit_trapezoid",
+    "iso230_2",
+    "make_reference",
+    "read_readings",
+    "run_traverse",
+    "save_dataset",
+    "trapezoid_position",
 ]

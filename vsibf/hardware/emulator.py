@@ -38,8 +38,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
@@ -231,7 +231,11 @@ class MotionEngine:
 
     # -- commands --------------------------------------------------------------------
     def append(self, block: Block) -> None:
-        if self.blocks and self.blocks[-1].direction == block.direction and self.blocks[-1].kind == block.kind:
+        if (
+            self.blocks
+            and self.blocks[-1].direction == block.direction
+            and self.blocks[-1].kind == block.kind
+        ):
             block.max_entry_mm_s = min(self.blocks[-1].nominal_mm_s, block.nominal_mm_s)
         else:
             block.max_entry_mm_s = 0.0
@@ -450,7 +454,7 @@ def table1_eeprom(homing: bool = False, travel_mm: float = 40.0) -> dict[int, fl
 class Firmware:
     """GRBL 1.1h's protocol and state machine for one power-on session."""
 
-    def __init__(self, device: "EmulatedDevice", cfg: SessionConfig, t_s: float) -> None:
+    def __init__(self, device: EmulatedDevice, cfg: SessionConfig, t_s: float) -> None:
         self.dev = device
         self.plant = device.plant
         self.settings = device.eeprom
@@ -558,9 +562,15 @@ class Firmware:
     def _fault_times(self) -> list[tuple[float, str]]:
         if self._faults_pending is None:
             f = self.faults
-            self._faults_pending = [(self.t_open + dt, name) for name, dt in (
-                ("alarm", f.alarm_at_s), ("reset", f.reset_at_s), ("disconnect", f.disconnect_at_s))
-                if math.isfinite(dt)]
+            self._faults_pending = [
+                (self.t_open + dt, name)
+                for name, dt in (
+                    ("alarm", f.alarm_at_s),
+                    ("reset", f.reset_at_s),
+                    ("disconnect", f.disconnect_at_s),
+                )
+                if math.isfinite(dt)
+            ]
         if self._fired:
             self._faults_pending = [x for x in self._faults_pending if x[1] not in self._fired]
         return self._faults_pending
@@ -765,7 +775,9 @@ class Firmware:
         pos = f"{x:.3f},0.000,0.000"
         parts = [st, ("MPos:" if mask & 1 else "WPos:") + pos]
         if mask & 2:
-            parts.append(f"Bf:{BLOCK_BUFFER_SIZE - len(self.engine.blocks)},{RX_BUFFER_SIZE - len(self.rx)}")
+            parts.append(
+                f"Bf:{BLOCK_BUFFER_SIZE - len(self.engine.blocks)},{RX_BUFFER_SIZE - len(self.rx)}"
+            )
         rate = self.engine.v * 60.0
         parts.append(f"FS:{rate:.0f},0")
         if self.plant.switch_closed():
@@ -850,7 +862,9 @@ class Firmware:
     def _system_command(self, line: str) -> int | None:
         st = self.state
         if line == "$":
-            self._emit("[HLP:$$ $# $G $I $N $x=val $Nx=line $J=line $SLP $C $X $H ~ ! ? ctrl-x]", self.t)
+            self._emit(
+                "[HLP:$$ $# $G $I $N $x=val $Nx=line $J=line $SLP $C $X $H ~ ! ? ctrl-x]", self.t
+            )
             return 0
         if line.startswith("$J"):
             if st not in ("Idle", "Jog"):
@@ -858,7 +872,9 @@ class Firmware:
             if len(line) < 3 or line[2] != "=":
                 return 3
             return self._gcode(line[3:], jog=True)
-        if line in ("$$", "$G", "$C", "$X") or (len(line) > 2 and line[1] in "$GCX" and not line[1:2].isdigit()):
+        if line in ("$$", "$G", "$C", "$X") or (
+            len(line) > 2 and line[1] in "$GCX" and not line[1:2].isdigit()
+        ):
             if len(line) != 2:
                 return 3
             cmd = line[1]
@@ -872,7 +888,9 @@ class Firmware:
                 m = self.modal
                 self._emit(
                     f"[GC:G{m['motion']} G54 G17 G{m['units']} G{m['distance']} G{m['feed_mode']} "
-                    f"M5 M9 T0 F{self.feed:g} S0]", self.t)
+                    f"M5 M9 T0 F{self.feed:g} S0]",
+                    self.t,
+                )
                 return 0
             if cmd == "X":
                 if st == "Alarm":
@@ -1023,8 +1041,18 @@ class Firmware:
             if g != int(g):
                 return 20
             g = int(g)
-            grp = {0: "motion", 1: "motion", 4: "nonmodal", 53: "nonmodal", 90: "distance", 91: "distance",
-                   93: "feed_mode", 94: "feed_mode", 20: "units", 21: "units"}.get(g)
+            grp = {
+                0: "motion",
+                1: "motion",
+                4: "nonmodal",
+                53: "nonmodal",
+                90: "distance",
+                91: "distance",
+                93: "feed_mode",
+                94: "feed_mode",
+                20: "units",
+                21: "units",
+            }.get(g)
             if grp is None:
                 return 20
             if grp in groups:
@@ -1092,7 +1120,9 @@ class Firmware:
         # -- execute (the line is valid) --
         if not jog:
             self.modal = modal
-            if inverse or (modal["feed_mode"] == 94 and self.modal_prev_feed_mode == 93 and "F" not in vals):
+            if inverse or (
+                modal["feed_mode"] == 94 and self.modal_prev_feed_mode == 93 and "F" not in vals
+            ):
                 self.feed = 0.0  # G93: F is not modal (and undefined again after G94)
             elif "F" in vals:
                 self.feed = feed
@@ -1112,11 +1142,20 @@ class Firmware:
         if motion == 0:
             rate = s[110]
         else:
-            rate = (feed * length if inverse else feed)
+            rate = feed * length if inverse else feed
             rate = min(rate, s[110])
         kind = "jog" if jog else "gcode"
-        self.engine.append(Block(d, self.spm, rate / 60.0, s_accel(s), 0.0, kind=kind,
-                                 line_number=int(vals.get("N", 0))))
+        self.engine.append(
+            Block(
+                d,
+                self.spm,
+                rate / 60.0,
+                s_accel(s),
+                0.0,
+                kind=kind,
+                line_number=int(vals.get("N", 0)),
+            )
+        )
         self.plan_steps = tsteps
         if self.state == "Idle":
             self.state = "Jog" if jog else "Run"
@@ -1185,7 +1224,9 @@ class EmulatedDevice:
         emulated seconds per real second.
     """
 
-    def __init__(self, plant: PlantConfig, eeprom: dict[int, float], speedup: float | None = None) -> None:
+    def __init__(
+        self, plant: PlantConfig, eeprom: dict[int, float], speedup: float | None = None
+    ) -> None:
         self.plant = Plant(plant)
         self.eeprom = dict(eeprom)
         self.clock = VirtualClock() if speedup is None else ScaledClock(speedup)
@@ -1281,20 +1322,28 @@ def parse_url(url: str) -> EmulatorURL:
     kw: dict[str, dict] = {"plant": {}, "session": {}, "fault": {}, "device": {}}
     for key, raw in parse_qsl(parts.query, keep_blank_values=True):
         if key not in _URL_PARAMS:
-            raise ValueError(f"unknown emulator URL parameter {key!r} in {url!r}; known: {sorted(_URL_PARAMS)}")
+            raise ValueError(
+                f"unknown emulator URL parameter {key!r} in {url!r}; known: {sorted(_URL_PARAMS)}"
+            )
         target, attr, typ = _URL_PARAMS[key]
         try:
             value = typ(float(raw)) if typ is int else typ(raw)
         except ValueError as exc:
             raise ValueError(f"emulator URL parameter {key}={raw!r} must be a number") from exc
-        if typ is float and not math.isfinite(value) and not (attr.endswith("_at_s") and value == math.inf):
+        if (
+            typ is float
+            and not math.isfinite(value)
+            and not (attr.endswith("_at_s") and value == math.inf)
+        ):
             raise ValueError(f"emulator URL parameter {key}={raw!r} must be finite")
         if value < 0 and attr not in ("gauge_offset_mm", "start_mm", "switch_mm"):
             raise ValueError(f"emulator URL parameter {key}={raw!r} must be >= 0")
         kw[target][attr] = value
     for key in ("drop_in", "corrupt_in", "drop_out", "corrupt_out", "garbage", "drop_ok", "dup_ok"):
         if kw["fault"].get(key, 0) > 1:
-            raise ValueError(f"emulator URL parameter {key} is a probability in [0, 1], got {kw['fault'][key]!r}")
+            raise ValueError(
+                f"emulator URL parameter {key} is a probability in [0, 1], got {kw['fault'][key]!r}"
+            )
     speedup = kw["device"].get("speedup")
     if speedup is not None and speedup <= 0:
         raise ValueError(f"emulator URL parameter speedup must be > 0, got {speedup!r}")
@@ -1331,7 +1380,19 @@ def device(name: str) -> EmulatedDevice:
 
 
 __all__ = [
-    "BANNER", "Block", "EmulatedDevice", "EmulatorURL", "FaultConfig", "Firmware", "MotionEngine",
-    "Plant", "PlantConfig", "SessionConfig", "forget_device", "device", "open_device", "parse_url",
+    "BANNER",
+    "Block",
+    "EmulatedDevice",
+    "EmulatorURL",
+    "FaultConfig",
+    "Firmware",
+    "MotionEngine",
+    "Plant",
+    "PlantConfig",
+    "SessionConfig",
+    "forget_device",
+    "device",
+    "open_device",
+    "parse_url",
     "table1_eeprom",
 ]

@@ -28,8 +28,8 @@ import logging
 import math
 import re
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Iterable
 
 import numpy as np
 import serial
@@ -37,8 +37,15 @@ import serial
 from ..motion import MotorProgram
 from .clock import WallClock
 from .codes import (
-    INTEGER_SETTINGS, RT_CYCLE_START, RT_FEED_HOLD, RT_JOG_CANCEL, RT_SOFT_RESET, RT_STATUS,
-    SETTING_CODES, alarm_text, error_text,
+    INTEGER_SETTINGS,
+    RT_CYCLE_START,
+    RT_FEED_HOLD,
+    RT_JOG_CANCEL,
+    RT_SOFT_RESET,
+    RT_STATUS,
+    SETTING_CODES,
+    alarm_text,
+    error_text,
 )
 
 log = logging.getLogger(__name__)
@@ -172,7 +179,9 @@ def _floats(text: str, raw: str) -> tuple[float, ...]:
         raise GrblProtocolError(f"malformed numbers {text!r} in status report {raw!r}") from exc
 
 
-def parse_status(line: str, *, t_s: float = math.nan, wco_mm: tuple[float, ...] | None = None) -> GrblStatus:
+def parse_status(
+    line: str, *, t_s: float = math.nan, wco_mm: tuple[float, ...] | None = None
+) -> GrblStatus:
     """Parse a GRBL 1.1 status report ``<State|Field:values|...>``.
 
     Parameters
@@ -254,8 +263,9 @@ def _fmt(x: float, decimals: int = 4) -> str:
     return "0" if s in ("-0", "") else s
 
 
-def grbl_block_times(length_mm: np.ndarray, nominal_mm_s: np.ndarray, accel_mm_s2: float,
-                     joined: np.ndarray) -> np.ndarray:
+def grbl_block_times(
+    length_mm: np.ndarray, nominal_mm_s: np.ndarray, accel_mm_s2: float, joined: np.ndarray
+) -> np.ndarray:
     """Durations (s) GRBL's planner gives a chain of single-axis blocks (full look-ahead).
 
     ``joined[j]`` is True when block ``j`` continues block ``j-1`` in the same direction
@@ -294,10 +304,12 @@ def _ramp_speed(L: float, dt: float, c_prev: float, a: float, vmax: float) -> fl
 
 def _cruise_speed(L: float, dt: float, e: float, x: float, a: float, vmax: float) -> float:
     """Nominal speed of a block entered at ``e``, left at ``x``, lasting ``dt`` (bisection)."""
+
     def T(c: float) -> float:
         vp = min(c, math.sqrt((2 * a * L + e * e + x * x) / 2))
         cruise = max(L - (vp * vp - e * e) / (2 * a) - (vp * vp - x * x) / (2 * a), 0.0)
         return (vp - e) / a + (vp - x) / a + cruise / vp
+
     lo, hi = max(e, x, L / dt * 0.5, 1e-12), vmax if math.isfinite(vmax) else 1e6
     if T(lo) <= dt:
         return lo
@@ -323,7 +335,9 @@ def _move_time_at(m, travelled_steps: np.ndarray) -> np.ndarray:
     return m.t0_s + np.where(s <= sa, u_acc, np.where(s <= sc, u_cru, u_dec))
 
 
-def _move_speeds(L: np.ndarray, dt: np.ndarray, kinds: list[str], a: float, vmax: float) -> np.ndarray:
+def _move_speeds(
+    L: np.ndarray, dt: np.ndarray, kinds: list[str], a: float, vmax: float
+) -> np.ndarray:
     """Nominal speeds (mm/s) for one rest-to-rest move's blocks so each lasts ``dt``.
 
     Acceleration blocks are solved forward from rest, deceleration blocks backward from
@@ -370,12 +384,14 @@ def _move_speeds(L: np.ndarray, dt: np.ndarray, kinds: list[str], a: float, vmax
 
 
 def _local_speed(L: float, dt: float, c_prev: float, c_next: float, a: float, vmax: float) -> float:
-    """Nominal speed giving duration ``dt`` between neighbours ``c_prev``, ``c_next`` (bisection)."""
+    """Nominal speed giving duration ``dt`` between neighbours ``c_prev`` and ``c_next``."""
+
     def T(c: float) -> float:
         e, x = min(c_prev, c), min(c, c_next)
         vp = min(c, math.sqrt((2 * a * L + e * e + x * x) / 2))
         cruise = max(L - (vp * vp - e * e) / (2 * a) - (vp * vp - x * x) / (2 * a), 0.0)
         return (vp - e) / a + (vp - x) / a + cruise / vp
+
     lo, hi = 1e-9, vmax if math.isfinite(vmax) else 1e6
     if T(hi) >= dt:
         return hi
@@ -464,13 +480,24 @@ def program_to_gcode(
             if direction == prev_dir:
                 lines.append("G4 P0")  # keep the program rest-to-rest: no blending across moves
             prev_dir = direction
-            bounds = [m.t0_s, m.t0_s + m.t_accel_s, m.t0_s + m.t_accel_s + m.t_cruise_s, m.t0_s + m.move_time_s]
+            bounds = [
+                m.t0_s,
+                m.t0_s + m.t_accel_s,
+                m.t0_s + m.t_accel_s + m.t_cruise_s,
+                m.t0_s + m.move_time_s,
+            ]
             times, kinds = [bounds[0]], []
             for k, kind in enumerate(("acc", "cru", "dec")):
                 dur = bounds[k + 1] - bounds[k]
                 if dur <= 1e-9:
                     continue
-                n = 1 if kind == "cru" else min(max(1, math.ceil(dur / sample_dt_s - 1e-9)), max(planner_blocks - 2, 1))
+                n = (
+                    1
+                    if kind == "cru"
+                    else min(
+                        max(1, math.ceil(dur / sample_dt_s - 1e-9)), max(planner_blocks - 2, 1)
+                    )
+                )
                 times += list(bounds[k] + dur * np.arange(1, n + 1) / n)
                 kinds += [kind] * n
             t = np.array(times)
@@ -494,24 +521,29 @@ def program_to_gcode(
                 bad = (x_mm < travel_mm[0] - 1e-9) | (x_mm > travel_mm[1] + 1e-9)
                 if bad.any():
                     raise TravelLimitError(
-                        f"move {i}: position {x_mm[bad][0]!r} mm outside travel {travel_mm} mm")
+                        f"move {i}: position {x_mm[bad][0]!r} mm outside travel {travel_mm} mm"
+                    )
             v = L / dts
             if np.any(v > vmax * (1 + 1e-6)):
                 j = int(np.argmax(v))
                 raise ValueError(
                     f"move {i}: segment at t={t[j]:.6g} s needs {60 * v[j]:.6g} mm/min > "
-                    f"max_rate_mm_min={max_rate_mm_min!r} ($110)")
+                    f"max_rate_mm_min={max_rate_mm_min!r} ($110)"
+                )
             if accel_mm_s2:
                 stop = v * v / (2 * accel_mm_s2)
-                ahead = np.array([L[j:j + planner_blocks].sum() for j in range(L.size)])
+                ahead = np.array([L[j : j + planner_blocks].sum() for j in range(L.size)])
                 rest = np.array([L[j:].sum() for j in range(L.size)])
                 bad = np.flatnonzero((ahead < stop * (1 - 1e-6)) & (ahead < rest - 1e-12))
                 if bad.size:
                     j = int(bad[0])
                     raise ValueError(
-                        f"move {i}: {planner_blocks} segments cover {ahead[j]:.4g} mm, less than the stopping "
-                        f"distance {stop[j]:.4g} mm at {v[j]:.4g} mm/s: GRBL's planner would slow down; "
-                        f"increase sample_dt_s (now {sample_dt_s!r} s)")
+                        f"move {i}: {planner_blocks} segments cover {ahead[j]:.4g} mm, less than "
+                        "the stopping "
+                        f"distance {stop[j]:.4g} mm at {v[j]:.4g} mm/s: GRBL's planner would slow "
+                        "down; "
+                        f"increase sample_dt_s (now {sample_dt_s!r} s)"
+                    )
             c = _move_speeds(L, dts, kinds, accel_mm_s2, vmax) if compensate else L / dts
             for xj, Lj, cj in zip(x_mm[1:], L, c):
                 lines.append(f"G1 X{_fmt(xj)} F{60.0 * cj / Lj:.6g}")
@@ -626,10 +658,14 @@ class GrblMotor:
         self._settings: dict[int, float] = {}
         self._setting_lines: list[tuple[int, float]] = []
         try:
-            self.serial = serial.serial_for_url(port, baudrate=baudrate, timeout=0.05, write_timeout=timeout_s)
+            self.serial = serial.serial_for_url(
+                port, baudrate=baudrate, timeout=0.05, write_timeout=timeout_s
+            )
         except serial.SerialException as exc:
             raise GrblDisconnected(f"cannot open {port!r}: {exc}") from exc
-        self.clock = clock if clock is not None else getattr(self.serial, "clock", None) or WallClock()
+        self.clock = (
+            clock if clock is not None else getattr(self.serial, "clock", None) or WallClock()
+        )
         try:
             self._connect(startup_timeout_s)
         except BaseException:
@@ -637,7 +673,7 @@ class GrblMotor:
             raise
 
     # ---------------------------------------------------------------- context manager
-    def __enter__(self) -> "GrblMotor":
+    def __enter__(self) -> GrblMotor:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -657,10 +693,12 @@ class GrblMotor:
         except serial.SerialTimeoutException as exc:
             raise GrblTimeout(f"write to {self.port!r} timed out: {exc}") from exc
         except serial.SerialException as exc:
-            raise GrblDisconnected(f"serial port {self.port!r} failed while writing: {exc}") from exc
+            raise GrblDisconnected(
+                f"serial port {self.port!r} failed while writing: {exc}"
+            ) from exc
 
     def _poll(self, max_wait_s: float) -> int:
-        """Read what arrives within ``max_wait_s`` and handle complete lines; returns their count."""
+        """Read what arrives within ``max_wait_s``, handle complete lines; returns their count."""
         if not self._lines:
             try:
                 self.serial.timeout = max(0.0, max_wait_s)
@@ -671,7 +709,9 @@ class GrblMotor:
                     if n2:
                         data += self.serial.read(n2)
             except serial.SerialException as exc:
-                raise GrblDisconnected(f"serial port {self.port!r} failed while reading: {exc}") from exc
+                raise GrblDisconnected(
+                    f"serial port {self.port!r} failed while reading: {exc}"
+                ) from exc
             self._rx += data
             while b"\n" in self._rx:
                 i = self._rx.index(b"\n")
@@ -709,7 +749,9 @@ class GrblMotor:
             self._jogging = False
             outstanding = [p.line for p in self._pending]
             self._pending.clear()
-            raise GrblAlarm(int(code), f"(lines not executed: {outstanding})" if outstanding else "")
+            raise GrblAlarm(
+                int(code), f"(lines not executed: {outstanding})" if outstanding else ""
+            )
         elif line.startswith("<"):
             try:
                 st = parse_status(line, t_s=self.clock.now(), wco_mm=self._wco)
@@ -757,8 +799,10 @@ class GrblMotor:
     def _ack(self, code: int | None, line: str) -> None:
         if not self._pending:
             raise GrblProtocolError(
-                f"unexpected {line!r} with no command outstanding (duplicated reply, or a reply to a line "
-                "sent before a reset); the stream is out of step")
+                f"unexpected {line!r} with no command outstanding (duplicated reply, or a reply "
+                "to a line "
+                "sent before a reset); the stream is out of step"
+            )
         p = self._pending.popleft()
         p.done, p.code = True, code
 
@@ -773,7 +817,8 @@ class GrblMotor:
             return
         raise GrblResetDetected(
             f"GRBL restarted unexpectedly (banner 'Grbl {version}'); machine position may be lost; "
-            f"lines not executed: {outstanding}")
+            f"lines not executed: {outstanding}"
+        )
 
     # ---------------------------------------------------------------- connect
     def _wait_banner(self, timeout_s: float) -> bool:
@@ -800,8 +845,10 @@ class GrblMotor:
             self._write(RT_SOFT_RESET)
             if not self._wait_banner(startup_timeout_s):
                 raise GrblTimeout(
-                    f"no GRBL banner from {self.port!r} within {startup_timeout_s} s after opening and a "
-                    f"soft reset (wrong port or baud rate? unparsed: {self.unparsed[-3:]})")
+                    f"no GRBL banner from {self.port!r} within {startup_timeout_s} s after "
+                    "opening and a "
+                    f"soft reset (wrong port or baud rate? unparsed: {self.unparsed[-3:]})"
+                )
         if not self.version.startswith("1.1"):
             log.warning("GRBL %s: this driver targets GRBL 1.1", self.version)
         self._settle()
@@ -817,7 +864,10 @@ class GrblMotor:
         except UnicodeEncodeError as exc:
             raise ValueError(f"line must be ASCII, got {line!r}") from exc
         if len(data) > 80:
-            raise ValueError(f"line must be at most 79 characters (GRBL's line buffer), got {len(line)}: {line!r}")
+            raise ValueError(
+                f"line must be at most 79 characters (GRBL's line buffer), got {len(line)}: "
+                f"{line!r}"
+            )
         p = _Pending(line, len(data))
         self._pending.append(p)
         self._write(data)
@@ -860,7 +910,9 @@ class GrblMotor:
                 self._poll(min(left, 0.05))
             if self._status_seq != seq:
                 return self.last_status
-        raise GrblTimeout(f"no status report from {self.port!r} after {retries + 1} requests of {per_try:g} s")
+        raise GrblTimeout(
+            f"no status report from {self.port!r} after {retries + 1} requests of {per_try:g} s"
+        )
 
     def position_mm(self) -> float:
         """Machine X position reported by GRBL now, mm."""
@@ -882,20 +934,32 @@ class GrblMotor:
                 return dict(out)
             previous = out
         raise GrblProtocolError(
-            f"'$$' listings disagree or lack $100/$110/$120 after {attempts} reads (noisy line?)")
+            f"'$$' listings disagree or lack $100/$110/$120 after {attempts} reads (noisy line?)"
+        )
 
     def set_setting(self, number: int, value: float) -> None:
         """Write one setting ``$number=value`` and wait for its ``ok`` (EEPROM write).
 
         Raises ``ValueError`` for an unknown number or a negative value (before sending).
         """
-        if isinstance(number, bool) or not isinstance(number, (int, np.integer)) or int(number) not in SETTING_CODES:
-            raise ValueError(f"number must be a GRBL 1.1 setting in {sorted(SETTING_CODES)}, got {number!r}")
+        if (
+            isinstance(number, bool)
+            or not isinstance(number, (int, np.integer))
+            or int(number) not in SETTING_CODES
+        ):
+            raise ValueError(
+                f"number must be a GRBL 1.1 setting in {sorted(SETTING_CODES)}, got {number!r}"
+            )
         number = int(number)
         if isinstance(value, bool) or not np.isfinite(value) or value < 0:
-            raise ValueError(f"value for ${number} ({SETTING_CODES[number][0]}) must be finite and >= 0, got {value!r}")
+            raise ValueError(
+                f"value for ${number} ({SETTING_CODES[number][0]}) must be finite and >= 0, got "
+                f"{value!r}"
+            )
         if number in (100, 101, 102, 110, 111, 112, 120, 121, 122) and value <= 0:
-            raise ValueError(f"value for ${number} ({SETTING_CODES[number][0]}) must be > 0, got {value!r}")
+            raise ValueError(
+                f"value for ${number} ({SETTING_CODES[number][0]}) must be > 0, got {value!r}"
+            )
         text = str(int(value)) if number in INTEGER_SETTINGS else _fmt(float(value), 6)
         self.command(f"${number}={text}", timeout_s=max(self.timeout_s, 1.0))
         self._settings[number] = float(int(value)) if number in INTEGER_SETTINGS else float(text)
@@ -922,7 +986,9 @@ class GrblMotor:
             raise ValueError(f"{name} must be a finite number (mm), got {x_mm!r}")
         lo, hi = self.travel_mm
         if not lo - 1e-9 <= x_mm <= hi + 1e-9:
-            raise TravelLimitError(f"{name}={x_mm!r} mm is outside the configured travel [{lo}, {hi}] mm")
+            raise TravelLimitError(
+                f"{name}={x_mm!r} mm is outside the configured travel [{lo}, {hi}] mm"
+            )
         return float(x_mm)
 
     def _check_feed(self, feed_mm_min: float | None) -> float | None:
@@ -932,7 +998,9 @@ class GrblMotor:
             raise ValueError(f"feed_mm_min must be > 0 mm/min, got {feed_mm_min!r}")
         if feed_mm_min > self.max_rate_mm_min * (1 + 1e-9):
             raise ValueError(
-                f"feed_mm_min={feed_mm_min!r} exceeds the axis' maximum rate $110={self.max_rate_mm_min:g} mm/min")
+                f"feed_mm_min={feed_mm_min!r} exceeds the axis' maximum rate "
+                f"$110={self.max_rate_mm_min:g} mm/min"
+            )
         return float(feed_mm_min)
 
     def move_time_s(self, distance_mm: float, feed_mm_min: float | None = None) -> float:
@@ -952,11 +1020,19 @@ class GrblMotor:
     def _verify(self, st: GrblStatus, target_mm: float) -> GrblStatus:
         if abs(st.x_mm - self._snap(target_mm)) > 0.5 / self.steps_per_mm:
             raise GrblPositionError(
-                f"GRBL reports X={st.x_mm:.4f} mm after a move to {target_mm:.4f} mm (raw {st.raw!r})")
+                f"GRBL reports X={st.x_mm:.4f} mm after a move to {target_mm:.4f} mm (raw "
+                f"{st.raw!r})"
+            )
         return st
 
-    def move_to(self, x_mm: float, *, feed_mm_min: float | None = None, wait: bool = True,
-                timeout_s: float | None = None) -> GrblStatus | None:
+    def move_to(
+        self,
+        x_mm: float,
+        *,
+        feed_mm_min: float | None = None,
+        wait: bool = True,
+        timeout_s: float | None = None,
+    ) -> GrblStatus | None:
         """Absolute move (``G90 G1 X.. F..``, or ``G0`` at ``$110`` without a feed), mm and mm/min.
 
         With ``wait``, returns the status once GRBL is idle, after checking that it
@@ -972,8 +1048,14 @@ class GrblMotor:
         tout = self._motion_timeout(x - start, feed) if timeout_s is None else timeout_s
         return self._verify(self.wait_until_idle(tout), x)
 
-    def move_by(self, dx_mm: float, *, feed_mm_min: float | None = None, wait: bool = True,
-                timeout_s: float | None = None) -> GrblStatus | None:
+    def move_by(
+        self,
+        dx_mm: float,
+        *,
+        feed_mm_min: float | None = None,
+        wait: bool = True,
+        timeout_s: float | None = None,
+    ) -> GrblStatus | None:
         """Relative move (``G91 G1 X.. F..`` then back to ``G90``), mm and mm/min."""
         if isinstance(dx_mm, bool) or not np.isscalar(dx_mm) or not np.isfinite(dx_mm):
             raise ValueError(f"dx_mm must be a finite number (mm), got {dx_mm!r}")
@@ -988,8 +1070,9 @@ class GrblMotor:
         tout = self._motion_timeout(dx_mm, feed) if timeout_s is None else timeout_s
         return self._verify(self.wait_until_idle(tout), target)
 
-    def jog_to(self, x_mm: float, *, feed_mm_min: float, wait: bool = True,
-               timeout_s: float | None = None) -> GrblStatus | None:
+    def jog_to(
+        self, x_mm: float, *, feed_mm_min: float, wait: bool = True, timeout_s: float | None = None
+    ) -> GrblStatus | None:
         """Jog (``$J=G90 X.. F..``; cancel with :meth:`jog_cancel`), mm and mm/min."""
         x = self.check_target(x_mm)
         feed = self._check_feed(feed_mm_min)
@@ -1036,16 +1119,21 @@ class GrblMotor:
                 return st
             if now >= deadline:
                 state = self.last_status.raw if self.last_status else "unknown"
-                raise GrblTimeout(f"motion not finished within {timeout_s:g} s (last status {state})")
+                raise GrblTimeout(
+                    f"motion not finished within {timeout_s:g} s (last status {state})"
+                )
             if now - last_seen > max(3 * self.poll_interval_s, self.timeout_s) + 1e-9:
-                raise GrblTimeout(f"no status report from {self.port!r} for {now - last_seen:.3g} s while waiting for motion")
+                raise GrblTimeout(
+                    f"no status report from {self.port!r} for {now - last_seen:.3g} s while "
+                    "waiting for motion"
+                )
             if now >= next_poll:
                 self._write(RT_STATUS)
                 next_poll = now + self.poll_interval_s
             self._poll(max(0.0, min(next_poll, deadline) - now))
 
     def sample_motion(self, duration_s: float, interval_s: float = 0.02) -> list[GrblStatus]:
-        """Poll ``?`` every ``interval_s`` for ``duration_s`` (or until Idle); returns the reports."""
+        """Poll ``?`` each ``interval_s`` for ``duration_s`` (or until Idle); return the reports."""
         out: list[GrblStatus] = []
         t_end = self.clock.now() + duration_s
         while self.clock.now() < t_end:
@@ -1082,7 +1170,9 @@ class GrblMotor:
         except GrblAlarm:
             ok = self._wait_banner(self.timeout_s if timeout_s is None else timeout_s)
         if not ok:
-            raise GrblTimeout(f"no banner within {timeout_s or self.timeout_s:g} s after a soft reset")
+            raise GrblTimeout(
+                f"no banner within {timeout_s or self.timeout_s:g} s after a soft reset"
+            )
         self._settle()
         self.alarm_code = None
         return self.status()
@@ -1094,7 +1184,7 @@ class GrblMotor:
         self.alarm_code = None
 
     def home(self, *, timeout_s: float | None = None) -> GrblStatus:
-        """``$H``: homing cycle (GRBL does not answer ``?`` meanwhile); returns the status after it."""
+        """``$H``: homing cycle (GRBL does not answer ``?`` meanwhile); return the status after."""
         if timeout_s is None:
             s = self._settings
             seek = min(s.get(25, 500.0), s.get(110, 500.0)) / 60.0
@@ -1115,7 +1205,9 @@ class GrblMotor:
         self._jogging = False
         a = self._settings.get(120, 10.0)
         v = self._settings.get(110, 500.0) / 60.0
-        deadline = self.clock.now() + (timeout_s if timeout_s is not None else 1.5 * v / a + 2 * self.timeout_s)
+        deadline = self.clock.now() + (
+            timeout_s if timeout_s is not None else 1.5 * v / a + 2 * self.timeout_s
+        )
         while True:
             st = self.status()
             if st.state in ("Idle", "Alarm") or st.hold_complete:
@@ -1177,12 +1269,19 @@ class GrblMotor:
                     last_x = x
                 now = self.clock.now()
                 if now >= deadline:
-                    raise GrblTimeout(f"stream not finished within {timeout_s:g} s ({len(queue)} lines unsent)")
-                allowed = max(self.timeout_s, 3 * self.poll_interval_s) + sum(_dwell_s(p.line) for p in inflight)
+                    raise GrblTimeout(
+                        f"stream not finished within {timeout_s:g} s ({len(queue)} lines unsent)"
+                    )
+                allowed = max(self.timeout_s, 3 * self.poll_interval_s) + sum(
+                    _dwell_s(p.line) for p in inflight
+                )
                 if now - last_progress > allowed:
                     raise GrblTimeout(
                         f"stream stalled: no 'ok' and no motion for {now - last_progress:.3g} s "
-                        f"(waiting for {inflight[0].line!r})" if inflight else "stream stalled")
+                        f"(waiting for {inflight[0].line!r})"
+                        if inflight
+                        else "stream stalled"
+                    )
         except (GrblErrorReply, GrblTimeout):
             try:
                 self.stop()
@@ -1191,15 +1290,26 @@ class GrblMotor:
             raise
         return sent
 
-    def run_program(self, program: MotorProgram, *, sample_dt_s: float = 1.0, wait: bool = True,
-                    timeout_s: float | None = None) -> list[str]:
-        """Stream a motor program (steps) as a G93 timed position list; see :func:`program_to_gcode`.
+    def run_program(
+        self,
+        program: MotorProgram,
+        *,
+        sample_dt_s: float = 1.0,
+        wait: bool = True,
+        timeout_s: float | None = None,
+    ) -> list[str]:
+        """Stream a motor program (steps) as a G93 timed position list (:func:`program_to_gcode`).
 
         The axis first moves (``G0``) to the program's start.  Returns the lines sent.
         """
         lines = program_to_gcode(
-            program, self.steps_per_mm, sample_dt_s=sample_dt_s, max_rate_mm_min=self.max_rate_mm_min,
-            accel_mm_s2=self.accel_mm_s2, travel_mm=self.travel_mm)
+            program,
+            self.steps_per_mm,
+            sample_dt_s=sample_dt_s,
+            max_rate_mm_min=self.max_rate_mm_min,
+            accel_mm_s2=self.accel_mm_s2,
+            travel_mm=self.travel_mm,
+        )
         x0 = program.moves[0].x0_steps / self.steps_per_mm
         self.move_to(x0)
         duration = program.t_end_s - program.t_start_s
@@ -1214,7 +1324,17 @@ class GrblMotor:
 
 
 __all__ = [
-    "GrblAlarm", "GrblDisconnected", "GrblError", "GrblErrorReply", "GrblMotor", "GrblPositionError",
-    "GrblProtocolError", "GrblResetDetected", "GrblStatus", "GrblTimeout", "TravelLimitError",
-    "parse_status", "program_to_gcode",
+    "GrblAlarm",
+    "GrblDisconnected",
+    "GrblError",
+    "GrblErrorReply",
+    "GrblMotor",
+    "GrblPositionError",
+    "GrblProtocolError",
+    "GrblResetDetected",
+    "GrblStatus",
+    "GrblTimeout",
+    "TravelLimitError",
+    "parse_status",
+    "program_to_gcode",
 ]

@@ -1,3 +1,14 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: tags,-all
+#     notebook_metadata_filter: kernelspec,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
 # %% [markdown]
 # # Figs. 5 and 6 — trajectory optimisation of 1-D figuring
 #
@@ -10,7 +21,7 @@
 # Try a smaller `max_iter`; set `shift_divisions = False` and `shoulder_slope_ratio = 0.0` to
 # use the paper's pattern only (division points at the extrema, fixed in time).
 
-# %% parameters
+# %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 length_mm = 300.0
@@ -34,10 +45,20 @@ from vsibf.trajectory import optimize_line
 
 s = np.arange(0.0, length_mm + ds_mm / 2, ds_mm)
 target = fig5_demo_target(s, length_mm=length_mm)
-traj = optimize_line(s, target, phi2_mm=phi2_mm, limits=TABLE1.limits, r=r, max_iter=max_iter,
-                     shift_divisions=shift_divisions, shoulder_slope_ratio=shoulder_slope_ratio)
-print(f"v_scan = {traj.v_scan_mm_s:.3f} mm/s, RMSD = {traj.rmsd_s:.4f} s "
-      f"({100 * traj.relative_rmsd:.2f} % of the target's range), {traj.search.n_iter} iterations")
+traj = optimize_line(
+    s,
+    target,
+    phi2_mm=phi2_mm,
+    limits=TABLE1.limits,
+    r=r,
+    max_iter=max_iter,
+    shift_divisions=shift_divisions,
+    shoulder_slope_ratio=shoulder_slope_ratio,
+)
+print(
+    f"v_scan = {traj.v_scan_mm_s:.3f} mm/s, RMSD = {traj.rmsd_s:.4f} s "
+    f"({100 * traj.relative_rmsd:.2f} % of the target's range), {traj.search.n_iter} iterations"
+)
 
 # %%
 save_figure(fig05_iteration(traj), "fig05_trajectory_iteration", figures_dir)
@@ -50,8 +71,13 @@ save_figure(fig06_etching_time_calculation(traj), "fig06_etching_time_calculatio
 
 # %%
 program = pd.DataFrame(traj.program.as_table())
-write_table(program, "fig05_motor_program", tables_dir, float_decimals=3,
-            caption="Motor program of the fig. 5 line (steps, s, steps/s, steps/s^2)")
+write_table(
+    program,
+    "fig05_motor_program",
+    tables_dir,
+    float_decimals=3,
+    caption="Motor program of the fig. 5 line (steps, s, steps/s, steps/s^2)",
+)
 program
 
 # %% [markdown]
@@ -66,20 +92,37 @@ for name, T in demo_targets(s).items():
     if name == "planted_chain":
         _, start, end = planted_target(s)
         kw = dict(v_scan_mm_s=1.1, start_mm=start, end_mm=end)
-    tr = optimize_line(s, T, phi2_mm=phi2_mm, limits=TABLE1.limits, r=r, max_iter=max_iter,
-                       shift_divisions=shift_divisions, shoulder_slope_ratio=shoulder_slope_ratio, **kw)
-    rows.append({
-        "target": name,
-        "s_curves": int(np.sum((tr.division_center_mm > s[0]) & (tr.division_center_mm <= s[-1]))),
-        "v_scan_mm_s": tr.v_scan_mm_s,
-        "target_range_s": float(np.ptp(T)),
-        "initial_rmsd_s": tr.initial_rmsd_s,
-        "rmsd_s": tr.rmsd_s,
-        "rmsd_pct_of_range": 100 * tr.relative_rmsd,
-        "iterations": tr.search.n_iter,
-        "evaluations": tr.search.n_evals,
-    })
+    tr = optimize_line(
+        s,
+        T,
+        phi2_mm=phi2_mm,
+        limits=TABLE1.limits,
+        r=r,
+        max_iter=max_iter,
+        shift_divisions=shift_divisions,
+        shoulder_slope_ratio=shoulder_slope_ratio,
+        **kw,
+    )
+    rows.append(
+        {
+            "target": name,
+            "s_curves": int(
+                np.sum((tr.division_center_mm > s[0]) & (tr.division_center_mm <= s[-1]))
+            ),
+            "v_scan_mm_s": tr.v_scan_mm_s,
+            "target_range_s": float(np.ptp(T)),
+            "initial_rmsd_s": tr.initial_rmsd_s,
+            "rmsd_s": tr.rmsd_s,
+            "rmsd_pct_of_range": 100 * tr.relative_rmsd,
+            "iterations": tr.search.n_iter,
+            "evaluations": tr.search.n_evals,
+        }
+    )
 quality = pd.DataFrame(rows)
-write_table(quality, "line_optimisation_quality", tables_dir,
-            caption="1-D trajectory optimisation on several targets (RMSD in s and % of the target range)")
+write_table(
+    quality,
+    "line_optimisation_quality",
+    tables_dir,
+    caption="1-D trajectory optimisation on several targets (RMSD in s and % of the target range)",
+)
 quality

@@ -1,3 +1,14 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: tags,-all
+#     notebook_metadata_filter: kernelspec,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
 # %% [markdown]
 # # Fig. 1 — IBF with the variable diaphragm
 #
@@ -6,7 +17,7 @@
 # into a rectangle $\Phi_1 \times \Phi_2$, with $\Phi = kD$ (paper eq. 1).
 # Turn the apertures below and rerun to see the rectangle change.
 
-# %% parameters
+# %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 phi1_mm = 18.0

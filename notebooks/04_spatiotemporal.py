@@ -1,3 +1,14 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: tags,-all
+#     notebook_metadata_filter: kernelspec,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
 # %% [markdown]
 # # Fig. 3 — spatio-temporal view of conventional and variable-spot 1-D figuring
 #
@@ -21,7 +32,7 @@
 # degrades as the stage's acceleration limit falls or the target's period shrinks. The
 # stage limits are our assumption (the paper has no stage for the conventional case).
 
-# %% parameters
+# %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 line_length_mm = 300.0
@@ -75,25 +86,53 @@ target = sinusoid_target_nm(s, mean_removal_nm, amplitude_nm, period_mm)
 # ## Both processes on the Fig. 3 target
 
 # %%
-dwell = richardson_lucy_dwell(s, target, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, r_etch_max_nm_s=rate, n_iter=rl_iterations)
-unlimited = plan_motion(dwell.s_mm, dwell.dwell_s, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, limits=StageLimits.unlimited())
-realised = plan_motion(dwell.s_mm, dwell.dwell_s, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, limits=stage)
+dwell = richardson_lucy_dwell(
+    s, target, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, r_etch_max_nm_s=rate, n_iter=rl_iterations
+)
+unlimited = plan_motion(
+    dwell.s_mm, dwell.dwell_s, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, limits=StageLimits.unlimited()
+)
+realised = plan_motion(
+    dwell.s_mm, dwell.dwell_s, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, limits=stage
+)
 removal_realised = realised.removal_nm(s, rate)
 with warnings.catch_warnings():
     # A short quick run may not reach the target closely; the table reports what it reaches.
     warnings.simplefilter("ignore", UnreachableTargetWarning)
-    vs = optimize_line(s, target / rate, phi2_mm=phi2_mm, phi0_mm=phi0_mm, limits=TABLE1.limits,
-                       v_scan_mm_s=v_scan_mm_s, r=TABLE1.r, max_iter=vs_max_iter)
+    vs = optimize_line(
+        s,
+        target / rate,
+        phi2_mm=phi2_mm,
+        phi0_mm=phi0_mm,
+        limits=TABLE1.limits,
+        v_scan_mm_s=v_scan_mm_s,
+        r=TABLE1.r,
+        max_iter=vs_max_iter,
+    )
 removal_vs = rate * vs.etching_time_s
 
 fig = fig03_spatiotemporal(s, target, realised, removal_realised, vs, removal_vs)
 path = save_figure(fig, "fig03_spatiotemporal", figures_dir)
 
 # %%
-table = pd.DataFrame(compare_processes(s, target, dwell=dwell, limited=realised, unlimited=unlimited,
-                                       variable_spot=vs, r_etch_max_nm_s=rate))
-written = write_table(table, "conventional_vs_variable_spot", tables_dir, float_decimals=4,
-                      caption="Conventional (Richardson-Lucy dwell) vs variable-spot IBF on the Fig. 3 target")
+table = pd.DataFrame(
+    compare_processes(
+        s,
+        target,
+        dwell=dwell,
+        limited=realised,
+        unlimited=unlimited,
+        variable_spot=vs,
+        r_etch_max_nm_s=rate,
+    )
+)
+written = write_table(
+    table,
+    "conventional_vs_variable_spot",
+    tables_dir,
+    float_decimals=4,
+    caption="Conventional (Richardson-Lucy dwell) vs variable-spot IBF on the Fig. 3 target",
+)
 table
 
 # %% [markdown]
@@ -101,36 +140,70 @@ table
 
 # %%
 a_values = np.geomspace(sweep_a_min_mm_s2, sweep_a_max_mm_s2, sweep_n_accel)
-a_sweep = acceleration_sweep(s, target, dwell, a_values, v_max_mm_s=stage_v_max_mm_s, r_etch_max_nm_s=rate)
+a_sweep = acceleration_sweep(
+    s, target, dwell, a_values, v_max_mm_s=stage_v_max_mm_s, r_etch_max_nm_s=rate
+)
 
 periods = np.linspace(sweep_period_min_mm, sweep_period_max_mm, sweep_n_periods)
 p_rows = []
 for P in periods:
     z = sinusoid_target_nm(s, mean_removal_nm, amplitude_nm, float(P))
-    d = richardson_lucy_dwell(s, z, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, r_etch_max_nm_s=rate, n_iter=rl_iterations)
+    d = richardson_lucy_dwell(
+        s, z, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, r_etch_max_nm_s=rate, n_iter=rl_iterations
+    )
     m = plan_motion(d.s_mm, d.dwell_s, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, limits=stage)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UnreachableTargetWarning)
-        t = optimize_line(s, z / rate, phi2_mm=phi2_mm, phi0_mm=phi0_mm, limits=TABLE1.limits,
-                          v_scan_mm_s=v_scan_mm_s, r=TABLE1.r, max_iter=vs_max_iter)
-    p_rows.append({"period_mm": float(P), "rl_ideal_nm": d.residual_rms_nm,
-                   "rl_realised_nm": rms(m.removal_nm(s, rate) - z), "variable_spot_nm": rms(rate * t.etching_time_s - z)})
+        t = optimize_line(
+            s,
+            z / rate,
+            phi2_mm=phi2_mm,
+            phi0_mm=phi0_mm,
+            limits=TABLE1.limits,
+            v_scan_mm_s=v_scan_mm_s,
+            r=TABLE1.r,
+            max_iter=vs_max_iter,
+        )
+    p_rows.append(
+        {
+            "period_mm": float(P),
+            "rl_ideal_nm": d.residual_rms_nm,
+            "rl_realised_nm": rms(m.removal_nm(s, rate) - z),
+            "variable_spot_nm": rms(rate * t.etching_time_s - z),
+        }
+    )
 p_sweep = pd.DataFrame(p_rows)
 p_sweep
 
 # %%
 edges = realised.pixel_edges_mm
 speeds = {
-    "conventional, commanded": (np.repeat(edges, 2)[1:-1], np.repeat(dwell_to_velocity(dwell.dwell_s, dwell.pitch_mm), 2)),
+    "conventional, commanded": (
+        np.repeat(edges, 2)[1:-1],
+        np.repeat(dwell_to_velocity(dwell.dwell_s, dwell.pitch_mm), 2),
+    ),
     "conventional, realised": (realised.knot_s_mm, realised.knot_v_mm_s),
     "variable spot": (np.asarray(vs.center_mm), np.full(np.size(vs.center_mm), vs.v_scan_mm_s)),
 }
-removals = {"RL dwell, ideal": dwell.removal_ca_nm, "RL dwell, realised": removal_realised, "variable spot": removal_vs}
+removals = {
+    "RL dwell, ideal": dwell.removal_ca_nm,
+    "RL dwell, realised": removal_realised,
+    "variable spot": removal_vs,
+}
 fig = fig03x_conventional_vs_variable_spot(
-    s, target, removals, speeds, stage_v_max_mm_s, a_sweep,
+    s,
+    target,
+    removals,
+    speeds,
+    stage_v_max_mm_s,
+    a_sweep,
     {"RL dwell, ideal": dwell.residual_rms_nm, "variable spot": rms(removal_vs - target)},
-    {"period_mm": p_sweep["period_mm"].to_numpy(), "RL dwell, ideal": p_sweep["rl_ideal_nm"].to_numpy(),
-     "RL dwell, realised": p_sweep["rl_realised_nm"].to_numpy(), "variable spot": p_sweep["variable_spot_nm"].to_numpy()},
+    {
+        "period_mm": p_sweep["period_mm"].to_numpy(),
+        "RL dwell, ideal": p_sweep["rl_ideal_nm"].to_numpy(),
+        "RL dwell, realised": p_sweep["rl_realised_nm"].to_numpy(),
+        "variable spot": p_sweep["variable_spot_nm"].to_numpy(),
+    },
     stage_a_max_mm_s2=stage_a_max_mm_s2,
 )
 path_x = save_figure(fig, "fig03x_conventional_vs_variable_spot", figures_dir)

@@ -1,3 +1,14 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: tags,-all
+#     notebook_metadata_filter: kernelspec,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
 # %% [markdown]
 # # 2-D variable-spot figuring (paper sec. 5.2): Table 2, figs 7, 8, 10
 #
@@ -21,7 +32,7 @@
 # optimiser divides each line at its extrema and at its shoulders (see notebook 05).
 # Surface parameters: see notebook 06.
 
-# %% parameters
+# %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 n_cells = 300
@@ -43,6 +54,7 @@ include_improved = True
 # %%
 from pathlib import Path
 
+from IPython.display import display
 
 from vsibf import figuring2d as f2
 from vsibf.figures import save_figure
@@ -52,22 +64,53 @@ from vsibf.surface import random_rough_surface
 from vsibf.tables import write_table
 
 surface = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
-settings = f2.FiguringSettings(limits=TABLE1.limits, r=r, max_iter=max_iter, r_etch_nm_s=r_etch_nm_s,
-                               floor_safety=floor_safety, centre_size_mm=centre_size_mm)
-paper = [f2.CaseSpec("case 1", 2, 24.0, crossed=True, margin_mm=margin_mm),
-         f2.CaseSpec("case 2", 4, 24.0, margin_mm=margin_mm),
-         f2.CaseSpec("case 3", 2, 12.0, margin_mm=margin_mm)]
+settings = f2.FiguringSettings(
+    limits=TABLE1.limits,
+    r=r,
+    max_iter=max_iter,
+    r_etch_nm_s=r_etch_nm_s,
+    floor_safety=floor_safety,
+    centre_size_mm=centre_size_mm,
+)
+paper = [
+    f2.CaseSpec("case 1", 2, 24.0, crossed=True, margin_mm=margin_mm),
+    f2.CaseSpec("case 2", 4, 24.0, margin_mm=margin_mm),
+    f2.CaseSpec("case 3", 2, 12.0, margin_mm=margin_mm),
+]
 improved = [
-    f2.CaseSpec("deconvolution 2n=2", 2, 24.0, method="deconvolution", regularization=regularization,
-                margin_mm=margin_mm),
-    f2.CaseSpec("deconvolution 2n=2 r=0.75 fine-tuned", 2, 24.0, method="deconvolution", r=0.75,
-                fine_tune=True, regularization=regularization, margin_mm=margin_mm),
-    f2.CaseSpec("deconvolution 2n=2 W=21.5 fine-tuned", 2, 21.5, method="deconvolution", fine_tune=True,
-                regularization=regularization, margin_mm=margin_mm),
+    f2.CaseSpec(
+        "deconvolution 2n=2",
+        2,
+        24.0,
+        method="deconvolution",
+        regularization=regularization,
+        margin_mm=margin_mm,
+    ),
+    f2.CaseSpec(
+        "deconvolution 2n=2 r=0.75 fine-tuned",
+        2,
+        24.0,
+        method="deconvolution",
+        r=0.75,
+        fine_tune=True,
+        regularization=regularization,
+        margin_mm=margin_mm,
+    ),
+    f2.CaseSpec(
+        "deconvolution 2n=2 W=21.5 fine-tuned",
+        2,
+        21.5,
+        method="deconvolution",
+        fine_tune=True,
+        regularization=regularization,
+        margin_mm=margin_mm,
+    ),
 ]
 specs = paper + (improved if include_improved else [])
 build_dir = Path(tables_dir).parent / "build"
-results = f2.run_cases(surface, specs, settings, executor=f2.default_executor(workers or None), partial_dir=build_dir)
+results = f2.run_cases(
+    surface, specs, settings, executor=f2.default_executor(workers or None), partial_dir=build_dir
+)
 # Fine tuning of the etch rates (sec. 5.2.2) needs no new trajectories: refit the rates.
 results[3:3] = [f2.fine_tuned(results[0]), f2.fine_tuned(results[1])]
 by_name = {res.spec.name: res for res in results}
@@ -77,10 +120,17 @@ by_name = {res.spec.name: res for res in results}
 
 # %%
 t2 = f2.table2(results)
-write_table(t2, "table2_three_cases", tables_dir, float_decimals=3,
-            caption="Predicted results after one figuring iteration (RMS/PV in nm, total time in min)")
+write_table(
+    t2,
+    "table2_three_cases",
+    tables_dir,
+    float_decimals=3,
+    caption="Predicted results after one figuring iteration (RMS/PV in nm, total time in min)",
+)
 cmp = f2.compare_with_paper(t2)
-write_table(cmp, "table2_vs_paper", tables_dir, float_decimals=3, caption="Ours vs the paper's Table 2")
+write_table(
+    cmp, "table2_vs_paper", tables_dir, float_decimals=3, caption="Ours vs the paper's Table 2"
+)
 details = f2.case_details(results, reference="case 2")
 write_table(details, "table2_details", tables_dir, float_decimals=3, caption="Per-case details")
 display(t2)
@@ -91,21 +141,27 @@ display(details)
 
 # %%
 c1 = by_name["case 1"]
-fig = fig07_error_maps(c1.desired, c1.programmed, c1.predicted, "case 1: 2n = 2, W = 24 mm, crossed")
+fig = fig07_error_maps(
+    c1.desired, c1.programmed, c1.predicted, "case 1: 2n = 2, W = 24 mm, crossed"
+)
 save_figure(fig, "fig07_error_maps", figures_dir)
 
 # %% [markdown]
 # ## Fig. 8: distribution of the etch-depth differences
 
 # %%
-fig = fig08_error_distribution({name: by_name[name].error for name in ("case 1", "case 2", "case 3")})
+fig = fig08_error_distribution(
+    {name: by_name[name].error for name in ("case 1", "case 2", "case 3")}
+)
 save_figure(fig, "fig08_error_distribution", figures_dir)
 
 # %% [markdown]
 # ## Fig. 10: centre and margin of case 2's error map
 
 # %%
-fig = fig10_centre_and_margin(by_name["case 2"].error, settings.centre_size_mm or 0.8 * length_mm, "case 2")
+fig = fig10_centre_and_margin(
+    by_name["case 2"].error, settings.centre_size_mm or 0.8 * length_mm, "case 2"
+)
 save_figure(fig, "fig10_centre_margin", figures_dir)
 
 # %% [markdown]

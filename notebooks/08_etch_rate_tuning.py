@@ -1,3 +1,14 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: tags,-all
+#     notebook_metadata_filter: kernelspec,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
 # %% [markdown]
 # # Fine tuning of the maximum etch rate (paper sec. 5.2.2): fig. 11
 #
@@ -19,7 +30,7 @@
 # them is set by the small differences between the two programmings' errors; it can
 # lie at a negative (unphysical) rate, so the non-negative optimum is reported too.
 
-# %% parameters
+# %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 maps_file = "maps_case1.nc"
@@ -45,8 +56,14 @@ grid = f2.etch_rate_grid(desired, m1, m2, rate1, rate2)
 q1, q2, q_rmsd = f2.grid_quadratic_optimum(grid)
 i, j = np.unravel_index(int(np.argmin(grid.values)), grid.shape)
 inside = 0 < i < n_rates - 1 and 0 < j < n_rates - 1
-print(f"grid argmin ({rate1[i]:.3f}, {rate2[j]:.3f}) nm/s, RMSD {grid.values[i, j]:.4f} nm, inside the grid: {inside}")
-print(f"closed form ({cf1:.4f}, {cf2:.4f}) nm/s, RMSD {cf_rmsd:.4f} nm; quadratic fit of the grid ({q1:.4f}, {q2:.4f})")
+print(
+    f"grid argmin ({rate1[i]:.3f}, {rate2[j]:.3f}) nm/s, RMSD {grid.values[i, j]:.4f} nm, inside "
+    f"the grid: {inside}"
+)
+print(
+    f"closed form ({cf1:.4f}, {cf2:.4f}) nm/s, RMSD {cf_rmsd:.4f} nm; quadratic fit of the grid "
+    f"({q1:.4f}, {q2:.4f})"
+)
 rmsd_11 = float(f2.etch_rate_grid(desired, m1, m2, [1.0], [1.0]).values[0, 0])
 print(f"at the programmed rates (1, 1) nm/s: RMSD {rmsd_11:.4f} nm")
 
@@ -54,18 +71,44 @@ print(f"at the programmed rates (1, 1) nm/s: RMSD {rmsd_11:.4f} nm")
 tab = grid.to_dataframe().reset_index()[["rate1_nm_s", "rate2_nm_s", "rmsd_nm"]]
 write_table(tab, "etch_rate_tuning", tables_dir, float_decimals=5, formats=("csv",))
 grid.to_dataset().to_netcdf(Path(tables_dir) / "etch_rate_tuning.nc", engine="scipy")
-opt = pd.DataFrame([
-    {"source": "grid argmin", "rate1_nm_s": rate1[i], "rate2_nm_s": rate2[j], "rmsd_nm": float(grid.values[i, j])},
-    {"source": "grid quadratic fit", "rate1_nm_s": q1, "rate2_nm_s": q2, "rmsd_nm": q_rmsd},
-    {"source": "closed form", "rate1_nm_s": float(cf1), "rate2_nm_s": float(cf2), "rmsd_nm": cf_rmsd},
-    {"source": "closed form, rates >= 0", "rate1_nm_s": float(nn1), "rate2_nm_s": float(nn2), "rmsd_nm": nn_rmsd},
-    {"source": "programmed", "rate1_nm_s": 1.0, "rate2_nm_s": 1.0, "rmsd_nm": rmsd_11},
-    {"source": "paper", **f2.PAPER_ETCH_RATE_OPTIMUM},
-])
-write_table(opt, "etch_rate_optimum", tables_dir, float_decimals=4, caption="Etch-rate optimum (nm/s) and RMSD (nm)")
+opt = pd.DataFrame(
+    [
+        {
+            "source": "grid argmin",
+            "rate1_nm_s": rate1[i],
+            "rate2_nm_s": rate2[j],
+            "rmsd_nm": float(grid.values[i, j]),
+        },
+        {"source": "grid quadratic fit", "rate1_nm_s": q1, "rate2_nm_s": q2, "rmsd_nm": q_rmsd},
+        {
+            "source": "closed form",
+            "rate1_nm_s": float(cf1),
+            "rate2_nm_s": float(cf2),
+            "rmsd_nm": cf_rmsd,
+        },
+        {
+            "source": "closed form, rates >= 0",
+            "rate1_nm_s": float(nn1),
+            "rate2_nm_s": float(nn2),
+            "rmsd_nm": nn_rmsd,
+        },
+        {"source": "programmed", "rate1_nm_s": 1.0, "rate2_nm_s": 1.0, "rmsd_nm": rmsd_11},
+        {"source": "paper", **f2.PAPER_ETCH_RATE_OPTIMUM},
+    ]
+)
+write_table(
+    opt,
+    "etch_rate_optimum",
+    tables_dir,
+    float_decimals=4,
+    caption="Etch-rate optimum (nm/s) and RMSD (nm)",
+)
 opt
 
 # %%
-fig = fig11_etch_rate_tuning(grid, (float(cf1), float(cf2), cf_rmsd),
-                             (f2.PAPER_ETCH_RATE_OPTIMUM["rate1_nm_s"], f2.PAPER_ETCH_RATE_OPTIMUM["rate2_nm_s"]))
+fig = fig11_etch_rate_tuning(
+    grid,
+    (float(cf1), float(cf2), cf_rmsd),
+    (f2.PAPER_ETCH_RATE_OPTIMUM["rate1_nm_s"], f2.PAPER_ETCH_RATE_OPTIMUM["rate2_nm_s"]),
+)
 save_figure(fig, "fig11_etch_rate_tuning", figures_dir)

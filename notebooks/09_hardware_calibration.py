@@ -1,3 +1,14 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: tags,-all
+#     notebook_metadata_filter: kernelspec,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
 # %% [markdown]
 # # Calibration traverse of the diaphragm motor (optional hardware notebook)
 #
@@ -21,7 +32,7 @@
 # calibrate the real machine. Readings are appended to `build/calibration/` as they are
 # taken; after an interruption, `resume = True` continues where it stopped.
 
-# %% parameters
+# %% tags=["parameters"]
 port = "emulator"
 reference = "emulator"
 seed = 7
@@ -48,13 +59,19 @@ from vsibf.hardware.calibration import TraverseConfig, run_traverse, save_datase
 from vsibf.tables import write_table
 
 if port == "emulator":
-    url = (f"emulator://?gear={planted_gear}&backlash={planted_backlash_mm}&noise={gauge_noise_mm}"
-           f"&seed={seed}&homing=1")
+    url = (
+        f"emulator://?gear={planted_gear}&backlash={planted_backlash_mm}&noise={gauge_noise_mm}"
+        f"&seed={seed}&homing=1"
+    )
 else:
     url = port
 config = TraverseConfig(
-    targets_mm=tuple(targets_mm), repetitions=repetitions, overrun_mm=overrun_mm, dwell_s=dwell_s,
-    dynamics_distance_mm=dynamics_distance_mm, travel_mm=tuple(travel_mm),
+    targets_mm=tuple(targets_mm),
+    repetitions=repetitions,
+    overrun_mm=overrun_mm,
+    dwell_s=dwell_s,
+    dynamics_distance_mm=dynamics_distance_mm,
+    travel_mm=tuple(travel_mm),
 )
 workdir = Path(tables_dir).parent / "build" / "calibration"
 url
@@ -84,7 +101,11 @@ save_figure(fig, "fig12_calibration", figures_dir)
 # speed and acceleration in steps/s and steps/s^2 as in Table 1.
 
 # %%
-written = write_table(result.table, "calibration_iso230", tables_dir,
-                      caption="Calibration traverse of the diaphragm motor (ISO 230-2)")
+written = write_table(
+    result.table,
+    "calibration_iso230",
+    tables_dir,
+    caption="Calibration traverse of the diaphragm motor (ISO 230-2)",
+)
 save_dataset(result.dataset, Path(tables_dir) / "calibration_traverse.nc")
 result.table

@@ -1,3 +1,14 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: tags,-all
+#     notebook_metadata_filter: kernelspec,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
 # %% [markdown]
 # # Scan path programming (paper sec. 4.1): figs 4 and 9
 #
@@ -13,7 +24,7 @@
 # 0-39 whose natural PV/RMS (4.658) is within 0.2 % of 4.65, so the monotone tail
 # stretch that makes PV exact is negligible (beta ~ -5e-4).
 
-# %% parameters
+# %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 n_cells = 300
@@ -29,16 +40,19 @@ widths_mm = [6.0, 9.0, 12.0, 18.0, 24.0, 30.0, 36.0]
 layers_list = [2, 4, 6, 8]
 
 # %%
-from vsibf.figuring2d import desired_depth, programming_rmsd_grid
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig04_scan_path_programming, fig09_programming_rmsd
+from vsibf.figuring2d import desired_depth, programming_rmsd_grid
 from vsibf.metrics import pv, rms
 from vsibf.surface import random_rough_surface
 from vsibf.tables import write_table
 
 surface = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
 depth = desired_depth(surface)
-print(f"surface: RMS {rms(surface):.2f} nm, PV {pv(surface):.2f} nm, tail stretch beta {surface.attrs['tail_stretch_beta']:.2e}")
+print(
+    f"surface: RMS {rms(surface):.2f} nm, PV {pv(surface):.2f} nm, tail stretch beta "
+    f"{surface.attrs['tail_stretch_beta']:.2e}"
+)
 
 # %% [markdown]
 # ## Fig. 4: rastering, grouping, superposing on the benchmark map
@@ -57,7 +71,9 @@ save_figure(fig, "fig04_scan_path_programming", figures_dir)
 
 # %%
 grid = programming_rmsd_grid(surface, widths_mm, layers_list, margin_mm=margin_mm)
-write_table(grid, "fig09_programming_rmsd", tables_dir, caption="RMSD of desired and programmed maps (nm)")
+write_table(
+    grid, "fig09_programming_rmsd", tables_dir, caption="RMSD of desired and programmed maps (nm)"
+)
 cases = [("case 1", 24.0, 2, True), ("case 2", 24.0, 4, False), ("case 3", 12.0, 2, False)]
 fig = fig09_programming_rmsd(grid, cases)
 save_figure(fig, "fig09_programming_rmsd", figures_dir)
