@@ -1,7 +1,6 @@
 """The notebooks, executed through the runner with quick parameters (into a temp dir)."""
 
 import json
-from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -51,7 +50,9 @@ def test_jupytext_sync_leaves_the_pairs_unchanged(tmp_path):
 
     repo = NOTEBOOK_DIR.parent
     shutil.copy(repo / "jupytext.toml", tmp_path / "jupytext.toml")
-    nbdir = shutil.copytree(NOTEBOOK_DIR, tmp_path / "notebooks", ignore=shutil.ignore_patterns(".*"))
+    nbdir = shutil.copytree(
+        NOTEBOOK_DIR, tmp_path / "notebooks", ignore=shutil.ignore_patterns(".*")
+    )
     before = {p.name: p.read_bytes() for p in nbdir.iterdir() if p.suffix in (".py", ".ipynb")}
     notebooks = sorted(str(p) for p in nbdir.glob("*.ipynb"))
     run = subprocess.run(
