@@ -110,3 +110,82 @@ def test_limits_validation():
         MachineLimits(phi_min_mm=40.0)
     with pytest.raises(ValueError, match="a_max_steps_s2"):
         MachineLimits(a_max_steps_s2=0.0)
+
+
+# ------------------------------------------------------------ the shared trapezoid kinematics
+from vsibf.motion import (  # noqa: E402
+    block_duration_s,
+    block_speed_for_duration,
+    fraction_trapezoid,
+    max_rest_to_rest_distance,
+    trapezoid_distance,
+    trapezoid_duration_s,
+    trapezoid_phases,
+    trapezoid_time_s,
+    trapezoid_velocity,
+)
+
+
+def test_trapezoid_phases_analytic_and_triangular_peak():
+    v, ta, tc, td = trapezoid_phases(30000.0, 600.0, 30.0, 15.0)
+    assert (v, ta, td) == (600.0, 20.0, 40.0)
+    assert tc == pytest.approx((30000 - 0.5 * 600 * 60) / 600)
+    # Too short to reach 600 steps/s: the peak is sqrt(2 D a d / (a + d)).
+    v, ta, tc, td = trapezoid_phases(1000.0, 600.0, 30.0, 15.0)
+    assert v == pytest.approx(np.sqrt(2 * 1000 * 30 * 15 / 45)) and tc == 0.0
+    assert 0.5 * v * (ta + td) == pytest.approx(1000.0)
+    assert trapezoid_phases(0.0, 600.0, 30.0) == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_distance_time_round_trip_and_velocity_integral():
+    D, v, a, d = 12345.0, 500.0, 25.0, 40.0
+    T = float(trapezoid_duration_s(D, v, a, d))
+    u = np.linspace(-1.0, T + 1.0, 20001)
+    s = trapezoid_distance(u, D, v, a, d)
+    assert s[0] == 0.0 and s[-1] == pytest.approx(D) and np.all(np.diff(s) >= -1e-9)
+    inside = (u > 0) & (u < T)
+    np.testing.assert_allclose(trapezoid_time_s(s[inside], D, v, a, d), u[inside], atol=1e-6)
+    vel = trapezoid_velocity(u, D, v, a, d)
+    assert np.trapezoid(vel, u) == pytest.approx(D, rel=1e-6)
+    assert vel.max() <= v and np.max(np.diff(vel) / np.diff(u)) <= a * (1 + 1e-6)
+    assert np.min(np.diff(vel) / np.diff(u)) >= -d * (1 + 1e-6)
+
+
+def test_sampled_program_matches_the_kinematics():
+    m = timed_move(3.0, 1000.0, -8000.0, 60.0, 20.0, 10.0)
+    t = np.linspace(3.0, 63.0, 301)
+    pos, vel, _ = MotorProgram((m,)).sample(t)
+    np.testing.assert_allclose(1000.0 - pos, m.travelled_steps(t), atol=1e-9)
+    np.testing.assert_allclose(m.time_at_s(1000.0 - pos[1:-1]), t[1:-1], atol=1e-6)
+
+
+def test_max_rest_to_rest_distance_is_the_fastest_move():
+    for T in (5.0, 40.0, 100.0):
+        D = float(max_rest_to_rest_distance(T, 600.0, 30.0))
+        assert min_move_time_s(D, LIM) == pytest.approx(T)
+
+
+def test_fraction_trapezoid_lasts_its_duration():
+    v, acc, dec = fraction_trapezoid(5000.0, 40.0, 0.25, 0.5)
+    assert acc == pytest.approx(v / 10.0) and dec == pytest.approx(v / 15.0)
+    assert trapezoid_duration_s(5000.0, v, acc, dec) == pytest.approx(40.0)
+
+
+def test_block_duration_rest_to_rest_equals_trapezoid():
+    assert block_duration_s(30.0, 0.0, 0.0, 0.6, 0.03) == pytest.approx(
+        float(trapezoid_duration_s(30.0, 0.6, 0.03))
+    )
+    # Entered and left at the nominal speed: pure cruise.
+    assert block_duration_s(2.0, 0.5, 0.5, 0.5, 0.03) == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize("entry, exit_", [(0.0, 0.0), (0.2, 0.0), (0.1, 0.3), (0.6, 0.6)])
+def test_block_speed_for_duration_round_trip(entry, exit_):
+    L, a = 5.0, 0.03
+    fastest = float(block_duration_s(L, entry, exit_, 0.6, a))
+    dt = 1.3 * fastest
+    c = block_speed_for_duration(L, dt, entry, exit_, a, v_max=0.6)
+    assert float(block_duration_s(L, entry, exit_, c, a)) == pytest.approx(dt, rel=1e-9)
+    # Asking for less time than the fastest profile gives the fastest profile.
+    c = block_speed_for_duration(L, 0.5 * fastest, entry, exit_, a, v_max=0.6)
+    assert c <= 0.6 and float(block_duration_s(L, entry, exit_, c, a)) == pytest.approx(fastest)

@@ -22,6 +22,205 @@ from ._validation import as_float_array, check_increasing, check_scalar
 LIMIT_RTOL = 1e-9
 
 
+# --------------------------------------------------------------------------- trapezoid kinematics
+# The one implementation of trapezoidal kinematics in the package: the optimiser, the
+# G-code planner model, the calibration fit and the conventional stage all call these.
+# Units are generic: a length unit L (motor steps or mm), speeds in L/s, accelerations
+# in L/s^2, times in s.  Every function broadcasts numpy arrays.
+
+
+def trapezoid_phases(
+    distance: ArrayLike, v_peak: ArrayLike, accel: ArrayLike, decel: ArrayLike | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Phases of a rest-to-rest trapezoid: ``(v, t_accel_s, t_cruise_s, t_decel_s)``.
+
+    Parameters
+    ----------
+    distance : array_like
+        Travel (its magnitude is used), L.
+    v_peak : array_like
+        Cruise speed asked for, L/s (> 0).  A move too short to reach it is triangular:
+        its peak is ``sqrt(2 |D| a d / (a + d))``, which ``v`` returns.
+    accel, decel : array_like
+        Ramp magnitudes, L/s^2 (``decel`` defaults to ``accel``).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        Reached peak speed (L/s) and the durations of the three phases (s); all zero
+        for a zero distance.
+    """
+    D = np.abs(np.asarray(distance, dtype=float))
+    a = np.asarray(accel, dtype=float)
+    d = a if decel is None else np.asarray(decel, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.minimum(np.asarray(v_peak, dtype=float), np.sqrt(2.0 * D * a * d / (a + d)))
+        ta, td = v / a, v / d
+        tc = np.maximum(0.0, (D - 0.5 * v * (ta + td)) / v)
+    zero = D == 0
+    return tuple(np.where(zero, 0.0, x) for x in (v, ta, tc, td))  # type: ignore[return-value]
+
+
+def trapezoid_duration_s(
+    distance: ArrayLike, v_peak: ArrayLike, accel: ArrayLike, decel: ArrayLike | None = None
+) -> np.ndarray:
+    """Duration (s) of a rest-to-rest trapezoid (see :func:`trapezoid_phases`)."""
+    _, ta, tc, td = trapezoid_phases(distance, v_peak, accel, decel)
+    return ta + tc + td
+
+
+def trapezoid_distance(
+    u_s: ArrayLike,
+    distance: ArrayLike,
+    v_peak: ArrayLike,
+    accel: ArrayLike,
+    decel: ArrayLike | None = None,
+) -> np.ndarray:
+    """Unsigned distance travelled (L) at local time ``u_s`` (s from the start) of a trapezoid.
+
+    Times before the start give 0 and after the end ``|distance|``; arguments broadcast.
+    """
+    a = np.asarray(accel, dtype=float)
+    d = a if decel is None else np.asarray(decel, dtype=float)
+    v, ta, tc, td = trapezoid_phases(distance, v_peak, a, d)
+    u = np.asarray(u_s, dtype=float)
+    ua = np.clip(u, 0.0, ta)
+    uc = np.clip(u - ta, 0.0, tc)
+    ud = np.clip(u - ta - tc, 0.0, td)
+    s = 0.5 * a * ua * ua + v * uc + v * ud - 0.5 * d * ud * ud
+    return np.minimum(s, np.abs(np.asarray(distance, dtype=float)))
+
+
+def trapezoid_velocity(
+    u_s: ArrayLike,
+    distance: ArrayLike,
+    v_peak: ArrayLike,
+    accel: ArrayLike,
+    decel: ArrayLike | None = None,
+) -> np.ndarray:
+    """Unsigned speed (L/s) at local time ``u_s`` (s) of a rest-to-rest trapezoid."""
+    a = np.asarray(accel, dtype=float)
+    d = a if decel is None else np.asarray(decel, dtype=float)
+    v, ta, tc, td = trapezoid_phases(distance, v_peak, a, d)
+    u = np.asarray(u_s, dtype=float)
+    up = np.where(u < ta, a * np.maximum(u, 0.0), v)
+    down = v - d * np.clip(u - ta - tc, 0.0, td)
+    return np.where((u < 0) | (u >= ta + tc + td), 0.0, np.minimum(up, down))
+
+
+def trapezoid_time_s(
+    travelled: ArrayLike,
+    distance: ArrayLike,
+    v_peak: ArrayLike,
+    accel: ArrayLike,
+    decel: ArrayLike | None = None,
+) -> np.ndarray:
+    """Local time (s) at which a trapezoid has travelled ``travelled`` (L): the inverse law.
+
+    ``travelled`` is clipped to ``[0, |distance|]``.
+    """
+    a = np.asarray(accel, dtype=float)
+    d = a if decel is None else np.asarray(decel, dtype=float)
+    v, ta, tc, td = trapezoid_phases(distance, v_peak, a, d)
+    D = np.abs(np.asarray(distance, dtype=float))
+    s = np.clip(np.asarray(travelled, dtype=float), 0.0, D)
+    sa = 0.5 * v * ta
+    sc = sa + v * tc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u_acc = np.sqrt(2.0 * np.minimum(s, sa) / a)
+        u_cru = ta + (np.clip(s, sa, sc) - sa) / v
+        sd = np.maximum(s - sc, 0.0)
+        u_dec = ta + tc + (v - np.sqrt(np.maximum(v * v - 2.0 * d * sd, 0.0))) / d
+    out = np.where(s <= sa, u_acc, np.where(s <= sc, u_cru, u_dec))
+    return np.where(D == 0, 0.0, out)
+
+
+def max_rest_to_rest_distance(duration_s: ArrayLike, v_max: float, a_max: float) -> np.ndarray:
+    """Longest rest-to-rest move (L) that fits in ``duration_s`` at ``v_max`` (L/s), ``a_max``."""
+    T = np.asarray(duration_s, dtype=float)
+    return np.where(T <= 2 * v_max / a_max, a_max * T * T / 4, v_max * (T - v_max / a_max))
+
+
+def fraction_trapezoid(
+    distance: ArrayLike, duration_s: ArrayLike, p: ArrayLike, q: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Trapezoid of a rest-to-rest move given its shape fractions: ``(v, accel, decel)``.
+
+    The acceleration lasts ``t_a = p * duration`` and the deceleration
+    ``t_d = q * (1 - p) * duration`` (so ``t_a + t_d <= duration`` for ``p, q`` in
+    ``(0, 1]``); the cruise speed follows from the distance,
+    ``v = |D| / (duration - (t_a + t_d) / 2)``, and ``accel = v / t_a``, ``decel = v / t_d``.
+    For a given move ``(p, q)`` and ``(accel, decel)`` are one-to-one; the fractions keep
+    the ramp shape independent of the move's length.  Units: L, s, L/s, L/s^2.
+    """
+    D = np.abs(np.asarray(distance, dtype=float))
+    T = np.asarray(duration_s, dtype=float)
+    ta = np.asarray(p, dtype=float) * T
+    td = np.asarray(q, dtype=float) * (1.0 - np.asarray(p, dtype=float)) * T
+    v = D / (T - 0.5 * (ta + td))
+    return v, v / ta, v / td
+
+
+def block_duration_s(
+    length: ArrayLike,
+    v_entry: ArrayLike,
+    v_exit: ArrayLike,
+    v_nominal: ArrayLike,
+    accel: ArrayLike,
+) -> np.ndarray:
+    """Duration (s) of a block of ``length`` (L) entered at ``v_entry`` and left at ``v_exit``.
+
+    The block ramps at ``accel`` (L/s^2) towards its nominal speed ``v_nominal`` (L/s),
+    cruises if it reaches it, and ramps to ``v_exit``; entry and exit speeds above the
+    nominal one are lowered to it (a planner never joins blocks faster than their nominal
+    speeds).  The entry/exit speeds must be reachable within the length (a planner's
+    forward and backward passes guarantee it).  This is GRBL's per-block profile and, with
+    zero end speeds, the rest-to-rest trapezoid.
+    """
+    L = np.asarray(length, dtype=float)
+    c = np.asarray(v_nominal, dtype=float)
+    a = np.asarray(accel, dtype=float)
+    e = np.minimum(np.asarray(v_entry, dtype=float), c)
+    x = np.minimum(np.asarray(v_exit, dtype=float), c)
+    vp = np.minimum(c, np.sqrt((2.0 * a * L + e * e + x * x) / 2.0))
+    cruise = np.maximum(L - (vp * vp - e * e) / (2 * a) - (vp * vp - x * x) / (2 * a), 0.0)
+    return (vp - e) / a + (vp - x) / a + cruise / np.maximum(vp, 1e-300)
+
+
+def block_speed_for_duration(
+    length: float,
+    duration_s: float,
+    v_entry: float,
+    v_exit: float,
+    accel: float,
+    v_max: float = math.inf,
+) -> float:
+    """Nominal speed (L/s) that makes a block last ``duration_s`` (s); see :func:`block_duration_s`.
+
+    The duration falls monotonically with the nominal speed, so the root is bracketed and
+    found with :func:`scipy.optimize.brentq`.  Where even ``v_max`` (or, without a speed
+    limit, the acceleration-limited peak) is too slow, the fastest speed is returned.
+    """
+    from scipy.optimize import brentq
+
+    L, dt, a = float(length), float(duration_s), float(accel)
+    if L <= 0:
+        return 0.0
+    if not dt > 0:
+        raise ValueError(f"duration_s must be > 0, got {duration_s!r}")
+
+    def excess(c: float) -> float:
+        return float(block_duration_s(L, v_entry, v_exit, c, a)) - dt
+
+    # Above the acceleration-limited peak a higher nominal speed changes nothing.
+    peak = math.sqrt((2.0 * a * L + v_entry**2 + v_exit**2) / 2.0)
+    hi = min(float(v_max), max(peak, v_entry, v_exit))
+    if excess(hi) >= 0:
+        return hi
+    lo = min(hi, 1e-3 * L / dt)  # lasts >= 1000 dt: the root lies above
+    return float(brentq(excess, lo, hi, xtol=1e-12 * hi, rtol=1e-12, maxiter=200))
+
+
 @dataclass(frozen=True)
 class MachineLimits:
     """Limits of the variable diaphragm's motor (defaults: paper Table 1).
@@ -105,21 +304,42 @@ class TrapezoidalMove:
     decel_steps_s2: float
     hold_s: float = 0.0
 
+    def _phases(self) -> tuple[np.ndarray, ...]:
+        return trapezoid_phases(
+            self.distance_steps, self.v_cruise_steps_s, self.accel_steps_s2, self.decel_steps_s2
+        )
+
     @property
     def t_accel_s(self) -> float:
-        return 0.0 if self.distance_steps == 0 else self.v_cruise_steps_s / self.accel_steps_s2
+        return float(self._phases()[1])
 
     @property
     def t_decel_s(self) -> float:
-        return 0.0 if self.distance_steps == 0 else self.v_cruise_steps_s / self.decel_steps_s2
+        return float(self._phases()[3])
 
     @property
     def t_cruise_s(self) -> float:
-        if self.distance_steps == 0:
-            return 0.0
-        v = self.v_cruise_steps_s
-        ramp = v * v / (2 * self.accel_steps_s2) + v * v / (2 * self.decel_steps_s2)
-        return max(0.0, (abs(self.distance_steps) - ramp) / v)
+        return float(self._phases()[2])
+
+    def travelled_steps(self, t_s: ArrayLike) -> np.ndarray:
+        """Unsigned distance (steps) travelled at absolute times ``t_s`` (s)."""
+        return trapezoid_distance(
+            np.asarray(t_s, dtype=float) - self.t0_s,
+            self.distance_steps,
+            self.v_cruise_steps_s,
+            self.accel_steps_s2,
+            self.decel_steps_s2,
+        )
+
+    def time_at_s(self, travelled_steps: ArrayLike) -> np.ndarray:
+        """Absolute time (s) at which the move has travelled ``travelled_steps`` (unsigned)."""
+        return self.t0_s + trapezoid_time_s(
+            travelled_steps,
+            self.distance_steps,
+            self.v_cruise_steps_s,
+            self.accel_steps_s2,
+            self.decel_steps_s2,
+        )
 
     @property
     def move_time_s(self) -> float:
@@ -309,41 +529,20 @@ def sample_moves(
         raise ValueError("moves must contain at least one move")
     t0 = np.array([m.t0_s for m in moves])
     x0 = np.array([m.x0_steps for m in moves])
-    sign = np.sign([m.distance_steps for m in moves])
+    dist = np.array([m.distance_steps for m in moves])
     vc = np.array([m.v_cruise_steps_s for m in moves])
     a = np.array([m.accel_steps_s2 for m in moves])
     d = np.array([m.decel_steps_s2 for m in moves])
-    ta = np.array([m.t_accel_s for m in moves])
-    tc = np.array([m.t_cruise_s for m in moves])
-    td = np.array([m.t_decel_s for m in moves])
-    dist = np.abs([m.distance_steps for m in moves])
-
     tt = np.clip(t, t0[0], moves[-1].t1_s)
     i = np.clip(np.searchsorted(t0, tt, side="right") - 1, 0, len(moves) - 1)
     u = tt - t0[i]
-    ai, di, vi, tai, tci, tdi = a[i], d[i], vc[i], ta[i], tc[i], td[i]
-    in_acc = u < tai
-    in_cru = (~in_acc) & (u < tai + tci)
-    in_dec = (~in_acc) & (~in_cru) & (u < tai + tci + tdi)
-    w = u - tai - tci  # time into deceleration
-    s_acc = 0.5 * ai * np.minimum(u, tai) ** 2
-    s_cru = vi * np.clip(u - tai, 0.0, tci)
-    wd = np.clip(w, 0.0, tdi)
-    s_dec = vi * wd - 0.5 * di * wd**2
-    travelled = np.where(
-        in_acc,
-        s_acc,
-        np.where(
-            in_cru,
-            0.5 * ai * tai**2 + s_cru,
-            np.where(in_dec, 0.5 * ai * tai**2 + vi * tci + s_dec, dist[i]),
-        ),
+    sign = np.sign(dist[i])
+    pos = x0[i] + sign * trapezoid_distance(u, dist[i], vc[i], a[i], d[i])
+    vel = sign * trapezoid_velocity(u, dist[i], vc[i], a[i], d[i])
+    _, ta, tc, td = trapezoid_phases(dist[i], vc[i], a[i], d[i])
+    acc = sign * np.where(
+        u < ta, a[i], np.where(u < ta + tc, 0.0, np.where(u < ta + tc + td, -d[i], 0.0))
     )
-    pos = x0[i] + sign[i] * travelled
-    vel = sign[i] * np.where(
-        in_acc, ai * u, np.where(in_cru, vi, np.where(in_dec, vi - di * w, 0.0))
-    )
-    acc = sign[i] * np.where(in_acc, ai, np.where(in_cru, 0.0, np.where(in_dec, -di, 0.0)))
     return pos, vel, acc
 
 

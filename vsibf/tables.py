@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from ._atomic import atomic_path, write_text
 from ._validation import check_int
 
 
@@ -64,15 +65,16 @@ def write_table(
     written = []
     if "csv" in formats:
         p = out_dir / f"{name}.csv"
-        text.to_csv(p, index=False, lineterminator="\n")
+        with atomic_path(p) as tmp:
+            text.to_csv(tmp, index=False, lineterminator="\n")
         written.append(p)
     if "md" in formats:
         p = out_dir / f"{name}.md"
         body = text.to_markdown(index=False, disable_numparse=True)
-        p.write_text((f"**{caption}**\n\n" if caption else "") + body + "\n")
+        write_text(p, (f"**{caption}**\n\n" if caption else "") + body + "\n")
         written.append(p)
     if "tex" in formats:
         p = out_dir / f"{name}.tex"
-        p.write_text(text.to_latex(index=False, caption=caption, label=f"tab:{name}", escape=True))
+        write_text(p, text.to_latex(index=False, caption=caption, label=f"tab:{name}", escape=True))
         written.append(p)
     return written

@@ -12,6 +12,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
+from .._atomic import atomic_path
+
 #: Resolution of saved PNG figures, dots per inch.
 FIG_DPI = 150
 
@@ -64,7 +66,8 @@ def save_figure(fig: Figure, name: str, figures_dir: str | Path, *, close: bool 
     path = out / f"{name}.png"
     # No timestamp is written to PNG by Agg; the 'Software' key holds the matplotlib
     # version, which the constraints file pins.
-    fig.savefig(path, dpi=FIG_DPI, metadata={"Software": None})
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=FIG_DPI, metadata={"Software": None})
     if close:
         plt.close(fig)
     return path
