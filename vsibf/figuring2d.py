@@ -1,4 +1,10 @@
-"""2-D variable-spot figuring (paper sec. 5.2): line jobs, prediction, Table 2, etch-rate tuning.
+"""2-D variable-spot figuring (paper sec. 5.2): the pipeline of a case and Table 2.
+
+The pipeline calls the modules that do one job each: :mod:`vsibf.programming` (scan
+paths), :mod:`vsibf.linejobs` (line jobs on an executor, partial saves),
+:mod:`vsibf.prediction` (removal maps from trajectories), :mod:`vsibf.etchrate`
+(etch-rate fine tuning), :mod:`vsibf.casefiles` (netCDF files) and :mod:`vsibf.paper`
+(the paper's published numbers).  Their names stay importable from here.
 
 Data flow of one case (:func:`run_case`)
 ---------------------------------------
@@ -16,7 +22,7 @@ Data flow of one case (:func:`run_case`)
    to remove.
 4. Every line's programmed etching time is optimised with the 1-D optimiser
    (``vsibf.trajectory.optimize_line`` unless another callable is injected); lines are
-   independent and run in parallel (:func:`optimize_lines`).
+   independent and run in parallel (:func:`vsibf.linejobs.optimize_lines`).
 5. Prediction: a line at ``x2 = c`` scanned along ``x1`` with ``phi1(t)`` and fixed
    ``phi2 = W`` removes ``r_etch * T(x1) * exp(-4 ln2 ((x2-c)/W)**2)``, where ``T`` is
    the line's eq.-4 etching time computed from its trajectory on the part's cells.
@@ -31,40 +37,56 @@ Data flow of one case (:func:`run_case`)
 Etch-rate fine tuning (sec. 5.2.2): with the trajectories fixed the prediction is
 ``sum_p rate_p * M_p`` (``M_p``: programming ``p``'s map at unit rate), so
 ``RMSD(rates)`` (no piston removed: it measures the overall shift) is quadratic in the
-rates and its optimum is the least-squares solution (:func:`etch_rate_closed_form`).
+rates and its optimum is the least-squares solution
+(:func:`vsibf.etchrate.etch_rate_closed_form`).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
-import math
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 import xarray as xr
 
 from ._validation import check_choice, check_int, check_scalar
-from .etching import etching_time
+from .casefiles import load_unit_maps, save_case_maps, trajectories_dataset
+from .etchrate import (
+    etch_rate_axes,
+    etch_rate_closed_form,
+    etch_rate_grid,
+    grid_quadratic_optimum,
+)
+from .linejobs import (
+    LineJob,
+    LineOptimizationError,
+    default_executor,
+    default_optimizer,
+    optimize_lines,
+    run_line_job,
+)
 from .metrics import surface_metrics
 from .motion import MachineLimits
+from .paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
+from .prediction import (
+    SampledTrajectory,
+    line_etching_profile,
+    predict_programming,
+    predicted_map,
+)
 from .programming import (
     DEFAULT_MARGIN_MM,
     Programming,
     check_layers,
-    make_map,
     map_coords,
     part_extent,
     program,
     program_deconvolution,
     programmed_map,
     raster,
-    superpose_lines,
-    unrotate_quarter,
 )
 from .removal import GAUSS_AREA_PER_FWHM
 
@@ -82,50 +104,6 @@ TABLE2_COLUMNS = (
     "pv_margin_nm",
     "total_time_min",
 )
-
-#: The paper's Table 2 (RMS/PV in nm, time in min).
-PAPER_TABLE2 = {
-    "case 1": {
-        "layers": 2,
-        "width_mm": 24.0,
-        "crossed": True,
-        "rms_whole_nm": 0.91,
-        "pv_whole_nm": 11.47,
-        "rms_centre_nm": 0.66,
-        "pv_centre_nm": 4.91,
-        "rms_margin_nm": 1.23,
-        "pv_margin_nm": 11.42,
-        "total_time_min": 220.6,
-    },
-    "case 2": {
-        "layers": 4,
-        "width_mm": 24.0,
-        "crossed": False,
-        "rms_whole_nm": 0.74,
-        "pv_whole_nm": 9.17,
-        "rms_centre_nm": 0.40,
-        "pv_centre_nm": 2.78,
-        "rms_margin_nm": 1.10,
-        "pv_margin_nm": 9.17,
-        "total_time_min": 221.0,
-    },
-    "case 3": {
-        "layers": 2,
-        "width_mm": 12.0,
-        "crossed": False,
-        "rms_whole_nm": 1.54,
-        "pv_whole_nm": 19.04,
-        "rms_centre_nm": 1.24,
-        "pv_centre_nm": 7.44,
-        "rms_margin_nm": 1.98,
-        "pv_margin_nm": 19.04,
-        "total_time_min": 791.2,
-    },
-}
-
-#: The paper's etch-rate optimum (fig. 11), nm/s, and its RMSD, nm.
-PAPER_ETCH_RATE_OPTIMUM = {"rate1_nm_s": 1.6, "rate2_nm_s": 1.3, "rmsd_nm": 0.9}
-
 
 # --------------------------------------------------------------------------- settings
 
@@ -275,308 +253,6 @@ def auto_piston_nm(depth: xr.DataArray, spec: CaseSpec, settings: FiguringSettin
     return float(max(0.0, np.max(need)))
 
 
-# --------------------------------------------------------------------------- line jobs
-
-
-@dataclass(frozen=True)
-class LineJob:
-    """Everything the 1-D optimiser needs for one line (picklable).
-
-    ``key = (programming index, line index)``; ``s_mm`` are the part's cells along the
-    line, ``target_etching_time_s`` the programmed etching time there.
-    """
-
-    key: tuple[int, int]
-    s_mm: np.ndarray
-    target_etching_time_s: np.ndarray
-    phi2_mm: float
-    phi0_mm: float
-    limits: MachineLimits
-    v_scan_mm_s: float
-    r: float
-    max_iter: int
-    start_mm: float
-    end_mm: float
-    direction: int
-    options: dict = field(default_factory=dict)
-
-    def label(self, case: str = "") -> str:
-        return f"{case + ' ' if case else ''}programming {self.key[0]} line {self.key[1]}"
-
-
-def run_line_job(optimizer: Callable, job: LineJob) -> Any:
-    """Call the line optimiser on one job (module level, so process pools can pickle it)."""
-    return optimizer(
-        job.s_mm,
-        job.target_etching_time_s,
-        phi2_mm=job.phi2_mm,
-        phi0_mm=job.phi0_mm,
-        limits=job.limits,
-        v_scan_mm_s=job.v_scan_mm_s,
-        r=job.r,
-        max_iter=job.max_iter,
-        start_mm=job.start_mm,
-        end_mm=job.end_mm,
-        direction=job.direction,
-        **job.options,
-    )
-
-
-def default_optimizer() -> Callable:
-    """``vsibf.trajectory.optimize_line`` (imported lazily)."""
-    from .trajectory import optimize_line
-
-    return optimize_line
-
-
-def default_executor(max_workers: int | None = None) -> cf.Executor:
-    """A process pool on the available cores."""
-    if max_workers is None:
-        max_workers = (
-            len(os.sched_getaffinity(0))
-            if hasattr(os, "sched_getaffinity")
-            else (os.cpu_count() or 1)
-        )
-    return cf.ProcessPoolExecutor(max_workers=max_workers)
-
-
-class LineOptimizationError(RuntimeError):
-    """A line's optimisation failed; finished lines were kept (see ``partial_path``)."""
-
-    def __init__(self, message: str, failed: dict, partial_path: Path | None):
-        super().__init__(message)
-        self.failed = failed
-        self.partial_path = partial_path
-
-
-def trajectories_dataset(jobs: Sequence[LineJob], results: dict) -> xr.Dataset:
-    """Finished trajectories as a dataset (ragged samples padded with NaN)."""
-    done = [j for j in jobs if j.key in results]
-    n = max((np.size(results[j.key].t_s) for j in done), default=0)
-    ns = max((j.s_mm.size for j in jobs), default=0)
-
-    def pad(a, m):
-        out = np.full(m, np.nan)
-        out[: np.size(a)] = a
-        return out
-
-    data = {}
-    for name in ("t_s", "center_mm", "phi1_mm"):
-        data[name] = (
-            ("line", "sample"),
-            np.array([pad(getattr(results[j.key], name), n) for j in done]).reshape(len(done), n),
-        )
-    data["target_etching_time_s"] = (
-        ("line", "s"),
-        np.array([pad(j.target_etching_time_s, ns) for j in done]).reshape(len(done), ns),
-    )
-    return xr.Dataset(
-        data,
-        coords={
-            "programming": ("line", [j.key[0] for j in done]),
-            "line_index": ("line", [j.key[1] for j in done]),
-        },
-    )
-
-
-def optimize_lines(
-    jobs: Sequence[LineJob],
-    *,
-    optimizer: Callable | None = None,
-    executor: cf.Executor | None = None,
-    progress: bool = True,
-    desc: str = "lines",
-    partial_path: str | Path | None = None,
-) -> dict:
-    """Optimise every line in parallel; returns ``{job.key: trajectory}``.
-
-    Results are collected as they complete (tqdm progress bar).  If lines fail, the
-    others still finish; the finished ones are written to ``partial_path`` (netCDF)
-    when given, and :class:`LineOptimizationError` names the failed lines and the file.
-    """
-    from tqdm import tqdm
-
-    optimizer = optimizer or default_optimizer()
-    own = executor is None
-    ex = default_executor() if own else executor
-    results: dict = {}
-    failed: dict = {}
-    futures: dict = {}
-    try:
-        futures = {ex.submit(run_line_job, optimizer, j): j for j in jobs}
-        with tqdm(total=len(futures), desc=desc, disable=not progress, mininterval=2.0) as bar:
-            for fut in cf.as_completed(futures):
-                j = futures[fut]
-                try:
-                    results[j.key] = fut.result()
-                except Exception as exc:  # noqa: BLE001 - report every failed line, keep the rest
-                    failed[j.key] = f"{type(exc).__name__}: {exc}"
-                bar.update(1)
-    except KeyboardInterrupt:
-        # Ctrl-C: keep what finished, say where, then stop.
-        for f in futures:
-            f.cancel()
-        if partial_path is not None and results:
-            path = Path(partial_path)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            trajectories_dataset(jobs, results).to_netcdf(path, engine="scipy")
-            print(f"interrupted: {len(results)} of {len(jobs)} finished line(s) saved to {path}")
-        raise
-    finally:
-        if own:
-            ex.shutdown(cancel_futures=True)
-    if failed:
-        path = None
-        if partial_path is not None:
-            path = Path(partial_path)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            trajectories_dataset(jobs, results).to_netcdf(path, engine="scipy")
-        first = sorted(failed)[:5]
-        detail = "; ".join(f"{desc} programming {k[0]} line {k[1]}: {failed[k]}" for k in first)
-        raise LineOptimizationError(
-            f"{len(failed)} of {len(jobs)} line(s) failed ({detail}); {len(results)} finished "
-            "line(s) " + (f"saved to {path}" if path else "not saved (no partial_path)"),
-            failed,
-            path,
-        )
-    return results
-
-
-# --------------------------------------------------------------------------- prediction
-
-
-def line_etching_profile(traj: Any, s_mm: np.ndarray, phi2_mm: float, phi0_mm: float) -> np.ndarray:
-    """Eq.-4 etching time (s) of a line's trajectory on ``s_mm``."""
-    return etching_time(s_mm, traj.t_s, traj.center_mm, traj.phi1_mm, phi2=phi2_mm, phi0=phi0_mm)
-
-
-def predict_programming(
-    prog: Programming, trajectories: Sequence[Any], phi0_mm: float
-) -> xr.DataArray:
-    """Removal (nm) of one programming's lines at unit etch rate (1 nm/s), workpiece frame.
-
-    ``sum_j T_j(x1) exp(-4 ln2 ((x2-c_j)/W)^2)`` with ``T_j`` from each trajectory.
-    """
-    if len(trajectories) != len(prog.path.lines):
-        raise ValueError(
-            f"need one trajectory per line ({len(prog.path.lines)}), got {len(trajectories)}"
-        )
-    x1, x2 = map_coords(prog.depth)
-    T = np.array([line_etching_profile(tr, x1, prog.path.width_mm, phi0_mm) for tr in trajectories])
-    m = make_map(superpose_lines(T, x2, prog.path, 1.0), x1, x2, "removal_unit_rate_nm")
-    return unrotate_quarter(m) if prog.rotated else m
-
-
-def etch_rate_closed_form(
-    desired: xr.DataArray, unit_maps: Sequence[xr.DataArray], *, nonnegative: bool = False
-) -> tuple[np.ndarray, float]:
-    """Least-squares etch rates (nm/s) of the programmings and the RMSD (nm) they give.
-
-    Minimises ``mean((desired - sum_p rate_p M_p)^2)`` (no piston removed): the normal
-    equations of a ``len(unit_maps)``-parameter linear fit.  The two crossed maps are
-    nearly collinear (each is about half the desired map), so the optimum along the
-    lowlands ``r1 + r2 = const`` is set by the small differences of the two
-    programmings' errors and may fall at a negative (unphysical) rate;
-    ``nonnegative=True`` solves with ``rates >= 0`` instead.
-    """
-    d = np.asarray(desired.transpose("x1", "x2").values, float).ravel()
-    A = np.stack(
-        [np.asarray(m.transpose("x1", "x2").values, float).ravel() for m in unit_maps], axis=1
-    )
-    G = A.T @ A
-    if nonnegative:
-        from scipy.optimize import nnls
-
-        # Same normal equations, via the Cholesky factor (a 2 x 2 problem, exact).
-        L = np.linalg.cholesky(G)
-        rates = nnls(L.T, np.linalg.solve(L, A.T @ d))[0]
-    else:
-        rates = np.linalg.solve(G, A.T @ d)
-    res = d - A @ rates
-    return rates, float(np.sqrt(np.mean(res * res)))
-
-
-def etch_rate_grid(
-    desired: xr.DataArray,
-    m1: xr.DataArray,
-    m2: xr.DataArray,
-    rate1_nm_s: np.ndarray,
-    rate2_nm_s: np.ndarray,
-) -> xr.DataArray:
-    """RMSD (nm) of ``desired - (r1 M1 + r2 M2)`` on a grid of rates (direct evaluation)."""
-    d = np.asarray(desired.transpose("x1", "x2").values, float).ravel()
-    a = np.asarray(m1.transpose("x1", "x2").values, float).ravel()
-    b = np.asarray(m2.transpose("x1", "x2").values, float).ravel()
-    r1 = np.asarray(rate1_nm_s, float)
-    r2 = np.asarray(rate2_nm_s, float)
-    out = np.empty((r1.size, r2.size))
-    for i, x in enumerate(r1):
-        base = d - x * a
-        # (n_r2, n_cells) residuals, row by row of the grid to bound memory.
-        res = base[None, :] - r2[:, None] * b[None, :]
-        out[i] = np.sqrt(np.mean(res * res, axis=1))
-    return xr.DataArray(
-        out,
-        dims=("rate1_nm_s", "rate2_nm_s"),
-        coords={
-            "rate1_nm_s": ("rate1_nm_s", r1, {"units": "nm/s"}),
-            "rate2_nm_s": ("rate2_nm_s", r2, {"units": "nm/s"}),
-        },
-        name="rmsd_nm",
-        attrs={
-            "units": "nm",
-            "long_name": "RMSD of desired and predicted maps (no piston removed)",
-        },
-    )
-
-
-def etch_rate_axes(
-    optimum_nm_s: Sequence[float],
-    *,
-    pad_nm_s: float = 0.5,
-    n: int = 41,
-    include: Sequence[float] = (1.0, 1.0),
-) -> tuple[np.ndarray, np.ndarray]:
-    """Grid axes (nm/s) spanning ``optimum`` and ``include`` with ``pad_nm_s`` on every side.
-
-    Both axes get the same span (the larger one), so the lowlands keep their true slope.
-    """
-    n = check_int("n", n, lo=20)
-    pad = check_scalar("pad_nm_s", pad_nm_s, lo=0, lo_open=True)
-    pts = np.array([optimum_nm_s, include], dtype=float)
-    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
-    span = float(np.max(hi - lo))
-    mid = 0.5 * (lo + hi)
-    return (
-        np.linspace(mid[0] - span / 2, mid[0] + span / 2, n),
-        np.linspace(mid[1] - span / 2, mid[1] + span / 2, n),
-    )
-
-
-def grid_quadratic_optimum(grid: xr.DataArray) -> tuple[float, float, float]:
-    """Optimum of the quadratic fitted to ``RMSD**2`` on the grid: ``(rate1, rate2, rmsd)``.
-
-    ``RMSD**2`` is exactly quadratic in the rates, so the fit is exact and its optimum
-    must equal the closed form; the grid's own argmin is within a step or so of it
-    (the lowlands are long and flat).
-    """
-    r1, r2 = np.meshgrid(grid.rate1_nm_s.values, grid.rate2_nm_s.values, indexing="ij")
-    x, y, z = r1.ravel(), r2.ravel(), grid.values.ravel() ** 2
-    A = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
-    c = np.linalg.lstsq(A, z, rcond=None)[0]
-    H = np.array([[2 * c[3], c[4]], [c[4], 2 * c[5]]])
-    opt = np.linalg.solve(H, -c[1:3])
-    val = (
-        c[0]
-        + c[1] * opt[0]
-        + c[2] * opt[1]
-        + c[3] * opt[0] ** 2
-        + c[4] * opt[0] * opt[1]
-        + c[5] * opt[1] ** 2
-    )
-    return float(opt[0]), float(opt[1]), float(math.sqrt(max(val, 0.0)))
-
-
 # --------------------------------------------------------------------------- cases
 
 
@@ -591,7 +267,7 @@ class CaseResult:
     unit_maps: list[xr.DataArray]
     rates_nm_s: np.ndarray
     programmings: list[Programming]
-    trajectories: list[list[Any]]
+    trajectories: list[list[SampledTrajectory]]
     v_scan_mm_s: list[np.ndarray]
     piston_nm: float
     centre_size_mm: float
@@ -827,8 +503,7 @@ def run_case(
         rates, _ = etch_rate_closed_form(desired, unit, nonnegative=True)
     else:
         rates = np.full(len(unit), settings.r_etch_nm_s)
-    pred = sum((r * m for r, m in zip(rates[1:], unit[1:])), rates[0] * unit[0])
-    pred.name, pred.attrs = "predicted_nm", {"units": "nm"}
+    pred = predicted_map(unit, rates)
     x1, _ = map_coords(desired)
     lo, hi = part_extent(x1)
     centre = settings.centre_size_mm if settings.centre_size_mm is not None else 0.8 * (hi - lo)
@@ -889,10 +564,7 @@ def fine_tuned(
     changes), so the total time is unchanged; the rates are kept non-negative.
     """
     rates, _ = etch_rate_closed_form(result.desired, result.unit_maps, nonnegative=nonnegative)
-    pred = sum(
-        (r * m for r, m in zip(rates[1:], result.unit_maps[1:])), rates[0] * result.unit_maps[0]
-    )
-    pred.name, pred.attrs = "predicted_nm", {"units": "nm"}
+    pred = predicted_map(result.unit_maps, rates)
     spec = replace(result.spec, name=name or f"{result.spec.name} fine-tuned", fine_tune=True)
     return replace(result, spec=spec, predicted=pred, rates_nm_s=np.asarray(rates, float))
 
@@ -992,23 +664,7 @@ def case_details(results: Sequence[CaseResult], reference: str | None = None) ->
     return pd.DataFrame(rows)
 
 
-def save_case_maps(result: CaseResult, path: str | Path) -> Path:
-    """Write a case's maps (float32) to netCDF with ``engine="scipy"``."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    result.to_dataset().to_netcdf(p, engine="scipy")
-    return p
-
-
-def load_unit_maps(path: str | Path) -> tuple[xr.DataArray, list[xr.DataArray]]:
-    """``(desired, [unit maps])`` (float64) from a file written by :func:`save_case_maps`."""
-    with xr.open_dataset(path, engine="scipy") as ds:
-        names = sorted(v for v in ds.data_vars if v.startswith("unit_map_"))
-        desired = ds["desired_nm"].astype(float).load()
-        maps = [ds[v].astype(float).load() for v in names]
-    return desired, maps
-
-
+# Names defined in the split-out modules, importable from here as before.
 __all__ = [
     "CaseResult",
     "CaseSpec",
@@ -1017,6 +673,7 @@ __all__ = [
     "LineOptimizationError",
     "PAPER_ETCH_RATE_OPTIMUM",
     "PAPER_TABLE2",
+    "SampledTrajectory",
     "TABLE2_COLUMNS",
     "auto_piston_nm",
     "build_programmings",
@@ -1026,15 +683,16 @@ __all__ = [
     "default_optimizer",
     "desired_depth",
     "etch_rate_axes",
-    "fine_tuned",
     "etch_rate_closed_form",
     "etch_rate_grid",
+    "fine_tuned",
     "grid_quadratic_optimum",
     "line_etching_profile",
     "line_jobs",
     "load_unit_maps",
     "optimize_lines",
     "predict_programming",
+    "predicted_map",
     "programming_rmsd_grid",
     "run_case",
     "run_cases",

@@ -1,0 +1,85 @@
+"""Prediction of a 2-D removal map from the lines' trajectories (paper sec. 5.2).
+
+A line at ``x2 = c`` scanned along ``x1`` with aperture ``phi1(t)`` and fixed ``phi2 = W``
+removes ``r_etch * T(x1) * exp(-4 ln2 ((x2 - c)/W)**2)`` (nm), where ``T`` (s) is the
+line's eq.-4 etching time computed from its trajectory on the part's cells.  Eq. 2
+factorises at every instant and ``s2`` is constant along a line, so this separable form
+is the exact time integral of eq. 2.  Crossed lines are predicted in the turned frame and
+turned back.
+
+Anything with a sampled beam trajectory (:class:`SampledTrajectory`: ``t_s``,
+``center_mm``, ``phi1_mm``) can be predicted; :class:`vsibf.trajectory.LineTrajectory`
+is one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import xarray as xr
+
+from .etching import etching_time
+from .programming import Programming, make_map, map_coords, superpose_lines, unrotate_quarter
+
+
+@runtime_checkable
+class SampledTrajectory(Protocol):
+    """A line's beam trajectory sampled in time: what the prediction needs.
+
+    Attributes
+    ----------
+    t_s : numpy.ndarray
+        Strictly increasing sample times, s.
+    center_mm : numpy.ndarray
+        Beam centre along the line at ``t_s``, mm.
+    phi1_mm : numpy.ndarray
+        Variable aperture (FWHM along the line) at ``t_s``, mm.
+    """
+
+    t_s: np.ndarray
+    center_mm: np.ndarray
+    phi1_mm: np.ndarray
+
+
+def line_etching_profile(
+    traj: SampledTrajectory, s_mm: np.ndarray, phi2_mm: float, phi0_mm: float
+) -> np.ndarray:
+    """Eq.-4 etching time (s) of a line's trajectory on ``s_mm`` (mm)."""
+    return etching_time(s_mm, traj.t_s, traj.center_mm, traj.phi1_mm, phi2=phi2_mm, phi0=phi0_mm)
+
+
+def predict_programming(
+    prog: Programming, trajectories: Sequence[SampledTrajectory], phi0_mm: float
+) -> xr.DataArray:
+    """Removal (nm) of one programming's lines at unit etch rate (1 nm/s), workpiece frame.
+
+    ``sum_j T_j(x1) exp(-4 ln2 ((x2-c_j)/W)^2)`` with ``T_j`` from each trajectory.
+    """
+    if len(trajectories) != len(prog.path.lines):
+        raise ValueError(
+            f"need one trajectory per line ({len(prog.path.lines)}), got {len(trajectories)}"
+        )
+    x1, x2 = map_coords(prog.depth)
+    T = np.array([line_etching_profile(tr, x1, prog.path.width_mm, phi0_mm) for tr in trajectories])
+    m = make_map(superpose_lines(T, x2, prog.path, 1.0), x1, x2, "removal_unit_rate_nm")
+    return unrotate_quarter(m) if prog.rotated else m
+
+
+def predicted_map(unit_maps: Sequence[xr.DataArray], rates_nm_s: Sequence[float]) -> xr.DataArray:
+    """Predicted removal (nm): ``sum_p rate_p * M_p`` of the unit-rate maps ``M_p`` (nm at 1 nm/s).
+
+    The one place the programmings' maps are combined (a run, a fine tuning, a refit).
+    """
+    rates = np.asarray(rates_nm_s, dtype=float)
+    if rates.ndim != 1 or rates.size != len(unit_maps) or rates.size == 0:
+        raise ValueError(
+            f"rates_nm_s must hold one rate per unit map ({len(unit_maps)}), got {rates_nm_s!r}"
+        )
+    pred = sum((r * m for r, m in zip(rates[1:], unit_maps[1:])), rates[0] * unit_maps[0])
+    pred.name, pred.attrs = "predicted_nm", {"units": "nm"}
+    return pred
+
+
+__all__ = ["SampledTrajectory", "line_etching_profile", "predict_programming", "predicted_map"]
