@@ -144,3 +144,129 @@ def test_programming_rmsd_falls_with_more_layers_and_narrower_width():
     assert pg.programming_rmsd(d, 12.0, 2) < wide
     assert pg.programming_rmsd(d, 24.0, 8) < wide
     assert pg.programming_rmsd(d, 24.0, 2, crossed=True) < wide
+
+
+# --------------------------------------------------------------------------- masked maps
+
+from vsibf.aperture import aperture_mask, circular_mask, extend_map  # noqa: E402
+
+
+def _masked(n1=60, n2=44, dx=1.0, diameter=36.0, seed=4):
+    z = random_rough_surface(max(n1, n2), max(n1, n2) * dx, 3.0, 10.0, seed=seed)
+    z = z.isel(x1=slice(0, n1), x2=slice(0, n2))
+    d = z - float(z.min()) + 2.0
+    ap = circular_mask(d.x1.values, d.x2.values, diameter)
+    return d, ap, d.where(pg.make_map(ap, d.x1, d.x2, "a").astype(bool))
+
+
+@pytest.mark.parametrize("crossed", [False, True])
+@pytest.mark.parametrize("extension", ["zero", "nearest", "gerchberg"])
+def test_belt_conserves_volume_over_the_aperture(crossed, extension):
+    _, ap, dm = _masked()
+    progs = pg.program(dm, 12.0, 2, crossed=crossed, margin_mm=8.0, extension=extension)
+    prog = pg.programmed_map(progs)
+    np.testing.assert_array_equal(aperture_mask(prog), ap)
+    assert float(prog.values[ap].sum()) == pytest.approx(float(dm.values[ap].sum()), rel=1e-12)
+    # Every belt map of every programming conserves it column by column (own frame).
+    for p in progs:
+        a = p.aperture
+        belts = pg.belt_maps(p.depth, p.path).values
+        want = np.where(a, p.depth.values, 0).sum(axis=1)
+        for b in belts:
+            np.testing.assert_allclose(np.where(a, b, 0).sum(axis=1), want, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("crossed", [False, True])
+def test_flat_map_inside_a_circle_programs_flat_inside_the_circle(crossed):
+    _, ap, dm = _masked()
+    flat = dm * 0 + 4.0  # NaN outside the circle stays NaN
+    for ext in ("zero", "gerchberg"):
+        prog = pg.programmed_map(pg.program(flat, 12.0, 2, crossed=crossed, extension=ext))
+        np.testing.assert_allclose(prog.values[ap], 4.0, rtol=1e-12)
+    # Deconvolution (nearly exact: ridge-regularised), planned from the plane extension.
+    dec = pg.programmed_map(
+        pg.program(flat, 12.0, 2, crossed=crossed, method="deconvolution", margin_mm=12.0)
+    )
+    np.testing.assert_allclose(dec.values[ap], 4.0, rtol=2e-3)
+
+
+def test_nan_holes_do_not_spread():
+    d, _, _ = _masked()
+    holes = d.copy()
+    cols = [10, 11, 30]
+    holes.values[cols[0], 5:8] = np.nan
+    holes.values[cols[1], 20:23] = np.nan
+    holes.values[cols[2], 30:33] = np.nan
+    assert int(np.isnan(holes.values).sum()) == 9
+    for method in ("belt", "deconvolution"):
+        ref = pg.programmed_map(pg.program(d, 12.0, 2, method=method, margin_mm=8.0))
+        got = pg.programmed_map(pg.program(holes, 12.0, 2, method=method, margin_mm=8.0))
+        assert np.isfinite(got.values).all()
+        changed = np.flatnonzero(np.any(np.abs(got.values - ref.values) > 1e-9, axis=1))
+        assert set(changed) <= set(cols)  # only the x1 columns holding a hole move
+    assert np.isfinite(pg.programming_rmsd(holes, 12.0, 2, margin_mm=8.0))
+
+
+def test_raster_covers_the_aperture_plus_margins():
+    _, ap, dm = _masked(n1=60, n2=44, diameter=30.0)
+    (lo1, hi1), (lo2, hi2) = pg.aperture_bounds(dm)
+    assert hi1 - lo1 == pytest.approx(30.0) and hi2 - lo2 == pytest.approx(30.0)
+    path = pg.raster(dm, 12.0, 2, margin_mm=8.0)
+    assert path.x1_extent_mm == (lo1, hi1) and path.x2_extent_mm == (lo2, hi2)
+    for ln in path.lines:
+        assert {ln.start_mm, ln.end_mm} == {lo1 - 8.0, hi1 + 8.0}
+    c = path.centers_mm
+    assert c.min() <= lo2 - 8.0 + path.pitch_mm and c.max() >= hi2 + 8.0 - path.pitch_mm
+    np.testing.assert_allclose(c + c[::-1], lo2 + hi2)
+
+
+@pytest.mark.parametrize("method", ["belt", "deconvolution"])
+def test_non_square_masked_map_crossed(method):
+    _, ap, dm = _masked(n1=70, n2=40, diameter=34.0)
+    progs = pg.program(dm, 10.0, 2, crossed=True, method=method, margin_mm=8.0)
+    assert progs[0].depth.shape == (70, 40) and progs[1].depth.shape == (40, 70)
+    prog = pg.programmed_map(progs)
+    assert prog.shape == (70, 40) and np.isfinite(prog.values).all()
+    lo, hi = pg.profile_extremes(progs)
+    assert lo.size == hi.size == sum(len(p.path.lines) for p in progs) and np.all(lo <= hi)
+    r = pg.programming_rmsd(dm, 10.0, 2, crossed=True, margin_mm=8.0)
+    e = (dm.values - prog.values)[ap] if method == "belt" else None
+    if e is not None:
+        assert r == pytest.approx(float(np.sqrt(np.mean(e * e))), rel=1e-12)
+
+
+def test_full_map_with_an_all_true_aperture_is_the_square_case(depth):
+    tagged = extend_map(depth, "zero")  # no NaN: the aperture coordinate is all True
+    for crossed in (False, True):
+        for method in ("belt", "deconvolution"):
+            a = pg.programmed_map(pg.program(depth, 24.0, 2, crossed=crossed, method=method))
+            b = pg.programmed_map(pg.program(tagged, 24.0, 2, crossed=crossed, method=method))
+            assert np.array_equal(a.values, b.values)
+
+
+def test_deconvolution_outside_weight_fits_the_aperture():
+    d, ap, dm = _masked()
+    errs = {}
+    for w in (0.0, 0.1, 1.0):
+        p = pg.programmed_map(
+            pg.program(dm, 12.0, 2, method="deconvolution", margin_mm=8.0, outside_weight=w)
+        )
+        errs[w] = float(np.sqrt(np.mean((p.values - dm.values)[ap] ** 2)))
+    assert errs[0.0] <= errs[0.1] <= errs[1.0]
+    with pytest.raises(ValueError, match="outside_weight"):
+        pg.program(dm, 12.0, 2, method="deconvolution", outside_weight=2.0)
+
+
+def test_check_case_geometry():
+    _, ap, dm = _masked(n1=60, n2=44, diameter=30.0)
+    info = pg.check_case_geometry(dm, 12.0, 2, margin_mm=8.0, crossed=True, centre_margin_mm=3.0)
+    assert not info["full"] and info["aperture_cells"] == int(ap.sum())
+    assert info["cells"] == (60, 44) and info["aperture_x1_mm"][1] - info["aperture_x1_mm"][0] == 30
+    with pytest.raises(ValueError, match="width_mm=32.0 is larger than the clear aperture"):
+        pg.check_case_geometry(dm, 32.0, 2, margin_mm=16.0)
+    with pytest.raises(ValueError, match="margin_mm"):
+        pg.check_case_geometry(dm, 12.0, 2, margin_mm=5.0)
+    with pytest.raises(ValueError, match="centre region .* is empty"):
+        pg.check_case_geometry(dm, 12.0, 2, margin_mm=8.0, centre_margin_mm=16.0)
+    with pytest.raises(ValueError, match="two pixels"):
+        pg.check_case_geometry(dm, 1.5, 2, margin_mm=8.0)

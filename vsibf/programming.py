@@ -30,6 +30,33 @@ and ``2n`` (a positive even number) the number of lines within one ``W``.
   programmings takes half the depth, so the crossed programmed map is
   ``program(D/2) + unrotate(program(rotate(D/2)))``.
 
+Masked and non-square maps
+--------------------------
+A measured map's clear aperture is its finite cells (or its ``aperture`` coordinate,
+see :mod:`vsibf.aperture`); any shape, any ``x1``/``x2`` extents and cell counts.
+
+* Before programming, a map with NaN is extended over its grid
+  (:func:`prepare_depth`: :func:`vsibf.aperture.extend_map`, default Gerchberg with the
+  removal width as cutoff); the aperture travels with it as the ``aperture``
+  coordinate, through the quarter turn and into the programmed map.
+* Rastering covers the aperture's bounding box plus the margins (for a full map: the
+  part, as before).
+* Belt averaging weights only aperture cells: a band's profile at ``x1`` is the mean
+  of the desired map over the band's aperture cells there, so every belt map, and so
+  the programmed map, conserves the desired volume *over the aperture* exactly, column
+  by column; where a band has no aperture cell at that ``x1`` (the beam's path past the
+  edge) the profile is the band average of the extended map, so the line times
+  continue past the edge as planned by the extension.
+* The deconvolution fits aperture cells with weight 1 and extension cells with
+  ``outside_weight`` (default :data:`DEFAULT_OUTSIDE_WEIGHT`): the aperture is what is
+  measured and figured, the extension only keeps the line times continuous past the
+  edge.
+* :func:`programming_rmsd` is over the aperture; :func:`check_case_geometry` checks a
+  whole case (map, width, margins, crossing, centre region) before any work.
+
+For a full map (every cell finite, no mask) all of this reduces to the code path and
+the numbers of the square case.
+
 Programmed etching times
 ------------------------
 A line at ``x2 = c`` with etching time ``T(x1)`` removes
@@ -52,30 +79,57 @@ import xarray as xr
 from scipy.optimize import nnls
 
 from ._validation import check_scalar
+from .aperture import (
+    APERTURE_COORD,
+    DEFAULT_EXTENSION,
+    aperture_mask,
+    extend_map,
+    map_values,
+)
 from .removal import FOUR_LN2, GAUSS_AREA_PER_FWHM
 
 #: Default preallocated margin around the part, mm (paper-consistent, see module docstring).
 DEFAULT_MARGIN_MM = 30.0
+#: Default weight of extension cells (outside the aperture) in the deconvolution.
+DEFAULT_OUTSIDE_WEIGHT = 0.1
+
+#: Spellings of millimetres accepted on map coordinates; others are refused (see map_coords).
+_MM_NAMES = ("mm", "millimetre", "millimetres", "millimeter", "millimeters")
 
 
 # --------------------------------------------------------------------------- maps
 
 
-def map_coords(da: xr.DataArray) -> tuple[np.ndarray, np.ndarray]:
-    """The ``x1`` and ``x2`` cell centres (mm) of a map, checked to be uniform and increasing."""
+def map_coords(da: xr.DataArray, name: str = "map") -> tuple[np.ndarray, np.ndarray]:
+    """The ``x1`` and ``x2`` cell centres (mm) of a map, checked to be uniform and increasing.
+
+    A coordinate whose ``units`` attribute is not millimetres (e.g. ``"um"`` or ``"m"``)
+    is refused with a ``ValueError`` that says how to convert it
+    (:func:`vsibf.io.coords_to_mm`); a coordinate without ``units`` is taken as mm.
+    """
     if not isinstance(da, xr.DataArray):
-        raise ValueError(f"map must be an xarray.DataArray, got {type(da).__name__}")
+        raise ValueError(f"{name} must be an xarray.DataArray, got {type(da).__name__}")
     if set(da.dims) != {"x1", "x2"}:
-        raise ValueError(f"map must have dims ('x1', 'x2'), got {da.dims}")
+        raise ValueError(f"{name} must have dims ('x1', 'x2'), got {da.dims}")
     out = []
     for dim in ("x1", "x2"):
+        unit = da[dim].attrs.get("units")
+        if unit is not None and str(unit).strip().lower() not in _MM_NAMES:
+            raise ValueError(
+                f"{name} coordinate {dim} has units {unit!r}; maps are in mm: convert with "
+                "vsibf.io.coords_to_mm(map) (it scales nm, um, mm, m, inch)"
+            )
         x = np.asarray(da[dim].values, dtype=float)
         if x.size < 2:
-            raise ValueError(f"map needs at least 2 cells along {dim}, got {x.size}")
+            raise ValueError(f"{name} needs at least 2 cells along {dim}, got {x.size}")
         d = np.diff(x)
-        if np.any(d <= 0) or not np.allclose(d, d[0], rtol=1e-6, atol=1e-9):
+        if (
+            not np.all(np.isfinite(x))
+            or np.any(d <= 0)
+            or not np.allclose(d, d[0], rtol=1e-6, atol=1e-9)
+        ):
             raise ValueError(
-                f"map coordinate {dim} must be uniform and increasing (cell centres, mm)"
+                f"{name} coordinate {dim} must be uniform and increasing (cell centres, mm)"
             )
         out.append(x)
     return out[0], out[1]
@@ -100,31 +154,47 @@ def make_map(
     name: str,
     units: str = "nm",
     attrs: dict | None = None,
+    aperture: np.ndarray | None = None,
 ) -> xr.DataArray:
-    """A ``(x1, x2)`` map with mm coordinates (the compendium's map convention)."""
+    """A ``(x1, x2)`` map with mm coordinates (the compendium's map convention).
+
+    ``aperture`` (boolean, ``(x1, x2)``) is attached as the ``aperture`` coordinate.
+    """
     a = {"units": units}
     a.update(attrs or {})
+    coords = {
+        "x1": ("x1", np.asarray(x1, float), {"units": "mm"}),
+        "x2": ("x2", np.asarray(x2, float), {"units": "mm"}),
+    }
+    if aperture is not None:
+        coords[APERTURE_COORD] = (("x1", "x2"), np.asarray(aperture, bool))
     return xr.DataArray(
         np.asarray(values, dtype=float),
         dims=("x1", "x2"),
-        coords={
-            "x1": ("x1", np.asarray(x1, float), {"units": "mm"}),
-            "x2": ("x2", np.asarray(x2, float), {"units": "mm"}),
-        },
+        coords=coords,
         name=name,
         attrs=a,
     )
+
+
+def _mask_coord(da: xr.DataArray) -> np.ndarray | None:
+    """The ``aperture`` coordinate as a ``(x1, x2)`` array, or None."""
+    if APERTURE_COORD not in da.coords:
+        return None
+    return np.asarray(da.coords[APERTURE_COORD].transpose("x1", "x2").values, bool)
 
 
 def rotate_quarter(da: xr.DataArray) -> xr.DataArray:
     """The map seen from the workpiece turned a quarter turn (counter-clockwise).
 
     New coordinates ``u1 = x2`` and ``u2 = (lo1 + hi1) - x1`` (the part stays in place),
-    so lines along the new ``x1`` run along the workpiece's ``x2``.
+    so lines along the new ``x1`` run along the workpiece's ``x2``.  Works for any
+    ``x1``/``x2`` cell counts; the ``aperture`` coordinate turns with the map.
     """
     x1, x2 = map_coords(da)
     lo, hi = part_extent(x1)
     v = np.asarray(da.transpose("x1", "x2").values)
+    m = _mask_coord(da)
     return make_map(
         v[::-1, :].T,
         x2,
@@ -132,6 +202,7 @@ def rotate_quarter(da: xr.DataArray) -> xr.DataArray:
         da.name or "map",
         da.attrs.get("units", "nm"),
         {k: w for k, w in da.attrs.items() if k != "units"},
+        None if m is None else m[::-1, :].T,
     )
 
 
@@ -140,6 +211,7 @@ def unrotate_quarter(da: xr.DataArray) -> xr.DataArray:
     u1, u2 = map_coords(da)
     lo, hi = part_extent(u2)
     v = np.asarray(da.transpose("x1", "x2").values)
+    m = _mask_coord(da)
     return make_map(
         v[:, ::-1].T,
         (lo + hi) - u2[::-1],
@@ -147,7 +219,59 @@ def unrotate_quarter(da: xr.DataArray) -> xr.DataArray:
         da.name or "map",
         da.attrs.get("units", "nm"),
         {k: w for k, w in da.attrs.items() if k != "units"},
+        None if m is None else m[:, ::-1].T,
     )
+
+
+def map_aperture(da: xr.DataArray, name: str = "map") -> np.ndarray | None:
+    """The clear aperture of a map (``(x1, x2)`` boolean), or None for a full map.
+
+    See :func:`vsibf.aperture.aperture_mask`; ``None`` when every cell is on it.
+    """
+    m = aperture_mask(da, name)
+    return None if m.all() else m
+
+
+def aperture_bounds(
+    da: xr.DataArray, name: str = "map"
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``((lo1, hi1), (lo2, hi2))``: outer cell edges of the aperture's bounding box, mm.
+
+    For a full map, the part's extent (:func:`part_extent`).
+    """
+    x1, x2 = map_coords(da, name)
+    m = map_aperture(da, name)
+    if m is None:
+        return part_extent(x1), part_extent(x2)
+    out = []
+    for x, axis in ((x1, 1), (x2, 0)):
+        e = cell_edges(x)
+        idx = np.flatnonzero(m.any(axis=axis))
+        out.append((float(e[idx[0]]), float(e[idx[-1] + 1])))
+    return out[0], out[1]
+
+
+def prepare_depth(
+    depth: xr.DataArray,
+    *,
+    extension: str = DEFAULT_EXTENSION,
+    cutoff_mm: float | None = None,
+    name: str = "depth",
+) -> xr.DataArray:
+    """The map a programming works on: the map itself when full, else its extension.
+
+    A map with NaN (cells outside the clear aperture) is extended over its own grid by
+    :func:`vsibf.aperture.extend_map` (``extension``, ``cutoff_mm``); a map that
+    already carries an ``aperture`` coordinate (an extended map) is used as it is.
+    Infinite values and an empty aperture are refused (``ValueError``).
+    """
+    map_coords(depth, name)
+    v = map_values(depth, name)
+    aperture_mask(depth, name)  # empty aperture, NaN inside a declared aperture
+    d = depth.transpose("x1", "x2")
+    if APERTURE_COORD in d.coords or np.isfinite(v).all():
+        return d
+    return extend_map(d, extension, cutoff_mm=cutoff_mm)
 
 
 # --------------------------------------------------------------------------- rastering
@@ -255,28 +379,29 @@ def raster(
     Parameters
     ----------
     depth : xarray.DataArray
-        The map to be programmed (only its coordinates are used).
+        The map to be programmed (its coordinates and clear aperture are used).
     width_mm : float
-        Removal width ``W = phi2``, mm; must not exceed the part along ``x2``.
+        Removal width ``W = phi2``, mm; must not exceed the part (the clear aperture's
+        bounding box) along ``x2``.
     layers : int
         ``2n``, a positive even number.
     margin_mm : float
         Margin beyond the part, mm, at least ``W/2`` (so that every layer's bands cover
         the part).  Lines start and end ``margin_mm`` outside the part along ``x1`` and
-        are placed out to ``margin_mm`` beyond its ``x2`` edges.
+        are placed out to ``margin_mm`` beyond its ``x2`` edges.  The part is the map's
+        extent for a full map, the aperture's bounding box for a masked one.
 
     Returns
     -------
     ScanPath
     """
     layers = check_layers(layers)
-    x1, x2 = map_coords(depth)
-    lo1, hi1 = part_extent(x1)
-    lo2, hi2 = part_extent(x2)
+    (lo1, hi1), (lo2, hi2) = aperture_bounds(depth)
     w = check_scalar("width_mm", width_mm, lo=0, lo_open=True)
     if w > (hi2 - lo2) * (1 + 1e-12):
+        what = "part" if map_aperture(depth) is None else "clear aperture"
         raise ValueError(
-            f"width_mm={width_mm!r} is larger than the part ({hi2 - lo2:g} mm along x2)"
+            f"width_mm={width_mm!r} is larger than the {what} ({hi2 - lo2:g} mm along x2)"
         )
     m = check_scalar("margin_mm", margin_mm, lo=0)
     if m < w / 2 * (1 - 1e-12):
@@ -315,15 +440,30 @@ def belt_profiles(depth: xr.DataArray, path: ScanPath) -> xr.DataArray:
     """Band-averaged 1-D profile of every line (nm), dims ``(line, x1)``.
 
     The average is over the part's cells inside the band (exact overlaps); a band that
-    misses the part takes the nearest edge column.
+    misses the part takes the nearest edge column.  On a masked map (``aperture``
+    coordinate) only aperture cells count where the band meets the aperture at that
+    ``x1``; elsewhere the band average of the (extended) map is used.  The map must be
+    finite (see :func:`prepare_depth`).
     """
     x1, x2 = map_coords(depth)
     v = np.asarray(depth.transpose("x1", "x2").values, dtype=float)
+    if not np.isfinite(v).all():
+        raise ValueError(
+            "belt_profiles needs a finite map; extend a masked map first "
+            "(vsibf.programming.prepare_depth or vsibf.aperture.extend_map)"
+        )
     A = band_overlaps(x2, path.centers_mm, path.width_mm)
     tot = A.sum(axis=1)
     prof = np.empty((len(path.lines), x1.size))
     inside = tot > 0
     prof[inside] = (A[inside] @ v.T) / tot[inside, None]
+    ap = map_aperture(depth)
+    if ap is not None:
+        w = ap.astype(float)
+        den = A @ w.T  # (lines, x1): aperture length of each band at each x1, mm
+        num = A @ (w * v).T
+        hit = den > 1e-12 * float(x2[1] - x2[0])
+        prof[hit] = num[hit] / den[hit]
     for j in np.flatnonzero(~inside):
         col = 0 if path.lines[j].center_mm < x2[0] else -1
         prof[j] = v[:, col]
@@ -389,7 +529,8 @@ class Programming:
     method : str
         ``"belt"`` (paper) or ``"deconvolution"`` (improved).
     depth : xarray.DataArray
-        The depth map it programs (nm), in its own frame.
+        The depth map it programs (nm), in its own frame: finite everywhere; for a
+        masked map the extended map with its ``aperture`` coordinate.
     profiles_nm : xarray.DataArray
         Per-line programmed etch-depth profile (``line, x1``), nm: the belt profile for
         ``"belt"``; ``r_etch * 1.0645 * 2n * T`` for ``"deconvolution"``.
@@ -411,6 +552,11 @@ class Programming:
     programmed: xr.DataArray = field(repr=False)
     r_etch_nm_s: float = 1.0
 
+    @property
+    def aperture(self) -> np.ndarray | None:
+        """Clear aperture in this programming's frame (``(x1, x2)``), None for a full map."""
+        return map_aperture(self.depth)
+
 
 def _to_frame(depth: xr.DataArray, rotated: bool) -> xr.DataArray:
     return rotate_quarter(depth) if rotated else depth.transpose("x1", "x2")
@@ -428,19 +574,23 @@ def program_belt(
     margin_mm: float = DEFAULT_MARGIN_MM,
     r_etch_nm_s: float = 1.0,
     rotated: bool = False,
+    extension: str = DEFAULT_EXTENSION,
 ) -> Programming:
     """The paper's belt-averaging programming of ``depth`` (nm), optionally turned.
 
     The per-line programmed etching time is ``belt_profile / (r_etch * 1.0645 * 2n)``
-    (the lines' cross-profiles sum to ``1.0645 * 2n``).
+    (the lines' cross-profiles sum to ``1.0645 * 2n``).  A map with NaN outside its
+    clear aperture is extended first (:func:`prepare_depth`, ``extension``, cutoff
+    ``W``); the programmed map then carries the ``aperture`` coordinate.
     """
     r = check_scalar("r_etch_nm_s", r_etch_nm_s, lo=0, lo_open=True)
-    d = _to_frame(depth, rotated)
+    w = check_scalar("width_mm", width_mm, lo=0, lo_open=True)
+    d = _to_frame(prepare_depth(depth, extension=extension, cutoff_mm=w), rotated)
     path = raster(d, width_mm, layers, margin_mm)
     prof = belt_profiles(d, path)
     x1, x2 = map_coords(d)
     bm = np.stack([belt_map(prof, path, k, x2) for k in range(path.layers)])
-    prog = make_map(bm.mean(axis=0), x1, x2, "programmed_nm")
+    prog = make_map(bm.mean(axis=0), x1, x2, "programmed_nm", aperture=_mask_coord(d))
     T = prof / (r * GAUSS_AREA_PER_FWHM * path.layers)
     T.name, T.attrs = "target_etching_time_s", {"units": "s"}
     return Programming(path, rotated, "belt", d, prof, T, _from_frame(prog, rotated), r)
@@ -454,19 +604,20 @@ def deconvolve_lines(
     r_etch_nm_s: float,
     floor_s: float | np.ndarray = 0.0,
     regularization: float = 1e-4,
+    weights: np.ndarray | None = None,
 ) -> np.ndarray:
     """Line etching times (s) whose superposed cross-profiles reproduce ``depth`` (nm).
 
-    For every ``x1`` column, ``min ||r G T - d||^2 + lam ||T - floor||^2`` subject to
+    For every ``x1`` column, ``min ||r G T - d||_w^2 + lam ||T - floor||^2`` subject to
     ``T >= floor`` (non-negative least squares on ``T - floor``), with ``G`` the lines'
-    Gaussian cross-profiles on the part's ``x2`` cells and ``lam = regularization *
+    Gaussian cross-profiles on the part's ``x2`` cells, ``lam = regularization *
     mean(diag((rG)^T rG))`` (ridge: it keeps the lines far outside the part, which the
-    part barely sees, from taking arbitrary values).
+    part barely sees, from taking arbitrary values) and ``||e||_w^2 = sum w e^2``.
 
     Parameters
     ----------
     depth : ndarray (n_x1, n_x2)
-        Depth map in the programming's frame, nm.
+        Depth map in the programming's frame, nm (finite).
     x2 : ndarray
         Cell centres across the lines, mm.
     path : ScanPath
@@ -476,12 +627,20 @@ def deconvolve_lines(
         Smallest etching time each line can deliver, s.
     regularization : float
         Relative ridge weight (>= 0).
+    weights : ndarray (n_x1, n_x2), optional
+        Non-negative weight of every cell in the fit (default 1 everywhere).
 
     Returns
     -------
     ndarray (n_lines, n_x1)
     """
     reg = check_scalar("regularization", regularization, lo=0)
+    depth = np.asarray(depth, dtype=float)
+    if not np.isfinite(depth).all():
+        raise ValueError(
+            "deconvolve_lines needs a finite depth map; extend a masked map first "
+            "(vsibf.programming.prepare_depth) and pass its aperture as weights"
+        )
     G = r_etch_nm_s * line_cross_profiles(x2, path).T  # (n_x2, n_lines)
     nl = G.shape[1]
     floor = np.broadcast_to(np.asarray(floor_s, dtype=float), (nl,))
@@ -490,8 +649,23 @@ def deconvolve_lines(
     base = G @ floor
     out = np.empty((nl, depth.shape[0]))
     rhs_pad = np.zeros(nl) if lam > 0 else np.zeros(0)
+    if weights is None:
+        for i in range(depth.shape[0]):
+            u, _ = nnls(Ga, np.concatenate([depth[i] - base, rhs_pad]), maxiter=50 * nl)
+            out[:, i] = floor + u
+        return out
+    wts = np.asarray(weights, dtype=float)
+    if wts.shape != depth.shape or not np.isfinite(wts).all() or np.any(wts < 0):
+        raise ValueError(
+            f"weights must be finite, >= 0 and shaped like depth {depth.shape}, got shape "
+            f"{wts.shape}"
+        )
+    sw = np.sqrt(wts)
     for i in range(depth.shape[0]):
-        u, _ = nnls(Ga, np.concatenate([depth[i] - base, rhs_pad]), maxiter=50 * nl)
+        Gi = Ga.copy()
+        Gi[: G.shape[0]] *= sw[i][:, None]
+        rhs = np.concatenate([sw[i] * (depth[i] - base), rhs_pad])
+        u, _ = nnls(Gi, rhs, maxiter=50 * nl)
         out[:, i] = floor + u
     return out
 
@@ -506,17 +680,24 @@ def program_deconvolution(
     floor_s: float | np.ndarray = 0.0,
     regularization: float = 1e-4,
     rotated: bool = False,
+    extension: str = DEFAULT_EXTENSION,
+    outside_weight: float = DEFAULT_OUTSIDE_WEIGHT,
 ) -> Programming:
     """Improved programming: line times from a bounded deconvolution across ``x2``.
 
     See :func:`deconvolve_lines`.  The programmed map is the superposition
     ``r * sum_j T_j(x1) exp(-4 ln2 ((x2-c_j)/W)^2)`` on the part, i.e. what lines that
-    met their 1-D targets exactly would remove.
+    met their 1-D targets exactly would remove.  A masked map is extended first
+    (:func:`prepare_depth`); its aperture cells are fitted with weight 1, extension
+    cells with ``outside_weight`` (0 to 1).
     """
     r = check_scalar("r_etch_nm_s", r_etch_nm_s, lo=0, lo_open=True)
-    d = _to_frame(depth, rotated)
+    w = check_scalar("width_mm", width_mm, lo=0, lo_open=True)
+    ow = check_scalar("outside_weight", outside_weight, lo=0, hi=1)
+    d = _to_frame(prepare_depth(depth, extension=extension, cutoff_mm=w), rotated)
     path = raster(d, width_mm, layers, margin_mm)
     x1, x2 = map_coords(d)
+    ap = map_aperture(d)
     T = deconvolve_lines(
         np.asarray(d.values, float),
         x2,
@@ -524,6 +705,7 @@ def program_deconvolution(
         r_etch_nm_s=r,
         floor_s=floor_s,
         regularization=regularization,
+        weights=None if ap is None else np.where(ap, 1.0, ow),
     )
     coords = {
         "line": np.arange(len(path.lines)),
@@ -540,7 +722,9 @@ def program_deconvolution(
         name="line_profile_nm",
         attrs={"units": "nm"},
     )
-    prog = make_map(superpose_lines(T, x2, path, r), x1, x2, "programmed_nm")
+    prog = make_map(
+        superpose_lines(T, x2, path, r), x1, x2, "programmed_nm", aperture=_mask_coord(d)
+    )
     return Programming(path, rotated, "deconvolution", d, prof, Tda, _from_frame(prog, rotated), r)
 
 
@@ -560,17 +744,24 @@ def program(
     method: str = "belt",
     margin_mm: float = DEFAULT_MARGIN_MM,
     r_etch_nm_s: float = 1.0,
+    extension: str = DEFAULT_EXTENSION,
     **kwargs,
 ) -> list[Programming]:
     """Program ``depth`` once, or twice crossed (each crossed programming takes half).
 
     Returns the list of programmings (one, or two: workpiece frame then quarter turn);
     :func:`programmed_map` superposes them.  ``kwargs`` go to
-    :func:`program_deconvolution` for ``method="deconvolution"``.
+    :func:`program_deconvolution` for ``method="deconvolution"``.  A masked map is
+    extended once, in the workpiece frame, before both programmings
+    (:func:`prepare_depth`).
     """
     if method not in ("belt", "deconvolution"):
         raise ValueError(f"method must be 'belt' or 'deconvolution', got {method!r}")
+    if not isinstance(crossed, (bool, np.bool_)):
+        raise ValueError(f"crossed must be True or False, got {crossed!r}")
     check_layers(layers)
+    w = check_scalar("width_mm", width_mm, lo=0, lo_open=True)
+    depth = prepare_depth(depth, extension=extension, cutoff_mm=w)
     d = depth * 0.5 if crossed else depth
     turns = (False, True) if crossed else (False,)
     if method == "belt":
@@ -591,12 +782,26 @@ def program(
 
 
 def programmed_map(programmings: list[Programming]) -> xr.DataArray:
-    """Superposition (sum) of the programmings' programmed maps (nm), workpiece frame."""
+    """Superposition (sum) of the programmings' programmed maps (nm), workpiece frame.
+
+    Keeps the ``aperture`` coordinate of a masked map.
+    """
     out = programmings[0].programmed.copy()
     for p in programmings[1:]:
         out = out + p.programmed.transpose(*out.dims)
     out.name, out.attrs = "programmed_nm", {"units": "nm"}
     return out
+
+
+def profile_extremes(programmings: list[Programming]) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest and largest programmed profile (nm) of every line of every programming.
+
+    Concatenated over the programmings in order (works when the frames' ``x1`` cell
+    counts differ, i.e. crossed programmings of a non-square map).
+    """
+    lo = np.concatenate([p.profiles_nm.values.min(axis=1) for p in programmings])
+    hi = np.concatenate([p.profiles_nm.values.max(axis=1) for p in programmings])
+    return lo, hi
 
 
 def programming_rmsd(
@@ -607,14 +812,17 @@ def programming_rmsd(
     crossed: bool = False,
     margin_mm: float = DEFAULT_MARGIN_MM,
     superposed: bool = False,
+    extension: str = DEFAULT_EXTENSION,
 ) -> float:
-    """RMSD (nm) of the desired map and its belt-programmed map (fig. 9).
+    """RMSD (nm) of the desired map and its belt-programmed map (fig. 9), over the aperture.
 
     ``superposed=True`` uses instead what the lines deliver if every 1-D target is met:
     the Gaussian superposition of the programmed line times (a finer measure of what
-    the programming alone costs).
+    the programming alone costs).  For a masked map only aperture cells count.
     """
-    progs = program(depth, width_mm, layers, crossed=crossed, margin_mm=margin_mm)
+    progs = program(
+        depth, width_mm, layers, crossed=crossed, margin_mm=margin_mm, extension=extension
+    )
     if superposed:
         maps = []
         for p in progs:
@@ -632,11 +840,99 @@ def programming_rmsd(
     diff = np.asarray(depth.transpose("x1", "x2").values) - np.asarray(
         prog.transpose("x1", "x2").values
     )
+    ap = map_aperture(depth)
+    if ap is not None:
+        diff = diff[ap]
     return float(np.sqrt(np.mean(diff * diff)))
+
+
+def check_case_geometry(
+    depth: xr.DataArray,
+    width_mm: float,
+    layers: int,
+    *,
+    margin_mm: float = DEFAULT_MARGIN_MM,
+    crossed: bool = False,
+    centre_size_mm: float | None = None,
+    centre_margin_mm: float | None = None,
+    name: str = "surface",
+) -> dict:
+    """Check a whole case's geometry before any work; ``ValueError`` naming what is wrong.
+
+    Checks the map (an ``(x1, x2)`` DataArray with uniform, increasing mm coordinates,
+    no infinities, a non-empty clear aperture), ``layers`` (2n), ``width_mm`` (> 0, at
+    least two pixels across the lines, not wider than the clear aperture along ``x2``,
+    and for ``crossed`` along ``x1`` too: the turned frame's ``x2``), ``margin_mm``
+    (>= W/2) and, when given, the centre region of the metrics
+    (:func:`vsibf.metrics.region_masks`: it must not be empty).  Non-square maps (any
+    extents and cell counts) are allowed everywhere.
+
+    Returns
+    -------
+    dict
+        ``full`` (bool), ``aperture_cells``, ``cells`` (``(n_x1, n_x2)``), ``pitch_mm``
+        (``(dx1, dx2)``), ``aperture_x1_mm``, ``aperture_x2_mm`` (bounding box edges).
+    """
+    from .metrics import region_masks
+
+    if not isinstance(crossed, (bool, np.bool_)):
+        raise ValueError(f"crossed must be True or False, got {crossed!r}")
+    layers = check_layers(layers)
+    x1, x2 = map_coords(depth, name)
+    ap = aperture_mask(depth, name)
+    w = check_scalar("width_mm", width_mm, lo=0, lo_open=True)
+    m = check_scalar("margin_mm", margin_mm, lo=0)
+    if m < w / 2 * (1 - 1e-12):
+        raise ValueError(
+            f"margin_mm must be >= width_mm/2 = {w / 2:g} mm (layers must cover the part), got "
+            f"{margin_mm!r}"
+        )
+    (lo1, hi1), (lo2, hi2) = aperture_bounds(depth, name)
+    d1, d2 = float(x1[1] - x1[0]), float(x2[1] - x2[0])
+    what = "part" if ap.all() else "clear aperture"
+    checks = [("x2", hi2 - lo2, d2, "")]
+    if crossed:
+        checks.append(("x1", hi1 - lo1, d1, " (the crossed programming's lines run along x2)"))
+    for dim, extent, pitch, why in checks:
+        if w > extent * (1 + 1e-12):
+            raise ValueError(
+                f"width_mm={width_mm!r} is larger than the {what} of {name} ({extent:g} mm "
+                f"along {dim}){why}; use a narrower removal width or a larger part"
+            )
+        if w < 2 * pitch * (1 - 1e-12):
+            raise ValueError(
+                f"width_mm={width_mm!r} is less than two pixels of {name} along {dim} "
+                f"({pitch:g} mm each); the bands and cross-profiles would not be resolved"
+            )
+    if centre_size_mm is not None or centre_margin_mm is not None:
+        kw = {"centre_margin_mm": centre_margin_mm}
+        if centre_size_mm is not None:
+            kw["centre_size_mm"] = centre_size_mm
+        reg = region_masks(depth, **kw)
+        if not reg["centre"].any():
+            raise ValueError(
+                f"the centre region of {name} is empty (centre_size_mm={centre_size_mm!r}, "
+                f"centre_margin_mm={centre_margin_mm!r}, clear aperture "
+                f"{hi1 - lo1:g} x {hi2 - lo2:g} mm)"
+            )
+    return {
+        "full": bool(ap.all()),
+        "aperture_cells": int(ap.sum()),
+        "cells": (int(x1.size), int(x2.size)),
+        "pitch_mm": (d1, d2),
+        "aperture_x1_mm": (lo1, hi1),
+        "aperture_x2_mm": (lo2, hi2),
+    }
 
 
 __all__ = [
     "DEFAULT_MARGIN_MM",
+    "DEFAULT_OUTSIDE_WEIGHT",
+    "aperture_bounds",
+    "check_case_geometry",
+    "map_aperture",
+    "prepare_depth",
+    "profile_extremes",
     "Programming",
     "ScanLine",
     "ScanPath",
