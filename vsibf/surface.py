@@ -153,6 +153,50 @@ def random_rough_surface(
     )
 
 
+def masked_rough_surface(
+    n: int,
+    length_mm: float,
+    rms_nm: float,
+    corr_length_mm: float,
+    seed: int,
+    *,
+    diameter_mm: float,
+    inner_diameter_mm: float = 0.0,
+) -> xr.DataArray:
+    """A random rough surface (nm) on a round or annular clear aperture, NaN outside.
+
+    The field of :func:`random_rough_surface` on the ``n x n`` grid of side
+    ``length_mm``, kept on the cells whose centres lie within ``diameter_mm/2`` of the
+    grid's centre (and outside ``inner_diameter_mm/2``), then shifted and scaled so that
+    its mean over the aperture is 0 and its RMS there is ``rms_nm`` exactly: what an
+    interferometer reports for a round part (a stand-in for a measured map).
+    """
+    from .aperture import circular_mask
+
+    diameter_mm = check_scalar("diameter_mm", diameter_mm, lo=0, lo_open=True)
+    z = random_rough_surface(n, length_mm, rms_nm, corr_length_mm, seed)
+    if diameter_mm > length_mm * (1 + 1e-12):
+        raise ValueError(
+            f"diameter_mm={diameter_mm!r} is larger than the grid (length_mm={length_mm!r})"
+        )
+    ap = circular_mask(z.x1.values, z.x2.values, diameter_mm, inner_diameter_mm=inner_diameter_mm)
+    v = z.values[ap]
+    scale = rms_nm / rms(v)
+    h = np.where(ap, (z.values - v.mean()) * scale, np.nan)
+    out = z.copy(data=h)
+    out.attrs.update(
+        {
+            "aperture": "annulus" if inner_diameter_mm > 0 else "disc",
+            "aperture_diameter_mm": diameter_mm,
+            "aperture_inner_diameter_mm": float(inner_diameter_mm),
+            "rms_nm": rms_nm,
+            "construction": z.attrs["construction"] + "; masked to the aperture, RMS set on it",
+        }
+    )
+    out.attrs.pop("tail_stretch_beta", None)
+    return out
+
+
 def natural_pv_over_rms(n: int, length_mm: float, corr_length_mm: float, seed: int) -> float:
     """PV/RMS of the unstretched RSG field for a seed (to choose seeds near a target ratio)."""
     z = _rsg_field(n, length_mm, corr_length_mm, np.random.default_rng(seed))

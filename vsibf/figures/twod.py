@@ -1,6 +1,9 @@
 """Figures of 2-D figuring (paper figs 4, 7, 8, 9, 10, 11).
 
 Maps are drawn with ``x1`` horizontal and ``x2`` vertical (mm), origin lower left.
+Masked maps (NaN outside the clear aperture, or an ``aperture`` coordinate) are drawn
+on the aperture only (blank elsewhere), and their colour limits, means and histograms
+use aperture cells only; full maps are drawn as before.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import FormatStrFormatter
 
+from ..aperture import APERTURE_COORD, masked
 from ..metrics import centre_mask
 from ..programming import (
     belt_maps,
@@ -34,6 +38,11 @@ def _extent(da: xr.DataArray) -> list[float]:
     return [e1[0], e1[-1], e2[0], e2[-1]]
 
 
+def _on_aperture(da: xr.DataArray) -> xr.DataArray:
+    """The map with NaN outside its ``aperture`` coordinate (unchanged without one)."""
+    return masked(da) if APERTURE_COORD in da.coords else da
+
+
 def _show(
     ax,
     da: xr.DataArray,
@@ -44,6 +53,7 @@ def _show(
     vmax=None,
     label: str = "nm",
 ):
+    da = _on_aperture(da)
     im = ax.imshow(
         np.asarray(da.transpose("x1", "x2").values).T,
         origin="lower",
@@ -127,14 +137,15 @@ def fig07_error_maps(
     desired: xr.DataArray, programmed: xr.DataArray, predicted: xr.DataArray, title: str = ""
 ) -> Figure:
     """(a) desired, (b) programmed, (c) predicted and (d) error (desired - predicted) maps."""
-    err = desired - predicted
+    err = _on_aperture(desired - predicted)
+    desired = _on_aperture(desired)
     vmin, vmax = float(desired.min()), float(desired.max())
     with style_context():
         fig, axs = plt.subplots(2, 2, figsize=(7.6, 6.4), constrained_layout=True)
         _show(axs[0, 0], desired, "(a) desired", vmin=vmin, vmax=vmax)
         _show(axs[0, 1], programmed, "(b) programmed", vmin=vmin, vmax=vmax)
         _show(axs[1, 0], predicted, "(c) predicted", vmin=vmin, vmax=vmax)
-        lim = float(np.max(np.abs(err.values - float(err.mean()))))
+        lim = float(np.nanmax(np.abs(err.values - float(err.mean()))))
         m = float(err.mean())
         _show(
             axs[1, 1],
@@ -151,15 +162,18 @@ def fig07_error_maps(
 
 def fig08_error_distribution(errors: Mapping[str, xr.DataArray], bins: int = 80) -> Figure:
     """Histogram of the etch-depth differences (desired - predicted), piston removed, per case."""
+
+    def finite(e):
+        v = np.asarray(_on_aperture(e).values).ravel()
+        return v[np.isfinite(v)]
+
     with style_context():
         fig, ax = plt.subplots(figsize=(5.6, 3.6), constrained_layout=True)
-        all_v = np.concatenate(
-            [np.asarray(e.values).ravel() - float(e.mean()) for e in errors.values()]
-        )
+        all_v = np.concatenate([finite(e) - float(finite(e).mean()) for e in errors.values()])
         lim = float(np.percentile(np.abs(all_v), 99.9))
         edges = np.linspace(-lim, lim, bins + 1)
         for name, e in errors.items():
-            v = np.asarray(e.values).ravel() - float(e.mean())
+            v = finite(e) - float(finite(e).mean())
             ax.hist(
                 v,
                 bins=edges,
@@ -224,11 +238,25 @@ def fig09_programming_rmsd(
 
 
 def fig10_centre_and_margin(
-    error: xr.DataArray, centre_size_mm: float = 240.0, title: str = ""
+    error: xr.DataArray,
+    centre_size_mm: float = 240.0,
+    title: str = "",
+    *,
+    centre_margin_mm: float | None = None,
 ) -> Figure:
-    """(a) centre square and (b) margin of an error map (piston removed over the whole map)."""
+    """(a) centre and (b) margin of an error map (piston removed over the whole aperture).
+
+    The centre is the square of side ``centre_size_mm`` or, with ``centre_margin_mm``,
+    the clear aperture eroded by that width (see :mod:`vsibf.metrics`).
+    """
+    error = _on_aperture(error)
     e = error - float(error.mean())
-    c = centre_mask(e, centre_size_mm).transpose("x1", "x2")
+    if centre_margin_mm is None:
+        c = centre_mask(e, centre_size_mm).transpose("x1", "x2")
+        label = f"centre {centre_size_mm:g} x {centre_size_mm:g} mm"
+    else:
+        c = centre_mask(e, centre_margin_mm=centre_margin_mm).transpose("x1", "x2")
+        label = f"centre (edge {centre_margin_mm:g} mm off)"
     centre = e.where(c, drop=True)
     margin = e.where(~c)
     lim = float(np.nanmax(np.abs(e.values)))
@@ -237,8 +265,7 @@ def fig10_centre_and_margin(
         _show(
             axs[0],
             centre,
-            f"(a) centre {centre_size_mm:g} x {centre_size_mm:g} mm: RMS "
-            f"{float(np.sqrt(((centre - centre.mean()) ** 2).mean())):.2f} nm",
+            f"(a) {label}: RMS {float(np.sqrt(((centre - centre.mean()) ** 2).mean())):.2f} nm",
             cmap="RdBu_r",
             vmin=-lim,
             vmax=lim,
