@@ -184,3 +184,35 @@ def test_bad_inputs_name_the_parameter():
         plan_motion(s, z, limits=(1.0, 2.0), **kw)
     with pytest.raises(ValueError, match="samples_per_segment"):
         plan_motion(s, z, samples_per_segment=0, **kw)
+
+
+def test_pixel_times_match_the_motion_block_profile():
+    # Each pixel is one planner block (vsibf.motion.block_duration_s): entered and left at
+    # the boundary speeds of the forward/backward passes, nominal speed = its cap.
+    from vsibf.motion import block_duration_s
+
+    rng = np.random.default_rng(11)
+    s = _line(30.0)
+    dwell = rng.uniform(0.05, 0.5, s.size)
+    lim = StageLimits(v_max_mm_s=4.0, a_max_mm_s2=0.5)
+    m = plan_motion(s, dwell, fwhm_mm=FWHM, phi0_mm=PHI0, limits=lim)
+    kv = m.knot_v_mm_s.reshape(-1, 4)
+    cap = np.minimum(m.commanded_v_mm_s, lim.v_max_mm_s)
+    expected = block_duration_s(PITCH, kv[:, 0], kv[:, 3], cap, lim.a_max_mm_s2)
+    # Times at the pixel edges, from the sampled trajectory.
+    t_edges = np.interp(m.pixel_edges_mm, m.center_mm, m.t_s)
+    np.testing.assert_allclose(np.diff(t_edges), expected, rtol=1e-9)
+    assert m.duration_s == pytest.approx(expected.sum(), rel=1e-12)
+
+
+def test_rl_long_extension_gives_zero_not_nan():
+    # Issue 10 item 7: dwell points beyond the kernel's reach were 0/0 = NaN.
+    s = np.arange(0.0, 300.0 + PITCH / 2, PITCH)
+    z = 20.0 + 10.0 * np.sin(2 * np.pi * s / 150.0)
+    sol = richardson_lucy_dwell(s, z, fwhm_mm=36.0, phi0_mm=36.0, extension_mm=150.0, n_iter=30)
+    assert np.all(np.isfinite(sol.dwell_s)) and np.all(sol.dwell_s >= 0)
+    far = np.minimum(np.abs(sol.s_mm - s[0]), np.abs(sol.s_mm - s[-1])) > 3.0 * 36.0 + PITCH
+    far &= ~sol.in_ca
+    assert far.any() and np.all(sol.dwell_s[far] == 0.0)
+    near = richardson_lucy_dwell(s, z, fwhm_mm=36.0, phi0_mm=36.0, n_iter=30)
+    assert sol.residual_rms_nm == pytest.approx(near.residual_rms_nm, rel=0.05)

@@ -45,6 +45,7 @@ from ._validation import (
 )
 from .etching import etching_time
 from .metrics import rms
+from .motion import trapezoid_distance, trapezoid_phases, trapezoid_time_s
 from .removal import normalized_removal_1d
 
 #: Standard deviation of a Gaussian per unit FWHM, ``1/sqrt(8 ln 2)``.
@@ -118,19 +119,23 @@ def convolve_dwell(dwell_s: ArrayLike, kernel: ArrayLike) -> np.ndarray:
 
 
 def _check_line(
-    s_mm: ArrayLike, target_removal_nm: ArrayLike
+    s_mm: ArrayLike,
+    values: ArrayLike,
+    s_name: str = "s_mm",
+    values_name: str = "target_removal_nm",
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    s = as_float_array("s_mm", s_mm, ndim=1)
-    z = as_float_array("target_removal_nm", target_removal_nm, ndim=1)
-    check_same_length(s_mm=s, target_removal_nm=z)
+    """A uniform, increasing grid and one value per point; errors name the caller's parameters."""
+    s = as_float_array(s_name, s_mm, ndim=1)
+    z = as_float_array(values_name, values, ndim=1)
+    check_same_length(**{s_name: s, values_name: z})
     if s.size < 3:
-        raise ValueError(f"s_mm must hold at least 3 points, got {s.size}")
-    check_increasing("s_mm", s)
+        raise ValueError(f"{s_name} must hold at least 3 points, got {s.size}")
+    check_increasing(s_name, s)
     d = np.diff(s)
     pitch = float(np.mean(d))
     if np.max(np.abs(d - pitch)) > 1e-6 * pitch:
         raise ValueError(
-            f"s_mm must be uniformly spaced (dwell grid), got spacings from {d.min()!r} to "
+            f"{s_name} must be uniformly spaced (dwell grid), got spacings from {d.min()!r} to "
             f"{d.max()!r} mm"
         )
     return s, z, pitch
@@ -286,7 +291,8 @@ def richardson_lucy_dwell(
     masked form keeps removal volume on the CA exactly:
     ``sum_CA(b (x) t_k) = sum_CA(z)`` after every iteration.  ``t_0`` is the target,
     continued by its edge values, divided by ``sum(b)``.  The update is multiplicative,
-    so ``t`` stays non-negative.
+    so ``t`` stays non-negative.  Dwell points whose kernel does not reach the CA (an
+    ``extension_mm`` longer than the kernel's ``cutoff_fwhm`` radius) get 0 s.
 
     Parameters
     ----------
@@ -347,7 +353,12 @@ def richardson_lucy_dwell(
     T_w[in_ca] = T_ca
     b_flip = kernel[::-1]
     norm = _conv_same(w, b_flip)
-    t = _extend_edges(T_ca, in_ca) / kernel.sum()
+    # Dwell points farther from the CA than the kernel's reach (a long extension_mm) see
+    # no target: the update there would be 0/0.  They cannot change the CA's removal, so
+    # their dwell is 0 (issue 10, item 7).
+    reach = norm > 0
+    safe_norm = np.where(reach, norm, 1.0)
+    t = np.where(reach, _extend_edges(T_ca, in_ca) / kernel.sum(), 0.0)
     history: list[float] = []
     best_t, best_rms, reason = t, math.inf, "n_iter reached"
     for _ in range(n_iter):
@@ -356,7 +367,7 @@ def richardson_lucy_dwell(
         # the ratio's limit is taken as 0, not NaN.
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(est > 0, T_w / est, 0.0)
-        t = t * _conv_same(ratio, b_flip) / norm
+        t = np.where(reach, t * _conv_same(ratio, b_flip) / safe_norm, 0.0)
         res = rate * (_conv_same(t, kernel)[in_ca] - T_ca)
         r_k = rms(res)
         history.append(r_k)
@@ -707,7 +718,7 @@ def plan_motion(
     -------
     StageMotion
     """
-    s, t_dw, pitch = _check_line(s_dwell_mm, dwell_s)
+    s, t_dw, pitch = _check_line(s_dwell_mm, dwell_s, "s_dwell_mm", "dwell_s")
     if np.any(t_dw < 0):
         raise ValueError(f"dwell_s must be >= 0, got min {float(t_dw.min())!r} s")
     fwhm = check_scalar("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
@@ -727,6 +738,9 @@ def plan_motion(
         )
     edges = np.concatenate([s - pitch / 2, s[-1:] + pitch / 2])
     a_max = limits.a_max_mm_s2
+    left = edges[:-1]
+    tiny = _TINY_REL * pitch
+    frac = np.arange(1, n_sub + 1) / n_sub
     # Speed at the pixel boundaries: below both neighbours' caps, then a forward and a
     # backward pass so that v**2 changes by at most 2 a_max pitch per pixel.
     vb = np.concatenate([cap[:1], np.minimum(cap[:-1], cap[1:]), cap[-1:]])
@@ -736,40 +750,56 @@ def plan_motion(
             vb[i + 1] = min(vb[i + 1], math.sqrt(vb[i] * vb[i] + two_a_p))
         for i in range(vb.size - 2, -1, -1):
             vb[i] = min(vb[i], math.sqrt(vb[i + 1] * vb[i + 1] + two_a_p))
-        # Inside pixel j: accelerate from its left boundary speed, cruise at the largest
-        # speed allowed (<= cap_j), decelerate to the right boundary speed, all at a_max.
         vl, vr = vb[:-1], vb[1:]
-        peak = np.minimum(cap, np.sqrt(0.5 * (vl * vl + vr * vr) + a_max * pitch))
-        d_up = (peak * peak - vl * vl) / (2.0 * a_max)
-        d_dn = (peak * peak - vr * vr) / (2.0 * a_max)
+        # Inside pixel j the stage accelerates from its left boundary speed, cruises at
+        # the largest speed allowed (<= cap_j) and decelerates to the right boundary
+        # speed, all at a_max: the middle of a rest-to-rest trapezoid (vsibf.motion) of
+        # length pitch + (vl^2 + vr^2)/(2 a_max) that enters the pixel after travelling
+        # vl^2/(2 a_max) and leaves it vr^2/(2 a_max) before its end.
+        u_l = vl * vl / (2.0 * a_max)
+        dist = pitch + u_l + vr * vr / (2.0 * a_max)
+        peak, t_acc, t_cru, _ = trapezoid_phases(dist, cap, a_max)
+        u_knots = np.stack(
+            [
+                trapezoid_time_s(u_l, dist, cap, a_max),
+                t_acc,
+                t_acc + t_cru,
+                trapezoid_time_s(dist - vr * vr / (2.0 * a_max), dist, cap, a_max),
+            ],
+            axis=1,
+        )
+        d_up = trapezoid_distance(t_acc, dist, cap, a_max) - u_l
+        d_dn = dist - vr * vr / (2.0 * a_max) - trapezoid_distance(t_acc + t_cru, dist, cap, a_max)
     else:
         # No acceleration limit: each pixel at its cap, speed steps at the boundaries.
         vl = vr = peak = cap
         d_up = d_dn = np.zeros(cap.size)
+        u_knots = np.stack([np.zeros(cap.size), np.zeros(cap.size), pitch / cap, pitch / cap], 1)
     # Ramps shorter than round-off (a boundary speed that is already the peak) are
     # snapped to zero length, so the sampled times stay strictly increasing.
-    tiny = _TINY_REL * pitch
     d_up = np.where(d_up < tiny, 0.0, np.clip(d_up, 0.0, pitch))
     d_dn = np.where(d_dn < tiny, 0.0, np.clip(d_dn, 0.0, pitch - d_up))
     # Four knots per pixel: left edge, end of ramp-up, start of ramp-down, right edge.
-    left = edges[:-1]
-    knot_s = np.stack([left, left + d_up, left + pitch - d_dn, left + pitch], axis=1).ravel()
+    knots = np.stack([left, left + d_up, left + pitch - d_dn, left + pitch], axis=1)
+    knot_s = knots.ravel()
     v = np.stack([vl, peak, peak, vr], axis=1).ravel()
-    # Sample each non-empty knot interval (constant acceleration) at n_sub times.
-    ts, cs = [0.0], [float(knot_s[0])]
-    t_now = 0.0
-    for i in range(v.size - 1):
-        ds = knot_s[i + 1] - knot_s[i]
-        if ds <= tiny:
-            continue  # a speed step, or a round-off sliver (position error < 1e-9 pitch)
-        dt = 2.0 * ds / (v[i] + v[i + 1])
-        acc = (v[i + 1] ** 2 - v[i] ** 2) / (2.0 * ds)
-        tau = dt * np.arange(1, n_sub + 1) / n_sub
-        pos = knot_s[i] + v[i] * tau + 0.5 * acc * tau * tau
-        pos[-1] = knot_s[i + 1]
-        ts.extend(t_now + tau)
-        cs.extend(pos)
-        t_now += dt
+    # Sample each non-empty knot interval (ramp or cruise) at n_sub times; a speed step or
+    # a round-off sliver (position error < 1e-9 pitch) is skipped.
+    keep = np.diff(knots, axis=1) > tiny
+    dt = np.where(keep, np.maximum(np.diff(u_knots, axis=1), 0.0), 0.0)
+    tau = u_knots[:, :3, None] + dt[:, :, None] * frac  # time in the pixel's own profile
+    if math.isfinite(a_max):
+        pos = left[:, None, None] + (
+            trapezoid_distance(tau, dist[:, None, None], cap[:, None, None], a_max)
+            - u_l[:, None, None]
+        )
+    else:
+        pos = left[:, None, None] + cap[:, None, None] * tau
+    pos[:, :, -1] = knots[:, 1:]
+    t_start = np.concatenate([[0.0], np.cumsum(dt.ravel())[:-1]]).reshape(dt.shape)
+    t_samp = t_start[:, :, None] + dt[:, :, None] * frac
+    ts = np.concatenate([[0.0], t_samp[keep].ravel()])
+    cs = np.concatenate([knot_s[:1], pos[keep].ravel()])
     t_arr, c_arr = np.asarray(ts), np.asarray(cs)
     if np.any(np.diff(t_arr) <= 0):
         raise ValueError(
