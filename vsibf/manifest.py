@@ -223,6 +223,57 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         est_minutes=0.2,
     ),
     NotebookEntry(
+        name="10_robustness",
+        description="Table 2 over an ensemble of surfaces and correlation lengths: summary, "
+        "consistency with the paper, error budget, process time, figs 13 and 14",
+        outputs=(
+            "paper_tables/table2_ensemble.csv",
+            "paper_tables/table2_ensemble_summary.csv",
+            "paper_tables/table2_ensemble_summary.md",
+            "paper_tables/paper_consistency.csv",
+            "paper_tables/paper_consistency.md",
+            "paper_tables/paper_consistency.tex",
+            "paper_tables/error_budget.csv",
+            "paper_tables/error_budget.md",
+            "paper_tables/error_budget.tex",
+            "paper_tables/improved_vs_paper_method.csv",
+            "paper_tables/improved_vs_paper_method.md",
+            "paper_tables/improved_vs_paper_method.tex",
+            "figures/fig13_robustness.png",
+            "figures/fig14_error_budget.png",
+        ),
+        quick={
+            "seeds": [3, 7],
+            "corr_lengths_mm": [16.0, 24.0],
+            "reference_corr_length_mm": 16.0,
+            "n_cells": 32,
+            "length_mm": 96.0,
+            "margin_mm": 15.0,
+            "centre_size_mm": 72.0,
+            "max_iter": 4,
+        },
+        est_minutes=8.0,
+    ),
+    NotebookEntry(
+        name="13_claims_ledger",
+        description="Claims ledger: every result and conclusion of the paper's sections 4-6, "
+        "ours next to it, with a verdict from the ensemble",
+        outputs=(
+            "paper_tables/claims.csv",
+            "paper_tables/claims.md",
+            "paper_tables/claims.tex",
+        ),
+        inputs=(
+            "paper_tables/table2_ensemble.csv",
+            "paper_tables/table2_ensemble_summary.csv",
+            "paper_tables/paper_consistency.csv",
+            "paper_tables/fig09_programming_rmsd.csv",
+            "paper_tables/line_optimisation_quality.csv",
+            "paper_tables/conventional_vs_variable_spot.csv",
+        ),
+        est_minutes=0.1,
+    ),
+    NotebookEntry(
         name="09_hardware_calibration",
         description="Fig. 12 + table: ISO 230-2 calibration traverse of the diaphragm motor "
         "(GRBL 1.1; emulator unless port is set)",

@@ -1,0 +1,139 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: tags,-all
+#     notebook_metadata_filter: kernelspec,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %%
+
+# %% [markdown]
+# # Robustness of Table 2: many surfaces, several correlation lengths (judging the paper)
+#
+# Table 2 of the paper rests on one surface, whose correlation length the paper does not
+# give; ours (notebook 07) on seed 3 with a 50 mm correlation length. Here every member of
+# an ensemble of surfaces (`seeds` x `corr_lengths_mm`, each drawn with notebook 07's recipe:
+# RSG surface, 300 x 300 mm at 1 mm, RMS 12.9 nm, PV 60 nm) goes through the same pipeline
+# for the paper's three cases and our best improved row. Outputs: every member's Table 2
+# row with its scan and process times and error budget, a summary per case and correlation
+# length, how consistent the paper's Table 2 is with each correlation length, the error
+# budget, figs 13 and 14, and the improved row against the paper's method on the same
+# surfaces. Members are appended to `build/ensemble/ensemble_rows.csv` as they finish; an
+# interrupted run resumes there.
+#
+# PV: the RMS is exact and a monotone cubic stretch of the tails makes PV/RMS exact; for
+# seeds whose natural PV/RMS is too high for a monotone cubic (short correlation lengths) a
+# monotone `asinh` compression is used instead (column `pv_method`).
+#
+# `None` surface parameters take the paper recipe (`vsibf.cases.PAPER_SURFACE`, the values
+# of notebook 07).
+
+# %% tags=["parameters"]
+figures_dir = "../figures"
+tables_dir = "../paper_tables"
+seeds = [3, 0, 1, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]
+corr_lengths_mm = [30.0, 50.0, 75.0, 100.0, 150.0]
+cases = ["case 1", "case 2", "case 3", "deconvolution 2n=2"]
+reference_seed = 3
+reference_corr_length_mm = 50.0
+n_cells = None
+length_mm = None
+margin_mm = 30.0
+centre_size_mm = 240.0
+max_iter = None
+workers = 0
+
+# %%
+from pathlib import Path
+
+import pandas as pd
+from IPython.display import display
+
+from vsibf import figuring2d as f2
+from vsibf.cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
+from vsibf.ensemble import (
+    best_matching,
+    error_budget_table,
+    paper_consistency,
+    run_ensemble,
+    same_surface_ratio,
+    summarise,
+)
+from vsibf.figures import save_figure
+from vsibf.figures.judge import fig13_robustness, fig14_error_budget
+from vsibf.tables import write_table
+
+surface_kwargs = {
+    "n_cells": n_cells or PAPER_SURFACE["n_cells"],
+    "length_mm": length_mm or PAPER_SURFACE["length_mm"],
+    "rms_nm": PAPER_SURFACE["rms_nm"],
+    "pv_nm": PAPER_SURFACE["pv_nm"],
+}
+known = paper_cases(margin_mm) + improved_cases(margin_mm)
+specs = [case_by_name(name, known) for name in cases]
+settings = f2.FiguringSettings(
+    centre_size_mm=centre_size_mm, **({} if max_iter is None else {"max_iter": max_iter})
+)
+log_path = Path(tables_dir).parent / "build" / "ensemble" / "ensemble_rows.csv"
+executor = f2.default_executor(workers or None)
+try:
+    rows = run_ensemble(
+        seeds,
+        corr_lengths_mm,
+        specs,
+        settings,
+        log_path=log_path,
+        surface_kwargs=surface_kwargs,
+        executor=executor,
+    )
+finally:
+    executor.shutdown()
+
+# %% [markdown]
+# ## Every member, and the summary per case and correlation length
+
+# %%
+write_table(rows, "table2_ensemble", tables_dir, float_decimals=3, formats=("csv",))
+summary = summarise(rows)
+write_table(summary, "table2_ensemble_summary", tables_dir, float_decimals=4, formats=("csv", "md"))
+display(summary[summary["quantity"] == "rms_centre_nm"])
+
+# %% [markdown]
+# ## Which surface did the paper use?
+
+# %%
+consistency = paper_consistency(rows)
+write_table(consistency, "paper_consistency", tables_dir, float_decimals=3)
+best_cl, score, resisting, resisting_fraction = best_matching(consistency)
+print(
+    f"best matching correlation length: {best_cl:g} mm (mean fraction of members within 25 % of "
+    f"the paper's numbers: {score:.2f}); the number that resists most: {resisting} "
+    f"(at best {resisting_fraction:.2f} of the members within 25 %)"
+)
+
+# %% [markdown]
+# ## Error budget and fig. 14; fig. 13
+
+# %%
+budget = error_budget_table(rows, seed=reference_seed, corr_length_mm=reference_corr_length_mm)
+write_table(budget, "error_budget", tables_dir, float_decimals=3)
+save_figure(fig14_error_budget(budget), "fig14_error_budget", figures_dir)
+save_figure(fig13_robustness(summary, f2.PAPER_TABLE2), "fig13_robustness", figures_dir)
+
+# %% [markdown]
+# ## The improved programming against the paper's method, on the same surfaces
+
+# %%
+improved = [s.name for s in specs if s.name not in f2.PAPER_TABLE2]
+same = pd.DataFrame(
+    [
+        {"improved": name, "reference": "case 2", **same_surface_ratio(rows, name, "case 2")}
+        for name in improved
+    ]
+)
+write_table(same, "improved_vs_paper_method", tables_dir, float_decimals=3)
+same

@@ -1,0 +1,233 @@
+"""Robustness ensemble, process time, error budget and the claims ledger."""
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vsibf import ensemble as en
+from vsibf import figuring2d as f2
+from vsibf.cases import PAPER_SURFACE, improved_cases, paper_cases
+from vsibf.claims import CLAIM_COLUMNS, README_END, README_START, VERDICTS
+from vsibf.metrics import pv, rms
+from vsibf.process import process_time
+
+pytestmark = pytest.mark.filterwarnings("ignore:target not reached")
+REPO = Path(__file__).resolve().parents[1]
+SMALL = {"n_cells": 32, "length_mm": 96.0}
+SETTINGS = f2.FiguringSettings(max_iter=3, centre_size_mm=72.0)
+
+
+class SerialExecutor:
+    """A ``concurrent.futures`` stand-in that runs jobs in this process (fast, no pickling)."""
+
+    def submit(self, fn, *args, **kwargs):
+        import concurrent.futures as cf
+
+        fut = cf.Future()
+        fut.set_result(fn(*args, **kwargs))
+        return fut
+
+    def shutdown(self, *a, **k):
+        pass
+
+
+@pytest.fixture(scope="module")
+def small_results():
+    warnings.simplefilter("ignore")
+    z = en.ensemble_surface(3, 16.0, **SMALL)
+    specs = paper_cases(15.0) + improved_cases(15.0)[:1]
+    return f2.run_cases(z, specs, SETTINGS, executor=SerialExecutor(), progress=False)
+
+
+def test_surface_recipe_meets_rms_and_pv_for_every_seed():
+    # Seed 5 at 30 mm is one whose PV/RMS a monotone cubic cannot reach (asinh fallback).
+    for seed, cl in ((3, 50.0), (5, 30.0)):
+        z = en.ensemble_surface(seed, cl)
+        assert rms(z) == pytest.approx(12.9, rel=1e-9) and pv(z) == pytest.approx(60.0, rel=1e-9)
+    assert z.attrs["pv_method"] == "asinh compression"
+    raw = en.random_rough_surface(300, 300.0, 12.9, 30.0, 5)
+    # Monotone: the order of the heights is the raw field's.
+    np.testing.assert_array_equal(
+        np.argsort(raw.values, axis=None), np.argsort(z.values, axis=None)
+    )
+
+
+def test_seed3_surface_is_notebook07s():
+    z = en.ensemble_surface(PAPER_SURFACE["seed"], PAPER_SURFACE["corr_length_mm"])
+    ref = en.random_rough_surface(300, 300.0, 12.9, 50.0, 3, pv_nm=60.0)
+    np.testing.assert_array_equal(z.values, ref.values)
+
+
+def test_notebook07_parameters_are_the_recipe():
+    from vsibf.reproduce import notebook_parameters
+
+    p = notebook_parameters(REPO / "notebooks" / "07_figuring_2d.ipynb")
+    for k, v in PAPER_SURFACE.items():
+        assert float(p[k]["default"]) == v, k
+
+
+def test_process_time_adds_line_changes(small_results):
+    for res in small_results:
+        t = process_time(res)
+        assert t.scan_s == pytest.approx(res.total_time_s, rel=1e-12)
+        assert t.process_s > t.scan_s
+        assert t.change_s.size == res.n_lines - 1
+        np.testing.assert_array_equal(t.change_s, np.maximum(t.step_s, t.diaphragm_s))
+    # Case 2 (one programming, pitch W/2n = 6 mm): every stage step is the pitch at the scan
+    # speed with 2 mm/s^2 ramps, i.e. pitch/v + v/a.
+    c2 = small_results[1]
+    v = float(c2.v_scan_mm_s[0][0])
+    np.testing.assert_allclose(process_time(c2).step_s, 6.0 / v + v / 2.0, rtol=1e-9)
+    # A faster stage shortens only the steps; the diaphragm's moves stay.
+    fast = process_time(c2, step_speed_mm_s=50.0, step_accel_mm_s2=500.0)
+    np.testing.assert_array_equal(fast.diaphragm_s, process_time(c2).diaphragm_s)
+    assert fast.process_s < process_time(c2).process_s
+
+
+def test_error_budget_parts_add_up_to_the_error(small_results):
+    for res in small_results:
+        b = en.error_budget_row(res)
+        assert b["total_rms_centre_nm"] == pytest.approx(res.metrics()["rms_centre_nm"])
+        sup = en._superposed_targets(res)
+        err = (res.desired - sup) + (sup - res.predicted)
+        np.testing.assert_allclose(err.values, res.error.transpose("x1", "x2").values, atol=1e-9)
+    # Deconvolution programs the superposition itself: its programmed map is that sum.
+    dec = small_results[3]
+    np.testing.assert_allclose(
+        en._superposed_targets(dec).values, dec.programmed.transpose("x1", "x2").values, atol=1e-9
+    )
+
+
+def test_run_ensemble_logs_resumes_and_drops_a_torn_row(tmp_path, monkeypatch):
+    calls = []
+    real = en.run_cases
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(en, "run_cases", counting)
+    specs = paper_cases(15.0)[1:2]
+    log = tmp_path / "rows.csv"
+    kw = {"log_path": log, "surface_kwargs": SMALL, "executor": SerialExecutor(), "progress": None}
+    rows = en.run_ensemble([3, 7], [16.0], specs, SETTINGS, **kw)
+    assert len(calls) == 2 and list(rows["seed"]) == [3, 7]
+    # A kill mid-append leaves a torn last row: it is dropped and only that member reruns.
+    text = log.read_text()
+    log.write_text(text[: text.rfind("\n", 0, len(text) - 1) + 1] + "case 2,4,24.0,Fal")
+    again = en.run_ensemble([3, 7], [16.0], specs, SETTINGS, **kw)
+    assert len(calls) == 3
+    pd.testing.assert_frame_equal(again, rows)
+    # Other parameters: the old log is kept aside, not mixed in.
+    other = f2.FiguringSettings(max_iter=2, centre_size_mm=72.0)
+    en.run_ensemble([3], [16.0], specs, other, **kw)
+    assert (tmp_path / "rows.stale.csv").exists() and len(calls) == 4
+
+
+def test_run_ensemble_rejects_bad_input_before_work(tmp_path):
+    specs = paper_cases(15.0)
+    with pytest.raises(ValueError, match="seeds"):
+        en.run_ensemble([-1], [16.0], specs, SETTINGS, log_path=tmp_path / "x.csv")
+    with pytest.raises(ValueError, match="corr_lengths_mm"):
+        en.run_ensemble([3], [0.0], specs, SETTINGS, log_path=tmp_path / "x.csv")
+    with pytest.raises(ValueError, match="at least one"):
+        en.run_ensemble([], [16.0], specs, SETTINGS, log_path=tmp_path / "x.csv")
+    assert not (tmp_path / "x.csv").exists()
+
+
+def _fake_rows(rng):
+    rows = []
+    for cl in (30.0, 50.0):
+        for seed in range(5):
+            for case, ref in f2.PAPER_TABLE2.items():
+                row = {"case": case, "corr_length_mm": cl, "seed": seed}
+                for q in (*en.METRICS, "scan_time_min", "process_time_min", *en.BUDGET):
+                    base = ref.get(q, 1.0)
+                    row[q] = base * (1 + (0.1 if cl == 50.0 else 1.0) * rng.standard_normal())
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def test_summary_is_recomputed_from_rows():
+    rows = _fake_rows(np.random.default_rng(0))
+    s = en.summarise(rows)
+    g = rows[(rows["case"] == "case 2") & (rows["corr_length_mm"] == 50.0)]["rms_centre_nm"]
+    got = s[(s["case"] == "case 2") & (s["corr_length_mm"] == 50.0)]
+    got = got[got["quantity"] == "rms_centre_nm"].iloc[0]
+    assert got["n"] == 5 and got["mean"] == pytest.approx(g.mean())
+    assert got["sd"] == pytest.approx(g.std(ddof=1)) and got["p50"] == pytest.approx(g.median())
+    assert got["p10"] <= got["p50"] <= got["p90"]
+
+
+def test_consistency_picks_the_length_that_matches():
+    # Members at 50 mm scatter 10 % around the paper's numbers, at 30 mm by 100 %.
+    cons = en.paper_consistency(_fake_rows(np.random.default_rng(1)))
+    best_cl, score, _, _ = en.best_matching(cons)
+    assert best_cl == 50.0 and score > 0.8
+    frac = cons["fraction_within"].dropna()
+    assert ((frac >= 0) & (frac <= 1)).all()
+
+
+def test_same_surface_ratio():
+    rows = _fake_rows(np.random.default_rng(2))
+    better = rows[rows["case"] == "case 2"].copy()
+    better["case"] = "improved"
+    better["rms_centre_nm"] *= 0.5
+    out = en.same_surface_ratio(pd.concat([rows, better]), "improved")
+    assert out["members"] == 10 and out["rms_ratio_p50"] == pytest.approx(0.5)
+    assert out["time_ratio_p50"] == pytest.approx(1.0)
+
+
+# ----------------------------------------------------------- outputs of the notebooks
+
+
+def test_quick_ensemble_outputs(quick_outputs):
+    t = quick_outputs / "paper_tables"
+    rows = pd.read_csv(t / "table2_ensemble.csv")
+    t2 = pd.read_csv(t / "table2_three_cases.csv")
+    assert set(t2.columns) <= set(rows.columns)
+    assert {"seed", "corr_length_mm", "scan_time_min", "process_time_min"} <= set(rows.columns)
+    assert (rows["process_time_min"] >= rows["scan_time_min"]).all()
+    np.testing.assert_allclose(rows["scan_time_min"], rows["total_time_min"], atol=1e-3)
+    assert len(rows) == 2 * 2 * 4  # seeds x correlation lengths x cases (quick parameters)
+    summary = pd.read_csv(t / "table2_ensemble_summary.csv")
+    again = en.summarise(rows)
+    merged = summary.merge(again, on=["case", "corr_length_mm", "quantity"], suffixes=("", "_r"))
+    assert len(merged) == len(summary)
+    np.testing.assert_allclose(merged["mean"], merged["mean_r"], atol=1e-3)
+
+
+def test_quick_claims_ledger(quick_outputs):
+    t = quick_outputs / "paper_tables"
+    claims = pd.read_csv(t / "claims.csv")
+    assert tuple(claims.columns) == CLAIM_COLUMNS and len(claims) >= 12
+    assert set(claims["verdict"]) <= set(VERDICTS)
+    for ev in claims["evidence"]:
+        name = ev.split(" ")[0]
+        assert (t / name).exists(), ev  # every verdict is backed by a named file
+    assert claims["ours"].notna().all()
+
+
+# ----------------------------------------------------------- the committed results
+
+
+def test_committed_ensemble_reproduces_table2():
+    """The seed-3 / 50 mm members are notebook 07's Table 2 rows, number for number."""
+    t = REPO / "paper_tables"
+    rows = pd.read_csv(t / "table2_ensemble.csv", dtype=str)
+    t2 = pd.read_csv(t / "table2_three_cases.csv", dtype=str).set_index("case")
+    mine = rows[(rows["seed"] == "3") & (rows["corr_length_mm"].astype(float) == 50.0)]
+    assert set(mine["case"]) <= set(t2.index) and len(mine) >= 4
+    for _, r in mine.iterrows():
+        for col in t2.columns:
+            assert r[col] == t2.loc[r["case"], col], (r["case"], col)
+
+
+def test_readme_results_are_the_committed_ledger():
+    readme = (REPO / "README.md").read_text()
+    md = (REPO / "paper_tables" / "claims.md").read_text().rstrip()
+    i, j = readme.index(README_START), readme.index(README_END)
+    assert readme[i + len(README_START) : j].strip() == md.strip()

@@ -1,0 +1,84 @@
+"""Figures that judge the paper: robustness over surfaces (fig. 13), error budget (fig. 14)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from ._style import style_context
+
+
+def fig13_robustness(summary: pd.DataFrame, paper: Mapping[str, Mapping[str, float]]) -> Figure:
+    """Centre and whole-area RMS (nm) against correlation length: a 10-90 % band per case.
+
+    Parameters
+    ----------
+    summary : pandas.DataFrame
+        :func:`vsibf.ensemble.summarise` output (``case, corr_length_mm, quantity, p10, p50,
+        p90``).
+    paper : mapping
+        The paper's Table 2 by case name (``rms_centre_nm``, ``rms_whole_nm``); drawn as
+        dashed reference lines in the case's colour.
+    """
+    cases = list(dict.fromkeys(summary["case"]))
+    with style_context():
+        fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), sharey=True, constrained_layout=True)
+        for ax, q, title in (
+            (axes[0], "rms_centre_nm", "centre (240 x 240 mm)"),
+            (axes[1], "rms_whole_nm", "whole area"),
+        ):
+            for i, case in enumerate(cases):
+                g = summary[(summary["case"] == case) & (summary["quantity"] == q)]
+                g = g.sort_values("corr_length_mm")
+                color = f"C{i}"
+                x = g["corr_length_mm"].to_numpy()
+                ax.fill_between(x, g["p10"], g["p90"], color=color, alpha=0.2, lw=0)
+                ax.plot(x, g["p50"], "o-", color=color, ms=3, label=f"{case} (median, 10-90 %)")
+                if case in paper:
+                    ax.axhline(paper[case][q], color=color, ls="--", lw=1)
+            ax.set_yscale("log")
+            ax.set_xlabel("correlation length of the surface (mm)")
+            ax.set_title(f"RMS residual, {title}; dashed: the paper")
+        axes[0].set_ylabel("RMS (nm)")
+        axes[1].legend(loc="best", fontsize=7)
+    return fig
+
+
+def fig14_error_budget(budget: pd.DataFrame) -> Figure:
+    """Stacked bars of the programming and dynamics errors (centre RMS, nm) per case.
+
+    ``budget`` is :func:`vsibf.ensemble.error_budget_table` output; one group of bars per
+    ``surfaces`` label (e.g. seed 3 and the ensemble mean).  The black tick is the total
+    error's RMS (RMS of a sum is not the sum of RMS: the tick shows how the two combine).
+    """
+    cases = list(dict.fromkeys(budget["case"]))
+    groups = list(dict.fromkeys(budget["surfaces"]))
+    width = 0.8 / max(1, len(groups))
+    with style_context():
+        fig, ax = plt.subplots(figsize=(8.0, 3.6), constrained_layout=True)
+        x = np.arange(len(cases))
+        for k, label in enumerate(groups):
+            g = budget[budget["surfaces"] == label].set_index("case").reindex(cases)
+            xs = x - 0.4 + width * (k + 0.5)
+            prog = g["programming_rms_centre_nm"].to_numpy(float)
+            dyn = g["dynamics_rms_centre_nm"].to_numpy(float)
+            hatch = ["", "//", ".."][k % 3]
+            ax.bar(xs, prog, width * 0.9, color="C0", hatch=hatch, edgecolor="k", lw=0.3)
+            ax.bar(
+                xs, dyn, width * 0.9, bottom=prog, color="C1", hatch=hatch, edgecolor="k", lw=0.3
+            )
+            tot = g["total_rms_centre_nm"].to_numpy(float)
+            ax.plot(xs, tot, "k_", ms=14, mew=2)
+            ax.bar([np.nan], [np.nan], color="w", hatch=hatch, edgecolor="k", label=label)
+        ax.bar([np.nan], [np.nan], color="C0", label="programming (perfect 1-D fits)")
+        ax.bar([np.nan], [np.nan], color="C1", label="line dynamics (predicted vs programmed)")
+        ax.plot([np.nan], [np.nan], "k_", ms=14, mew=2, label="total")
+        ax.set_xticks(x, cases, rotation=10)
+        ax.set_ylabel("RMS in the centre (nm)")
+        ax.set_title("Error budget: what the programming and the diaphragm's dynamics cost")
+        ax.legend(fontsize=7, ncols=2)
+    return fig
