@@ -64,6 +64,13 @@ class NotebookEntry:
 
 MANIFEST: tuple[NotebookEntry, ...] = (
     NotebookEntry(
+        name="00_explore",
+        description="Teaching: a hand-set aperture profile, its removal, track and motor limits "
+        "(sliders in JupyterLab; the static figure here)",
+        outputs=("figures/fig00_explore.png",),
+        est_minutes=0.1,
+    ),
+    NotebookEntry(
         name="01_ibf_schematic",
         description="Fig. 1: IBF with the variable diaphragm (schematic)",
         outputs=("figures/fig01_ibf_diaphragm.png",),
