@@ -41,7 +41,7 @@ from .figuring2d import (
     run_cases,
 )
 from .metrics import pv, rms, surface_metrics
-from .process import DEFAULT_STEP_ACCEL_MM_S2, process_time
+from .process import DEFAULT_STEP_ACCEL_MM_S2, time_columns
 from .programming import make_map, map_coords, superpose_lines, unrotate_quarter
 from .surface import random_rough_surface
 
@@ -145,9 +145,8 @@ def member_rows(
     """One Table 2 row per case of a member, with times and the error budget."""
     rows = []
     for res in results:
-        t = process_time(res, step_accel_mm_s2=step_accel_mm_s2)
         row = {"seed": int(seed), "corr_length_mm": float(corr_length_mm), **res.row()}
-        row.update({"scan_time_min": t.scan_min, "process_time_min": t.process_min})
+        row.update(time_columns(res, step_accel_mm_s2=step_accel_mm_s2))
         row.update(error_budget_row(res))
         # Sec. 5.2.2's fine tuning, for crossed cases: the closed-form rates and their RMSD.
         if len(res.unit_maps) == 2:

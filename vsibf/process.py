@@ -117,3 +117,18 @@ def process_time(
         dia.append(move.move_time_s)
     step_a, dia_a = np.asarray(step), np.asarray(dia)
     return ProcessTime(scan, step_a, dia_a, np.maximum(step_a, dia_a))
+
+
+def time_columns(result, **kwargs) -> dict[str, float]:
+    """``{"scan_time_min": ..., "process_time_min": ...}`` of a case (see :func:`process_time`)."""
+    t = process_time(result, **kwargs)
+    return {"scan_time_min": t.scan_min, "process_time_min": t.process_min}
+
+
+def add_time_columns(table, results, **kwargs):
+    """Table 2 (``vsibf.figuring2d.table2``) with the scan and process times of each case, min."""
+    out = table.copy()
+    cols = [time_columns(r, **kwargs) for r in results]
+    for key in ("scan_time_min", "process_time_min"):
+        out[key] = [c[key] for c in cols]
+    return out
