@@ -74,42 +74,25 @@ save_figure(fig, "fig00_explore", figures_dir)
 if interactive:
     import ipywidgets as widgets
 
-    knobs = [
-        widgets.FloatSlider(
-            value=float(p),
-            min=lim.phi_min_mm,
-            max=lim.phi_max_mm,
-            step=0.5,
-            description=f"Φ1 @ {c:.0f} mm",
+    def knob(value, lo, hi, step, label):
+        return widgets.FloatSlider(
+            value=float(value),
+            min=lo,
+            max=hi,
+            step=step,
+            description=label,
             continuous_update=False,
             style={"description_width": "initial"},
         )
-        for c, p in zip(np.linspace(0.0, 300.0, len(control_phi1_mm)), control_phi1_mm)
+
+    controls_mm = np.linspace(0.0, 300.0, len(control_phi1_mm))
+    knobs = [
+        knob(p, lim.phi_min_mm, lim.phi_max_mm, 0.5, f"Φ1 @ {c:.0f} mm")
+        for c, p in zip(controls_mm, control_phi1_mm)
     ]
-    v_knob = widgets.FloatSlider(
-        value=v_scan_mm_s,
-        min=0.2,
-        max=3.0,
-        step=0.05,
-        description="v (mm/s)",
-        continuous_update=False,
-    )
-    w_knob = widgets.FloatSlider(
-        value=phi2_mm,
-        min=6.0,
-        max=lim.phi_max_mm,
-        step=1.0,
-        description="Φ2 (mm)",
-        continuous_update=False,
-    )
-    r_knob = widgets.FloatSlider(
-        value=r_etch_nm_s,
-        min=0.2,
-        max=3.0,
-        step=0.1,
-        description="rate (nm/s)",
-        continuous_update=False,
-    )
+    v_knob = knob(v_scan_mm_s, 0.2, 3.0, 0.05, "v (mm/s)")
+    w_knob = knob(phi2_mm, 6.0, lim.phi_max_mm, 1.0, "Φ2 (mm)")
+    r_knob = knob(r_etch_nm_s, 0.2, 3.0, 0.1, "rate (nm/s)")
 
     def update(v, phi2, rate, **phis):
         draw([phis[f"p{i}"] for i in range(len(knobs))], v, phi2, rate)

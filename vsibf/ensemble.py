@@ -34,6 +34,7 @@ from ._atomic import write_text
 from ._validation import check_int, check_scalar
 from .figuring2d import (
     PAPER_TABLE2,
+    TABLE2_COLUMNS,
     CaseResult,
     CaseSpec,
     FiguringSettings,
@@ -45,15 +46,8 @@ from .process import DEFAULT_STEP_ACCEL_MM_S2, time_columns
 from .programming import make_map, map_coords, superpose_lines, unrotate_quarter
 from .surface import random_rough_surface
 
-#: Metric columns of Table 2 (nm).
-METRICS = (
-    "rms_whole_nm",
-    "pv_whole_nm",
-    "rms_centre_nm",
-    "pv_centre_nm",
-    "rms_margin_nm",
-    "pv_margin_nm",
-)
+#: Metric columns of Table 2 (nm): RMS and PV over the whole area, the centre, the margin.
+METRICS = TABLE2_COLUMNS[4:10]
 #: Error-budget columns (centre RMS, nm).
 BUDGET = ("programming_rms_centre_nm", "dynamics_rms_centre_nm", "total_rms_centre_nm")
 #: Columns that identify a member.
