@@ -30,10 +30,62 @@ def deadline(request):
 def quick_outputs(tmp_path_factory):
     """Run every manifest notebook once with quick parameters into a temporary root.
 
-    Returns the output root (``figures/``, ``paper_tables/``, ``build/notebooks/``).
+    Returns the output root (``figures/``, ``paper_tables/``, ``build/notebooks/``,
+    ``build/run-log.json``).
     """
     from vsibf.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("quick")
     reproduce(quick=True, out=out)
     return out
+
+
+@pytest.fixture
+def tiny_notebook(tmp_path, monkeypatch):
+    """Write small notebooks into a temporary ``notebooks/`` folder the manifest points at.
+
+    ``make(name, parameters, *cells, outputs=(), inputs=(), quick=None)`` writes
+    ``NAME.ipynb`` whose parameters cell holds ``figures_dir``, ``tables_dir`` and the
+    assignments in ``parameters``, followed by ``cells`` (code; ``("md", text)`` for
+    Markdown), and returns its :class:`~vsibf.manifest.NotebookEntry`.  Cell ids are
+    ``parameters``, ``c1``, ``c2``...
+    """
+    import nbformat
+
+    from vsibf import manifest
+
+    nbdir = tmp_path / "notebooks"
+    nbdir.mkdir()
+    monkeypatch.setattr(manifest, "NOTEBOOK_DIR", nbdir)
+
+    def make(name, parameters="", *cells, outputs=(), inputs=(), quick=None):
+        nb = nbformat.v4.new_notebook()
+        nb.metadata["kernelspec"] = {
+            "name": "python3",
+            "display_name": "Python 3",
+            "language": "python",
+        }
+        p = nbformat.v4.new_code_cell(
+            'figures_dir = "../figures"\ntables_dir = "../paper_tables"\n' + parameters
+        )
+        p.metadata["tags"] = ["parameters"]
+        p["id"] = "parameters"
+        nb.cells = [p]
+        for i, c in enumerate(cells, 1):
+            cell = (
+                nbformat.v4.new_markdown_cell(c[1])
+                if isinstance(c, tuple)
+                else nbformat.v4.new_code_cell(c)
+            )
+            cell["id"] = f"c{i}"
+            nb.cells.append(cell)
+        nbformat.write(nb, nbdir / f"{name}.ipynb")
+        return manifest.NotebookEntry(
+            name,
+            f"tiny notebook {name}",
+            tuple(outputs),
+            quick=dict(quick or {}),
+            inputs=tuple(inputs),
+        )
+
+    return make

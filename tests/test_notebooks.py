@@ -17,11 +17,13 @@ def test_manifest_matches_notebook_folder():
 
 
 @pytest.mark.parametrize("e", MANIFEST, ids=lambda e: e.name)
-def test_manifest_parameters_exist_in_notebook(e):
+def test_manifest_quick_overrides_exist_in_notebook(e):
+    # Defaults live in the notebook only; the manifest keeps the quick overrides.
     known = notebook_parameters(e.path)
-    assert set(e.defaults) <= set(known), set(e.defaults) - set(known)
+    assert not hasattr(e, "defaults")
     assert set(e.quick) <= set(known), set(e.quick) - set(known)
     assert {"figures_dir", "tables_dir"} <= set(known)
+    validate(e, e.quick)  # names and types of the overrides match the parameters cell
 
 
 @pytest.mark.parametrize("e", MANIFEST, ids=lambda e: e.name)

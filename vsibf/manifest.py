@@ -1,11 +1,30 @@
-"""The compendium's manifest: every notebook, its parameters and the files it writes.
+"""The compendium's manifest: every notebook, in run order, with what it reads and writes.
 
-The runner (:mod:`vsibf.reproduce`) executes the entries in this order.  ``outputs``
-and ``inputs`` are paths relative to the output root (the repository by default):
-``figures/...`` and ``paper_tables/...``.  ``quick`` parameters override ``defaults``
-for the test suite (small, fast runs that still write every declared output).
-Every notebook takes the parameters ``figures_dir`` and ``tables_dir`` (set by the
-runner from ``--out``); they are not listed here.
+The runner (:mod:`vsibf.reproduce`, ``python -m vsibf reproduce``) executes the entries in
+this order.  An entry is a :class:`NotebookEntry`::
+
+    NotebookEntry(
+        name="08_etch_rate_tuning",              # notebooks/<name>.ipynb (+ its .py pair)
+        description="Fig. 11: ...",              # shown by --list and in the report
+        outputs=("figures/fig11_etch_rate_tuning.png", "paper_tables/etch_rate_optimum.csv"),
+        inputs=("paper_tables/maps_case1.nc",),  # files an earlier entry writes
+        quick={"n_rates": 21},                   # overrides for --quick (the tests)
+        est_minutes=0.2,                         # full-run time on 2 cores
+    )
+
+Rules:
+
+- ``outputs`` and ``inputs`` are paths relative to the output root (the repository by
+  default, ``--out DIR`` otherwise): ``figures/...``, ``paper_tables/...``.  The runner
+  checks that every output was (re)written by the run, and that every input exists and is
+  readable (netCDF inputs are opened) before the notebook starts.
+- Defaults are NOT listed here: they live once, in the notebook's cell tagged
+  ``parameters``, and a full run passes no parameter except ``figures_dir`` and
+  ``tables_dir`` (set from ``--out``) and what the user gives with ``-p NAME=VALUE``.
+  An edit of the parameters cell is therefore what runs.
+- ``quick`` holds only the overrides of the quick run; each name must be a parameter of
+  the notebook (the runner and ``tests/test_notebooks.py`` check it).
+- Every notebook's parameters cell defines ``figures_dir`` and ``tables_dir``.
 """
 
 from __future__ import annotations
@@ -20,22 +39,20 @@ NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 
 @dataclass(frozen=True)
 class NotebookEntry:
-    """One notebook of the compendium.
+    """One notebook of the compendium (see the module docstring for the rules).
 
     Attributes
     ----------
     name : str
         Short name used by ``--only`` (the notebook file stem).
     description : str
-        What it regenerates (shown by ``--list`` and in the README).
+        What it regenerates (shown by ``--list`` and in the report).
     outputs : tuple of str
         Files it must write, relative to the output root.
-    defaults : dict
-        Parameters of the full (paper) run; must exist in the notebook's parameters cell.
     quick : dict
-        Overrides for the quick run used by the tests.
+        Parameter overrides for the quick run used by the tests (``--quick``).
     inputs : tuple of str
-        Files written by earlier notebooks that this one reads.
+        Files written by earlier notebooks that this one reads, relative to the output root.
     est_minutes : float
         Typical full-run time on the reference machine (2 cores), minutes.
     optional : bool
@@ -45,7 +62,6 @@ class NotebookEntry:
     name: str
     description: str
     outputs: tuple[str, ...]
-    defaults: dict = field(default_factory=dict)
     quick: dict = field(default_factory=dict)
     inputs: tuple[str, ...] = ()
     est_minutes: float = 0.2
@@ -53,13 +69,8 @@ class NotebookEntry:
 
     @property
     def path(self) -> Path:
+        """The notebook file, ``notebooks/<name>.ipynb``."""
         return NOTEBOOK_DIR / f"{self.name}.ipynb"
-
-    def parameters(self, quick: bool = False) -> dict:
-        p = dict(self.defaults)
-        if quick:
-            p.update(self.quick)
-        return p
 
 
 MANIFEST: tuple[NotebookEntry, ...] = (
@@ -73,7 +84,6 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         name="02_removal_function",
         description="Fig. 2: normalized Gaussian removal function, Phi1 = 18 mm, Phi2 = 36 mm",
         outputs=("figures/fig02_removal_function.png",),
-        defaults={"phi1_mm": 18.0, "phi2_mm": 36.0, "grid_step_mm": 0.5},
         quick={"grid_step_mm": 2.0},
         est_minutes=0.1,
     ),
@@ -99,16 +109,6 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/conventional_vs_variable_spot.md",
             "paper_tables/conventional_vs_variable_spot.tex",
         ),
-        defaults={
-            "line_length_mm": 300.0,
-            "period_mm": 150.0,
-            "spot_fwhm_mm": 36.0,
-            "pitch_mm": 0.5,
-            "rl_iterations": 500,
-            "vs_max_iter": 240,
-            "stage_v_max_mm_s": 20.0,
-            "stage_a_max_mm_s2": 2.0,
-        },
         quick={
             "pitch_mm": 1.0,
             "rl_iterations": 100,
@@ -134,7 +134,6 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/line_optimisation_quality.md",
             "paper_tables/line_optimisation_quality.tex",
         ),
-        defaults={"length_mm": 300.0, "ds_mm": 1.0, "max_iter": 240},
         quick={"ds_mm": 2.0, "max_iter": 15},
         est_minutes=0.3,
     ),
@@ -149,13 +148,6 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/fig09_programming_rmsd.md",
             "paper_tables/fig09_programming_rmsd.tex",
         ),
-        defaults={
-            "n_cells": 300,
-            "length_mm": 300.0,
-            "corr_length_mm": 50.0,
-            "seed": 3,
-            "margin_mm": 30.0,
-        },
         quick={
             "n_cells": 32,
             "length_mm": 96.0,
@@ -186,15 +178,6 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "figures/fig08_error_distribution.png",
             "figures/fig10_centre_margin.png",
         ),
-        defaults={
-            "n_cells": 300,
-            "length_mm": 300.0,
-            "corr_length_mm": 50.0,
-            "seed": 3,
-            "margin_mm": 30.0,
-            "centre_size_mm": 240.0,
-            "max_iter": 240,
-        },
         quick={
             "n_cells": 32,
             "length_mm": 96.0,
@@ -218,7 +201,6 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "figures/fig11_etch_rate_tuning.png",
         ),
         inputs=("paper_tables/maps_case1.nc",),
-        defaults={"n_rates": 41, "pad_nm_s": 0.5},
         quick={"n_rates": 21},
         est_minutes=0.2,
     ),
@@ -233,14 +215,6 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/calibration_iso230.tex",
             "paper_tables/calibration_traverse.nc",
         ),
-        defaults={
-            "port": "emulator",
-            "reference": "emulator",
-            "seed": 7,
-            "targets_mm": [3.0, 8.96, 15.12, 21.04, 27.17, 33.0],
-            "repetitions": 5,
-            "dynamics_distance_mm": 20.0,
-        },
         quick={
             "targets_mm": [3.0, 10.5, 18.0, 25.5, 33.0],
             "dwell_s": 0.5,

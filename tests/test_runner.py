@@ -1,0 +1,470 @@
+"""The notebook runner (``python -m vsibf reproduce``): parameters, outputs, failures.
+
+Small notebooks (fixture ``tiny_notebook``) are executed for real through papermill; the
+real manifest's notebooks only where a check needs one (``-p`` on notebook 02).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from vsibf import cli
+from vsibf import reproduce as rp
+from vsibf.manifest import MANIFEST, REPO_ROOT, NotebookEntry
+
+ECHO = textwrap.dedent(
+    """\
+    import json
+    import warnings
+    from pathlib import Path
+
+    from vsibf._atomic import write_text
+
+    warnings.warn("a warning from the notebook")  # its file name carries the kernel's PID
+    out = Path(tables_dir) / "echo.json"
+    write_text(out, json.dumps({"label": label, "n": n, "values": values}))
+    print(out.resolve())  # an absolute path in an output: normalised away
+    """
+)
+ECHO_PARAMS = 'label = "default label"\nn = 1\nvalues = [1.0, 2.0]\n'
+
+
+def echo_entry(make, name="echo", params=ECHO_PARAMS, **kw):
+    return make(name, params, ECHO, outputs=("paper_tables/echo.json",), **kw)
+
+
+def read_echo(out: Path) -> dict:
+    return json.loads((out / "paper_tables" / "echo.json").read_text())
+
+
+def executed_nb(out: Path, name: str, quick: bool = False) -> dict:
+    return json.loads(rp.executed_path(NotebookEntry(name, "", ()), out, quick=quick).read_text())
+
+
+@pytest.fixture
+def no_execution(monkeypatch):
+    """Fail the test if a notebook is executed (checks must come first)."""
+    import papermill
+
+    def boom(*a, **k):
+        raise AssertionError("a notebook was executed before the bad input was reported")
+
+    monkeypatch.setattr(papermill, "execute_notebook", boom)
+
+
+# ----------------------------------------------------------------------------- -p parsing
+
+
+@pytest.mark.parametrize(
+    "text, value",
+    [
+        ("3", 3),
+        ("2.5", 2.5),
+        ("-1e-3", -1e-3),
+        ("True", True),
+        ("None", None),
+        ("[3.0, 8.96]", [3.0, 8.96]),
+        ("(1, 2)", [1, 2]),
+        ("{'a': 1}", {"a": 1}),
+        ("'quoted'", "quoted"),
+        ("grbl", "grbl"),
+        ("/dev/ttyUSB0", "/dev/ttyUSB0"),
+        ("emulator", "emulator"),
+        ("", ""),
+        ("1,5", [1, 5]),
+    ],
+)
+def test_parse_value_literal_or_bare_string(text, value):
+    assert rp.parse_value(text) == value
+    assert type(rp.parse_value(text)) is type(value)
+
+
+@pytest.mark.parametrize("text", ["{1, 2}", "1j", "b'x'", "[1, {2}]"])
+def test_parse_value_refuses_what_papermill_cannot_pass(text):
+    with pytest.raises(rp.RunnerInputError, match="allowed"):
+        rp.parse_value(text)
+
+
+def test_parse_assignments():
+    got = rp.parse_assignments(["port=/dev/ttyUSB0", "reference=grbl", "repetitions=3", "x=a=b"])
+    assert got == {"port": "/dev/ttyUSB0", "reference": "grbl", "repetitions": 3, "x": "a=b"}
+    assert rp.parse_assignments(None) == {}
+
+
+@pytest.mark.parametrize(
+    "items, match",
+    [
+        (["seed"], "expected NAME=VALUE"),
+        (["=3"], "not a parameter name"),
+        (["2x=3"], "not a parameter name"),
+        (["a=1", "a=2"], "given twice"),
+        (["figures_dir=/tmp"], "use --out"),
+        (["tables_dir=x"], "use --out"),
+    ],
+)
+def test_parse_assignments_errors(items, match):
+    with pytest.raises(rp.RunnerInputError, match=match):
+        rp.parse_assignments(items)
+
+
+def test_parameter_checks_against_the_parameters_cell(tiny_notebook):
+    e = echo_entry(tiny_notebook)
+    rp.validate(e, {"label": "x", "n": 2, "values": [1, 2]})
+    with pytest.raises(rp.RunnerInputError, match=r"unknown .*\['lable'\]"):
+        rp.validate(e, {"lable": "x"})
+    with pytest.raises(
+        rp.RunnerInputError, match="n='abc' is a string, but its default 1 is an integer"
+    ):
+        rp.validate(e, {"n": "abc"})
+    with pytest.raises(rp.RunnerInputError, match="n=1.5 is a number, but .* an integer"):
+        rp.validate(e, {"n": 1.5})
+    with pytest.raises(rp.RunnerInputError, match="values=1.5 is a number, but .* a list"):
+        rp.validate(e, {"values": 1.5})
+
+
+def test_runner_parameters_of_full_and_quick_runs():
+    e = next(x for x in MANIFEST if x.name == "08_etch_rate_tuning")
+    assert rp.run_parameters(e) == {"figures_dir": "figures", "tables_dir": "paper_tables"}
+    assert rp.run_parameters(e, quick=True)["n_rates"] == e.quick["n_rates"]
+    assert rp.run_parameters(e, quick=True, user={"n_rates": 5})["n_rates"] == 5
+    assert "n_rates" not in rp.run_parameters(e, user={"pad_nm_s": 0.25})
+
+
+def test_quick_override_must_exist_in_the_notebook(tiny_notebook, tmp_path, no_execution):
+    e = echo_entry(tiny_notebook, quick={"no_such": 1})
+    with pytest.raises(rp.RunnerInputError, match=r"quick override.*no_such"):
+        rp.reproduce(quick=True, manifest=[e], out=tmp_path / "out")
+
+
+def test_p_must_exist_in_every_selected_notebook(tiny_notebook, tmp_path, no_execution):
+    a = echo_entry(tiny_notebook, "a")
+    b = tiny_notebook("b", "other = 1\n", "print(other)")
+    with pytest.raises(rp.RunnerInputError, match=r"-p label: not a parameter of .*\['b'\]"):
+        rp.reproduce(manifest=[a, b], out=tmp_path / "out", parameters={"label": "x"})
+
+
+# ----------------------------------------------------------------------------- -p reaches it
+
+
+def test_full_run_uses_the_edited_parameters_cell(tiny_notebook, tmp_path):
+    # The README scenario: a user edits the parameters cell and runs the notebook.
+    e = echo_entry(tiny_notebook, params=ECHO_PARAMS.replace("default label", "edited by me"))
+    out = tmp_path / "out"
+    (r,) = rp.reproduce(manifest=[e], out=out, stream=open(os.devnull, "w"))
+    assert read_echo(out) == {"label": "edited by me", "n": 1, "values": [1.0, 2.0]}
+    meta = executed_nb(out, "echo")["metadata"]["papermill"]
+    assert meta["parameters"] == rp.RUNNER_VALUES  # nothing else injected
+    assert r.parameters == rp.RUNNER_VALUES
+
+
+def test_p_reaches_the_notebook(tiny_notebook, tmp_path):
+    e = echo_entry(tiny_notebook)
+    out = tmp_path / "out"
+    user = rp.parse_assignments(["label=from the command line", "n=3", "values=[0.5]"])
+    rp.reproduce(manifest=[e], out=out, parameters=user, stream=open(os.devnull, "w"))
+    assert read_echo(out) == {"label": "from the command line", "n": 3, "values": [0.5]}
+    nb = executed_nb(out, "echo")
+    injected = next(c for c in nb["cells"] if c["id"] == "injected-parameters")
+    assert 'label = "from the command line"' in "".join(injected["source"])
+    log = json.loads((out / rp.RUN_LOG).read_text())["notebooks"]["echo"]
+    assert log["parameters"]["n"] == 3 and log["mode"] == "full"
+
+
+@pytest.mark.notebooks
+def test_cli_p_reaches_a_real_notebook(tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["reproduce", "--quick", "--only", "02_removal_function", "--out", str(out)]
+    assert cli.main([*argv, "-p", "grid_step_mm=4.0", "-p", "phi1_mm=12"]) == 0
+    nb = executed_nb(out, "02_removal_function", quick=True)
+    params = nb["metadata"]["papermill"]["parameters"]
+    assert params["grid_step_mm"] == 4.0 and params["phi1_mm"] == 12
+    printed = "".join(
+        "".join(o.get("text", ""))
+        for c in nb["cells"]
+        if c["cell_type"] == "code"
+        for o in c.get("outputs", [])
+    )
+    # The notebook prints the peak and its closed form phi1*phi2/phi0^2 = 12*36/36^2.
+    assert "(expected phi1*phi2/phi0^2 = 0.3333)" in printed
+    assert (out / "figures" / "fig02_removal_function.png").stat().st_size > 0
+
+
+def test_quick_without_out_writes_to_build_quick(monkeypatch, tmp_path):
+    assert rp.QUICK_OUT == REPO_ROOT / "build" / "quick"
+    seen = []
+
+    def fake_run(e, out_root, **kw):
+        seen.append(Path(out_root))
+        return rp.RunResult(e.name, 0.0, [], out_root / "x.ipynb")
+
+    monkeypatch.setattr(rp, "QUICK_OUT", tmp_path / "quick")
+    monkeypatch.setattr(rp, "run_notebook", fake_run)
+    assert cli.main(["reproduce", "--quick", "--only", "01_ibf_schematic"]) == 0
+    assert seen == [tmp_path / "quick"]
+
+
+# ----------------------------------------------------------------------------- stable bytes
+
+
+def test_executed_notebooks_are_byte_stable(tiny_notebook, tmp_path):
+    e = echo_entry(tiny_notebook)
+    devnull = open(os.devnull, "w")
+    rp.reproduce(manifest=[e], out=tmp_path / "one", stream=devnull)
+    rp.reproduce(manifest=[e], out=tmp_path / "two" / "deeper", stream=devnull)
+    a = rp.executed_path(e, tmp_path / "one").read_bytes()
+    b = rp.executed_path(e, tmp_path / "two" / "deeper").read_bytes()
+    assert a == b
+    text = a.decode()
+    assert str(tmp_path) not in text and "ipykernel_" not in text
+    assert "ipykernel/" in text  # the warning's cell file name, without the PID
+    nb = json.loads(text)
+    assert [c["id"] for c in nb["cells"]] == ["parameters", "injected-parameters", "c1"]
+    assert nb["metadata"]["papermill"]["input_path"] == "echo.ipynb"
+    assert nb["metadata"]["papermill"]["output_path"] == "build/notebooks/echo.ipynb"
+    assert "start_time" not in nb["metadata"]["papermill"]
+    assert "paper_tables/echo.json" in text  # the printed path, relative to the root
+    log_a = (tmp_path / "one" / rp.RUN_LOG).read_bytes()
+    assert log_a == (tmp_path / "two" / "deeper" / rp.RUN_LOG).read_bytes()
+
+
+def test_normalise_makes_missing_and_repeated_ids_deterministic(tmp_path):
+    import nbformat
+
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell("1"), nbformat.v4.new_code_cell("2")]
+    nb.cells[1]["id"] = nb.cells[0]["id"]
+    rp.normalise_executed(
+        nb, source=tmp_path / "x.ipynb", executed=tmp_path / "y", out_root=tmp_path
+    )
+    assert [c["id"] for c in nb.cells][1] == "cell-1"
+
+
+# ----------------------------------------------------------------------------- failures
+
+
+def test_failed_notebook_keeps_the_last_good_run(tiny_notebook, tmp_path):
+    devnull = open(os.devnull, "w")
+    e = echo_entry(tiny_notebook)
+    out = tmp_path / "out"
+    rp.reproduce(manifest=[e], out=out, stream=devnull)
+    good = rp.executed_path(e, out).read_bytes()
+    e = tiny_notebook(
+        "echo", ECHO_PARAMS, ECHO, "raise ValueError('planted failure')", outputs=e.outputs
+    )
+    with pytest.raises(rp.ReproduceError) as err:
+        rp.reproduce(manifest=[e], out=out, stream=devnull)
+    msg = str(err.value)
+    assert "failed in cell 3" in msg and "ValueError: planted failure" in msg
+    assert "echo.failed.ipynb" in msg and "paper_tables/echo.json" in msg  # what was kept
+    assert rp.executed_path(e, out).read_bytes() == good
+    failed = json.loads((out / rp.EXECUTED_DIR / "echo.failed.ipynb").read_text())
+    assert failed["metadata"]["papermill"]["exception"] is True
+    leftovers = [p.name for p in (out / rp.EXECUTED_DIR).iterdir() if p.name.startswith(".")]
+    assert leftovers == []
+
+
+def test_dead_kernel_is_one_line_and_exit_1(tiny_notebook, tmp_path, monkeypatch, capfd):
+    e = tiny_notebook("dies", "", "import os, signal\nos.kill(os.getpid(), signal.SIGKILL)")
+    monkeypatch.setattr(rp, "MANIFEST", (e,))
+    assert cli.main(["reproduce", "--out", str(tmp_path / "out")]) == cli.EXIT_FAILED
+    err = capfd.readouterr().err
+    assert err.count("\n") == 1 and "its kernel died" in err and "dies" in err
+    assert "Traceback" not in err and "Kernel died while" not in err  # kernel log, not here
+    assert (tmp_path / "out" / rp.EXECUTED_DIR / "dies.log").exists()
+
+
+def test_cell_timeout(tiny_notebook, tmp_path, capfd):
+    e = tiny_notebook("sleeps", "", "import time\ntime.sleep(60)")
+    t0 = time.monotonic()
+    with pytest.raises(rp.ReproduceError, match="longer than --cell-timeout 1 s"):
+        rp.reproduce(manifest=[e], out=tmp_path, cell_timeout_s=1, stream=open(os.devnull, "w"))
+    assert time.monotonic() - t0 < 40
+    assert "Traceback" not in capfd.readouterr().err
+
+
+def test_output_netcdf_is_checked_after_the_run(tiny_notebook, tmp_path):
+    e = tiny_notebook(
+        "badnc",
+        "",
+        "from pathlib import Path\n(Path(tables_dir) / 'grid.nc').write_bytes(b'CDF\\x01junk')",
+        outputs=("paper_tables/grid.nc",),
+    )
+    with pytest.raises(rp.ReproduceError, match="wrote .*grid.nc is not a readable netCDF"):
+        rp.reproduce(manifest=[e], out=tmp_path, stream=open(os.devnull, "w"))
+
+
+def test_ctrl_c_with_a_fake(tiny_notebook, tmp_path, monkeypatch, capsys):
+    import papermill
+
+    e = echo_entry(tiny_notebook)
+    out = tmp_path / "out"
+
+    def interrupted(inp, outp, **kw):
+        (out / "paper_tables" / "echo.json").write_text("{}")  # written before the Ctrl-C
+        Path(outp).write_text(Path(inp).read_text())  # papermill's working copy
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(papermill, "execute_notebook", interrupted)
+    with pytest.raises(rp.RunInterrupted) as err:
+        rp.reproduce(manifest=[e], out=out, stream=open(os.devnull, "w"))
+    msg = str(err.value)
+    assert "'echo'" in msg and "kept: paper_tables/echo.json" in msg
+    assert "echo.failed.ipynb" in msg
+    monkeypatch.setattr(rp, "MANIFEST", (e,))
+    assert cli.main(["reproduce", "--out", str(out)]) == cli.EXIT_INTERRUPTED
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "interrupted (Ctrl-C)" in err and "'echo'" in err
+
+
+def test_ctrl_c_during_the_checks(monkeypatch, capsys):
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rp, "preflight", interrupted)
+    assert cli.main(["reproduce", "--only", "01_ibf_schematic"]) == cli.EXIT_INTERRUPTED
+    assert "before any notebook ran" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_real_sigint_stops_the_run_and_the_kernel(tiny_notebook, tmp_path):
+    e = tiny_notebook(
+        "long",
+        "",
+        "import os, time\nfrom pathlib import Path\n"
+        "Path(tables_dir, 'first.txt').write_text(str(os.getpid()))\ntime.sleep(120)",
+        outputs=("paper_tables/first.txt", "paper_tables/never.txt"),
+    )
+    out = tmp_path / "out"
+    script = tmp_path / "drive.py"
+    script.write_text(
+        textwrap.dedent(
+            f"""\
+            import sys
+            from pathlib import Path
+            from vsibf import cli, manifest, reproduce
+            manifest.NOTEBOOK_DIR = Path({str(e.path.parent)!r})
+            reproduce.MANIFEST = (manifest.NotebookEntry({e.name!r}, "long", {e.outputs!r}),)
+            sys.exit(cli.main(["reproduce", "--out", {str(out)!r}]))
+            """
+        )
+    )
+    proc = subprocess.Popen(
+        [sys.executable, str(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    first = out / "paper_tables" / "first.txt"
+    for _ in range(600):
+        if first.exists() and first.read_text():
+            break
+        time.sleep(0.1)
+    else:
+        proc.kill()
+        pytest.fail("the notebook never started")
+    kernel_pid = int(first.read_text())
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.count("\n") == 1 and "'long'" in err and "kept: paper_tables/first.txt" in err
+    assert "Traceback" not in err
+    for _ in range(100):  # the kernel goes with the runner
+        try:
+            os.kill(kernel_pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(kernel_pid, signal.SIGKILL)  # the kernel this test started
+        pytest.fail("the kernel outlived the interrupted runner")
+
+
+# ----------------------------------------------------------------------------- input files
+
+
+def _grid(path: Path) -> Path:
+    ds = xr.Dataset(
+        {"desired_nm": (("x1", "x2"), np.arange(12.0).reshape(3, 4))},
+        coords={"x1": ("x1", [0.0, 1.0, 2.0], {"units": "mm"}), "x2": np.arange(4.0)},
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(path, engine="scipy")
+    return path
+
+
+PRODUCER = NotebookEntry("07_maker", "makes", ("paper_tables/maps.nc",))
+CONSUMER = NotebookEntry("08_user", "reads", ("figures/x.png",), inputs=("paper_tables/maps.nc",))
+
+
+def _log(out: Path, mode: str, sha: str) -> None:
+    (out / rp.RUN_LOG).parent.mkdir(parents=True, exist_ok=True)
+    (out / rp.RUN_LOG).write_text(
+        json.dumps(
+            {"notebooks": {"07_maker": {"mode": mode, "outputs": {"paper_tables/maps.nc": sha}}}}
+        )
+    )
+
+
+def test_input_netcdf_good(tmp_path):
+    path = _grid(tmp_path / "paper_tables" / "maps.nc")
+    rp.check_inputs(CONSUMER, tmp_path, quick=False, manifest=[PRODUCER, CONSUMER])
+    _log(tmp_path, "full", rp.sha256(path))
+    rp.check_inputs(CONSUMER, tmp_path, quick=False, manifest=[PRODUCER, CONSUMER])
+
+
+@pytest.mark.parametrize(
+    "damage, match",
+    [
+        ("missing", "does not exist .*run 07_maker first"),
+        ("empty", "is empty"),
+        ("truncated", "is not a readable netCDF"),
+        ("not netcdf", "is not a readable netCDF"),
+        ("stale", "changed after 07_maker wrote it"),
+        ("quick product", "a quick run of 07_maker wrote"),
+    ],
+)
+def test_input_netcdf_damage_is_found_before_running(tmp_path, damage, match):
+    path = _grid(tmp_path / "paper_tables" / "maps.nc")
+    good = path.read_bytes()
+    if damage == "missing":
+        path.unlink()
+    elif damage == "empty":
+        path.write_bytes(b"")
+    elif damage == "truncated":
+        path.write_bytes(good[: len(good) - 40])
+    elif damage == "not netcdf":
+        path.write_text("desired_nm\n1,2,3\n")
+    elif damage == "stale":
+        _log(tmp_path, "full", "0" * 64)
+    elif damage == "quick product":
+        _log(tmp_path, "quick", rp.sha256(path))
+    with pytest.raises(rp.RunnerInputError, match=match):
+        rp.check_inputs(CONSUMER, tmp_path, quick=False, manifest=[PRODUCER, CONSUMER])
+
+
+def test_truncated_maps_case1_stops_notebook_08_before_it_runs(tmp_path, no_execution):
+    good = (REPO_ROOT / "paper_tables" / "maps_case1.nc").read_bytes()
+    (tmp_path / "paper_tables").mkdir()
+    (tmp_path / "paper_tables" / "maps_case1.nc").write_bytes(good[: len(good) // 2])
+    with pytest.raises(rp.RunnerInputError, match=r"08_etch_rate_tuning.*maps_case1.nc is not"):
+        rp.reproduce(only=["08_etch_rate_tuning"], out=tmp_path)
+
+
+def test_input_written_earlier_in_the_same_run_is_not_required_up_front(tmp_path, no_execution):
+    # 07 writes maps_case1.nc for 08: selecting both must not fail on the missing file.
+    entries = rp.select(["07_figuring_2d", "08_etch_rate_tuning"])
+    rp.preflight(entries, tmp_path)
+    with pytest.raises(rp.RunnerInputError, match="run 07_figuring_2d first"):
+        rp.preflight(rp.select(["08_etch_rate_tuning"]), tmp_path)
