@@ -1,5 +1,10 @@
 # vsibf: the compendium's commands.  See README.md.
-#   make reproduce   regenerate every figure and table (creates .venv if missing)
+#   make reproduce   regenerate every figure and table (creates .venv if missing); options
+#                    go through ARGS, e.g.
+#                    make reproduce ARGS='--only 09_hardware_calibration -p port=/dev/ttyUSB0'
+#                    make reproduce ARGS=--quick      (small run into build/quick/)
+#   make report      static HTML report of the last run in build/report/ (ARGS as for
+#                    python -m vsibf report, e.g. ARGS='--build build/quick')
 #   make test        ruff (lint, format), unit tests + notebooks with quick parameters
 #   make lab         JupyterLab on notebooks/ (for teaching)
 PYTHON ?= python3
@@ -8,8 +13,9 @@ PY     := $(VENV)/bin/python
 CONSTRAINTS := requirements/constraints.txt
 STAMP  := $(VENV)/.vsibf-installed
 LABSTAMP := $(VENV)/.vsibf-lab-installed
+REPORTSTAMP := $(VENV)/.vsibf-report-installed
 
-.PHONY: reproduce test lab venv benchmark clean
+.PHONY: reproduce report test lab venv benchmark clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +29,13 @@ venv: $(STAMP)
 
 reproduce: $(STAMP)
 	$(PY) -m vsibf reproduce $(ARGS)
+
+$(REPORTSTAMP): $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check -c $(CONSTRAINTS) -e ".[report]"
+	@touch $(REPORTSTAMP)
+
+report: $(REPORTSTAMP)
+	$(PY) -m vsibf report $(ARGS)
 
 # Style first (seconds), then the suite: ruff lint + format check, then pytest.
 test: $(STAMP)

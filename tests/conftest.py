@@ -3,6 +3,7 @@ import matplotlib
 matplotlib.use("Agg")
 
 import pytest  # noqa: E402  (after the backend is chosen)
+from _browser import browser  # noqa: E402,F401  (headless Chromium fixture, tests/_browser.py)
 
 
 @pytest.fixture
