@@ -161,7 +161,7 @@ def test_report_of_the_quick_run_has_every_output(quick_report):
 
 @pytest.mark.notebooks
 @pytest.mark.browser
-def test_report_in_headless_chromium(quick_report, browser, tmp_path):
+def test_report_in_headless_chromium(browser, quick_report, tmp_path):  # skip before running
     with offline_page(browser, viewport={"width": 1200, "height": 900}) as page:
         page.goto((quick_report / "index.html").as_uri(), wait_until="load")
         imgs = image_report(page)
