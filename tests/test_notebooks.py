@@ -211,3 +211,11 @@ def test_calibration_table_values(quick_outputs):
     with xr.open_dataset(ds_path, engine="scipy") as ds:
         assert ds["deviation_um"].shape == (5, 2, 5)
         assert ds.attrs["planted_gear"] == 1.002
+
+
+def test_executed_notebook_is_byte_stable(quick_outputs, tmp_path):
+    # A second run of a real notebook (inline figure included) into another root: same bytes.
+    e = next(x for x in MANIFEST if x.name == "02_removal_function")
+    run_notebook(e, tmp_path, quick=True)
+    name = f"build/notebooks/{e.name}.quick.ipynb"
+    assert (tmp_path / name).read_bytes() == (quick_outputs / name).read_bytes()
