@@ -17,11 +17,13 @@ def test_manifest_matches_notebook_folder():
 
 
 @pytest.mark.parametrize("e", MANIFEST, ids=lambda e: e.name)
-def test_manifest_parameters_exist_in_notebook(e):
+def test_manifest_quick_overrides_exist_in_notebook(e):
+    # Defaults live in the notebook only; the manifest keeps the quick overrides.
     known = notebook_parameters(e.path)
-    assert set(e.defaults) <= set(known), set(e.defaults) - set(known)
+    assert not hasattr(e, "defaults")
     assert set(e.quick) <= set(known), set(e.quick) - set(known)
     assert {"figures_dir", "tables_dir"} <= set(known)
+    validate(e, e.quick)  # names and types of the overrides match the parameters cell
 
 
 @pytest.mark.parametrize("e", MANIFEST, ids=lambda e: e.name)
@@ -209,3 +211,11 @@ def test_calibration_table_values(quick_outputs):
     with xr.open_dataset(ds_path, engine="scipy") as ds:
         assert ds["deviation_um"].shape == (5, 2, 5)
         assert ds.attrs["planted_gear"] == 1.002
+
+
+def test_executed_notebook_is_byte_stable(quick_outputs, tmp_path):
+    # A second run of a real notebook (inline figure included) into another root: same bytes.
+    e = next(x for x in MANIFEST if x.name == "02_removal_function")
+    run_notebook(e, tmp_path, quick=True)
+    name = f"build/notebooks/{e.name}.quick.ipynb"
+    assert (tmp_path / name).read_bytes() == (quick_outputs / name).read_bytes()
