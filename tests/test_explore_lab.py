@@ -119,8 +119,7 @@ def test_widgets_render_and_redraw(lab):
         try:
             sliders.nth(9).wait_for(timeout=120_000)
         except Exception:
-            page.screenshot(path=str(tmp / "failed.png"))
-            shutil.copy(tmp / "failed.png", "/tmp/lab_failed.png")
+            page.screenshot(path=str(tmp / "failed.png"))  # pytest keeps tmp: look at it
             raise  # 7 apertures + speed, width, rate
         assert sliders.count() == 10
         out_img = page.locator(".jp-OutputArea-output img").last
@@ -129,7 +128,8 @@ def test_widgets_render_and_redraw(lab):
         assert page.evaluate("(i) => i.naturalWidth", out_img.element_handle()) > 300
         out_img.scroll_into_view_if_needed()
         page.screenshot(path=str(tmp / "lab.png"), full_page=False)
-        shutil.copy(tmp / "lab.png", Path(os.environ.get("VSIBF_SCREENSHOT_DIR", tmp)) / "lab.png")
+        if os.environ.get("VSIBF_SCREENSHOT_DIR"):  # keep the screenshot for a human to look at
+            shutil.copy(tmp / "lab.png", Path(os.environ["VSIBF_SCREENSHOT_DIR"]) / "lab.png")
         # Move the first aperture slider by keyboard; the figure must be redrawn.
         handle = page.locator(".widget-slider .noUi-handle").first
         handle.focus()
