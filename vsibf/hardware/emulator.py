@@ -45,7 +45,8 @@ from urllib.parse import parse_qsl, urlsplit
 import numpy as np
 
 from .clock import ScaledClock, VirtualClock
-from .codes import GRBL_DEFAULTS, INTEGER_SETTINGS, SETTING_CODES, format_setting
+from .codes import GRBL_DEFAULTS, INTEGER_SETTINGS, SETTING_CODES
+from .numerics import BUILDS, mpos_text, print_float, read_float, steps_to_mpos, target_steps
 
 GRBL_VERSION = "1.1h"
 BANNER = f"Grbl {GRBL_VERSION} ['$' for help]"
@@ -385,6 +386,57 @@ class MotionEngine:
 # Faults and sessions
 # --------------------------------------------------------------------------------------
 @dataclass
+class TargetedFault:
+    """One fault aimed at a known byte, for tests whose outcome must be known exactly.
+
+    Attributes
+    ----------
+    direction : {"in", "out"}
+        ``"in"``: a host write (one ``write`` call) containing ``match``; ``"out"``: a line the
+        controller sends containing ``match``.
+    match : bytes
+        Text that selects the write or reply (the first one containing it).
+    offset : int
+        Index of the hit byte, counted from the start of ``match``.
+    action : {"drop", "flip"}
+        Lose the byte, or flip bit ``bit`` of it.
+    bit : int
+        Bit flipped by ``"flip"`` (0 = least significant).
+    """
+
+    direction: str
+    match: bytes
+    offset: int = 0
+    action: str = "drop"
+    bit: int = 0
+
+    def __post_init__(self) -> None:
+        if self.direction not in ("in", "out"):
+            raise ValueError(f"direction must be 'in' or 'out', got {self.direction!r}")
+        if self.action not in ("drop", "flip"):
+            raise ValueError(f"action must be 'drop' or 'flip', got {self.action!r}")
+        if not 0 <= self.offset < len(self.match):
+            raise ValueError(f"offset must index a byte of match={self.match!r}, got {self.offset}")
+        if not 0 <= self.bit < 8:
+            raise ValueError(f"bit must be in 0..7, got {self.bit!r}")
+
+    def apply(self, data: bytes) -> tuple[bytes, str] | None:
+        """``data`` with the fault applied and a description, or ``None`` if it does not match."""
+        i = data.find(self.match)
+        if i < 0:
+            return None
+        k = i + self.offset
+        old = data[k]
+        if self.action == "drop":
+            return data[:k] + data[k + 1 :], f"dropped byte {bytes([old])!r} of {data!r}"
+        new = old ^ (1 << self.bit)
+        return (
+            data[:k] + bytes([new]) + data[k + 1 :],
+            f"flipped bit {self.bit} of {bytes([old])!r} -> {bytes([new])!r} in {data!r}",
+        )
+
+
+@dataclass
 class FaultConfig:
     """Faults injected into one session (probabilities per byte or per line; times in s).
 
@@ -410,6 +462,9 @@ class FaultConfig:
         Disconnect once this many lines have been received (0: never).
     seed : int
         Seed of the fault generator.
+    targeted : list of TargetedFault
+        Faults aimed at one byte of a given write or reply (Python API only; each fires
+        once).
     """
 
     drop_in: float = 0.0
@@ -425,16 +480,24 @@ class FaultConfig:
     disconnect_at_s: float = math.inf
     disconnect_after_lines: int = 0
     seed: int = 0
+    targeted: list[TargetedFault] = field(default_factory=list)
 
 
 @dataclass
 class SessionConfig:
-    """Timing of the emulated controller (s) and the faults of one session."""
+    """Timing of the emulated controller (s) and the faults of one session.
+
+    ``boot_s`` is the time from the reset (DTR toggled by opening the port) to GRBL's
+    ``main()`` (the Arduino bootloader waits first); ``restore_s`` the EEPROM rewrite of
+    ``settings_restore(SETTINGS_RESTORE_ALL)`` at a power-up with invalid settings (about
+    200 EEPROM bytes at 3.3 ms each); ``eeprom_s`` one ``$N=value`` write.
+    """
 
     boot_s: float = 0.5
     line_s: float = 0.0005
     status_latency_s: float = 0.005
     eeprom_s: float = 0.02
+    restore_s: float = 0.7
     faults: FaultConfig = field(default_factory=FaultConfig)
 
 
@@ -449,6 +512,40 @@ def table1_eeprom(homing: bool = False, travel_mm: float = 40.0) -> dict[int, fl
     if homing:
         s.update({22: 1, 23: 1, 24: 6.0, 25: 30.0, 27: 1.0})
     return s
+
+
+#: Settings GRBL keeps as floats but prints without decimals (``N_DECIMAL_RPMVALUE = 0``).
+_RPM_SETTINGS = (30, 31)
+#: Acceleration settings: stored in mm/min^2 (``value*60*60``), printed divided by ``60*60``.
+_ACCEL_SETTINGS = (120, 121, 122)
+
+
+def stored_setting(number: int, value: float) -> float:
+    """The value GRBL keeps for ``$number=value`` (``settings_store_global_setting``).
+
+    Integer settings are truncated to ``uint8``/``uint16`` as GRBL's ``trunc(value)``; the
+    others are float32 (accelerations as ``float(value*60*60)`` mm/min^2, returned here
+    converted back to mm/s^2 as GRBL prints them).
+    """
+    if number in INTEGER_SETTINGS and number not in _RPM_SETTINGS:
+        return float(math.trunc(float(value)))
+    v = np.float32(value)
+    if number in _ACCEL_SETTINGS:
+        per_min2 = np.float32(np.float32(v * np.float32(60)) * np.float32(60))
+        return float(np.float32(per_min2 / np.float32(3600)))
+    return float(v)
+
+
+def setting_text(number: int, value: float) -> str:
+    """``$$`` text of a stored value (``report_grbl_settings``: integer, or ``printFloat``)."""
+    if number in INTEGER_SETTINGS and number not in _RPM_SETTINGS:
+        return str(int(value))
+    return print_float(value, 0 if number in _RPM_SETTINGS else 3)
+
+
+def grbl_default_settings() -> dict[int, float]:
+    """What ``settings_restore`` writes: GRBL 1.1h's compiled defaults (``defaults.h``)."""
+    return {n: stored_setting(n, v) for n, v in GRBL_DEFAULTS.items()}
 
 
 class Firmware:
@@ -468,20 +565,46 @@ class Firmware:
         self.engine.on_block_done = self._block_done
         self.lines_received = 0
         self.disconnected = False
+        #: Every injected fault: ``(session time s, kind, what happened)``.
+        self.fault_log: list[tuple[float, str, str]] = []
+        #: ``error:7`` was reported at this power-up (settings restored to defaults).
+        self.settings_restored = False
         self._fired: set[str] = set()
         self._faults_pending: list[tuple[float, str]] | None = None
         self._power_up(t_s)
 
     # ---------------------------------------------------------------- state helpers
     def _power_up(self, t: float) -> None:
+        """``main()`` after a reset: ``settings_init()`` first, then the banner.
+
+        With invalid EEPROM settings (a blank board, or a settings-version change)
+        ``settings_init`` reports ``error:7``, restores the defaults
+        (``settings_restore``) and prints them (``report_grbl_settings``), all before
+        ``report_init_message`` prints the banner.  Bytes that arrive before the banner
+        are lost: interrupts are still off, then ``serial_reset_read_buffer`` empties the
+        receive buffer.
+        """
         self.engine.steps = 0
         self.engine.block_start_steps = 0
+        t_main = t + self.cfg.boot_s
+        t_banner = t_main
+        if not self.dev.eeprom_valid:
+            self._emit("error:7", t_main)
+            self.settings.clear()
+            self.settings.update(grbl_default_settings())
+            self.dev.eeprom_valid = True
+            self.settings_restored = True
+            t_banner = t_main + self.cfg.restore_s
+            for n in SETTING_CODES:
+                self._emit(f"${n}={setting_text(n, self.settings[n])}", t_banner)
+        # HOMING_INIT_LOCK (config.h default): power up in alarm if homing is enabled
         self.state = "Alarm" if int(self.settings[22]) else "Idle"
         self._reset_runtime(t)
-        self.busy_until = t + self.cfg.boot_s
-        self._emit("\r\n" + BANNER, t + self.cfg.boot_s)
+        self.busy_until = t_banner
+        self.boot_until = t_banner
+        self._emit("\r\n" + BANNER, t_banner)
         if self.state == "Alarm":
-            self._emit("[MSG:'$H'|'$X' to unlock]", t + self.cfg.boot_s)
+            self._emit("[MSG:'$H'|'$X' to unlock]", t_banner)
 
     def _reset_runtime(self, t: float) -> None:
         self.rx = bytearray()
@@ -500,37 +623,62 @@ class Firmware:
         self.modal = {"motion": 0, "distance": 90, "feed_mode": 94, "units": 21}
         self.feed = 0.0
         self.modal_prev_feed_mode = 94
+        self.boot_until = t
         self.plan_steps = self.engine.steps
-        self.gc_pos_mm = self.engine.steps / self.settings[100]
+        # gc_sync_position(): the parser's position is the step counter in mm (float32)
+        self.gc_pos_mm = steps_to_mpos(self.engine.steps, self.settings[100])
 
     @property
     def spm(self) -> float:
         return float(self.settings[100])
+
+    def _log_fault(self, kind: str, detail: str) -> None:
+        self.fault_log.append((self.t, kind, detail))
+
+    def _targeted(self, direction: str, data: bytes) -> bytes:
+        for k, tf in enumerate(self.faults.targeted):
+            if tf.direction == direction:
+                hit = tf.apply(data)
+                if hit is not None:
+                    del self.faults.targeted[k]
+                    self._log_fault(f"targeted_{direction}", hit[1])
+                    return hit[0]
+        return data
 
     def _emit(self, text: str, t: float) -> None:
         f = self.faults
         lines = [text]
         if text == "ok":
             if f.drop_ok and self.frng.random() < f.drop_ok:
+                self._log_fault("drop_ok", "an 'ok' was not sent")
                 return
             if f.dup_ok and self.frng.random() < f.dup_ok:
+                self._log_fault("dup_ok", "an 'ok' was sent twice")
                 lines.append("ok")
         for line in lines:
             if f.garbage and self.frng.random() < f.garbage:
                 n = int(self.frng.integers(3, 20))
                 junk = bytes(self.frng.integers(33, 127, n).astype(np.uint8))
+                self._log_fault("garbage", f"{junk!r} before {line!r}")
                 self._emit_bytes(junk + b"\r\n", t)
             self._emit_bytes(line.encode("ascii") + b"\r\n", t)
 
     def _emit_bytes(self, data: bytes, t: float) -> None:
         f = self.faults
+        if f.targeted:
+            data = self._targeted("out", data)
         if f.drop_out or f.corrupt_out:
             buf = bytearray()
             for byte in data:
                 if f.drop_out and self.frng.random() < f.drop_out:
+                    self._log_fault("drop_out", f"lost {bytes([byte])!r} of {data!r}")
                     continue
                 if f.corrupt_out and self.frng.random() < f.corrupt_out:
-                    byte ^= 1 << int(self.frng.integers(0, 8))
+                    new = byte ^ (1 << int(self.frng.integers(0, 8)))
+                    self._log_fault(
+                        "corrupt_out", f"{bytes([byte])!r} -> {bytes([new])!r} in {data!r}"
+                    )
+                    byte = new
                 buf.append(byte)
             data = bytes(buf)
         t_out = t + f.delay_s
@@ -636,7 +784,17 @@ class Firmware:
                 pass
         if self.state == "Home" and eng.empty() and self.home_phases is not None:
             self._next_home_phase()
-        if self.waiting and self.waiting[0] == "dwell" and eng.empty() and self.state == "Idle":
+        # protocol_buffer_synchronize(): a dwell waits for an empty planner and no cycle
+        if (
+            self.waiting
+            and self.waiting[0] == "dwell"
+            and eng.empty()
+            and self.state
+            in (
+                "Idle",
+                "Hold",
+            )
+        ):
             self.waiting = ("dwell_timer", self.t + self.waiting[1])
 
     def _handle_events(self) -> None:
@@ -671,15 +829,24 @@ class Firmware:
         """Bytes arriving from the host at time ``t``."""
         self.advance_to(t)
         f = self.faults
+        if f.targeted:
+            data = self._targeted("in", bytes(data))
         for byte in data:
             if self.disconnected:
                 return
+            if t < self.boot_until - EPS:
+                continue  # still booting: interrupts off, then the buffer is reset
             if self.busy_drops and t < self.busy_until:
                 continue  # EEPROM write: interrupts off, the byte is lost
             if f.drop_in and self.frng.random() < f.drop_in:
+                self._log_fault("drop_in", f"lost {bytes([byte])!r} of {bytes(data)!r}")
                 continue
             if f.corrupt_in and self.frng.random() < f.corrupt_in:
-                byte ^= 1 << int(self.frng.integers(0, 8))
+                new = byte ^ (1 << int(self.frng.integers(0, 8)))
+                self._log_fault(
+                    "corrupt_in", f"{bytes([byte])!r} -> {bytes([new])!r} in {bytes(data)!r}"
+                )
+                byte = new
             self._receive_byte(byte, t)
 
     def _receive_byte(self, byte: int, t: float) -> None:
@@ -716,6 +883,13 @@ class Firmware:
             self.hold_complete = False
             self.engine.start_hold()
             self._after_motion()
+        elif self.state == "Idle":
+            # protocol_exec_rt_system(): "If IDLE, Grbl is not in motion. Simply indicate
+            # suspend state and hold is complete." -- moves sent now wait for '~'.
+            self.state = "Hold"
+            self.hold_complete = True
+            self.jog_cancel = False
+            self.engine.start_hold()
 
     def _cycle_start(self) -> None:
         if self.state == "Hold" and self.hold_complete and not self.jog_cancel:
@@ -759,7 +933,7 @@ class Firmware:
 
     def _sync_positions(self) -> None:
         self.plan_steps = self.engine.steps
-        self.gc_pos_mm = self.engine.steps / self.spm
+        self.gc_pos_mm = steps_to_mpos(self.engine.steps, self.spm)
 
     def _block_done(self, block: Block) -> None:
         if self.waiting and self.waiting[0] == "planner" and not self.engine.full():
@@ -771,15 +945,15 @@ class Firmware:
         if st == "Hold":
             st = "Jog" if self.jog_cancel else f"Hold:{0 if self.hold_complete else 1}"
         mask = int(self.settings[10])
-        x = self.engine.steps / self.spm
-        pos = f"{x:.3f},0.000,0.000"
+        # report_realtime_status(): steps / $100 as a float, printFloat with 3 decimals
+        pos = f"{mpos_text(self.engine.steps, self.spm)},0.000,0.000"
         parts = [st, ("MPos:" if mask & 1 else "WPos:") + pos]
         if mask & 2:
             parts.append(
                 f"Bf:{BLOCK_BUFFER_SIZE - len(self.engine.blocks)},{RX_BUFFER_SIZE - len(self.rx)}"
             )
         rate = self.engine.v * 60.0
-        parts.append(f"FS:{rate:.0f},0")
+        parts.append(f"FS:{print_float(rate, 0)},0")
         if self.plant.switch_closed():
             parts.append("Pn:X")
         busy = self.state in ("Home", "Run", "Hold", "Jog")
@@ -882,7 +1056,7 @@ class Firmware:
                 if st in ("Run", "Hold"):
                     return 8
                 for n in SETTING_CODES:
-                    self._emit(f"${n}={format_setting(n, self.settings[n])}", self.t)
+                    self._emit(f"${n}={setting_text(n, self.settings[n])}", self.t)
                 return 0
             if cmd == "G":
                 m = self.modal
@@ -929,12 +1103,12 @@ class Firmware:
         if cmd in "SR":
             return 3  # $SLP, $RST=: not emulated
         # $<number>=<value>
-        num, k = _read_float(line, 1)
+        num, k = read_float(line, 1, build=self.dev.build)
         if num is None:
             return 3  # not a '$' command GRBL knows
         if k >= len(line) or line[k] != "=":
             return 3
-        val, k2 = _read_float(line, k + 1)
+        val, k2 = read_float(line, k + 1, build=self.dev.build)
         if val is None:
             return 2
         if k2 != len(line) or num > 255:
@@ -947,8 +1121,7 @@ class Firmware:
         s = self.settings
         if n not in SETTING_CODES:
             return 3
-        if n in INTEGER_SETTINGS:
-            value = float(math.trunc(value))
+        value = stored_setting(n, value)
         if n == 0 and value < 3:
             return 6
         if n == 20 and value and not int(s[22]):
@@ -1019,7 +1192,7 @@ class Firmware:
 
     # ---------------------------------------------------------------- G-code
     def _gcode(self, line: str, jog: bool = False) -> int | None:
-        words, err = _parse_words(line)
+        words, err = _parse_words(line, self.dev.build)
         if err:
             return err
         modal = dict(self.modal)
@@ -1089,16 +1262,21 @@ class Firmware:
             return 36
         if g53 and modal["motion"] not in (0, 1):
             return 30
-        unit = 25.4 if modal["units"] == 20 else 1.0
+        inch = modal["units"] == 20
+        unit = 25.4 if inch else 1.0
         inverse = modal["feed_mode"] == 93 and not jog
         motion = 1 if jog else modal["motion"]
         feed = self.feed
         if "F" in vals:
-            feed = vals["F"] * (1.0 if inverse else unit)
+            feed = float(vals["F"]) * (1.0 if inverse else unit)
         target = None
         if "X" in vals and not dwell:
-            x = vals["X"] * unit
-            target = x if modal["distance"] == 90 or g53 else self.gc_pos_mm + x
+            # gc_execute_line(): float32 arithmetic throughout (MM_PER_INCH = 25.40f; the
+            # work offset, always zero here, adds nothing); relative moves add to the
+            # parser's position, which is the last target, not the step counter.
+            x = np.float32(vals["X"] * np.float32(25.4)) if inch else vals["X"]
+            absolute = modal["distance"] == 90 or g53
+            target = x if absolute else np.float32(self.gc_pos_mm + x)
             if motion == 1:
                 if inverse and "F" not in vals:
                     return 22
@@ -1128,12 +1306,12 @@ class Firmware:
                 self.feed = feed
             self.modal_prev_feed_mode = modal["feed_mode"]
         if dwell:
-            self.waiting = ("dwell", vals["P"])
+            self.waiting = ("dwell", float(vals["P"]))
             self._after_motion()
             return None
         if target is None:
             return 0
-        tsteps = _lround(target * self.spm)
+        tsteps = target_steps(target, self.spm)  # planner.c: lround(target*steps_per_mm)
         d = tsteps - self.plan_steps
         self.gc_pos_mm = target
         if d == 0:
@@ -1166,36 +1344,15 @@ def s_accel(settings: dict[int, float]) -> float:
     return float(settings[120])
 
 
-def _lround(x: float) -> int:
-    return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
-
-
-def _read_float(s: str, i: int) -> tuple[float | None, int]:
-    """GRBL's ``read_float``: optional sign, digits and one point; no exponent."""
-    j = i
-    if j < len(s) and s[j] in "+-":
-        j += 1
-    digits = 0
-    point = False
-    while j < len(s) and (s[j].isdigit() or (s[j] == "." and not point)):
-        if s[j] == ".":
-            point = True
-        else:
-            digits += 1
-        j += 1
-    if digits == 0:
-        return None, i
-    return float(s[i:j]), j
-
-
-def _parse_words(line: str) -> tuple[list[tuple[str, float]], int]:
+def _parse_words(line: str, build: str) -> tuple[list[tuple[str, np.float32]], int]:
+    """Letter/value words of a pre-parsed line; values are GRBL's float32 (``read_float``)."""
     words = []
     i = 0
     while i < len(line):
         c = line[i]
         if not ("A" <= c <= "Z"):
             return [], 1
-        v, j = _read_float(line, i + 1)
+        v, j = read_float(line, i + 1, build=build)
         if v is None:
             return [], 2
         words.append((c, v))
@@ -1222,13 +1379,29 @@ class EmulatedDevice:
     speedup : float or None
         ``None``: virtual clock (time advances only when the host waits); otherwise
         emulated seconds per real second.
+    build : {"avr", "host"}
+        Float arithmetic of the firmware (:mod:`vsibf.hardware.numerics`): the
+        ATmega328p board, or GRBL compiled for a PC.
+    eeprom_valid : bool
+        False for a blank EEPROM or one written by another settings version: the next
+        power-up reports ``error:7`` and restores GRBL's defaults.
     """
 
     def __init__(
-        self, plant: PlantConfig, eeprom: dict[int, float], speedup: float | None = None
+        self,
+        plant: PlantConfig,
+        eeprom: dict[int, float],
+        speedup: float | None = None,
+        *,
+        build: str = "avr",
+        eeprom_valid: bool = True,
     ) -> None:
+        if build not in BUILDS:
+            raise ValueError(f"build must be one of {BUILDS}, got {build!r}")
         self.plant = Plant(plant)
-        self.eeprom = dict(eeprom)
+        self.eeprom = {n: stored_setting(n, v) for n, v in eeprom.items()}
+        self.build = build
+        self.eeprom_valid = bool(eeprom_valid)
         self.clock = VirtualClock() if speedup is None else ScaledClock(speedup)
         self.firmware: Firmware | None = None
         self.disconnected = False
@@ -1269,6 +1442,7 @@ _URL_PARAMS: dict[str, tuple[str, str, type]] = {
     "boot": ("session", "boot_s", float),
     "status_latency": ("session", "status_latency_s", float),
     "eeprom_time": ("session", "eeprom_s", float),
+    "restore_time": ("session", "restore_s", float),
     "drop_in": ("fault", "drop_in", float),
     "corrupt_in": ("fault", "corrupt_in", float),
     "drop_out": ("fault", "drop_out", float),
@@ -1285,6 +1459,14 @@ _URL_PARAMS: dict[str, tuple[str, str, type]] = {
     "speedup": ("device", "speedup", float),
     "homing": ("device", "homing", int),
     "travel": ("device", "travel_mm", float),
+    "build": ("firmware", "build", str),
+    "eeprom": ("firmware", "eeprom", str),
+}
+
+#: Allowed values of the text URL parameters.
+_URL_CHOICES: dict[str, tuple[str, ...]] = {
+    "build": BUILDS,
+    "eeprom": ("valid", "blank", "old_version"),
 }
 
 
@@ -1298,6 +1480,8 @@ class EmulatorURL:
     speedup: float | None
     homing: bool
     travel_mm: float
+    build: str | None = None
+    eeprom: str | None = None
 
 
 def parse_url(url: str) -> EmulatorURL:
@@ -1309,7 +1493,14 @@ def parse_url(url: str) -> EmulatorURL:
     ``noise`` (gauge sd, mm), ``gauge_res`` (mm), ``gauge_offset`` (mm), ``start`` (mm),
     ``switch`` (mm), ``switch_noise`` (mm), ``seed``.
     Controller: ``homing=1`` (``$22=1``, power-up in alarm until ``$H``), ``travel`` (``$130``,
-    mm), ``boot`` (s until the banner), ``status_latency`` (s), ``eeprom_time`` (s).
+    mm), ``boot`` (s until GRBL's ``main()``), ``status_latency`` (s), ``eeprom_time`` (s),
+    ``restore_time`` (s, the EEPROM rewrite after ``error:7``).
+    Firmware (applied at every open, also of a named device): ``build=avr`` (default, the
+    ATmega328p's float32 arithmetic) or ``build=host`` (GRBL compiled for a PC);
+    ``eeprom=blank`` (a freshly flashed board) or ``eeprom=old_version`` (settings written
+    by another settings version): this power-up prints ``error:7`` and the ``$$`` dump of
+    GRBL's defaults (``$100=250``, ``$110=500``, ``$120=10``, ...) before the banner, and
+    those defaults replace the Table 1 settings; ``eeprom=valid`` (default) boots normally.
     Clock: ``speedup`` (emulated s per real s; absent = virtual clock).
     Faults: ``drop_in``, ``corrupt_in``, ``drop_out``, ``corrupt_out``, ``garbage``,
     ``drop_ok``, ``dup_ok`` (probabilities), ``delay`` (s), ``alarm_at``, ``reset_at``,
@@ -1319,13 +1510,20 @@ def parse_url(url: str) -> EmulatorURL:
     if parts.scheme.lower() != "emulator":
         raise ValueError(f"url must start with 'emulator://', got {url!r}")
     name = parts.netloc + parts.path.strip("/")
-    kw: dict[str, dict] = {"plant": {}, "session": {}, "fault": {}, "device": {}}
+    kw: dict[str, dict] = {"plant": {}, "session": {}, "fault": {}, "device": {}, "firmware": {}}
     for key, raw in parse_qsl(parts.query, keep_blank_values=True):
         if key not in _URL_PARAMS:
             raise ValueError(
                 f"unknown emulator URL parameter {key!r} in {url!r}; known: {sorted(_URL_PARAMS)}"
             )
         target, attr, typ = _URL_PARAMS[key]
+        if typ is str:
+            if raw not in _URL_CHOICES[key]:
+                raise ValueError(
+                    f"emulator URL parameter {key}={raw!r} must be one of {_URL_CHOICES[key]}"
+                )
+            kw[target][attr] = raw
+            continue
         try:
             value = typ(float(raw)) if typ is int else typ(raw)
         except ValueError as exc:
@@ -1355,6 +1553,8 @@ def parse_url(url: str) -> EmulatorURL:
         speedup=speedup,
         homing=bool(kw["device"].get("homing", 0)),
         travel_mm=float(kw["device"].get("travel_mm", 40.0)),
+        build=kw["firmware"].get("build"),
+        eeprom=kw["firmware"].get("eeprom"),
     )
 
 
@@ -1366,6 +1566,10 @@ def open_device(url: str) -> tuple[EmulatedDevice, Firmware]:
         dev = EmulatedDevice(u.plant, table1_eeprom(u.homing, u.travel_mm), u.speedup)
         if u.name:
             _DEVICES[u.name] = dev
+    if u.build is not None:
+        dev.build = u.build  # (re)flashed with this build
+    if u.eeprom is not None and u.eeprom != "valid":
+        dev.eeprom_valid = False
     return dev, dev.power_on(u.session)
 
 
@@ -1382,6 +1586,10 @@ def device(name: str) -> EmulatedDevice:
 __all__ = [
     "BANNER",
     "Block",
+    "TargetedFault",
+    "grbl_default_settings",
+    "setting_text",
+    "stored_setting",
     "EmulatedDevice",
     "EmulatorURL",
     "FaultConfig",
