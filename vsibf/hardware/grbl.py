@@ -20,6 +20,27 @@ the 128-byte receive buffer; realtime bytes ``?``, ``!``, ``~``, ``0x18``, ``0x8
 outside the count; settings are written one at a time, each waiting for its ``ok``
 (EEPROM writes block the serial input); ``G4 P0`` is used to wait for the planner to
 empty; status is polled while waiting, to notice alarms, holds and a dead link.
+
+Power-up: opening the port resets an Arduino (DTR), so GRBL boots on every connect.
+Whatever it prints before its banner is boot output, not replies: ``error:7`` there means
+its EEPROM held no valid settings (a blank board, or a settings-version change) and it
+restored its compiled defaults; the driver warns with :class:`GrblSettingsRestored`,
+naming ``$100``, ``$110``, ``$120`` as read back, and carries on.
+
+Positions: GRBL reads numbers as 32-bit floats and rounds a target to a step with
+``lround`` (half a step away from zero; :mod:`vsibf.hardware.numerics`).  The driver
+picks the step GRBL gives the requested position and sends a text that every GRBL
+build reads as exactly that step, so it knows the step the axis will end on and checks
+the reported position against it.
+
+Transmission errors: a line whose ``error:N`` reply is a syntax error that line noise
+can cause (a lost or flipped byte: ``TRANSMISSION_ERROR_CODES``) is re-sent, up to
+``line_attempts`` times in all, if re-sending it cannot move the axis twice: absolute
+moves (``G90``/``G53``), settings, ``$$``-style queries, ``$H``, ``$X``, dwells, modal-only
+lines (GRBL executes nothing of a line it rejects).  Relative moves (``G91``) and lines
+whose distance mode is not explicit are never re-sent; nor are lines of :meth:`stream`
+(later lines are already queued behind them).  Each re-send is recorded in
+:attr:`GrblMotor.recovered`.
 """
 
 from __future__ import annotations
@@ -27,6 +48,7 @@ from __future__ import annotations
 import logging
 import math
 import re
+import warnings
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -34,7 +56,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import serial
 
-from ..motion import MotorProgram
+from ..motion import (
+    MotorProgram,
+    block_duration_s,
+    block_speed_for_duration,
+    trapezoid_duration_s,
+)
+from . import _checks
 from .clock import WallClock
 from .codes import (
     INTEGER_SETTINGS,
@@ -47,12 +75,26 @@ from .codes import (
     alarm_text,
     error_text,
 )
+from .numerics import (
+    COORD_DECIMALS_MM,
+    parse_number,
+    step_text,
+    steps_of_text,
+    steps_to_mpos,
+    target_steps,
+)
 
 log = logging.getLogger(__name__)
 
 _BANNER = re.compile(r"^Grbl (\S+) \['\$' for help\]$")
 _SETTING = re.compile(r"^\$(\d+)=(-?[0-9.]+)")
 _STATES = ("Idle", "Run", "Hold", "Jog", "Alarm", "Door", "Check", "Home", "Sleep")
+
+#: ``error:N`` codes a lost or corrupted byte can cause in a line that was valid when sent
+#: (GRBL's parser errors: letters, numbers, '$' statements, overflow of merged lines,
+#: unsupported/duplicated/conflicting words, missing values, jog syntax and jog travel).
+#: State errors (``5``-``10``, ``12``-``14``, ``17``) are never taken for line noise.
+TRANSMISSION_ERROR_CODES: frozenset[int] = frozenset({1, 2, 3, 11, 15, 16, *range(20, 39)})
 
 
 # --------------------------------------------------------------------------------------
@@ -71,11 +113,14 @@ class GrblErrorReply(GrblError):
         The error code.
     line : str
         The line that was rejected.
+    attempts : int
+        How many times the line was sent (more than 1 after transmission-error retries).
     """
 
-    def __init__(self, code: int, line: str) -> None:
-        self.code, self.line = code, line
-        super().__init__(f"GRBL error:{code} ({error_text(code)}) in reply to {line!r}")
+    def __init__(self, code: int, line: str, attempts: int = 1) -> None:
+        self.code, self.line, self.attempts = code, line, attempts
+        sent = f" (sent {attempts} times)" if attempts > 1 else ""
+        super().__init__(f"GRBL error:{code} ({error_text(code)}) in reply to {line!r}{sent}")
 
 
 class GrblAlarm(GrblError):
@@ -109,6 +154,20 @@ class GrblPositionError(GrblError):
 
 class TravelLimitError(ValueError):
     """A commanded position lies outside the configured travel (nothing was sent)."""
+
+
+class GrblSettingsRestored(UserWarning):
+    """GRBL reported ``error:7`` at power-up: it restored its default settings.
+
+    Attributes
+    ----------
+    settings : dict
+        The settings read back after the restore (``$N`` -> value).
+    """
+
+    def __init__(self, message: str, settings: dict[int, float]) -> None:
+        super().__init__(message)
+        self.settings = dict(settings)
 
 
 # --------------------------------------------------------------------------------------
@@ -270,7 +329,9 @@ def grbl_block_times(
 
     ``joined[j]`` is True when block ``j`` continues block ``j-1`` in the same direction
     (junction speed ``min`` of the two nominal speeds); otherwise the junction speed is 0
-    (reversal, dwell, start).  The chain starts and ends at rest.
+    (reversal, dwell, start).  The chain starts and ends at rest.  The junction speeds
+    come from GRBL's backward and forward passes; each block's profile from
+    :func:`vsibf.motion.block_duration_s`.
     """
     L = np.asarray(length_mm, dtype=float)
     c = np.asarray(nominal_mm_s, dtype=float)
@@ -285,54 +346,21 @@ def grbl_block_times(
     entry[0] = 0.0
     for j in range(n):  # forward pass: reachable by accelerating
         entry[j + 1] = min(entry[j + 1], math.sqrt(entry[j] ** 2 + 2 * a * L[j]))
-    e, x = entry[:-1], entry[1:]
-    vp = np.minimum(c, np.sqrt((2 * a * L + e * e + x * x) / 2))
-    cruise = np.maximum(L - (vp * vp - e * e) / (2 * a) - (vp * vp - x * x) / (2 * a), 0.0)
-    return (vp - e) / a + (vp - x) / a + cruise / np.maximum(vp, 1e-300)
+    return block_duration_s(L, entry[:-1], entry[1:], c, a)
 
 
 def _ramp_speed(L: float, dt: float, c_prev: float, a: float, vmax: float) -> float:
     """Nominal speed of a ramp block entered (or left) at ``c_prev`` lasting ``dt``.
 
-    The block ramps at ``a`` between ``c_prev`` and ``c`` and runs at ``c`` for the rest:
-    ``L = c dt - (c - c_prev)^2 / (2 a)``, smaller root.
+    Inside a ramp the neighbour on the far side is faster, so GRBL's junction rule makes
+    the block leave (or enter) at its own nominal speed ``c``, which must be reachable
+    within the block: ``c <= c_reach = sqrt(c_prev^2 + 2 a L)``.  Handing
+    :func:`vsibf.motion.block_speed_for_duration` the exit speed ``c_reach`` and the
+    limit ``min(vmax, c_reach)`` gives exactly that profile (``min(c_reach, c) = c``).
     """
-    disc = dt * dt - 2.0 * (L - c_prev * dt) / a
-    delta = a * (dt - math.sqrt(max(disc, 0.0)))
-    return float(min(max(c_prev + max(delta, 0.0), L / dt), vmax))
-
-
-def _cruise_speed(L: float, dt: float, e: float, x: float, a: float, vmax: float) -> float:
-    """Nominal speed of a block entered at ``e``, left at ``x``, lasting ``dt`` (bisection)."""
-
-    def T(c: float) -> float:
-        vp = min(c, math.sqrt((2 * a * L + e * e + x * x) / 2))
-        cruise = max(L - (vp * vp - e * e) / (2 * a) - (vp * vp - x * x) / (2 * a), 0.0)
-        return (vp - e) / a + (vp - x) / a + cruise / vp
-
-    lo, hi = max(e, x, L / dt * 0.5, 1e-12), vmax if math.isfinite(vmax) else 1e6
-    if T(lo) <= dt:
-        return lo
-    if T(hi) >= dt:
-        return hi
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if T(mid) > dt else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
-def _move_time_at(m, travelled_steps: np.ndarray) -> np.ndarray:
-    """Time (s) at which move ``m`` has travelled ``travelled_steps`` (inverse of its law)."""
-    s = np.clip(np.asarray(travelled_steps, dtype=float), 0.0, abs(m.distance_steps))
-    a, d, vc = m.accel_steps_s2, m.decel_steps_s2, m.v_cruise_steps_s
-    ta, tc = m.t_accel_s, m.t_cruise_s
-    sa = 0.5 * a * ta * ta
-    sc = sa + vc * tc
-    u_acc = np.sqrt(2 * np.minimum(s, sa) / a)
-    u_cru = ta + (np.clip(s, sa, sc) - sa) / vc
-    sd = np.maximum(s - sc, 0.0)
-    u_dec = ta + tc + (vc - np.sqrt(np.maximum(vc * vc - 2 * d * sd, 0.0))) / d
-    return m.t0_s + np.where(s <= sa, u_acc, np.where(s <= sc, u_cru, u_dec))
+    c_reach = math.sqrt(c_prev * c_prev + 2.0 * a * L)
+    c = block_speed_for_duration(L, dt, c_prev, c_reach, a, min(vmax, c_reach))
+    return float(min(max(c, L / dt), vmax))
 
 
 def _move_speeds(
@@ -342,8 +370,9 @@ def _move_speeds(
 
     Acceleration blocks are solved forward from rest, deceleration blocks backward from
     rest (each enters/leaves at its neighbour's nominal speed, GRBL's junction
-    ``min`` rule), the cruise block last by bisection.  Exact when the move ramps at
-    ``a`` (then every nominal speed is the program's peak speed in its segment).
+    ``min`` rule), the cruise block last; every per-block root comes from
+    :func:`vsibf.motion.block_speed_for_duration`.  Exact when the move ramps at ``a``
+    (then every nominal speed is the program's peak speed in its segment).
     """
     n = L.size
     c = np.zeros(n)
@@ -359,10 +388,11 @@ def _move_speeds(
         if kinds[j] == "cru":
             e = c[j - 1] if j > 0 else 0.0
             x = c[j + 1] if j + 1 < n else 0.0
-            c[j] = _cruise_speed(L[j], dt[j], e, x, a, vmax)
+            c[j] = block_speed_for_duration(L[j], dt[j], e, x, a, vmax)
     # Gauss-Seidel refinement with GRBL's junction rule (entry min(c_prev, c), exit
-    # min(c, c_next)); a block's duration decreases with its own nominal speed.
-    # Kept only where the full planner model (with reachability) says it helps.
+    # min(c, c_next), which block_duration_s applies); a block's duration decreases with
+    # its own nominal speed.  Kept only where the full planner model (with reachability)
+    # says it helps.
     joined = np.r_[False, np.ones(n - 1, dtype=bool)]
 
     def err(cc: np.ndarray) -> float:
@@ -376,29 +406,11 @@ def _move_speeds(
         for j in range(n):
             cp = c[j - 1] if j > 0 else 0.0
             cn = c[j + 1] if j + 1 < n else 0.0
-            c[j] = _local_speed(L[j], dt[j], cp, cn, a, vmax)
+            c[j] = block_speed_for_duration(L[j], dt[j], cp, cn, a, vmax)
         e = err(c)
         if e < best_err:
             best, best_err = c.copy(), e
     return best
-
-
-def _local_speed(L: float, dt: float, c_prev: float, c_next: float, a: float, vmax: float) -> float:
-    """Nominal speed giving duration ``dt`` between neighbours ``c_prev`` and ``c_next``."""
-
-    def T(c: float) -> float:
-        e, x = min(c_prev, c), min(c, c_next)
-        vp = min(c, math.sqrt((2 * a * L + e * e + x * x) / 2))
-        cruise = max(L - (vp * vp - e * e) / (2 * a) - (vp * vp - x * x) / (2 * a), 0.0)
-        return (vp - e) / a + (vp - x) / a + cruise / vp
-
-    lo, hi = 1e-9, vmax if math.isfinite(vmax) else 1e6
-    if T(hi) >= dt:
-        return hi
-    for _ in range(80):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if T(mid) > dt else (lo, mid)
-    return 0.5 * (lo + hi)
 
 
 def program_to_gcode(
@@ -512,7 +524,7 @@ def program_to_gcode(
                 keep[-1] = len(t) - 1
             x_grid = x_grid[keep]
             kinds = [kinds[j - 1] for j in keep[1:]]
-            t = _move_time_at(m, direction * (x_grid - m.x0_steps))
+            t = m.time_at_s(direction * (x_grid - m.x0_steps))
             t[0], t[-1] = m.t0_s, m.t0_s + m.move_time_s
             x_mm = x_grid / spm
             L = np.abs(np.diff(x_mm))
@@ -545,8 +557,8 @@ def program_to_gcode(
                         f"increase sample_dt_s (now {sample_dt_s!r} s)"
                     )
             c = _move_speeds(L, dts, kinds, accel_mm_s2, vmax) if compensate else L / dts
-            for xj, Lj, cj in zip(x_mm[1:], L, c):
-                lines.append(f"G1 X{_fmt(xj)} F{60.0 * cj / Lj:.6g}")
+            for nj, Lj, cj in zip(x_grid[1:], L, c):
+                lines.append(f"G1 X{step_text(int(nj), spm)} F{60.0 * cj / Lj:.6g}")
             x_prev = float(x_mm[-1])
         hold = m.hold_s if m.distance_steps != 0 else m.duration_s
         if hold > 1e-6:
@@ -566,6 +578,35 @@ def _dwell_s(line: str) -> float:
     """Dwell time of a ``G4 P<s>`` line, s (0 for other lines)."""
     m = _DWELL.search(line.upper().replace(" ", ""))
     return float(m.group(1)) if m else 0.0
+
+
+_G_WORD = re.compile(r"G0*(\d+)(?:\.\d+)?")
+#: ``$`` commands that change nothing when repeated (queries, unlock, homing, jog cancel-free).
+_SAFE_SYSTEM = {"$", "$$", "$G", "$I", "$#", "$N", "$X", "$H", "$C"}
+
+
+def resendable(line: str) -> bool:
+    """True if sending ``line`` again cannot move the axis further than sending it once.
+
+    GRBL executes nothing of a line it rejects, so after an ``error:N`` reply a line may
+    be re-sent if a second execution would be harmless anyway: queries and ``$X``/``$H``,
+    ``$N=value`` settings, absolute jogs (``$J=`` with ``G90``/``G53``), and G-code lines
+    that are absolute (``G90``/``G53`` in the line itself), dwells or modal-only.  Relative
+    moves (``G91``), lines whose distance mode is not in the line, and coordinate-setting
+    words (``G10``, ``G28``, ``G30``, ``G92``) are not.
+    """
+    text = line.upper().replace(" ", "")
+    if text.startswith("$J="):
+        body = text[3:]
+        gs = {int(g) for g in _G_WORD.findall(body)}
+        return (90 in gs or 53 in gs) and 91 not in gs
+    if text.startswith("$"):
+        return text in _SAFE_SYSTEM or bool(re.fullmatch(r"\$\d+=[-+0-9.]+", text))
+    gs = {int(g) for g in _G_WORD.findall(text)}
+    if gs & {10, 28, 30, 91, 92}:
+        return False
+    has_axis = bool(re.search(r"[XYZABC]", text))
+    return not has_axis or bool(gs & {90, 53})
 
 
 @dataclass
@@ -603,6 +644,20 @@ class GrblMotor:
         Longest wait for the banner after opening (an Arduino resets on open), s.
     strict : bool
         Raise ``GrblProtocolError`` on an unrecognised line instead of logging it.
+    line_attempts : int
+        Sends of a re-sendable line whose reply is a transmission error (see the module
+        docstring), in all.
+
+    Attributes
+    ----------
+    settings_restored : bool
+        GRBL reported ``error:7`` while booting: its settings are its compiled defaults
+        (a :class:`GrblSettingsRestored` warning was issued).
+    boot_output : list of str
+        ``ok``/``error:N`` lines GRBL printed before a banner (boot output, not replies).
+    recovered : list of str
+        Every transmission error the driver recovered from (re-sent lines, a status
+        report contradicted by a fresh one).
 
     Examples
     --------
@@ -624,20 +679,35 @@ class GrblMotor:
         poll_interval_s: float = 0.1,
         startup_timeout_s: float = 5.0,
         strict: bool = False,
+        line_attempts: int = 3,
     ) -> None:
-        if not timeout_s > 0:
-            raise ValueError(f"timeout_s must be > 0, got {timeout_s!r}")
-        if not poll_interval_s > 0:
-            raise ValueError(f"poll_interval_s must be > 0, got {poll_interval_s!r}")
-        lo, hi = (float(v) for v in travel_mm)
-        if not lo < hi:
-            raise ValueError(f"travel_mm must be (low, high) with low < high, got {travel_mm!r}")
+        # every argument is checked before the port is opened (which resets the board)
+        if not isinstance(port, str) or not port:
+            raise ValueError(f"port must be a non-empty serial port name or URL, got {port!r}")
+        baudrate = _checks.integer("baudrate", baudrate, lo=1)
+        timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        poll_interval_s = _checks.real(
+            "poll_interval_s", poll_interval_s, unit="s", lo=0, lo_open=True
+        )
+        startup_timeout_s = _checks.real(
+            "startup_timeout_s", startup_timeout_s, unit="s", lo=0, lo_open=True
+        )
+        lo, hi = _checks.pair("travel_mm", travel_mm, unit="mm")
+        rx_buffer_bytes = _checks.integer("rx_buffer_bytes", rx_buffer_bytes, lo=82)
+        self.line_attempts = _checks.integer("line_attempts", line_attempts, lo=1)
+        self.strict = _checks.flag("strict", strict)
+        if clock is not None and not (hasattr(clock, "now") and hasattr(clock, "sleep")):
+            raise ValueError(f"clock must have now() and sleep(dt_s), got {clock!r}")
         self.port = port
-        self.timeout_s = float(timeout_s)
+        self.timeout_s = timeout_s
         self.travel_mm = (lo, hi)
-        self.rx_buffer_bytes = int(rx_buffer_bytes)
-        self.poll_interval_s = float(poll_interval_s)
-        self.strict = strict
+        self.rx_buffer_bytes = rx_buffer_bytes
+        self.poll_interval_s = poll_interval_s
+        self.settings_restored = False
+        self.boot_output: list[str] = []
+        self.recovered: list[str] = []
+        #: GRBL's G-code parser position (float32 mm) when the driver knows it, else None.
+        self._gc_mm: np.float32 | None = None
         self.version: str | None = None
         self.messages: list[str] = []
         self.feedback: list[str] = []
@@ -745,6 +815,7 @@ class GrblMotor:
             if not code.isdigit():
                 return self._garbage(line)
             self.alarm_code = int(code)
+            self._gc_mm = None
             self.alarm_locked = True
             self._jogging = False
             outstanding = [p.line for p in self._pending]
@@ -797,6 +868,15 @@ class GrblMotor:
         log.warning("ignoring unrecognised reply from GRBL: %r", line)
 
     def _ack(self, code: int | None, line: str) -> None:
+        if not self._pending and self._expect_banner:
+            # Printed while booting, before the banner that follows our own reset (an
+            # Arduino resets when the port opens): GRBL's settings_init() reports
+            # error:7 and dumps $$ when the EEPROM held no valid settings.
+            self.boot_output.append(line)
+            if code == 7:
+                self.settings_restored = True
+            log.info("GRBL boot output before the banner: %s", line)
+            return
         if not self._pending:
             raise GrblProtocolError(
                 f"unexpected {line!r} with no command outstanding (duplicated reply, or a reply "
@@ -810,6 +890,7 @@ class GrblMotor:
         self.version = version
         self._banners += 1
         self._jogging = False
+        self._gc_mm = None  # gc_sync_position(): the parser restarts at the step counter
         outstanding = [p.line for p in self._pending]
         self._pending.clear()
         if self._expect_banner or self.alarm_code is not None:
@@ -853,10 +934,22 @@ class GrblMotor:
             log.warning("GRBL %s: this driver targets GRBL 1.1", self.version)
         self._settle()
         self.status()
-        self.settings()
+        s = self.settings()
+        if self.settings_restored:
+            msg = (
+                "GRBL reported error:7 while booting (EEPROM read failed: a blank board or "
+                "a settings-version change) and restored its default settings; read back: "
+                f"$100={s[100]:g} steps/mm, $110={s[110]:g} mm/min, $120={s[120]:g} mm/s^2"
+                f"{f', $130={s[130]:g} mm' if 130 in s else ''}. Write the axis' settings "
+                "(set_setting) before relying on positions, speeds or travel."
+            )
+            log.warning(msg)
+            warnings.warn(GrblSettingsRestored(msg, s), stacklevel=3)
 
     # ---------------------------------------------------------------- commands
     def _send(self, line: str) -> _Pending:
+        if not isinstance(line, str):
+            raise ValueError(f"line must be a str (one G-code or '$' line), got {line!r}")
         if "\n" in line or "\r" in line:
             raise ValueError(f"line must not contain line endings, got {line!r}")
         try:
@@ -884,19 +977,70 @@ class GrblMotor:
             raise GrblErrorReply(p.code, p.line)
         return p
 
-    def command(self, line: str, *, timeout_s: float | None = None) -> list[str]:
+    def _recover(self, what: str) -> None:
+        self.recovered.append(what)
+        log.warning("recovered from a transmission error: %s", what)
+
+    def command(
+        self, line: str, *, timeout_s: float | None = None, retry: bool | None = None
+    ) -> list[str]:
         """Send one line, wait for its ``ok``; returns the ``[...]`` lines that came with it.
 
-        Raises ``GrblErrorReply`` on ``error:N``, ``GrblTimeout`` without a reply.
+        A reply that is a transmission error (``TRANSMISSION_ERROR_CODES``, or GRBL's
+        help text for a line that reached it as a bare ``$``) makes the driver send the
+        line again, up to ``line_attempts`` sends, if the line is :func:`resendable`
+        (``retry=None``) or ``retry`` is True; ``retry=False`` sends it once.
+
+        Raises
+        ------
+        GrblErrorReply
+            On ``error:N`` (after the allowed re-sends).
+        GrblTimeout
+            Without a reply within ``timeout_s`` (default ``self.timeout_s``).
         """
-        self._drain()
-        while sum(q.nbytes for q in self._pending) + len(line) + 1 > self.rx_buffer_bytes - 1:
-            self._wait_ack(self._pending[0], self.timeout_s)
-        p = self._send(line)
-        return self._wait_ack(p, self.timeout_s if timeout_s is None else timeout_s).extra
+        if not isinstance(line, str):
+            raise ValueError(f"line must be a str (one G-code or '$' line), got {line!r}")
+        if timeout_s is not None:
+            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        if retry is not None:
+            _checks.flag("retry", retry)
+        again = resendable(line) if retry is None else retry
+        attempts = self.line_attempts if again else 1
+        if re.search(r"[XYZ]", line.upper()):
+            self._gc_mm = None  # a move the driver did not plan: GRBL's parser position unknown
+        garbled_help = line.replace(" ", "") != "$"
+        for attempt in range(1, attempts + 1):
+            self._drain()
+            while sum(q.nbytes for q in self._pending) + len(line) + 1 > self.rx_buffer_bytes - 1:
+                self._wait_ack(self._pending[0], self.timeout_s)
+            p = self._send(line)
+            try:
+                extra = self._wait_ack(p, self.timeout_s if timeout_s is None else timeout_s).extra
+            except GrblErrorReply as exc:
+                if exc.code in TRANSMISSION_ERROR_CODES and attempt < attempts:
+                    self._recover(f"{exc}; sent again ({attempt + 1} of {attempts})")
+                    continue
+                raise GrblErrorReply(exc.code, line, attempt) from None
+            if garbled_help and any(x.startswith("[HLP:") for x in extra):
+                # GRBL printed its help: the line arrived as a bare '$' (bytes lost)
+                if attempt < attempts:
+                    self._recover(
+                        f"GRBL answered {line!r} with its help text; sent again "
+                        f"({attempt + 1} of {attempts})"
+                    )
+                    continue
+                raise GrblProtocolError(
+                    f"GRBL answered {line!r} with its help text {attempt} times (the line "
+                    "reaches it garbled)"
+                )
+            return extra
+        raise AssertionError("unreachable")  # pragma: no cover
 
     def status(self, *, timeout_s: float | None = None, retries: int = 2) -> GrblStatus:
         """Ask for a status report (``?``) and return it (re-asks ``retries`` times)."""
+        if timeout_s is not None:
+            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        retries = _checks.integer("retries", retries, lo=0)
         per_try = min(self.timeout_s, 0.5) if timeout_s is None else timeout_s
         self._drain()
         for _ in range(retries + 1):
@@ -924,6 +1068,7 @@ class GrblMotor:
         The listing is read until two consecutive ones agree and contain ``$100``,
         ``$110`` and ``$120`` (a garbled digit would otherwise go unnoticed).
         """
+        attempts = _checks.integer("attempts", attempts, lo=2)
         previous = None
         for _ in range(attempts):
             self._setting_lines = []
@@ -941,6 +1086,7 @@ class GrblMotor:
         """Write one setting ``$number=value`` and wait for its ``ok`` (EEPROM write).
 
         Raises ``ValueError`` for an unknown number or a negative value (before sending).
+        The line is re-sent after a transmission error (a setting is idempotent).
         """
         if (
             isinstance(number, bool)
@@ -951,18 +1097,19 @@ class GrblMotor:
                 f"number must be a GRBL 1.1 setting in {sorted(SETTING_CODES)}, got {number!r}"
             )
         number = int(number)
-        if isinstance(value, bool) or not np.isfinite(value) or value < 0:
-            raise ValueError(
-                f"value for ${number} ({SETTING_CODES[number][0]}) must be finite and >= 0, got "
-                f"{value!r}"
-            )
+        value = _checks.real(f"value for ${number} ({SETTING_CODES[number][0]})", value, lo=0)
         if number in (100, 101, 102, 110, 111, 112, 120, 121, 122) and value <= 0:
             raise ValueError(
                 f"value for ${number} ({SETTING_CODES[number][0]}) must be > 0, got {value!r}"
             )
         text = str(int(value)) if number in INTEGER_SETTINGS else _fmt(float(value), 6)
         self.command(f"${number}={text}", timeout_s=max(self.timeout_s, 1.0))
-        self._settings[number] = float(int(value)) if number in INTEGER_SETTINGS else float(text)
+        # what GRBL now holds: the integer, or its float32 reading of the text
+        self._settings[number] = (
+            float(int(value)) if number in INTEGER_SETTINGS else float(parse_number(text))
+        )
+        if number == 100:
+            self._gc_mm = None  # GRBL keeps its step counter: the mm position changes
 
     @property
     def steps_per_mm(self) -> float:
@@ -982,8 +1129,7 @@ class GrblMotor:
     # ---------------------------------------------------------------- motion
     def check_target(self, x_mm: float, name: str = "x_mm") -> float:
         """``x_mm`` as float if inside ``travel_mm``; else ``TravelLimitError``."""
-        if isinstance(x_mm, bool) or not np.isscalar(x_mm) or not np.isfinite(x_mm):
-            raise ValueError(f"{name} must be a finite number (mm), got {x_mm!r}")
+        x_mm = _checks.real(name, x_mm, unit="mm")
         lo, hi = self.travel_mm
         if not lo - 1e-9 <= x_mm <= hi + 1e-9:
             raise TravelLimitError(
@@ -994,8 +1140,7 @@ class GrblMotor:
     def _check_feed(self, feed_mm_min: float | None) -> float | None:
         if feed_mm_min is None:
             return None
-        if isinstance(feed_mm_min, bool) or not np.isfinite(feed_mm_min) or feed_mm_min <= 0:
-            raise ValueError(f"feed_mm_min must be > 0 mm/min, got {feed_mm_min!r}")
+        _checks.real("feed_mm_min", feed_mm_min, unit="mm/min", lo=0, lo_open=True)
         if feed_mm_min > self.max_rate_mm_min * (1 + 1e-9):
             raise ValueError(
                 f"feed_mm_min={feed_mm_min!r} exceeds the axis' maximum rate "
@@ -1005,25 +1150,71 @@ class GrblMotor:
 
     def move_time_s(self, distance_mm: float, feed_mm_min: float | None = None) -> float:
         """Rest-to-rest duration GRBL needs for ``distance_mm`` at ``feed`` and ``$120``, s."""
-        v = (feed_mm_min or self.max_rate_mm_min) / 60.0
-        a = self.accel_mm_s2
-        d = abs(distance_mm)
-        return 2 * math.sqrt(d / a) if d <= v * v / a else d / v + v / a
+        distance_mm = _checks.real("distance_mm", distance_mm, unit="mm")
+        feed = self._check_feed(feed_mm_min) or self.max_rate_mm_min
+        return float(trapezoid_duration_s(distance_mm, feed / 60.0, self.accel_mm_s2))
 
     def _motion_timeout(self, distance_mm: float, feed: float | None) -> float:
         return 1.25 * self.move_time_s(distance_mm, feed) + 2 * self.timeout_s + 1.0
 
-    def _snap(self, x_mm: float) -> float:
-        spm = self.steps_per_mm
-        return round(x_mm * spm) / spm
+    def target_step(self, x_mm: float) -> int:
+        """Step GRBL gives the absolute target ``x_mm`` (mm -> steps).
 
-    def _verify(self, st: GrblStatus, target_mm: float) -> GrblStatus:
-        if abs(st.x_mm - self._snap(target_mm)) > 0.5 / self.steps_per_mm:
-            raise GrblPositionError(
-                f"GRBL reports X={st.x_mm:.4f} mm after a move to {target_mm:.4f} mm (raw "
-                f"{st.raw!r})"
-            )
-        return st
+        GRBL's rule (:mod:`vsibf.hardware.numerics`): the float32 target times the
+        float32 ``$100``, rounded with ``lround`` (half a step away from zero).  A step
+        just outside ``travel_mm`` (a travel end between two steps) is moved one step
+        inwards.
+        """
+        x = _checks.real("x_mm", x_mm, unit="mm")
+        spm = self.steps_per_mm
+        n = target_steps(np.float32(x), spm)
+        lo, hi = self.travel_mm
+        if n / spm > hi + 1e-9:
+            n -= 1
+        elif n / spm < lo - 1e-9:
+            n += 1
+        return n
+
+    def _plan_absolute(self, x_mm: float) -> tuple[str, int]:
+        """Text to send for the target ``x_mm`` and the step GRBL will make of it.
+
+        The prediction is GRBL's own reading of the text sent (float32 ``read_float``,
+        then ``lround``), for the board's build; :func:`~vsibf.hardware.numerics.step_text`
+        chose a text on which every build agrees.
+        """
+        text = step_text(self.target_step(x_mm), self.steps_per_mm)
+        return text, steps_of_text(text, self.steps_per_mm)
+
+    def check_position(self, x_mm: float, status: GrblStatus | None = None) -> GrblStatus:
+        """Check that GRBL is at :meth:`target_step` ``(x_mm)`` (``GrblPositionError`` if not).
+
+        ``status`` is a report to check (default: a fresh one); returns the report that
+        agreed.
+        """
+        x = _checks.real("x_mm", x_mm, unit="mm")
+        return self._verify(self.status() if status is None else status, self.target_step(x), x)
+
+    def _verify(self, st: GrblStatus, steps: int, target_mm: float) -> GrblStatus:
+        """Check that GRBL reports step ``steps``; one fresh report settles a disagreement.
+
+        The tolerance is half a step, or half the report's last digit (3 decimals in mm)
+        where that is coarser.  A report that disagrees is asked again: a corrupted
+        report does not repeat, a wrong position does (``GrblPositionError``).
+        """
+        spm = self.steps_per_mm
+        expected = float(steps_to_mpos(steps, spm))
+        tol = 0.5 * max(1.0 / spm, 10.0**-COORD_DECIMALS_MM) + 1e-9
+        if abs(st.x_mm - expected) <= tol:
+            return st
+        st2 = self.status()
+        if abs(st2.x_mm - expected) <= tol:
+            self._recover(f"status report {st.raw!r} contradicted by a fresh one {st2.raw!r}")
+            return st2
+        raise GrblPositionError(
+            f"GRBL reports X={st2.x_mm:.4f} mm after a move to {target_mm:.4f} mm, which "
+            f"GRBL's rounding puts at step {steps} = {expected:.4f} mm "
+            f"($100={spm:g} steps/mm; raw {st2.raw!r})"
+        )
 
     def move_to(
         self,
@@ -1035,18 +1226,26 @@ class GrblMotor:
     ) -> GrblStatus | None:
         """Absolute move (``G90 G1 X.. F..``, or ``G0`` at ``$110`` without a feed), mm and mm/min.
 
-        With ``wait``, returns the status once GRBL is idle, after checking that it
-        reports the commanded position (``GrblPositionError`` otherwise).
+        The axis goes to :meth:`target_step` ``(x_mm)``, GRBL's own rounding of ``x_mm``
+        to a step; the line carries that step's position as a text every GRBL build reads
+        as exactly that step.  A transmission-error reply re-sends the line (it is
+        absolute).  With ``wait``, returns the status once GRBL is idle, after checking
+        that it reports that step (``GrblPositionError`` otherwise).
         """
         x = self.check_target(x_mm)
         feed = self._check_feed(feed_mm_min)
+        wait = _checks.flag("wait", wait)
+        if timeout_s is not None:
+            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        text, n = self._plan_absolute(x)
         start = self.last_status.x_mm if self.last_status is not None else x
-        motion = f"G1 X{_fmt(x)} F{_fmt(feed)}" if feed else f"G0 X{_fmt(x)}"
-        self.command(f"G90 G94 {motion}")
+        motion = f"G1 X{text} F{_fmt(feed)}" if feed else f"G0 X{text}"
+        self.command(f"G90 G94 {motion}", retry=True)
+        self._gc_mm = parse_number(text)
         if not wait:
             return None
         tout = self._motion_timeout(x - start, feed) if timeout_s is None else timeout_s
-        return self._verify(self.wait_until_idle(tout), x)
+        return self._verify(self.wait_until_idle(tout), n, x)
 
     def move_by(
         self,
@@ -1056,35 +1255,61 @@ class GrblMotor:
         wait: bool = True,
         timeout_s: float | None = None,
     ) -> GrblStatus | None:
-        """Relative move (``G91 G1 X.. F..`` then back to ``G90``), mm and mm/min."""
-        if isinstance(dx_mm, bool) or not np.isscalar(dx_mm) or not np.isfinite(dx_mm):
-            raise ValueError(f"dx_mm must be a finite number (mm), got {dx_mm!r}")
-        here = self.status().x_mm
-        target = self.check_target(here + dx_mm, name="position + dx_mm")
+        """Relative move (``G91 G1 X.. F..`` then back to ``G90``), mm and mm/min.
+
+        ``dx_mm`` is rounded to whole steps with GRBL's rule; GRBL adds it to its parser
+        position (the last target, float32), and the step that sum rounds to is checked
+        after the move.  The relative line is sent once: it is never re-sent after an
+        error reply (only the following ``G90`` is).
+        """
+        dx_mm = _checks.real("dx_mm", dx_mm, unit="mm")
         feed = self._check_feed(feed_mm_min)
-        motion = f"G1 X{_fmt(dx_mm)} F{_fmt(feed)}" if feed else f"G0 X{_fmt(dx_mm)}"
-        self.command(f"G91 G94 {motion}")
+        wait = _checks.flag("wait", wait)
+        if timeout_s is not None:
+            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        spm = self.steps_per_mm
+        st = self.status()
+        gc = self._gc_mm
+        if gc is None:  # GRBL synced its parser to the step counter (reset, homing, alarm)
+            gc = steps_to_mpos(round(st.x_mm * spm), spm)
+        dn = target_steps(np.float32(dx_mm), spm)
+        dtext = step_text(dn, spm)
+        gc_new = np.float32(gc + parse_number(dtext))
+        n = target_steps(gc_new, spm)
+        self.check_target(n / spm, name="position + dx_mm")
+        motion = f"G1 X{dtext} F{_fmt(feed)}" if feed else f"G0 X{dtext}"
+        self.command(f"G91 G94 {motion}", retry=False)
+        self._gc_mm = gc_new
         self.command("G90")
         if not wait:
             return None
         tout = self._motion_timeout(dx_mm, feed) if timeout_s is None else timeout_s
-        return self._verify(self.wait_until_idle(tout), target)
+        return self._verify(self.wait_until_idle(tout), n, st.x_mm + dx_mm)
 
     def jog_to(
         self, x_mm: float, *, feed_mm_min: float, wait: bool = True, timeout_s: float | None = None
     ) -> GrblStatus | None:
-        """Jog (``$J=G90 X.. F..``; cancel with :meth:`jog_cancel`), mm and mm/min."""
+        """Jog (``$J=G90 X.. F..``; cancel with :meth:`jog_cancel`), mm and mm/min.
+
+        The target step is chosen as in :meth:`move_to`; the jog line is absolute and is
+        re-sent after a transmission-error reply.
+        """
         x = self.check_target(x_mm)
+        if feed_mm_min is None:
+            raise ValueError("feed_mm_min is required for a jog (GRBL's $J= needs F), got None")
         feed = self._check_feed(feed_mm_min)
-        if feed is None:
-            raise ValueError("feed_mm_min is required for a jog (GRBL's $J= needs F)")
+        wait = _checks.flag("wait", wait)
+        if timeout_s is not None:
+            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        text, n = self._plan_absolute(x)
         start = self.last_status.x_mm if self.last_status is not None else x
-        self.command(f"$J=G90 G21 X{_fmt(x)} F{_fmt(feed)}")
+        self.command(f"$J=G90 G21 X{text} F{_fmt(feed)}", retry=True)
+        self._gc_mm = parse_number(text)
         self._jogging = True
         if not wait:
             return None
         tout = self._motion_timeout(x - start, feed) if timeout_s is None else timeout_s
-        return self._verify(self.wait_until_idle(tout), x)
+        return self._verify(self.wait_until_idle(tout), n, x)
 
     def wait_until_idle(self, timeout_s: float) -> GrblStatus:
         """Block until the planner is empty and GRBL is ``Idle``; returns the final status.
@@ -1092,31 +1317,66 @@ class GrblMotor:
         Sends ``G4 P0`` (answered once all motion is done; not during a jog, where
         G-code is locked) and polls ``?`` every ``poll_interval_s`` meanwhile, so an
         alarm raises at once and a dead link is noticed.  Raises ``GrblTimeout`` after
-        ``timeout_s`` (motion is not stopped here; :meth:`stop` does that).
+        ``timeout_s`` (motion is not stopped here; :meth:`stop` does that), or sooner when
+        GRBL has reported ``Idle`` for ``self.timeout_s`` without answering the ``G4 P0``
+        (its ``ok`` or its line ending was lost).  The ``G4 P0`` is re-sent after a
+        transmission-error reply, or when an ``ok`` for it comes while the axis still
+        moves (a garbled line GRBL accepted as something else); a dwell is idempotent.
+        An axis that moves on beyond ``travel_mm`` (a corrupted line GRBL took for another
+        valid target) is stopped (:meth:`stop`) and ``GrblPositionError`` raised.
         """
-        if not timeout_s > 0:
-            raise ValueError(f"timeout_s must be > 0, got {timeout_s!r}")
+        timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._drain()
         deadline = self.clock.now() + timeout_s
         sync = None if self._jogging else self._send("G4 P0")
+        sends = 1
         next_poll = self.clock.now()
         last_seen = self.clock.now()
+        idle_since: float | None = None
+        outside_prev = 0.0
         seq = self._status_seq
         while True:
             now = self.clock.now()
             if self._status_seq != seq:
                 seq, last_seen = self._status_seq, now
                 st = self.last_status
+                outside = self._outside_travel(st.x_mm)
+                if st.state in ("Run", "Jog") and outside > outside_prev > 0:
+                    self._runaway(st)
+                outside_prev = outside
                 if sync is None and st.state == "Idle":
                     self._jogging = False
                     return st
+                if st.state == "Idle":
+                    idle_since = now if idle_since is None else idle_since
+                else:
+                    idle_since = None
             if sync is not None and sync.done:
                 if sync.code is not None:
-                    raise GrblErrorReply(sync.code, sync.line)
+                    if sync.code in TRANSMISSION_ERROR_CODES and sends < self.line_attempts:
+                        self._recover(
+                            f"{GrblErrorReply(sync.code, sync.line)}; sent again "
+                            f"({sends + 1} of {self.line_attempts})"
+                        )
+                        sync, sends = self._send("G4 P0"), sends + 1
+                        continue
+                    raise GrblErrorReply(sync.code, sync.line, sends)
                 st = self.status()
                 if st.state != "Idle":
+                    if st.state in ("Run", "Hold") and sends < self.line_attempts:
+                        self._recover(
+                            f"'G4 P0' acknowledged while GRBL reports {st.raw!r} (the line "
+                            f"arrived garbled); sent again ({sends + 1} of {self.line_attempts})"
+                        )
+                        sync, sends = self._send("G4 P0"), sends + 1
+                        continue
                     raise GrblProtocolError(f"'G4 P0' acknowledged but GRBL reports {st.raw!r}")
                 return st
+            if sync is not None and idle_since is not None and now - idle_since > self.timeout_s:
+                raise GrblTimeout(
+                    f"no reply to 'G4 P0' although GRBL has reported Idle for "
+                    f"{now - idle_since:.3g} s (a lost 'ok' or line ending)"
+                )
             if now >= deadline:
                 state = self.last_status.raw if self.last_status else "unknown"
                 raise GrblTimeout(
@@ -1132,8 +1392,30 @@ class GrblMotor:
                 next_poll = now + self.poll_interval_s
             self._poll(max(0.0, min(next_poll, deadline) - now))
 
+    def _outside_travel(self, x_mm: float) -> float:
+        """How far ``x_mm`` lies outside ``travel_mm`` beyond a step's tolerance, mm (0 inside)."""
+        lo, hi = self.travel_mm
+        tol = max(1.0 / self.steps_per_mm, 10.0**-COORD_DECIMALS_MM)
+        return max(lo - tol - x_mm, x_mm - hi - tol, 0.0)
+
+    def _runaway(self, st: GrblStatus) -> None:
+        try:
+            stopped = self.stop()
+        except GrblError as exc:  # pragma: no cover - report the runaway first
+            raise GrblPositionError(
+                f"the axis moves beyond travel_mm={self.travel_mm} (GRBL reports {st.raw!r}) "
+                f"and could not be stopped: {exc}"
+            ) from exc
+        raise GrblPositionError(
+            f"the axis moved beyond travel_mm={self.travel_mm} mm (GRBL reported {st.raw!r}): "
+            "GRBL executes a target the driver never sent (a line corrupted on the way); "
+            f"stopped at X={stopped.x_mm:.4f} mm"
+        )
+
     def sample_motion(self, duration_s: float, interval_s: float = 0.02) -> list[GrblStatus]:
         """Poll ``?`` each ``interval_s`` for ``duration_s`` (or until Idle); return the reports."""
+        duration_s = _checks.real("duration_s", duration_s, unit="s", lo=0, lo_open=True)
+        interval_s = _checks.real("interval_s", interval_s, unit="s", lo=0, lo_open=True)
         out: list[GrblStatus] = []
         t_end = self.clock.now() + duration_s
         while self.clock.now() < t_end:
@@ -1160,9 +1442,12 @@ class GrblMotor:
     def jog_cancel(self) -> None:
         """Realtime ``0x85``: stop a jog and flush the queued jog motions."""
         self._write(RT_JOG_CANCEL)
+        self._gc_mm = None  # GRBL re-syncs its parser to where the jog stopped
 
     def soft_reset(self, *, timeout_s: float | None = None) -> GrblStatus:
         """Realtime ``0x18``: reset GRBL (``ALARM:3`` if it was moving), wait for the banner."""
+        if timeout_s is not None:
+            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._expect_banner = True
         self._write(RT_SOFT_RESET)
         try:
@@ -1184,7 +1469,12 @@ class GrblMotor:
         self.alarm_code = None
 
     def home(self, *, timeout_s: float | None = None) -> GrblStatus:
-        """``$H``: homing cycle (GRBL does not answer ``?`` meanwhile); return the status after."""
+        """``$H``: homing cycle (GRBL does not answer ``?`` meanwhile); return the status after.
+
+        ``$H`` is re-sent after a transmission-error reply (GRBL did not start homing).
+        """
+        if timeout_s is not None:
+            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         if timeout_s is None:
             s = self._settings
             seek = min(s.get(25, 500.0), s.get(110, 500.0)) / 60.0
@@ -1193,6 +1483,7 @@ class GrblMotor:
         self.command("$H", timeout_s=timeout_s)
         self.alarm_locked = False
         self.alarm_code = None
+        self._gc_mm = None  # homing re-syncs the parser to the new origin
         return self.status()
 
     def stop(self, *, timeout_s: float | None = None) -> GrblStatus:
@@ -1201,6 +1492,8 @@ class GrblMotor:
         Once the hold is complete (``Hold:0``) a soft reset empties the planner without an
         alarm and keeps the position.  Returns the final status.
         """
+        if timeout_s is not None:
+            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._write(RT_FEED_HOLD + RT_JOG_CANCEL)
         self._jogging = False
         a = self._settings.get(120, 10.0)
@@ -1229,12 +1522,19 @@ class GrblMotor:
         (``rx_buffer_bytes - 1``); each ``ok`` frees its line's bytes.  An ``error:N``
         stops the motion (:meth:`stop`) and raises ``GrblErrorReply``.  ``timeout_s``
         bounds the whole stream; a link that stops answering status polls raises
-        ``GrblTimeout`` sooner.
+        ``GrblTimeout`` sooner.  Lines are never re-sent: the lines after a rejected one
+        are already queued in GRBL.
         """
-        queue = deque(str(x) for x in lines)
+        if isinstance(lines, (str, bytes)) or not isinstance(lines, Iterable):
+            raise ValueError(f"lines must be an iterable of str lines, got {lines!r}")
+        queue = deque(lines)
+        timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         for ln in queue:
-            if len(ln) + 1 > 80 or "\n" in ln:
+            if not isinstance(ln, str):
+                raise ValueError(f"lines must contain str lines, got {ln!r}")
+            if len(ln) + 1 > 80 or "\n" in ln or "\r" in ln:
                 raise ValueError(f"stream line too long or contains a line ending: {ln!r}")
+        self._gc_mm = None
         self._drain()
         deadline = self.clock.now() + timeout_s
         inflight: deque[_Pending] = deque()
@@ -1302,6 +1602,12 @@ class GrblMotor:
 
         The axis first moves (``G0``) to the program's start.  Returns the lines sent.
         """
+        if not isinstance(program, MotorProgram) or not program.moves:
+            raise ValueError(f"program must be a non-empty MotorProgram, got {program!r}")
+        sample_dt_s = _checks.real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
+        wait = _checks.flag("wait", wait)
+        if timeout_s is not None:
+            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         lines = program_to_gcode(
             program,
             self.steps_per_mm,
@@ -1318,12 +1624,13 @@ class GrblMotor:
         self.stream(lines, timeout_s=tout)
         if wait:
             left = max(tout - (self.clock.now() - t0), self.timeout_s)
-            x1 = program.moves[-1].x1_steps / self.steps_per_mm
-            self._verify(self.wait_until_idle(left), x1)
+            n1 = int(round(program.moves[-1].x1_steps))  # the program's last sample
+            self._verify(self.wait_until_idle(left), n1, n1 / self.steps_per_mm)
         return lines
 
 
 __all__ = [
+    "TRANSMISSION_ERROR_CODES",
     "GrblAlarm",
     "GrblDisconnected",
     "GrblError",
@@ -1332,9 +1639,12 @@ __all__ = [
     "GrblPositionError",
     "GrblProtocolError",
     "GrblResetDetected",
+    "GrblSettingsRestored",
     "GrblStatus",
     "GrblTimeout",
     "TravelLimitError",
+    "grbl_block_times",
     "parse_status",
     "program_to_gcode",
+    "resendable",
 ]
