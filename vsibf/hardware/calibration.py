@@ -16,17 +16,23 @@ emulator's gauge):
   ``poll_s``; a trapezoid (latency, peak speed, acceleration) fitted to the reported
   positions is compared with ``$110``/``$120``.
 
-Every reading is appended (and flushed) to ``<workdir>/readings.csv`` as it is
-taken, together with ``traverse.json`` describing the run; ``resume=True`` continues
-an interrupted traverse after its last reading (re-homing first if homing is
-enabled).  Before anything moves, every commanded position (targets, overruns,
-dynamics moves) is checked against the travel; on any error or Ctrl-C motion is
-stopped (feed hold and jog cancel) before the exception propagates.
+Every reading is appended to ``<workdir>/readings.csv`` as it is taken (one write,
+flushed and fsync'd: the log of the run), together with ``traverse.json`` describing the
+run; ``resume=True`` continues an interrupted traverse after its last reading
+(re-homing first if homing is enabled).  A kill during an append can leave a torn last
+row (no line ending); a resume drops it, says so (:attr:`TraverseResult.repaired`, a
+logged warning) and takes that reading again, and no row is ever appended to an
+unterminated file.  The other files (``traverse.json``, ``datum.json``, the netCDF of
+:func:`save_dataset`) are written atomically (:mod:`vsibf._atomic`).  Before anything
+moves, every argument and every commanded position (targets, overruns, dynamics moves)
+is checked; on any error or Ctrl-C motion is stopped (feed hold and jog cancel) before
+the exception propagates.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import logging
 import math
@@ -39,7 +45,9 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from .._validation import check_int, check_scalar
+from .._atomic import write_netcdf, write_text
+from ..motion import trapezoid_distance
+from . import _checks
 from .grbl import (
     GrblAlarm,
     GrblDisconnected,
@@ -170,22 +178,26 @@ class TraverseConfig:
     retries: int = 2
 
     def __post_init__(self) -> None:
-        t = tuple(float(check_scalar("targets_mm[i]", v)) for v in self.targets_mm)
+        raw = self.targets_mm
+        if isinstance(raw, (str, bytes)) or not hasattr(raw, "__iter__"):
+            raise ValueError(f"targets_mm must be a sequence of positions (mm), got {raw!r}")
+        t = tuple(_checks.real(f"targets_mm[{i}]", v, unit="mm") for i, v in enumerate(raw))
         object.__setattr__(self, "targets_mm", t)
-        object.__setattr__(self, "travel_mm", tuple(float(v) for v in self.travel_mm))
+        object.__setattr__(self, "travel_mm", _checks.pair("travel_mm", self.travel_mm, unit="mm"))
         if len(t) < 5:
             raise ValueError(f"targets_mm needs at least 5 targets (ISO 230-2), got {len(t)}: {t}")
         if any(b <= a for a, b in zip(t, t[1:])):
             raise ValueError(f"targets_mm must be strictly increasing, got {t}")
-        check_int("repetitions", self.repetitions, lo=5)
-        check_scalar("overrun_mm", self.overrun_mm, lo=0, lo_open=True)
+        _checks.integer("repetitions", self.repetitions, lo=5)
+        _checks.real("overrun_mm", self.overrun_mm, unit="mm", lo=0, lo_open=True)
         if self.feed_mm_min is not None:
-            check_scalar("feed_mm_min", self.feed_mm_min, lo=0, lo_open=True)
-        check_scalar("dwell_s", self.dwell_s, lo=0)
-        check_int("datum_readings", self.datum_readings, lo=1)
-        check_scalar("dynamics_distance_mm", self.dynamics_distance_mm, lo=0)
-        check_scalar("poll_s", self.poll_s, lo=0, lo_open=True)
-        check_int("retries", self.retries, lo=0)
+            _checks.real("feed_mm_min", self.feed_mm_min, unit="mm/min", lo=0, lo_open=True)
+        _checks.real("dwell_s", self.dwell_s, unit="s", lo=0)
+        _checks.integer("datum_readings", self.datum_readings, lo=1)
+        _checks.real("dynamics_distance_mm", self.dynamics_distance_mm, unit="mm", lo=0)
+        _checks.real("poll_s", self.poll_s, unit="s", lo=0, lo_open=True)
+        _checks.flag("home", self.home)
+        _checks.integer("retries", self.retries, lo=0)
         lo, hi = self.travel_mm
         for name, x in self.commanded_positions().items():
             if not lo <= x <= hi:
@@ -305,17 +317,13 @@ def fit_linearity(
 def trapezoid_position(
     t_s: np.ndarray, distance_mm: float, v_mm_s: float, a_mm_s2: float, t0_s: float = 0.0
 ) -> np.ndarray:
-    """Travelled distance (mm) of a rest-to-rest trapezoid starting at ``t0_s``."""
-    D, v, a = abs(distance_mm), v_mm_s, a_mm_s2
-    v = min(v, math.sqrt(a * D))
-    ta = v / a
-    tc = max(D / v - ta, 0.0)
-    u = np.clip(np.asarray(t_s, float) - t0_s, 0.0, None)
-    s_acc = 0.5 * a * np.minimum(u, ta) ** 2
-    s_cru = v * np.clip(u - ta, 0.0, tc)
-    w = np.clip(u - ta - tc, 0.0, ta)
-    s_dec = v * w - 0.5 * a * w * w
-    return np.minimum(s_acc + s_cru + s_dec, D)
+    """Travelled distance (mm) at times ``t_s`` (s) of a rest-to-rest trapezoid from ``t0_s``.
+
+    Peak speed ``v_mm_s`` (lowered to ``sqrt(a D)`` for a triangular move), acceleration
+    and deceleration ``a_mm_s2``: :func:`vsibf.motion.trapezoid_distance`.
+    """
+    u = np.asarray(t_s, dtype=float) - t0_s
+    return trapezoid_distance(u, distance_mm, v_mm_s, a_mm_s2)
 
 
 def fit_trapezoid(
@@ -347,28 +355,89 @@ def fit_trapezoid(
 # --------------------------------------------------------------------------------------
 # Files
 # --------------------------------------------------------------------------------------
+def _drop_torn_row(path: Path) -> str | None:
+    """Cut a CSV log back to its last line ending; describe what was dropped (or None).
+
+    Each row is written with its line ending in one write, so a row without one was cut
+    off mid-write (a kill, a full disk): even if it parses, its last field may be
+    truncated.  The file is truncated in place (and fsync'd) so the next append starts
+    on a fresh line.
+    """
+    if not path.exists():
+        return None
+    data = path.read_bytes()
+    if not data or data.endswith(b"\n"):
+        return None
+    cut = data.rfind(b"\n") + 1
+    with open(path, "r+b") as f:
+        f.truncate(cut)
+        f.flush()
+        os.fsync(f.fileno())
+    tail = data[cut:].decode("utf-8", errors="replace")
+    what = "a torn header" if cut == 0 else "an incomplete last row"
+    return f"dropped {what} {tail!r} from {path} (no line ending: cut off mid-write)"
+
+
 def _append(path: Path, fields: Sequence[str], row: dict, *, fsync: bool = True) -> None:
-    """Append one row (header first) and flush it to the OS (and to disk with ``fsync``)."""
+    """Append one row (header first) in one write; flush it (and ``fsync`` it to disk).
+
+    A file that does not end with a line ending is cut back first (see
+    :func:`_drop_torn_row`), so a row is never glued onto a torn one.
+    """
+    dropped = _drop_torn_row(path)
+    if dropped:
+        log.warning("%s", dropped)
     new = not path.exists() or path.stat().st_size == 0
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n")
+    if new:
+        w.writeheader()
+    w.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in row.items()})
     with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(fields), lineterminator="\n")
-        if new:
-            w.writeheader()
-        w.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in row.items()})
+        f.write(buf.getvalue())
         f.flush()
         if fsync:
             os.fsync(f.fileno())
 
 
 def read_readings(workdir: str | Path) -> pd.DataFrame:
-    """Readings taken so far (empty frame if none)."""
+    """Readings taken so far (empty frame if none).
+
+    An incomplete last row (no line ending: a write cut off) is left out; the file is not
+    modified here (a resumed traverse drops it and takes that reading again).
+
+    Raises
+    ------
+    ValueError
+        If the header or a complete row is malformed (naming the line).
+    """
     p = Path(workdir) / "readings.csv"
     if not p.exists() or p.stat().st_size == 0:
         return pd.DataFrame(columns=list(READING_FIELDS))
-    return pd.read_csv(p)
+    text = p.read_text(encoding="utf-8", errors="replace")
+    complete = text if text.endswith("\n") else text[: text.rfind("\n") + 1]
+    rows = list(csv.reader(io.StringIO(complete)))
+    if not rows:
+        return pd.DataFrame(columns=list(READING_FIELDS))
+    if tuple(rows[0]) != READING_FIELDS:
+        raise ValueError(f"{p}: header {rows[0]} is not {list(READING_FIELDS)}")
+    for k, r in enumerate(rows[1:], start=2):
+        bad = len(r) != len(READING_FIELDS)
+        if not bad:
+            try:
+                [float(v) for v in r]
+            except ValueError:
+                bad = True
+        if bad:
+            raise ValueError(
+                f"{p} line {k} is malformed ({','.join(r)!r}); the log was edited or "
+                "corrupted: fix or remove that line, or start over with resume=False"
+            )
+    return pd.read_csv(io.StringIO(complete))
 
 
-def _prepare_workdir(workdir: Path, meta: dict, resume: bool) -> pd.DataFrame:
+def _prepare_workdir(workdir: Path, meta: dict, resume: bool) -> tuple[pd.DataFrame, list[str]]:
+    """Readings to continue from and what was repaired (a torn last row dropped)."""
     workdir.mkdir(parents=True, exist_ok=True)
     meta_path = workdir / "traverse.json"
     files = [workdir / "readings.csv", workdir / "dynamics.csv", workdir / "datum.json", meta_path]
@@ -380,12 +449,16 @@ def _prepare_workdir(workdir: Path, meta: dict, resume: bool) -> pd.DataFrame:
                 f"cannot resume the traverse in {workdir}: its parameters differ in {diff}; "
                 "use the same parameters or resume=False to start over"
             )
-        return read_readings(workdir)
+        done = read_readings(workdir)  # validates the complete rows before changing anything
+        repaired = [d for d in (_drop_torn_row(workdir / "readings.csv"),) if d]
+        for d in repaired:
+            log.warning("%s; that reading will be taken again", d)
+        return done, repaired
     for p in files:
         if p.exists():
             p.unlink()
-    meta_path.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
-    return read_readings(workdir)
+    write_text(meta_path, json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    return read_readings(workdir), []
 
 
 # --------------------------------------------------------------------------------------
@@ -393,7 +466,12 @@ def _prepare_workdir(workdir: Path, meta: dict, resume: bool) -> pd.DataFrame:
 # --------------------------------------------------------------------------------------
 @dataclass
 class TraverseResult:
-    """Output of :func:`run_traverse`: the dataset and the summary table."""
+    """Output of :func:`run_traverse`: the dataset and the summary table.
+
+    ``faults_recovered`` lists the transmission errors and move faults recovered from (by
+    the driver and by the traverse's re-approaches), in order; ``repaired`` what a resume
+    dropped from the working files (a torn last row).
+    """
 
     dataset: xr.Dataset
     table: pd.DataFrame
@@ -401,15 +479,15 @@ class TraverseResult:
     dynamics: pd.DataFrame
     resumed_from: int = 0
     faults_recovered: list[str] = field(default_factory=list)
+    repaired: list[str] = field(default_factory=list)
 
 
-def _retry_moves(
-    motor: GrblMotor, cfg: TraverseConfig, recovered: list[str], what: str, moves
-) -> None:
+def _retry_moves(motor: GrblMotor, cfg: TraverseConfig, what: str, moves) -> None:
     """Run ``moves(attempt)``; on a recoverable fault stop the axis and try again.
 
-    The one retry mechanism of the traverse: up to ``cfg.retries`` retries, a reset
-    is never retried, and each recovered fault is recorded in ``recovered``.
+    The traverse's retry mechanism for whole approaches (the driver re-sends single
+    lines itself): up to ``cfg.retries`` retries, a reset is never retried, and each
+    recovered fault is recorded in ``motor.recovered``.
     """
     for attempt in range(cfg.retries + 1):
         try:
@@ -418,7 +496,7 @@ def _retry_moves(
         except (GrblTimeout, GrblProtocolError, GrblPositionError) as exc:
             if isinstance(exc, GrblResetDetected) or attempt == cfg.retries:
                 raise
-            recovered.append(f"{type(exc).__name__}: {exc}")
+            motor.recovered.append(f"{type(exc).__name__}: {exc}; {what} made again")
             log.warning("retrying %s after %s", what, exc)
             try:
                 motor.stop()
@@ -427,12 +505,7 @@ def _retry_moves(
 
 
 def _approach(
-    motor: GrblMotor,
-    cfg: TraverseConfig,
-    target: float,
-    direction: int,
-    recovered: list[str],
-    pre_position: bool,
+    motor: GrblMotor, cfg: TraverseConfig, target: float, direction: int, pre_position: bool
 ) -> None:
     """Move to ``target`` arriving in ``direction``; retry recoverable faults."""
     pre = target - cfg.overrun_mm if direction > 0 else target + cfg.overrun_mm
@@ -442,7 +515,7 @@ def _approach(
             motor.move_to(pre, feed_mm_min=cfg.feed_mm_min)
         motor.move_to(target, feed_mm_min=cfg.feed_mm_min)
 
-    _retry_moves(motor, cfg, recovered, f"the approach to {target:.4f} mm", moves)
+    _retry_moves(motor, cfg, f"the approach to {target:.4f} mm", moves)
 
 
 def _dynamics_run(
@@ -460,7 +533,7 @@ def _dynamics_run(
         rows.append(row)
     with open(dyn_path, "a") as f:
         os.fsync(f.fileno())
-    motor._verify(motor.wait_until_idle(motor.timeout_s + 1.0), end)
+    motor.check_position(end, motor.wait_until_idle(motor.timeout_s + 1.0))
     return rows
 
 
@@ -492,9 +565,25 @@ def run_traverse(
 
     Raises
     ------
+    ValueError
+        For a bad argument, before anything moves.
     GrblError, KeyboardInterrupt
         After stopping the motion; the readings taken so far stay in ``workdir``.
     """
+    if not isinstance(motor, GrblMotor):
+        raise ValueError(f"motor must be a connected GrblMotor, got {motor!r}")
+    if not isinstance(config, TraverseConfig):
+        raise ValueError(f"config must be a TraverseConfig, got {config!r}")
+    if not isinstance(workdir, (str, os.PathLike)) or str(workdir) == "":
+        raise ValueError(f"workdir must be a folder path, got {workdir!r}")
+    if not (callable(reference) or isinstance(reference, str)):
+        raise ValueError(
+            "reference must be 'emulator', 'grbl', 'manual' or a callable returning mm, "
+            f"got {reference!r}"
+        )
+    resume = _checks.flag("resume", resume)
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress must be a callable taking a str, or None, got {progress!r}")
     lo, hi = config.travel_mm
     if lo < motor.travel_mm[0] - 1e-9 or hi > motor.travel_mm[1] + 1e-9:
         raise ValueError(
@@ -504,15 +593,22 @@ def run_traverse(
     ref = make_reference(reference, motor) if isinstance(reference, str) else reference
     workdir = Path(workdir)
     meta = {"config": config.to_json(), "port": port_identity(motor.port), "reference": ref_kind}
-    done = _prepare_workdir(workdir, meta, resume)
+    done, repaired = _prepare_workdir(workdir, meta, resume)
+    for msg in repaired:
+        if progress:
+            progress(msg)
     plan = config.plan()
     resumed_from = len(done)
     for k, row in enumerate(done.itertuples()):
-        if k >= len(plan) or (row.cycle, row.direction, row.target_index) != plan[k]:
+        if (
+            k >= len(plan)
+            or row.seq != k
+            or (row.cycle, row.direction, row.target_index) != plan[k]
+        ):
             raise ValueError(
                 f"{workdir / 'readings.csv'} row {k} does not match the traverse plan; start over"
             )
-    recovered: list[str] = []
+    n_recovered = len(motor.recovered)
     targets = config.targets_mm
     try:
         if motor.alarm_locked or (config.home and int(motor._settings.get(22, 0))):
@@ -528,11 +624,11 @@ def run_traverse(
         if resumed_from and datum_path.exists():
             datum = json.loads(datum_path.read_text())["reference_mm"]
         else:
-            _approach(motor, config, targets[0], +1, recovered, pre_position=True)
+            _approach(motor, config, targets[0], +1, pre_position=True)
             motor.clock.sleep(config.dwell_s)
             datum = float(np.mean([ref() for _ in range(config.datum_readings)]))
-            datum_path.write_text(
-                json.dumps({"reference_mm": datum, "target_mm": targets[0]}) + "\n"
+            write_text(
+                datum_path, json.dumps({"reference_mm": datum, "target_mm": targets[0]}) + "\n"
             )
         seq = resumed_from
         prev: tuple[int, int, int] | None = plan[seq - 1] if seq else None
@@ -546,8 +642,8 @@ def run_traverse(
                     if prev[1] > 0
                     else targets[0] - config.overrun_mm
                 )
-                _safe_move(motor, config, over, recovered)
-            _approach(motor, config, targets[i], direction, recovered, pre_position=first)
+                _safe_move(motor, config, over)
+            _approach(motor, config, targets[i], direction, pre_position=first)
             first = False
             motor.clock.sleep(config.dwell_s)
             r = float(ref())
@@ -597,15 +693,16 @@ def run_traverse(
         port=motor.port,
         reference_kind=ref_kind,
     )
-    return TraverseResult(ds, table, readings, dynamics, resumed_from, recovered)
+    return TraverseResult(
+        ds, table, readings, dynamics, resumed_from, motor.recovered[n_recovered:], repaired
+    )
 
 
-def _safe_move(motor: GrblMotor, cfg: TraverseConfig, x: float, recovered: list[str]) -> None:
+def _safe_move(motor: GrblMotor, cfg: TraverseConfig, x: float) -> None:
     """Move to ``x`` (mm); retry recoverable faults."""
     _retry_moves(
         motor,
         cfg,
-        recovered,
         f"the move to {x:.4f} mm",
         lambda attempt: motor.move_to(x, feed_mm_min=cfg.feed_mm_min),
     )
@@ -870,11 +967,13 @@ def _summary_table(s: dict, planted: dict) -> pd.DataFrame:
 
 
 def save_dataset(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write the traverse dataset as netCDF3 (``engine="scipy"``, byte-stable)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(p, engine="scipy")
-    return p
+    """Write the traverse dataset as netCDF3 (``engine="scipy"``, byte-stable), atomically.
+
+    A crash mid-write leaves the previous file (or none), never a truncated one.
+    """
+    if not isinstance(ds, xr.Dataset):
+        raise ValueError(f"ds must be an xarray.Dataset, got {type(ds).__name__}")
+    return write_netcdf(ds, Path(path), engine="scipy")
 
 
 __all__ = [
