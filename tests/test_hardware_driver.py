@@ -246,3 +246,163 @@ def test_stream_error_stops_and_raises(motor):
     st = motor.status()
     assert st.state == "Idle" and st.x_mm < 10.0
     assert not math.isnan(st.t_s)
+
+
+# --------------------------------------------------------------------------------------
+# Boot output, GRBL's step rounding, transmission-error retries
+# --------------------------------------------------------------------------------------
+def test_boot_error7_warns_with_read_back_settings_and_the_stream_goes_on():
+    with pytest.warns(
+        hw.GrblSettingsRestored,
+        match=r"error:7 .* read back: \$100=250 steps/mm, \$110=500 mm/min, \$120=10 mm/s\^2",
+    ) as rec:
+        m = hw.GrblMotor("emulator://?eeprom=blank", poll_interval_s=0.25)
+    with m:
+        assert m.settings_restored and m.boot_output == ["error:7"]
+        assert rec[0].message.settings[100] == 250.0 and m.steps_per_mm == 250.0
+        assert m.version == "1.1h" and m.unparsed == []
+        assert m.move_to(3.0).x_mm == 3.0  # replies are in step with the lines
+        m.set_setting(100, 1000)
+        assert m.move_to(3.0).x_mm == 3.0 and m.serial.firmware.engine.steps == 3000
+
+
+def test_settings_version_change_warns_once_then_connects_quietly():
+    import warnings
+
+    from vsibf.hardware.emulator import forget_device
+
+    forget_device("upgrade")
+    with hw.GrblMotor("emulator://upgrade", poll_interval_s=0.25) as m:
+        assert not m.settings_restored and m.steps_per_mm == 1000
+    with pytest.warns(hw.GrblSettingsRestored, match=r"\$100=250 steps/mm"):
+        m = hw.GrblMotor("emulator://upgrade?eeprom=old_version", poll_interval_s=0.25)
+    with m:
+        m.set_setting(100, 1000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a clean boot must not warn
+        with hw.GrblMotor("emulator://upgrade", poll_interval_s=0.25) as m:
+            assert not m.settings_restored and m.boot_output == [] and m.steps_per_mm == 1000
+    forget_device("upgrade")
+
+
+HALF_STEPS_250 = [26.17, 27.17, 8.962, 21.042, 0.002, 1.234]  # x * 250 = k + 1/2 exactly
+
+
+@pytest.mark.filterwarnings("ignore::vsibf.hardware.GrblSettingsRestored")
+@pytest.mark.parametrize("build", ["avr", "host"])
+def test_half_step_targets_at_250_steps_per_mm_land_where_predicted(build):
+    from decimal import Decimal
+
+    with hw.GrblMotor(f"emulator://?eeprom=blank&build={build}", poll_interval_s=0.25) as m:
+        fw = m.serial.firmware
+        for x in HALF_STEPS_250:
+            exact = Decimal(str(x)) * 250  # k + 0.5
+            n = m.target_step(x)
+            assert n == int(exact + Decimal("0.5"))  # half a step away from zero (lround)
+            assert n != round(x * 250)  # Python's half-to-even: the old driver's prediction
+            st = m.move_to(x)  # no GrblPositionError
+            assert fw.engine.steps == n and st.x_mm == pytest.approx(n / 250, abs=1e-9)
+        m.move_to(26.17)
+        assert m.move_by(0.002).x_mm == pytest.approx(26.176)  # +0.5 step rounds to +1 step
+        assert m.move_by(-0.002).x_mm == pytest.approx(26.172)  # -0.5 step rounds to -1 step
+        assert m.recovered == []
+
+
+def test_position_check_names_the_predicted_step():
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        m.move_to(2.0)
+        m.serial.firmware.engine.steps += 3  # GRBL's counter off by three steps
+        with pytest.raises(
+            hw.GrblPositionError, match=r"X=2.0030 mm after a move to 2.0000 mm.*step 2000"
+        ):
+            m.check_position(2.0)
+
+
+def _targeted(m, match, offset=0, action="drop", bit=0):
+    from vsibf.hardware.emulator import TargetedFault
+
+    m.serial.firmware.faults.targeted.append(TargetedFault("in", match, offset, action, bit))
+
+
+def test_error_reply_to_an_absolute_move_is_resent():
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        fw = m.serial.firmware
+        n0 = fw.lines_received
+        _targeted(m, b"X4.5")  # "G90 G94 G0 4.5" reaches GRBL: G04.5 -> error:20
+        assert m.move_to(4.5).x_mm == 4.5
+        assert fw.engine.steps == 4500 and abs(fw.plant.y_mm - 4.5) < 1e-9
+        assert len(m.recovered) == 1 and "error:20" in m.recovered[0]
+        assert "sent again (2 of 3)" in m.recovered[0]
+        assert fw.lines_received - n0 == 3  # the move twice, then G4 P0
+
+
+def test_relative_move_is_never_resent():
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        fw = m.serial.firmware
+        m.move_to(2.0)
+        n0 = fw.lines_received
+        _targeted(m, b"G91")  # "91 G94 G0 X1": error:1, the line is not executed
+        with pytest.raises(hw.GrblErrorReply, match=r"error:1 .*'G91 G94 G0 X1'") as e:
+            m.move_by(1.0)
+        assert e.value.attempts == 1 and fw.lines_received - n0 == 1 and m.recovered == []
+        assert m.status().x_mm == 2.0 and fw.engine.steps == 2000
+
+
+def test_garbled_sync_dwell_and_homing_are_resent():
+    with hw.GrblMotor("emulator://?homing=1", poll_interval_s=0.25) as m:
+        _targeted(m, b"$H", offset=1)  # "$": GRBL prints its help text and 'ok'
+        assert m.home().state == "Idle"
+        _targeted(m, b"G4 P0", offset=3)  # "G40": error:20 in the emulator
+        assert m.move_to(1.0).x_mm == 1.0
+        assert len(m.recovered) == 2
+        assert "help text" in m.recovered[0] and "'G4 P0'" in m.recovered[1]
+
+
+def test_runaway_past_the_target_is_stopped():
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        m.move_to(1.0)
+        _targeted(m, b"X4.5", offset=2)  # "X45": a valid target the driver never sent
+        with pytest.raises(hw.GrblPositionError, match="past the commanded end 4.5000 mm") as e:
+            m.move_to(4.5, timeout_s=200.0)
+        st = m.status()
+        brake = 0.6**2 / (2 * 0.03)  # v^2 / 2a at $110 = 36 mm/min, $120 = 0.03 mm/s^2: 6 mm
+        # detected by the second report past the end that is further out (polled every
+        # 0.25 s, at 0.6 mm/s), then braked
+        assert st.state == "Idle" and 4.5 < st.x_mm < 4.5 + 2 * 0.25 * 0.6 + brake + 0.01
+        assert f"stopped at X={st.x_mm:.4f} mm" in str(e.value)
+        m.soft_reset()
+
+
+def test_runaway_beyond_travel_is_stopped_while_waiting():
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        m.command("G90 G0 X45")  # a target beyond the driver's travel, sent raw
+        with pytest.raises(hw.GrblPositionError, match=r"beyond travel_mm=\(0.0, 36.0\)"):
+            m.wait_until_idle(200.0)
+        assert 36.0 < m.status().x_mm < 36.0 + 0.3 + 6.0 + 0.01
+
+
+@pytest.mark.parametrize(
+    "line, ok",
+    [
+        ("G90 G94 G0 X3", True),
+        ("G90G1X1F36", True),
+        ("G53 G0 X0", True),
+        ("$J=G90 G21 X1 F30", True),
+        ("$100=250", True),
+        ("$$", True),
+        ("$H", True),
+        ("G4 P0", True),
+        ("G90", True),
+        ("G91 G94 G0 X1", False),
+        ("G1 X1 F36", False),  # distance mode not in the line
+        ("$J=G91 X1 F30", False),
+        ("$J=X1 F30", False),
+        ("G92 X0", False),
+        ("G10 L20 P1 X0", False),
+        ("$RST=*", False),
+    ],
+)
+def test_resendable_lines(line, ok):
+    from vsibf.hardware.grbl import resendable
+
+    assert resendable(line) is ok

@@ -220,3 +220,93 @@ def test_disconnect_raises_serial_exception():
     s.clock.sleep(3.0)
     with pytest.raises(serial.SerialException, match="disconnected"):
         s.write(b"?")
+
+
+# --------------------------------------------------------------------------------------
+# Power-up with invalid EEPROM settings (GRBL 1.1h main(): settings_init() before the banner)
+# --------------------------------------------------------------------------------------
+# What report_grbl_settings() prints for GRBL 1.1h's compiled defaults (defaults.h,
+# DEFAULTS_GENERIC), typed in here from the documented defaults, not from the emulator.
+DEFAULT_DUMP = (
+    "$0=10 $1=25 $2=0 $3=0 $4=0 $5=0 $6=0 $10=1 $11=0.010 $12=0.002 $13=0 $20=0 $21=0 $22=0 "
+    "$23=0 $24=25.000 $25=500.000 $26=250 $27=1.000 $30=1000 $31=0 $32=0 $100=250.000 "
+    "$101=250.000 $102=250.000 $110=500.000 $111=500.000 $112=500.000 $120=10.000 "
+    "$121=10.000 $122=10.000 $130=200.000 $131=200.000 $132=200.000"
+).split()
+
+
+@pytest.mark.parametrize("eeprom", ["blank", "old_version"])
+def test_invalid_eeprom_boot_prints_error7_and_defaults_before_banner(eeprom):
+    s = serial.serial_for_url(f"emulator://?eeprom={eeprom}", timeout=3.0)
+    s.write(b"$$\n?")  # sent while the board boots: lost (interrupts off, buffer reset)
+    first = s.read_until(b"\r\n")
+    assert first == b"error:7\r\n" and s.clock.now() == pytest.approx(0.5)  # boot_s
+    rest = s.read_until(b"help]\r\n").decode()
+    assert s.clock.now() == pytest.approx(0.5 + 0.7)  # after the EEPROM rewrite
+    assert rest == "\r\n".join(DEFAULT_DUMP) + "\r\n\r\n" + BANNER + "\r\n"
+    s.timeout = 0.3
+    assert s.read(100) == b""  # nothing answers the bytes sent during the boot
+    out = ask(s, b"$$\n", 35)
+    assert out[-1] == "ok" and out[:-1] == DEFAULT_DUMP  # the defaults are now the settings
+
+
+def test_restored_defaults_persist_and_boot_is_clean_afterwards():
+    forget_device("flash")
+    s = open_port("emulator://flash")  # Table 1 settings, valid EEPROM
+    assert ask(s, b"$100=1000\n") == ["ok"]
+    s.close()
+    s = serial.serial_for_url("emulator://flash?eeprom=old_version", timeout=3.0)  # reflashed
+    assert s.read_until(b"help]\r\n").startswith(b"error:7\r\n$0=10\r\n")
+    assert "$100=250.000" in ask(s, b"$$\n", 35)
+    s.close()
+    s = open_port("emulator://flash")  # next power-up: the restored settings are valid
+    assert "$100=250.000" in ask(s, b"$$\n", 35)
+    forget_device("flash")
+
+
+def test_half_step_target_rounds_away_from_zero_at_250_steps_per_mm():
+    # 26.17 mm * 250 steps/mm = 6542.5 steps: lround gives 6543 (26.172 mm), Python's
+    # round would give 6542 (26.168 mm).
+    s = serial.serial_for_url("emulator://?eeprom=blank", timeout=3.0)
+    s.read_until(b"help]\r\n")
+    assert ask(s, b"G90 G1 X26.17 F500\nG4 P0\n", 2, timeout=30) == ["ok", "ok"]
+    assert ask(s, b"?")[0].startswith("<Idle|MPos:26.172,")
+    # G91 adds to the parser's position (the last target, 26.17), not to the step count:
+    # 26.17 + 0.002 = 26.172 is step 6543, where the axis already is.
+    assert ask(s, b"G91 G1 X0.002\nG90\nG4 P0\n", 3, timeout=30) == ["ok", "ok", "ok"]
+    assert ask(s, b"?")[0].startswith("<Idle|MPos:26.172,")
+    assert ask(s, b"G91 G1 X-0.004\nG90\nG4 P0\n", 3, timeout=30) == ["ok", "ok", "ok"]
+    assert ask(s, b"?")[0].startswith("<Idle|MPos:26.168,")  # 26.172 - 0.004: step 6542
+
+
+@pytest.mark.parametrize("build, mpos", [("avr", "0.004"), ("host", "0.000")])
+def test_float_build_decides_a_half_step(build, mpos):
+    # "0.002" is 2 * 0.01 in float32 on the board (0.0020000001: 0.50000002 steps -> 1)
+    # but 2 * 0.01 in double rounded to float on a PC build (0.0019999999 -> 0 steps).
+    s = serial.serial_for_url(f"emulator://?eeprom=blank&build={build}", timeout=3.0)
+    s.read_until(b"help]\r\n")
+    assert ask(s, b"G90 G1 X0.002 F100\nG4 P0\n", 2, timeout=30) == ["ok", "ok"]
+    assert ask(s, b"?")[0].startswith(f"<Idle|MPos:{mpos},")
+
+
+def test_feed_hold_when_idle_holds_the_next_move_until_cycle_start():
+    s = open_port()
+    assert ask(s, b"!?")[0].startswith("<Hold:0|MPos:0.000,")  # GRBL 1.1: Idle -> Hold:0
+    assert ask(s, b"G1 X1 F36\n") == ["ok"]  # accepted, queued, not started
+    s.clock.sleep(5.0)
+    assert ask(s, b"?")[0].startswith("<Hold:0|MPos:0.000,")
+    assert ask(s, b"~G4 P0\n", timeout=30) == ["ok"]
+    assert ask(s, b"?")[0].startswith("<Idle|MPos:1.000,")
+
+
+def test_targeted_fault_hits_one_byte_and_is_logged():
+    from vsibf.hardware.emulator import TargetedFault
+
+    s = open_port()
+    fw = s.firmware
+    fw.faults.targeted.append(TargetedFault("in", b"X1.5", offset=0))  # lose the 'X'
+    assert ask(s, b"G90 G0 X1.5\n") == ["error:20"]  # "G90G01.5": G1.5 is no G-code
+    assert ask(s, b"G90 G0 X1.5\n") == ["ok"]  # fired once
+    assert len(fw.fault_log) == 1 and fw.fault_log[0][1] == "targeted_in"
+    with pytest.raises(ValueError, match="offset must index a byte"):
+        TargetedFault("in", b"X", offset=3)
