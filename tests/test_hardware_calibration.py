@@ -162,16 +162,16 @@ def test_resume_with_other_parameters_is_refused(tmp_path):
 def test_interrupt_stops_motion_and_keeps_readings(tmp_path):
     with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
         calls = {"n": 0}
-        orig = m.wait_until_idle
+        orig = m._wait  # every wait for motion (move_to, wait_until_idle) goes through it
 
-        def interrupted(timeout_s):
+        def interrupted(timeout_s, move):
             calls["n"] += 1
             if calls["n"] == 12:
                 m.clock.sleep(3.0)  # the axis is moving now
                 raise KeyboardInterrupt
-            return orig(timeout_s)
+            return orig(timeout_s, move)
 
-        m.wait_until_idle = interrupted
+        m._wait = interrupted
         with pytest.raises(KeyboardInterrupt):
             run_traverse(m, _cfg(dynamics_distance_mm=0.0), tmp_path / "w")
         fw = m.serial.firmware
@@ -193,3 +193,112 @@ def test_traverse_retries_a_garbled_reply(tmp_path):
             pytest.fail(f"expected the retries to succeed: {exc}")
     assert r.faults_recovered and all("GrblTimeout" in f for f in r.faults_recovered)
     assert abs(r.dataset.attrs["gear_ratio"] - 1.001) < 4 * r.dataset.attrs["gear_ratio_se"]
+
+
+# --------------------------------------------------------------------------------------
+# Torn rows, line noise, a board that lost its settings
+# --------------------------------------------------------------------------------------
+def _interrupted_traverse(work, cfg):
+    """A traverse cut off by a disconnect after some readings (named bench 'torn')."""
+    forget_device("torn")
+    plant = "gear=1.002&backlash=0.015&noise=0.0005&seed=9"
+    with pytest.raises(hw.GrblDisconnected):
+        with hw.GrblMotor(
+            f"emulator://torn?{plant}&disconnect_after=60", poll_interval_s=0.25
+        ) as m:
+            run_traverse(m, cfg, work)
+    return f"emulator://torn?{plant}"
+
+
+@pytest.mark.parametrize("tear", ["partial_row", "no_final_newline"])
+def test_resume_after_a_torn_last_row_redoes_exactly_the_missing_reading(tmp_path, tear):
+    cfg = _cfg(dynamics_distance_mm=0.0)
+    work = tmp_path / "w"
+    url = _interrupted_traverse(work, cfg)
+    log_path = work / "readings.csv"
+    before = read_readings(work)
+    k = len(before)
+    assert 0 < k < 50
+    if tear == "partial_row":  # killed while appending reading k
+        torn = f"{k},{cfg.plan()[k][0]},{cfg.plan()[k][1]},{cfg.plan()[k][2]},18.0,18.0"
+        with open(log_path, "a") as f:
+            f.write(torn)
+        intact = k
+    else:  # killed just before the line ending of reading k-1: its last field may be cut
+        data = log_path.read_bytes()
+        log_path.write_bytes(data[:-1])
+        torn = data[:-1].decode().rsplit("\n", 1)[1]
+        intact = k - 1
+    assert len(read_readings(work)) == intact  # the torn row is not taken as done
+    taken = []
+    with hw.GrblMotor(url, poll_interval_s=0.25) as m:
+        r = run_traverse(m, cfg, work, resume=True, progress=taken.append)
+    forget_device("torn")
+    assert r.resumed_from == intact
+    assert (
+        len(r.repaired) == 1 and repr(torn) in r.repaired[0] and "no line ending" in r.repaired[0]
+    )
+    readings_taken = [t for t in taken if t.startswith("reading ")]
+    assert len(readings_taken) == 50 - intact  # the missing reading and the rest, once each
+    lines = log_path.read_text().splitlines()
+    assert len(lines) == 51 and all(len(ln.split(",")) == 8 for ln in lines)
+    after = read_readings(work)
+    assert list(after["seq"]) == list(range(50))
+    assert list(zip(after["cycle"], after["direction"], after["target_index"])) == cfg.plan()
+    pd.testing.assert_frame_equal(after.iloc[:intact], before.iloc[:intact])
+    assert abs(r.dataset.attrs["gear_ratio"] - 1.002) < 4 * r.dataset.attrs["gear_ratio_se"]
+
+
+def test_read_readings_skips_a_torn_row_and_names_a_malformed_one(tmp_path):
+    p = tmp_path / "readings.csv"
+    head = "seq,cycle,direction,target_index,target_mm,grbl_mm,reference_mm,t_s\n"
+    p.write_text(head + "0,0,1,0,3.0,3.0,3.0001,10.0\n1,0,1,1,10.5,10.")
+    r = read_readings(tmp_path)
+    assert len(r) == 1 and r["reference_mm"][0] == 3.0001
+    p.write_text(head + "0,0,1,0,3.0,3.0,3.0001,10.01,0,1,1,10.5,10.5,10.5,20.0\n")
+    with pytest.raises(ValueError, match=r"readings.csv line 2 is malformed"):
+        read_readings(tmp_path)
+
+
+def test_line_noise_at_homing_is_retried_and_the_traverse_completes(tmp_path):
+    # drop_in=0.001 loses the '0' of the 'G4 P0' that follows homing (at 79 s of machine
+    # time): GRBL answers error:2.  The driver sends the dwell again; without that retry
+    # (line_attempts=1) the same traverse aborts right there.
+    url = (
+        "emulator://?gear=1.002&backlash=0.015&noise=0.0005&seed=9&homing=1"
+        "&drop_in=0.001&fault_seed=0"
+    )
+    with hw.GrblMotor(url, poll_interval_s=0.25, line_attempts=1) as m:
+        with pytest.raises(hw.GrblErrorReply, match=r"error:2 .* in reply to 'G4 P0'"):
+            run_traverse(m, _cfg(), tmp_path / "once")
+    with hw.GrblMotor(url, poll_interval_s=0.25) as m:
+        r = run_traverse(m, _cfg(), tmp_path / "w")
+        injected = [f for f in m.serial.firmware.fault_log if f[1] == "drop_in"]
+    assert len(injected) >= 5  # bytes really were lost all along the traverse
+    assert len(r.faults_recovered) == 3 and all("sent again" in f for f in r.faults_recovered)
+    assert "error:2" in r.faults_recovered[0] and "'G4 P0'; sent again" in r.faults_recovered[0]
+    a = r.dataset.attrs
+    assert abs(a["gear_ratio"] - 1.002) < 4 * a["gear_ratio_se"]
+    assert abs(a["backlash_mm"] - 0.015) < 4 * a["backlash_se_mm"]
+
+
+@pytest.mark.filterwarnings("ignore::vsibf.hardware.GrblSettingsRestored")
+def test_traverse_on_a_board_with_restored_defaults_at_250_steps_per_mm(tmp_path):
+    # A blank EEPROM: GRBL runs at its defaults ($100=250 steps/mm) while the mechanism
+    # moves 1/1000 mm per step.  Notebook 09's targets include 27.17 mm and its overrun
+    # 26.17 mm, half a step from two steps at 250 steps/mm: no GrblPositionError, and the
+    # traverse measures the wrong $100 (a gear ratio of 1/4).
+    cfg = TraverseConfig(
+        targets_mm=(3.0, 8.96, 15.12, 21.04, 27.17, 33.0), dwell_s=0.5, dynamics_distance_mm=0.0
+    )
+    with hw.GrblMotor("emulator://?eeprom=blank&noise=0.0001&seed=7", poll_interval_s=0.25) as m:
+        assert m.steps_per_mm == 250
+        r = run_traverse(m, cfg, tmp_path / "w")
+    g = r.readings.set_index("target_index")["grbl_mm"]
+    assert set(g[4]) == {27.172}  # step 6793 = lround(6792.5), from both directions
+    a = r.dataset.attrs
+    assert a["gear_ratio"] == pytest.approx(0.25, abs=1e-4)
+    assert a["corrected_steps_per_mm"] == pytest.approx(1000.0, rel=4e-4)
+    assert a["planted_gear"] == 0.25  # 1 um per step on an axis GRBL thinks moves 4 um
+    assert r.table.set_index("symbol").loc["$100", "planted"] == 1000.0
+    assert r.faults_recovered == []

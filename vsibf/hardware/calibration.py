@@ -46,6 +46,7 @@ import pandas as pd
 import xarray as xr
 
 from .._atomic import write_netcdf, write_text
+from .._validation import as_float_array
 from ..motion import trapezoid_distance
 from . import _checks
 from .grbl import (
@@ -290,9 +291,14 @@ def fit_linearity(
 
     Also returns standard errors (``*_se``) from the residual variance.
     """
-    P = np.asarray(target_mm, float).ravel()
-    y = np.asarray(measured_mm, float).ravel()
-    d = np.asarray(direction, float).ravel()
+    P = as_float_array("target_mm", target_mm).ravel()
+    y = as_float_array("measured_mm", measured_mm).ravel()
+    d = as_float_array("direction", direction).ravel()
+    if not P.size == y.size == d.size or P.size < 4:
+        raise ValueError(
+            "target_mm, measured_mm and direction must have the same size (>= 4 readings), "
+            f"got {P.size}, {y.size} and {d.size}"
+        )
     X = np.column_stack([P, np.ones_like(P), d])
     coef, *_ = np.linalg.lstsq(X, y, rcond=None)
     res = y - X @ coef
@@ -332,8 +338,15 @@ def fit_trapezoid(
     """Fit latency, peak speed and acceleration of a rest-to-rest move to sampled positions."""
     from scipy.optimize import least_squares
 
-    t = np.asarray(t_s, float)
-    s = np.asarray(travelled_mm, float)
+    t = as_float_array("t_s", t_s, ndim=1)
+    s = as_float_array("travelled_mm", travelled_mm, ndim=1)
+    if t.size != s.size or t.size < 4:
+        raise ValueError(
+            f"t_s and travelled_mm must have the same length (>= 4 samples), got {t.size} and "
+            f"{s.size}"
+        )
+    for name, v in (("distance_mm", distance_mm), ("v0_mm_s", v0_mm_s), ("a0_mm_s2", a0_mm_s2)):
+        _checks.real(name, v, lo=0, lo_open=True)
 
     def resid(p):
         return trapezoid_position(t, distance_mm, p[1], p[2], p[0]) - s
@@ -784,7 +797,7 @@ def analyse(
             )
         dyn_fit = {k: float(np.mean([f[k] for f in fits])) for k in fits[0]}
 
-    planted = _planted(port)
+    planted = _planted(port, spm)
     ds = xr.Dataset(
         data_vars={
             "reading_mm": (
@@ -910,13 +923,24 @@ def port_identity(port: str) -> str:
     return f"emulator://{parts.netloc}{parts.path}" + (f"?{urlencode(keep)}" if keep else "")
 
 
-def _planted(port: str) -> dict[str, float]:
+def _planted(port: str, steps_per_mm: float) -> dict[str, float]:
+    """What an emulated bench was given, in the traverse's terms.
+
+    ``gear`` is the actual travel per commanded travel: the plant's gear ratio times its
+    nominal travel per step times ``$100`` (1 times the gear when ``$100`` matches the
+    mechanism, 1/4 of it for GRBL's default 250 steps/mm on a 1000 steps/mm axis).
+    """
     if not port.startswith("emulator://"):
         return {}
     from .emulator import parse_url
 
     u = parse_url(port)
-    return {"gear": u.plant.gear, "backlash_mm": u.plant.backlash_mm, "noise_mm": u.plant.noise_mm}
+    per_step = u.plant.k_nominal_mm_per_step * steps_per_mm
+    return {
+        "gear": u.plant.gear * per_step,
+        "backlash_mm": u.plant.backlash_mm,
+        "noise_mm": u.plant.noise_mm,
+    }
 
 
 def _summary_table(s: dict, planted: dict) -> pd.DataFrame:

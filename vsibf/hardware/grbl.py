@@ -475,12 +475,18 @@ def program_to_gcode(
     """
     if not isinstance(program, MotorProgram) or not program.moves:
         raise ValueError(f"program must be a non-empty MotorProgram, got {program!r}")
-    if not steps_per_mm > 0:
-        raise ValueError(f"steps_per_mm must be > 0, got {steps_per_mm!r}")
-    if not sample_dt_s > 0:
-        raise ValueError(f"sample_dt_s must be > 0, got {sample_dt_s!r}")
-    if compensate and not (accel_mm_s2 and accel_mm_s2 > 0):
-        raise ValueError(f"accel_mm_s2 ($120) must be > 0 to compensate, got {accel_mm_s2!r}")
+    steps_per_mm = _checks.real("steps_per_mm", steps_per_mm, unit="steps/mm", lo=0, lo_open=True)
+    sample_dt_s = _checks.real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
+    if max_rate_mm_min is not None:
+        _checks.real("max_rate_mm_min", max_rate_mm_min, unit="mm/min", lo=0, lo_open=True)
+    if accel_mm_s2 is not None:
+        _checks.real("accel_mm_s2", accel_mm_s2, unit="mm/s^2", lo=0, lo_open=True)
+    if travel_mm is not None:
+        travel_mm = _checks.pair("travel_mm", travel_mm, unit="mm")
+    planner_blocks = _checks.integer("planner_blocks", planner_blocks, lo=3)
+    compensate = _checks.flag("compensate", compensate)
+    if compensate and accel_mm_s2 is None:
+        raise ValueError("accel_mm_s2 ($120) must be given (> 0 mm/s^2) to compensate, got None")
     vmax = (max_rate_mm_min if max_rate_mm_min else math.inf) / 60.0
     spm = float(steps_per_mm)
     lines = ["G90 G93"]
@@ -943,7 +949,6 @@ class GrblMotor:
                 f"{f', $130={s[130]:g} mm' if 130 in s else ''}. Write the axis' settings "
                 "(set_setting) before relying on positions, speeds or travel."
             )
-            log.warning(msg)
             warnings.warn(GrblSettingsRestored(msg, s), stacklevel=3)
 
     # ---------------------------------------------------------------- commands
@@ -1160,14 +1165,14 @@ class GrblMotor:
     def target_step(self, x_mm: float) -> int:
         """Step GRBL gives the absolute target ``x_mm`` (mm -> steps).
 
-        GRBL's rule (:mod:`vsibf.hardware.numerics`): the float32 target times the
-        float32 ``$100``, rounded with ``lround`` (half a step away from zero).  A step
-        just outside ``travel_mm`` (a travel end between two steps) is moved one step
-        inwards.
+        GRBL's rule (:mod:`vsibf.hardware.numerics`) applied to ``x_mm`` written with up to
+        6 decimals, as the board (``build="avr"``) reads it: float32 ``read_float``, the
+        float32 product with ``$100``, ``lround`` (half a step away from zero).  A step just
+        outside ``travel_mm`` (a travel end between two steps) is moved one step inwards.
         """
         x = _checks.real("x_mm", x_mm, unit="mm")
         spm = self.steps_per_mm
-        n = target_steps(np.float32(x), spm)
+        n = steps_of_text(_fmt(x, 6), spm, build="avr")
         lo, hi = self.travel_mm
         if n / spm > hi + 1e-9:
             n -= 1
@@ -1238,14 +1243,14 @@ class GrblMotor:
         if timeout_s is not None:
             timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         text, n = self._plan_absolute(x)
-        start = self.last_status.x_mm if self.last_status is not None else x
+        start = self.status().x_mm if wait else x
         motion = f"G1 X{text} F{_fmt(feed)}" if feed else f"G0 X{text}"
         self.command(f"G90 G94 {motion}", retry=True)
         self._gc_mm = parse_number(text)
         if not wait:
             return None
         tout = self._motion_timeout(x - start, feed) if timeout_s is None else timeout_s
-        return self._verify(self.wait_until_idle(tout), n, x)
+        return self._verify(self._wait(tout, (start, n / self.steps_per_mm)), n, x)
 
     def move_by(
         self,
@@ -1272,7 +1277,7 @@ class GrblMotor:
         gc = self._gc_mm
         if gc is None:  # GRBL synced its parser to the step counter (reset, homing, alarm)
             gc = steps_to_mpos(round(st.x_mm * spm), spm)
-        dn = target_steps(np.float32(dx_mm), spm)
+        dn = steps_of_text(_fmt(dx_mm, 6), spm, build="avr")
         dtext = step_text(dn, spm)
         gc_new = np.float32(gc + parse_number(dtext))
         n = target_steps(gc_new, spm)
@@ -1284,7 +1289,7 @@ class GrblMotor:
         if not wait:
             return None
         tout = self._motion_timeout(dx_mm, feed) if timeout_s is None else timeout_s
-        return self._verify(self.wait_until_idle(tout), n, st.x_mm + dx_mm)
+        return self._verify(self._wait(tout, (st.x_mm, n / spm)), n, st.x_mm + dx_mm)
 
     def jog_to(
         self, x_mm: float, *, feed_mm_min: float, wait: bool = True, timeout_s: float | None = None
@@ -1302,14 +1307,14 @@ class GrblMotor:
         if timeout_s is not None:
             timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         text, n = self._plan_absolute(x)
-        start = self.last_status.x_mm if self.last_status is not None else x
+        start = self.status().x_mm if wait else x
         self.command(f"$J=G90 G21 X{text} F{_fmt(feed)}", retry=True)
         self._gc_mm = parse_number(text)
         self._jogging = True
         if not wait:
             return None
         tout = self._motion_timeout(x - start, feed) if timeout_s is None else timeout_s
-        return self._verify(self.wait_until_idle(tout), n, x)
+        return self._verify(self._wait(tout, (start, n / self.steps_per_mm)), n, x)
 
     def wait_until_idle(self, timeout_s: float) -> GrblStatus:
         """Block until the planner is empty and GRBL is ``Idle``; returns the final status.
@@ -1323,8 +1328,16 @@ class GrblMotor:
         transmission-error reply, or when an ``ok`` for it comes while the axis still
         moves (a garbled line GRBL accepted as something else); a dwell is idempotent.
         An axis that moves on beyond ``travel_mm`` (a corrupted line GRBL took for another
-        valid target) is stopped (:meth:`stop`) and ``GrblPositionError`` raised.
+        valid target) is stopped (:meth:`stop`: it coasts to rest within the braking
+        distance ``v^2 / (2 $120)``) and ``GrblPositionError`` raised; :meth:`move_to`,
+        :meth:`move_by` and :meth:`jog_to` also stop it once it runs past their own target.
+        End switches remain the machine's real protection.
         """
+        return self._wait(timeout_s, None)
+
+    def _wait(self, timeout_s: float, move: tuple[float, float] | None) -> GrblStatus:
+        """:meth:`wait_until_idle`; with ``move = (start_mm, end_mm)`` of the one move the
+        driver just sent, an axis that runs on past ``end_mm`` is stopped as a runaway."""
         timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._drain()
         deadline = self.clock.now() + timeout_s
@@ -1341,8 +1354,10 @@ class GrblMotor:
                 seq, last_seen = self._status_seq, now
                 st = self.last_status
                 outside = self._outside_travel(st.x_mm)
+                if move is not None:
+                    outside = max(outside, self._past_end(st.x_mm, *move))
                 if st.state in ("Run", "Jog") and outside > outside_prev > 0:
-                    self._runaway(st)
+                    self._runaway(st, move)
                 outside_prev = outside
                 if sync is None and st.state == "Idle":
                     self._jogging = False
@@ -1398,18 +1413,28 @@ class GrblMotor:
         tol = max(1.0 / self.steps_per_mm, 10.0**-COORD_DECIMALS_MM)
         return max(lo - tol - x_mm, x_mm - hi - tol, 0.0)
 
-    def _runaway(self, st: GrblStatus) -> None:
+    def _past_end(self, x_mm: float, start_mm: float, end_mm: float) -> float:
+        """How far ``x_mm`` lies beyond ``end_mm`` seen from ``start_mm`` (tolerance off), mm."""
+        tol = max(1.0 / self.steps_per_mm, 10.0**-COORD_DECIMALS_MM)
+        if abs(end_mm - start_mm) <= tol:
+            return max(abs(x_mm - end_mm) - tol, 0.0)
+        return max((x_mm - end_mm) * math.copysign(1.0, end_mm - start_mm) - tol, 0.0)
+
+    def _runaway(self, st: GrblStatus, move: tuple[float, float] | None) -> None:
+        where = (
+            f"past the commanded end {move[1]:.4f} mm of the move from {move[0]:.4f} mm"
+            if move is not None and self._past_end(st.x_mm, *move) > 0
+            else f"beyond travel_mm={self.travel_mm}"
+        )
         try:
             stopped = self.stop()
         except GrblError as exc:  # pragma: no cover - report the runaway first
             raise GrblPositionError(
-                f"the axis moves beyond travel_mm={self.travel_mm} (GRBL reports {st.raw!r}) "
-                f"and could not be stopped: {exc}"
+                f"the axis moves {where} (GRBL reports {st.raw!r}) and could not be stopped: {exc}"
             ) from exc
         raise GrblPositionError(
-            f"the axis moved beyond travel_mm={self.travel_mm} mm (GRBL reported {st.raw!r}): "
-            "GRBL executes a target the driver never sent (a line corrupted on the way); "
-            f"stopped at X={stopped.x_mm:.4f} mm"
+            f"the axis moved {where} (GRBL reported {st.raw!r}): GRBL executes a target the "
+            f"driver never sent (a line corrupted on the way); stopped at X={stopped.x_mm:.4f} mm"
         )
 
     def sample_motion(self, duration_s: float, interval_s: float = 0.02) -> list[GrblStatus]:
