@@ -25,12 +25,24 @@
 # * a velocity/acceleration check: status polled every 20 ms during a long move at
 #   `$110`, a trapezoid fitted and compared with `$110`/`$120`.
 #
-# With `port = "emulator"` (the default, used by `make reproduce` and the tests) it talks
-# to the emulated controller and plant of `vsibf.hardware.emulator` on a virtual clock,
-# with a planted gear-ratio error and backlash, so the outputs are byte-identical on every
-# run. Set `port = "/dev/ttyUSB0"` and `reference = "manual"` (type in the dial gauge) to
-# calibrate the real machine. Readings are appended to `build/calibration/` as they are
-# taken; after an interruption, `resume = True` continues where it stopped.
+# `port` selects the controller:
+#
+# * `"emulator"` (the default, used by `make reproduce` and the tests): the emulated
+#   controller and plant of `vsibf.hardware.emulator` on a virtual clock, with the planted
+#   gear-ratio error, backlash and gauge noise below, so the outputs are byte-identical on
+#   every run;
+# * any `emulator://?...` URL: an emulated bench of your own (see
+#   `vsibf.hardware.emulator.parse_url`), e.g. `"emulator://?eeprom=blank&seed=7"` for a
+#   freshly flashed board running GRBL's defaults (`$100=250` steps/mm);
+# * a serial port (`"/dev/ttyUSB0"`, `"COM3"`) or `"socket://host:port"`: the real GRBL 1.1
+#   controller; use `reference = "manual"` (type in the dial gauge) or `"grbl"` (a dry run).
+#
+# If the controller boots with restored default settings (`error:7`: a blank EEPROM or a
+# settings-version change), the driver warns with the `$100`, `$110`, `$120` it read back.
+# Targets are rounded to motor steps exactly as GRBL rounds them (half a step away from
+# zero), so a target half-way between two steps is no error. Readings are appended to
+# `build/calibration/` as they are taken; after an interruption, `resume = True` continues
+# where it stopped (a reading torn by the interruption is taken again).
 
 # %% tags=["parameters"]
 port = "emulator"
@@ -85,7 +97,11 @@ url
 with hw.GrblMotor(url, travel_mm=tuple(travel_mm), poll_interval_s=0.25) as motor:
     settings = motor.settings()
     result = run_traverse(motor, config, workdir, reference=reference, resume=resume)
-{n: settings[n] for n in (100, 110, 120, 130)}
+{
+    "settings": {n: settings[n] for n in (100, 110, 120, 130)},
+    "faults_recovered": result.faults_recovered,
+    "repaired": result.repaired,
+}
 
 # %% [markdown]
 # ## Deviations, backlash and the fitted trapezoid
