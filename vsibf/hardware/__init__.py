@@ -5,6 +5,7 @@
 to an emulated GRBL 1.1h controller and plant (:mod:`vsibf.hardware.emulator`), and
 ``GrblMotor("/dev/ttyUSB0")`` to the real one.  Units: mm on the axis (GRBL), steps via
 ``$100`` (steps/mm); the aperture is ``phi = k * D`` with ``k = 1/$100`` mm/step.
+GRBL's own float32 number handling and step rounding: :mod:`vsibf.hardware.numerics`.
 """
 
 from __future__ import annotations

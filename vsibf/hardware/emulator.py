@@ -27,6 +27,15 @@ Three layers, all deterministic for a given seed:
   coolant, probing, ``G10``/``G92``/``G28``, ``$C``, ``$SLP`` and ``$RST`` reply ``error:20`` or
   ``error:3`` (unsupported), and the work offset is always zero.
 
+Numbers are GRBL's: words are parsed into float32 with ``read_float``, targets become
+steps with ``lround`` of a float32 product and reports are printed with ``printFloat``
+(:mod:`vsibf.hardware.numerics`; ``build=avr`` for the ATmega328p, ``build=host`` for a
+PC build).  Power-up follows ``main()``: with invalid EEPROM settings (``eeprom=blank`` or
+``eeprom=old_version``) ``settings_init()`` prints ``error:7`` and the ``$$`` dump of the
+restored defaults before the banner, and every open of the port is such a power-up
+(DTR resets an Arduino).  Injected faults are listed in :attr:`Firmware.fault_log`;
+:class:`TargetedFault` aims one at a known byte.
+
 :class:`EmulatedDevice` ties a plant, a clock and the EEPROM together; the pyserial
 handler (``emulator://``, :mod:`vsibf.hardware.protocol_emulator`) opens one.  A device
 with a name (``emulator://bench``) outlives its port: reopening it power-cycles the
