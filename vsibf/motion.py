@@ -83,12 +83,17 @@ def trapezoid_distance(
     a = np.asarray(accel, dtype=float)
     d = a if decel is None else np.asarray(decel, dtype=float)
     v, ta, tc, td = trapezoid_phases(distance, v_peak, a, d)
+    return _distance_in_phases(u_s, np.abs(np.asarray(distance, dtype=float)), v, ta, tc, td, a, d)
+
+
+def _distance_in_phases(u_s, D, v, ta, tc, td, a, d) -> np.ndarray:
+    """Distance travelled at local time ``u_s`` given the phases (the one position law)."""
     u = np.asarray(u_s, dtype=float)
     ua = np.clip(u, 0.0, ta)
     uc = np.clip(u - ta, 0.0, tc)
     ud = np.clip(u - ta - tc, 0.0, td)
     s = 0.5 * a * ua * ua + v * uc + v * ud - 0.5 * d * ud * ud
-    return np.minimum(s, np.abs(np.asarray(distance, dtype=float)))
+    return np.minimum(s, D)
 
 
 def trapezoid_velocity(
@@ -159,6 +164,128 @@ def fraction_trapezoid(
     td = np.asarray(q, dtype=float) * (1.0 - np.asarray(p, dtype=float)) * T
     v = D / (T - 0.5 * (ta + td))
     return v, v / ta, v / td
+
+
+def ramp_sum_range(
+    distance: ArrayLike, duration_s: ArrayLike, v_max: float, a_max: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Range ``(S_min, S_max)`` of ``S = 1/accel + 1/decel`` (s^2/L) of feasible timed moves.
+
+    A rest-to-rest move of ``|distance|`` (L) lasting exactly ``duration_s`` (s) with ramps
+    ``accel``, ``decel`` cruises at the small root of ``|D| = v T - v^2 S / 2``
+    (:func:`cruise_speed_for_duration`), which grows with ``S``.  It respects the limits
+    when both ramps are at most ``a_max`` (``S >= S_min = 2 / a_max``), the root exists
+    (``S <= T^2 / (2 |D|)``, a triangle filling the whole duration) and the cruise speed is
+    at most ``v_max`` (``S <= 2 (v_max T - |D|) / v_max^2`` once ``2 |D| / T > v_max``).
+    The range is empty (``S_max < S_min``) exactly when ``|D|`` exceeds
+    :func:`max_rest_to_rest_distance`; ``S_max`` is ``inf`` for a zero distance.
+    """
+    D = np.abs(np.asarray(distance, dtype=float))
+    T = np.asarray(duration_s, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        triangle = np.where(D > 0, T * T / (2.0 * D), np.inf)
+        capped = 2.0 * (v_max * T - D) / v_max**2
+    s_max = np.where(2.0 * D <= v_max * T, triangle, capped)
+    return np.broadcast_to(2.0 / a_max, s_max.shape).copy(), s_max
+
+
+def shaped_trapezoid(
+    distance: ArrayLike,
+    duration_s: ArrayLike,
+    sigma: ArrayLike,
+    omega: ArrayLike,
+    v_max: float,
+    a_max: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Feasible timed trapezoid from two shape numbers in ``[0, 1]``: ``(v, accel, decel)``.
+
+    ``sigma`` places ``S = 1/accel + 1/decel`` in its feasible range
+    (:func:`ramp_sum_range`; 0: both ramps at ``a_max``, 1: the slowest ramps the limits
+    allow), ``omega`` splits it (``1/accel = 1/a_max + omega (S - 2/a_max)``; 0.5:
+    symmetric).  Every ``(sigma, omega)`` in the unit square gives a move of ``|distance|``
+    (L) lasting exactly ``duration_s`` (s) within ``v_max`` (L/s) and ``a_max`` (L/s^2),
+    provided the distance fits (``<= max_rest_to_rest_distance``; larger distances are
+    treated as that maximum, a bang-bang move).  The map is continuous and, for
+    ``0 < sigma``, one-to-one, so a bounded optimiser needs no barrier for the limits.
+    For a zero distance the move is a hold; ``(0, a_max, a_max)`` is returned.
+    """
+    D = np.abs(np.asarray(distance, dtype=float))
+    T = np.asarray(duration_s, dtype=float)
+    sg = np.clip(np.asarray(sigma, dtype=float), 0.0, 1.0)
+    om = np.clip(np.asarray(omega, dtype=float), 0.0, 1.0)
+    s_min, s_max = ramp_sum_range(D, T, v_max, a_max)
+    # A hair inside the range, so that the cruise speed's discriminant stays >= 0 after
+    # round-off (timed_move recomputes it from the ramps).
+    s_max = np.maximum(np.where(np.isfinite(s_max), s_max * (1 - 1e-9), s_min), s_min)
+    S = s_min + sg * (s_max - s_min)
+    inv_acc = 0.5 * s_min + om * (S - s_min)
+    inv_dec = S - inv_acc
+    acc, dec = 1.0 / inv_acc, 1.0 / inv_dec
+    v = cruise_speed_for_duration(D, T, acc, dec)
+    # At the edge of the range the discriminant is ~0 and may round below it.
+    v = np.where(np.isnan(v), 2.0 * D / np.maximum(T, 1e-300), v)
+    return np.minimum(v, v_max), np.minimum(acc, a_max), np.minimum(dec, a_max)
+
+
+def trapezoid_shape(
+    distance: ArrayLike,
+    duration_s: ArrayLike,
+    accel: ArrayLike,
+    decel: ArrayLike,
+    v_max: float,
+    a_max: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`shaped_trapezoid`: ``(sigma, omega)`` of given ramps, clipped to [0, 1]."""
+    D = np.abs(np.asarray(distance, dtype=float))
+    s_min, s_max = ramp_sum_range(D, duration_s, v_max, a_max)
+    ia, idc = 1.0 / np.asarray(accel, dtype=float), 1.0 / np.asarray(decel, dtype=float)
+    S = ia + idc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sigma = np.where(s_max > s_min, (S - s_min) / (s_max - s_min), 0.0)
+        omega = np.where(S > s_min, (ia - 0.5 * s_min) / (S - s_min), 0.5)
+    return np.clip(np.nan_to_num(sigma), 0.0, 1.0), np.clip(np.nan_to_num(omega, nan=0.5), 0.0, 1.0)
+
+
+def chain_positions(
+    t_s: ArrayLike,
+    t_div_s: ArrayLike,
+    x_div: ArrayLike,
+    v_cruise: ArrayLike,
+    accel: ArrayLike,
+    decel: ArrayLike,
+) -> np.ndarray:
+    """Positions (L) at times ``t_s`` of a chain of timed rest-to-rest trapezoids.
+
+    Move ``i`` goes from ``x_div[..., i]`` at ``t_div_s[..., i]`` to ``x_div[..., i+1]`` at
+    ``t_div_s[..., i+1]`` with cruise speed ``v_cruise[..., i]`` and ramps ``accel``,
+    ``decel`` (L/s, L/s^2), as :func:`timed_move` makes it.  Leading dimensions are a
+    batch of chains (e.g. the perturbed patterns of a finite-difference Jacobian); the
+    result has shape ``batch + t_s.shape`` for a 1-D ``t_s``.  Times outside the chain
+    are clamped to its ends.
+    """
+    t = np.asarray(t_s, dtype=float)
+    td = np.asarray(t_div_s, dtype=float)
+    xd = np.asarray(x_div, dtype=float)
+    v = np.asarray(v_cruise, dtype=float)
+    a = np.asarray(accel, dtype=float)
+    d = np.asarray(decel, dtype=float)
+    batch = np.broadcast_shapes(td.shape[:-1], xd.shape[:-1], v.shape[:-1])
+    td = np.broadcast_to(td, batch + td.shape[-1:]).reshape(-1, td.shape[-1])
+    xd = np.broadcast_to(xd, batch + xd.shape[-1:]).reshape(-1, xd.shape[-1])
+    v, a, d = (np.broadcast_to(z, batch + z.shape[-1:]).reshape(-1, z.shape[-1]) for z in (v, a, d))
+    # Move of every time: the number of interior division times at or before it.
+    idx = (t[None, None, :] >= td[:, 1:-1, None]).sum(axis=1)
+    n_b, m = v.shape
+    dist = np.diff(xd, axis=-1)
+    # Phases per move, then gathered per time in one take (cheaper than per time).
+    vp, ta, tc, tdec = trapezoid_phases(dist, v, a, d)
+    per_move = np.stack(
+        [td[:, :-1], xd[:, :-1], np.sign(dist), np.abs(dist), vp, ta, tc, tdec, a, d], axis=-1
+    )
+    g = per_move.reshape(n_b * m, -1)[np.arange(n_b)[:, None] * m + idx]
+    tt = np.clip(t[None, :], td[:, :1], td[:, -1:])
+    travelled = _distance_in_phases(tt - g[..., 0], *(g[..., k] for k in range(3, 10)))
+    return (g[..., 1] + g[..., 2] * travelled).reshape(batch + t.shape)
 
 
 def block_duration_s(

@@ -1,63 +1,112 @@
 """1-D variable-spot trajectory optimisation (paper sec. 4.2, figs 5 and 6).
 
-The beam scans a line at constant speed ``v_scan`` while the diaphragm motor moves
-through a chain of rest-to-rest trapezoidal velocity profiles (the S-curve
-transformation): one move per S-curve of the target etching-time spline, from the
-aperture at one division point (a stationary point of the spline, or an end of the
-line) to the next, timed so that it starts and ends when the beam passes those
-points.  Generalized pattern search (:mod:`vsibf.patternsearch`) adjusts the pattern
-``[aperture perturbations at the division points (mm), acceleration of each move
-(steps/s^2), deceleration of each move (steps/s^2)]`` to minimise the RMSD between the
-computed and the target etching time (s).  Patterns that break the machine limits
-(speed, acceleration, aperture range) are rejected by the extreme barrier, so every
-evaluated trajectory, and the result, is feasible.
+The beam scans a line at constant speed while the diaphragm motor runs one rest-to-rest
+trapezoid per S-curve of the target etching-time spline (the S-curve transformation).
+:func:`vsibf.lineproblem.line_problem` describes the line (target, spline, division
+points, limits, speed, ends) and the pattern; :func:`solve` minimises the RMSD (s)
+between the computed and the target etching time over the pattern with one of
+:data:`METHODS`:
 
-Forward model used inside the optimiser
----------------------------------------
-The etching time is the trapezoid rule in time over nodes spaced ``node_spacing_mm``
-along the line (default a third of the smallest aperture, so the Gaussian integrand
-is resolved to ~1e-10; see :mod:`vsibf.etching`).  A move only changes the aperture at
-the nodes it spans, hence only the etching time within a few apertures of them:
-each move's contribution is cached by its parameters and the total is updated
-incrementally, so one evaluation costs about one move's worth of exponentials.  The
-reported ``etching_time_s`` is recomputed with :func:`vsibf.etching.etching_time`
-from the returned, finely sampled trajectory.
+``"trf"`` (default)
+    :func:`scipy.optimize.least_squares` (trust-region reflective, bounded) on the
+    residual vector, with a forward-difference Jacobian whose columns each recompute only
+    the one or two moves they touch (:meth:`vsibf.lineproblem.LineModel.jacobian`).
+    Chosen by measurement: ``benchmarks/bench_line.py`` prints it against the others.
+``"gps"``
+    The paper's generalized pattern search (:mod:`vsibf.patternsearch`), Table 1's
+    ``N_iter,max = 240`` iterations.
+``"powell"``, ``"nelder-mead"``
+    :func:`scipy.optimize.minimize` on the RMSD with the pattern's bounds (peers for the
+    benchmark).
+
+Every pattern in the box is a feasible trajectory (see :mod:`vsibf.lineproblem`), so
+each method only needs the bounds; the returned program is checked against the limits,
+and the reported ``etching_time_s`` is recomputed with :func:`vsibf.etching.etching_time`
+from the returned, finely sampled trajectory.  :func:`optimize_line` is the one-call
+form (the signature used throughout the compendium).
 """
 
 from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.optimize import OptimizeResult
 
-from ._validation import (
-    as_float_array,
-    check_choice,
-    check_increasing,
-    check_int,
-    check_same_length,
-    check_scalar,
+from ._validation import check_choice, check_int, check_scalar
+from .etching import etching_time
+from .lineproblem import (
+    MAX_LINE_SAMPLES,
+    DivisionOptions,
+    LineModel,
+    LineProblem,
+    UnreachableTargetWarning,
+    aperture_guess_mm,
+    line_problem,
 )
-from .etching import beam_scanning_velocity, etching_time, plateau_etching_time
-from .motion import MachineLimits, MotorProgram, program_from_waypoints
-from .patternsearch import PatternSearchResult, pattern_search
-from .removal import FOUR_LN2, GAUSS_AREA_PER_FWHM
-from .scurve import division_points, target_spline
+from .motion import MachineLimits, MotorProgram
+from .parameters import TABLE1
+from .patternsearch import pattern_search
 
-#: Smallest ramp fraction (keeps accelerations finite).
-RAMP_FRACTION_MIN = 0.02
+#: Optimisation methods of :func:`solve`.
+METHODS = ("trf", "gps", "powell", "nelder-mead")
+#: The default method (chosen by measurement, see ``benchmarks/bench_line.py``).
+DEFAULT_METHOD = "trf"
 
+#: Options of each method and their defaults (``max_iter``: Table 1's ``N_iter,max``).
+METHOD_OPTIONS: dict[str, dict] = {
+    "trf": {
+        "max_iter": TABLE1.n_iter_max,
+        "max_evals": None,
+        "ftol": 1e-6,
+        "xtol": 1e-6,
+        "gtol": 1e-8,
+        "fd_step": 1e-6,
+        "bound_margin": 0.01,
+        "stall_iter": 5,
+        "stall_tol": 1e-2,
+        "rmsd_tol": 1e-3,
+        "ridge": 1e-4,
+        "x_scale": 1.0,
+        "snap": 0.05,
+        "max_rounds": 1,
+    },
+    "gps": {
+        "max_iter": TABLE1.n_iter_max,
+        "max_evals": None,
+        "search": "sweep",
+        "poll_basis": "2n",
+        "mesh_tol": 1e-3,
+        "mesh_size": 1.0,
+        "max_mesh_size": 2.0,
+    },
+    "powell": {"max_iter": TABLE1.n_iter_max, "max_evals": None, "xtol": 1e-4, "ftol": 1e-6},
+    "nelder-mead": {"max_iter": None, "max_evals": None, "xatol": 1e-4, "fatol": 1e-6},
+}
 
-class UnreachableTargetWarning(UserWarning):
-    """The optimised trajectory stays far from the target (shape not reachable)."""
+__all__ = [
+    "DEFAULT_METHOD",
+    "METHODS",
+    "METHOD_OPTIONS",
+    "DivisionOptions",
+    "LineProblem",
+    "LineSolution",
+    "LineTrajectory",
+    "UnreachableTargetWarning",
+    "aperture_guess_mm",
+    "line_problem",
+    "optimize_line",
+    "solve",
+]
 
 
 @dataclass
 class LineTrajectory:
-    """Result of :func:`optimize_line`: the diaphragm trajectory of one scan line.
+    """The diaphragm trajectory of one scan line (result of :func:`solve`).
 
     Attributes
     ----------
@@ -84,13 +133,15 @@ class LineTrajectory:
     direction : int
         +1 (towards increasing s) or -1.
     history : numpy.ndarray
-        Objective (RMSD, s) per pattern-search iteration, index 0 = start.
-    search : PatternSearchResult
-        The full pattern-search record.
+        Objective (RMSD, s) per iteration, index 0 = start.
+    search : scipy.optimize.OptimizeResult
+        The optimiser's record (:class:`LineSolution` without the trajectory): ``x``,
+        ``fun``, ``nit``/``n_iter``, ``nfev``/``n_evals``, ``message``, ``history``...
     initial_rmsd_s : float
-        RMSD of the starting pattern, s.
+        RMSD of the starting pattern (forward model), s.
     stationary_s_mm : numpy.ndarray
-        The target spline's stationary points that defined the S-curves, mm.
+        The target spline's division points (extrema, shoulders) that defined the S-curves,
+        mm.
     """
 
     s_mm: np.ndarray
@@ -112,7 +163,7 @@ class LineTrajectory:
     end_mm: float
     direction: int
     history: np.ndarray
-    search: PatternSearchResult = field(repr=False)
+    search: OptimizeResult = field(repr=False)
     initial_rmsd_s: float = float("nan")
     stationary_s_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -133,310 +184,492 @@ class LineTrajectory:
 
     @property
     def relative_rmsd(self) -> float:
-        """RMSD as a fraction of the target's range."""
-        span = float(np.ptp(self.target_etching_time_s))
-        return self.rmsd_s / span if span > 0 else float("nan")
+        """RMSD as a fraction of the target's range; of its level for a flat target."""
+        return self.rmsd_s / _target_span(self.target_etching_time_s)
 
 
-def aperture_guess_mm(
-    target_s: ArrayLike, v_scan_mm_s: float, phi2_mm: float, phi0_mm: float, limits: MachineLimits
-) -> np.ndarray:
-    """Plateau inversion ``phi1 = sqrt(T v phi0^2 / (1.0645 phi2))`` clipped to the range (mm)."""
-    T = np.maximum(np.asarray(target_s, dtype=float), 0.0)
-    phi = np.sqrt(T * v_scan_mm_s * phi0_mm**2 / (GAUSS_AREA_PER_FWHM * phi2_mm))
-    return np.clip(phi, limits.phi_min_mm, limits.phi_max_mm)
+def _target_span(T: np.ndarray) -> float:
+    """The target's range, or its (positive) level when it is flat, s."""
+    span = float(np.ptp(T))
+    return span if span > 0 else float(np.max(T))
 
 
-def ramps_from_fractions(
-    A_mm, div_t_s, p, q, limits: MachineLimits
-) -> tuple[np.ndarray, np.ndarray]:
-    """Accelerations and decelerations (steps/s^2) of the moves through apertures ``A_mm``."""
-    acc, dec = np.empty(len(p)), np.empty(len(p))
-    for i in range(len(p)):
-        dist = abs(A_mm[i + 1] - A_mm[i]) / limits.mm_per_step
-        tau = div_t_s[i + 1] - div_t_s[i]
-        r = move_ramps(max(dist, 1e-9), tau, p[i], q[i], limits)
-        if r is None:
-            raise ValueError(f"move {i} is infeasible at the limits (p={p[i]!r}, q={q[i]!r})")
-        acc[i], dec[i] = r[1], r[2]
-    return acc, dec
+class LineSolution(OptimizeResult):
+    """Result of :func:`solve`: scipy's ``OptimizeResult`` fields plus the trajectory.
 
-
-def max_rest_to_rest_distance_steps(duration_s: ArrayLike, limits: MachineLimits) -> np.ndarray:
-    """Longest rest-to-rest move (steps) that fits in ``duration_s`` at the limits."""
-    T = np.asarray(duration_s, dtype=float)
-    a, v = limits.a_max_steps_s2, limits.v_max_steps_s
-    return np.where(T <= 2 * v / a, a * T * T / 4, v * (T - v / a))
-
-
-def move_ramps(dist_steps: float, duration_s: float, p: float, q: float, limits: MachineLimits):
-    """Trapezoid of a rest-to-rest move from its shape fractions, or None if infeasible.
-
-    The acceleration phase lasts ``t_a = p * duration`` and the deceleration phase
-    ``t_d = q * (1 - p) * duration`` (so ``t_a + t_d <= duration`` by construction);
-    the cruise speed follows from the distance:
-    ``v = dist / (duration - (t_a + t_d) / 2)``, ``accel = v / t_a``, ``decel = v / t_d``.
-    For a given move, ``(p, q)`` and ``(accel, decel)`` are in one-to-one
-    correspondence; the fractions decouple the ramp shape from the move's length,
-    so a change of the apertures never makes a shape infeasible unless the limits
-    themselves are hit.  Returns ``(v_cruise, accel, decel, t_a, t_cruise)`` in
-    steps/s, steps/s^2 and s.
+    Keys (also attributes): ``x`` (pattern), ``fun`` (RMSD of the forward model, s),
+    ``nit``, ``nfev`` (trajectories evaluated, Jacobian columns included), ``success``,
+    ``status`` (0 converged, 1 iteration or evaluation limit, 2 stopped by the
+    callback), ``message``, ``method``, ``history`` (dict of per-iteration arrays:
+    ``fun`` and ``n_evals``; GPS adds ``mesh_size``), ``initial_fun`` (s), ``n_iter`` and
+    ``n_evals`` (aliases of ``nit`` and ``nfev``), and ``trajectory``
+    (:class:`LineTrajectory`, checked against the limits).
     """
-    ta = p * duration_s
-    td = q * (1.0 - p) * duration_s
-    v = dist_steps / (duration_s - 0.5 * (ta + td))
-    acc, dec = v / ta, v / td
-    tol = 1 + 1e-12
-    if (
-        v > limits.v_max_steps_s * tol
-        or acc > limits.a_max_steps_s2 * tol
-        or dec > limits.a_max_steps_s2 * tol
-    ):
-        return None
-    return v, acc, dec, ta, duration_s - ta - td
 
 
-class _LineModel:
-    """Incremental forward model of one line for the pattern search (see module doc)."""
-
-    def __init__(
-        self,
-        s,
-        target,
-        v,
-        start,
-        direction,
-        div_t,
-        A0_mm,
-        phi2,
-        phi0,
-        limits,
-        node_spacing,
-        cutoff,
-        shift_times=False,
-    ):
-        self.s, self.target = s, target
-        self.n_seg = div_t.size - 1
-        self.div_t = div_t
-        self.A0 = A0_mm
-        self.limits = limits
-        self.k = limits.mm_per_step
-        self.amp = phi2 / phi0**2
-        t_total = div_t[-1]
-        n_nodes = max(3, int(math.ceil(t_total * v / node_spacing)) + 1)
-        self.t_nodes = np.linspace(0.0, t_total, n_nodes)
-        dt = self.t_nodes[1] - self.t_nodes[0]
-        self.w_nodes = np.full(n_nodes, dt)
-        self.w_nodes[[0, -1]] = dt / 2
-        self.c_nodes = start + direction * v * self.t_nodes
-        # -4 ln2 (s - c)^2 for every (node, position): the exp argument before / phi^2.
-        self.neg_d2 = -FOUR_LN2 * (s[None, :] - self.c_nodes[:, None]) ** 2
-        self.cutoff = cutoff
-        self.tau = np.diff(div_t)
-        self.shift_times = shift_times
-        self.cache: dict[tuple, tuple[int, int, np.ndarray] | None] = {}
-        self.base_x: np.ndarray | None = None
-        self.base_parts: list | None = None
-        self.base_T: np.ndarray | None = None
-        self.base_f = np.inf
-        self.n_segment_evals = 0
-        # Which moves each pattern coordinate touches: aperture j -> moves j-1 and j;
-        # the ramp fractions of move i -> move i.
-        m = self.n_seg
-        self.coord_segments = [tuple(i for i in (j - 1, j) if 0 <= i < m) for j in range(m + 1)]
-        self.coord_segments += [(i,) for i in range(m)] * 2
-        if shift_times:  # interior division j moves the ends of moves j-1 and j
-            self.coord_segments += [(j - 1, j) for j in range(1, m)]
-
-    # decoding ------------------------------------------------------------------
-    def split(self, x):
-        """Pattern -> (division apertures mm, ramp fractions p, q, division times s)."""
-        m = self.n_seg
-        t = self.div_t.copy()
-        if self.shift_times:
-            t[1:-1] += x[3 * m + 1 :]
-        return self.A0 + x[: m + 1], x[m + 1 : 2 * m + 1], x[2 * m + 1 : 3 * m + 1], t
-
-    def segment_phi(self, A_a, A_b, p, q, T, u):
-        """Aperture (mm) at local times ``u`` of a move lasting ``T`` s, or None if infeasible."""
-        dist = abs(A_b - A_a) / self.k
-        if dist < 1e-9:
-            return np.full(u.size, A_a)
-        if T <= 0:
-            return None
-        ramps = move_ramps(dist, T, p, q, self.limits)
-        if ramps is None:
-            return None
-        v, acc, dec, ta, tc = ramps
-        pos = np.where(
-            u < ta,
-            0.5 * acc * u * u,
-            np.where(
-                u < ta + tc,
-                0.5 * acc * ta * ta + v * (u - ta),
-                dist - 0.5 * dec * np.maximum(T - u, 0.0) ** 2,
-            ),
-        )
-        return A_a + math.copysign(self.k, A_b - A_a) * pos
-
-    def segment_part(self, i, key):
-        hit = self.cache.get(key)
-        if hit is not None or key in self.cache:
-            return hit
-        _, A_a, A_b, p, q, t_a, t_b = key
-        k0 = int(np.searchsorted(self.t_nodes, t_a, side="left"))
-        # Nodes t_a <= t < t_b belong to this move; the last move keeps the end node.
-        k1 = (
-            self.t_nodes.size
-            if i == self.n_seg - 1
-            else int(np.searchsorted(self.t_nodes, t_b, side="left"))
-        )
-        u = self.t_nodes[k0:k1] - t_a
-        phi = self.segment_phi(A_a, A_b, p, q, t_b - t_a, u)
-        if phi is None:
-            self.cache[key] = None
-            return None
-        if k1 <= k0:
-            self.cache[key] = (0, 0, np.zeros(0))
-            return self.cache[key]
-        reach = self.cutoff * max(A_a, A_b)
-        c0, c1 = self.c_nodes[k0], self.c_nodes[k1 - 1]
-        j0 = int(np.searchsorted(self.s, min(c0, c1) - reach, side="left"))
-        j1 = int(np.searchsorted(self.s, max(c0, c1) + reach, side="right"))
-        if j1 <= j0:
-            part = (0, 0, np.zeros(0))
-        else:
-            E = np.exp(self.neg_d2[k0:k1, j0:j1] / (phi * phi)[:, None])
-            part = (j0, j1, (self.w_nodes[k0:k1] * phi * self.amp) @ E)
-        self.n_segment_evals += 1
-        if len(self.cache) > 200_000:  # bound memory on very long runs
-            self.cache.clear()
-        self.cache[key] = part
-        return part
-
-    def key(self, x, i):
-        """Cache key of move ``i`` under pattern ``x`` (a hold ignores its ramp shape)."""
-        m = self.n_seg
-        a, b = self.A0[i] + x[i], self.A0[i + 1] + x[i + 1]
-        ta, tb = self.div_t[i], self.div_t[i + 1]
-        if self.shift_times:
-            if 0 < i:
-                ta += x[3 * m + i]
-            if i + 1 < m:
-                tb += x[3 * m + 1 + i]
-        if abs(b - a) <= 1e-12:
-            return (i, a, a, 0.0, 0.0, ta, tb)
-        return (i, a, b, x[m + 1 + i], x[2 * m + 1 + i], ta, tb)
-
-    def full(self, x):
-        """Etching time on ``s`` (s) for pattern ``x``, or None if infeasible.
-
-        The aperture bounds are not checked here: the pattern search's barrier (and
-        the clipping in the start refinement) keep the apertures in range.
-        """
-        T = np.zeros(self.s.size)
-        parts = []
-        for i in range(self.n_seg):
-            p = self.segment_part(i, self.key(x, i))
-            if p is None:
-                return None
-            parts.append(p)
-            T[p[0] : p[1]] += p[2]
-        return T, parts
-
-    def rmsd(self, T):
-        r = T - self.target
-        return math.sqrt(float(np.dot(r, r)) / r.size)
-
-    def __call__(self, x) -> float:
-        if self.base_x is None:
-            res = self.full(x)
-            if res is None:
-                return np.inf
-            T, parts = res
-            f = self.rmsd(T)
-            self.base_x, self.base_parts, self.base_T, self.base_f = x.copy(), parts, T, f
-            return f
-        changed = np.flatnonzero(x != self.base_x)
-        if changed.size == 0:
-            return self.base_f
-        segs = sorted({i for j in changed for i in self.coord_segments[j]})
-        T = self.base_T.copy()
-        new_parts = {}
-        for i in segs:
-            p = self.segment_part(i, self.key(x, i))
-            if p is None:
-                return np.inf
-            old = self.base_parts[i]
-            T[old[0] : old[1]] -= old[2]
-            T[p[0] : p[1]] += p[2]
-            new_parts[i] = p
-        f = self.rmsd(T)
-        if f < self.base_f:
-            # The incumbent moves: make it the base of the incremental updates.
-            for i, p in new_parts.items():
-                self.base_parts[i] = p
-            self.base_x, self.base_T, self.base_f = x.copy(), T, f
-        return f
+# --------------------------------------------------------------------------- start
 
 
-def _project_feasible(A_mm: np.ndarray, tau_s: np.ndarray, lim: MachineLimits) -> np.ndarray:
-    """Division apertures (mm) moved, in order, so each move fits its time at the limits.
-
-    A 2 % margin keeps the result strictly inside the feasible set.
-    """
-    dmax_mm = 0.98 * max_rest_to_rest_distance_steps(tau_s, lim) * lim.mm_per_step
-    A = np.array(A_mm, dtype=float)
-    for i in range(tau_s.size):
-        A[i + 1] = A[i] + np.clip(A[i + 1] - A[i], -dmax_mm[i], dmax_mm[i])
-    return A
-
-
-def _end_rests(end_rest, spline, s, T, dp) -> tuple[bool, bool]:
-    """Whether each end of the target is a rest (division) point.
-
-    ``"auto"``: an end is a rest point when the target's slope there is below half
-    the mean slope of the S-curve it starts (nearly stationary); a rest where the
-    target is steep would force the aperture to stop where it should be moving.
-    """
-    if end_rest in (True, False):
-        return bool(end_rest), bool(end_rest)
-    out = []
-    d1 = spline.derivative()
-    for end, nxt in (
-        (s[0], dp.s_mm[0] if dp.s_mm.size else s[-1]),
-        (s[-1], dp.s_mm[-1] if dp.s_mm.size else s[0]),
-    ):
-        mean_slope = abs(float(spline(nxt) - spline(end))) / max(abs(nxt - end), 1e-9)
-        out.append(abs(float(d1(end))) <= 0.5 * mean_slope)
-    return out[0], out[1]
-
-
-def _refine_start(model, x0, div_c, s, T, A0, tau, lim, n_iter):
-    """Fixed-point correction of the starting division apertures (mm).
+def refine_start(model: LineModel, x0: np.ndarray, n_iter: int) -> np.ndarray:
+    """Fixed-point correction of the starting division apertures.
 
     ``T ~ phi^2`` locally, so ``A <- A * sqrt(T_target / T_computed)`` at the division
-    points undoes most of the blur of the plateau guess; each step is projected back
-    onto the feasible set and kept only if the RMSD falls.
+    points undoes most of the blur of the plateau guess; each step is made feasible
+    (:meth:`LineProblem.moves`) and kept only if the RMSD falls.
     """
-    m = tau.size
-    best_A, best_f = A0.copy(), model(x0)
+    p = model.problem
+    lim = p.limits
     # Divisions outside the target (run-in/run-out ends) follow the nearest target end.
-    probe = np.clip(div_c, s[0], s[-1])
+    probe = np.clip(p.division_center_mm, p.s_mm[0], p.s_mm[-1])
+    tgt = np.interp(probe, p.s_mm, p.target_s)
+    best_x, best_f = x0, model.rmsd(x0)
     for _ in range(n_iter):
-        res = model.full(np.concatenate([best_A - model.A0, x0[m + 1 :]]))
-        if res is None:
-            break
-        Tc = res[0]
-        tgt = np.interp(probe, s, T)
-        got = np.interp(probe, s, Tc)
+        got = np.interp(probe, p.s_mm, model.etching_time(best_x))
         ratio = np.sqrt(np.clip(tgt / np.maximum(got, 1e-12), 0.25, 4.0))
-        A = _project_feasible(np.clip(best_A * ratio, lim.phi_min_mm, lim.phi_max_mm), tau, lim)
-        f = model(np.concatenate([A - model.A0, x0[m + 1 :]]))
+        A = np.clip(p.moves(best_x).aperture_mm * ratio, lim.phi_min_mm, lim.phi_max_mm)
+        x = p.with_apertures(best_x, p.moves(p.with_apertures(best_x, A)).aperture_mm)
+        f = model.rmsd(x)
         if not f < best_f:
             break
-        best_A, best_f = A, f
-    return best_A
+        best_x, best_f = x, f
+    return best_x
+
+
+# --------------------------------------------------------------------------- methods
+
+
+class _Tracker:
+    """Best pattern seen and the per-iteration history (shared by the scipy methods)."""
+
+    def __init__(self, model: LineModel, x0: np.ndarray, f0: float, callback):
+        self.model, self.callback = model, callback
+        self.best_x, self.best_f = x0.copy(), f0
+        self.fun, self.n_evals = [f0], [model.n_evals]
+
+    def objective(self, x: np.ndarray) -> float:
+        f = self.model.rmsd(x)
+        if f < self.best_f:
+            self.best_x, self.best_f = np.array(x, dtype=float), f
+        return f
+
+    def end_iteration(self) -> bool:
+        self.fun.append(self.best_f)
+        self.n_evals.append(self.model.n_evals)
+        it = len(self.fun) - 1
+        return bool(self.callback is not None and self.callback(it, self.best_x, self.best_f))
+
+    def history(self) -> dict:
+        return {"fun": np.asarray(self.fun), "n_evals": np.asarray(self.n_evals)}
+
+
+def _run_trf(model, x0, lower, upper, scale, opts, callback):
+    """Bounded least squares (trf) in rounds with an active set of bounds.
+
+    trf approaches an optimum that lies on a bound (a ramp as slow as the limits allow,
+    an aperture at phi_max) only geometrically, each step a fraction of the remaining
+    distance; so a round ends when the RMSD stalls, coordinates that are within
+    ``snap`` of a bound and whose gradient points out of the box are put on it and
+    frozen, and the next round optimises the others.  Rounds end when nothing new snaps.
+    """
+    from scipy.optimize import least_squares
+
+    tr = _Tracker(model, x0, model.rmsd(x0), callback)
+    # Start a hair inside the box: trf's scaling shrinks the steps of coordinates that
+    # sit on a bound to nothing, and it would stop at once (an aperture at phi_max, a
+    # shape number at 0 or 1 are common starts).
+    pad = opts["bound_margin"] * scale
+    x = np.clip(x0, np.minimum(lower + pad, upper), np.maximum(upper - pad, lower))
+    n = model.target.size
+    good_enough = opts["rmsd_tol"] * _target_span(model.target)
+    state = {"why": None, "round_start": 0}
+    max_evals, max_iter = opts["max_evals"], opts["max_iter"]
+    stall_iter, stall_tol = opts["stall_iter"], opts["stall_tol"]
+    ridge = opts["ridge"]
+
+    def on_iteration(intermediate_result):
+        # least_squares stops on StopIteration (a returned True is ignored).
+        it = len(tr.fun) - 1
+        since = len(tr.fun) - state["round_start"]
+        if tr.end_iteration():
+            state["why"] = "stopped by callback"
+        elif max_iter is not None and it + 1 >= max_iter:
+            state["why"] = f"reached max_iter={max_iter}"
+        elif max_evals is not None and model.n_evals >= max_evals:
+            state["why"] = f"reached max_evals={max_evals}"
+        elif tr.best_f <= good_enough:
+            state["why"] = (
+                f"converged: RMSD below rmsd_tol={opts['rmsd_tol']:g} of the target's range"
+            )
+        elif since > stall_iter and tr.fun[-1] > (1 - stall_tol) * tr.fun[-1 - stall_iter]:
+            raise StopIteration  # this round has stalled; snap to the bounds and go on
+        if state["why"] is not None:
+            raise StopIteration
+
+    if max_iter == 0 or (max_evals is not None and model.n_evals >= max_evals):
+        return tr, 1, "no iterations asked for (max_iter=0)"
+    free = np.ones(x.size, dtype=bool)
+    message = "converged"
+    for _ in range(opts["max_rounds"]):
+        idx = np.flatnonzero(free)
+        if idx.size == 0:
+            break
+        base, sc = x.copy(), scale[idx]
+        state["round_start"] = len(tr.fun)
+
+        # The offset from the round's start in units of the pattern's scale: trf's first
+        # trust region is then one unit (1 mm of aperture), not the size of x, so it
+        # refines the start instead of jumping to another basin.
+        def to_x(z, base=base, idx=idx, sc=sc):
+            y = base.copy()
+            y[idx] += z * sc
+            return y
+
+        # A faint ridge on the offset (``ridge * z`` appended to the residuals): a
+        # coordinate that cannot change the trajectory (the shape of a hold, whose
+        # apertures are equal, e.g. both at phi_max) would give an exactly zero Jacobian
+        # column, which slows LAPACK's SVD a hundredfold and leaves it adrift; the ridge
+        # keeps it where it is.  Its share of the cost is ~1e-6.
+        def residual(z, to_x=to_x):
+            y = to_x(z)
+            r = model.residual(y)
+            f = math.sqrt(float(np.dot(r, r)) / n)
+            if f < tr.best_f:
+                tr.best_x, tr.best_f = y, f
+            return np.concatenate([r, ridge * z])
+
+        def jac(z, to_x=to_x, idx=idx, sc=sc):
+            J = model.jacobian(to_x(z), opts["fd_step"])[:, idx] * sc
+            return np.vstack([J, ridge * np.eye(z.size)])
+
+        res = least_squares(
+            residual,
+            np.zeros(idx.size),
+            jac=jac,
+            bounds=((lower[idx] - base[idx]) / sc, (upper[idx] - base[idx]) / sc),
+            method="trf",
+            x_scale=opts["x_scale"],
+            ftol=opts["ftol"],
+            xtol=opts["xtol"],
+            gtol=opts["gtol"],
+            callback=on_iteration,
+        )
+        x = tr.best_x
+        message = str(res.message) if res.status > 0 else "converged: RMSD stalled"
+        if state["why"] is not None:
+            break
+        # Active set: free coordinates next to a bound that the gradient pushes against.
+        g = model.jacobian(x, opts["fd_step"]).T @ model.residual(x)
+        near_lo = free & (x - lower <= opts["snap"] * scale) & (g > 0)
+        near_hi = free & (upper - x <= opts["snap"] * scale) & (g < 0)
+        if not np.any(near_lo | near_hi):
+            break
+        y = np.where(near_lo, lower, np.where(near_hi, upper, x))
+        fy = model.rmsd(y)
+        if fy <= tr.best_f:
+            tr.best_x, tr.best_f = y, fy
+        x = tr.best_x
+        free &= ~(near_lo | near_hi)
+    why = state["why"]
+    if why is not None:
+        status = 2 if why == "stopped by callback" else (0 if why.startswith("converged") else 1)
+        return tr, status, why
+    return tr, 0, message
+
+
+def _run_minimize(model, x0, lower, upper, scale, opts, callback, method):
+    from scipy.optimize import Bounds, minimize
+
+    # Optimise in units of the pattern's scale so that one step size fits all coordinates.
+    tr = _Tracker(model, x0, model.rmsd(x0), callback)
+    stop = {"why": None}
+    max_evals = opts["max_evals"]
+
+    def fun(z):
+        if max_evals is not None and model.n_evals >= max_evals:
+            stop["why"] = f"reached max_evals={max_evals}"
+            raise StopIteration
+        return tr.objective(z * scale)
+
+    def on_iteration(intermediate_result):
+        if tr.end_iteration():
+            stop["why"] = "stopped by callback"
+            raise StopIteration
+
+    if method == "powell":
+        options = {"xtol": opts["xtol"], "ftol": opts["ftol"]}
+    else:
+        options = {"xatol": opts["xatol"], "fatol": opts["fatol"], "adaptive": True}
+    if opts["max_iter"] is not None:
+        options["maxiter"] = opts["max_iter"]
+    if max_evals is not None:
+        options["maxfev"] = max_evals
+    try:
+        res = minimize(
+            fun,
+            x0 / scale,
+            method="Powell" if method == "powell" else "Nelder-Mead",
+            bounds=Bounds(lower / scale, upper / scale),
+            options=options,
+            callback=on_iteration,
+        )
+        message, status = str(res.message), (0 if res.success else 1)
+    except StopIteration:
+        message, status = stop["why"], 1
+    if stop["why"] == "stopped by callback":
+        status, message = 2, stop["why"]
+    if len(tr.fun) == 1 or tr.fun[-1] != tr.best_f:
+        tr.fun.append(tr.best_f)
+        tr.n_evals.append(model.n_evals)
+    return tr, status, message
+
+
+def _run_gps(model, x0, lower, upper, scale, opts, callback):
+    def cb(it, x, fx, delta):
+        return callback(it, x, fx) if callback is not None else None
+
+    res = pattern_search(
+        model.rmsd,
+        x0,
+        lower=lower,
+        upper=upper,
+        scale=scale,
+        mesh_size=opts["mesh_size"],
+        max_mesh_size=opts["max_mesh_size"],
+        mesh_tol=opts["mesh_tol"],
+        max_iter=opts["max_iter"],
+        max_evals=opts["max_evals"],
+        poll_basis=opts["poll_basis"],
+        search=opts["search"],
+        callback=cb if callback is not None else None,
+    )
+    status = 0 if res.converged else (2 if res.message == "stopped by callback" else 1)
+    return res, status, res.message
+
+
+# --------------------------------------------------------------------------- solve
+
+
+def _method_options(method: str, options: dict | None) -> dict:
+    check_choice("method", method, METHODS)
+    opts = dict(METHOD_OPTIONS[method])
+    for k, v in (options or {}).items():
+        if k not in opts:
+            raise ValueError(
+                f"options[{k!r}] is not an option of method={method!r}; known: {sorted(opts)}"
+            )
+        opts[k] = v
+    if opts["max_iter"] is not None:
+        opts["max_iter"] = check_int("max_iter", opts["max_iter"], lo=0)
+    if opts["max_evals"] is not None:
+        opts["max_evals"] = check_int("max_evals", opts["max_evals"], lo=1)
+    if "stall_iter" in opts:
+        opts["stall_iter"] = check_int("stall_iter", opts["stall_iter"], lo=1)
+        opts["stall_tol"] = check_scalar("stall_tol", opts["stall_tol"], lo=0, hi=1)
+        opts["max_rounds"] = check_int("max_rounds", opts["max_rounds"], lo=1)
+    for k in (
+        "ftol",
+        "xtol",
+        "gtol",
+        "fd_step",
+        "mesh_tol",
+        "xatol",
+        "fatol",
+        "bound_margin",
+        "rmsd_tol",
+    ):
+        if k in opts:
+            opts[k] = check_scalar(k, opts[k], lo=0, lo_open=True)
+    if method == "gps":
+        check_choice("search", opts["search"], ("sweep", None))
+        check_choice("poll_basis", opts["poll_basis"], ("2n", "n+1"))
+    return opts
+
+
+def solve(
+    problem: LineProblem,
+    method: str = DEFAULT_METHOD,
+    *,
+    options: dict | None = None,
+    x0: ArrayLike | None = None,
+    init_iterations: int = 8,
+    dt_out_s: float = 0.1,
+    warn_relative_rmsd: float = 0.03,
+    callback: Callable[[int, np.ndarray, float], bool | None] | None = None,
+) -> LineSolution:
+    """Optimise the trajectory of one line (paper sec. 4.2).
+
+    Parameters
+    ----------
+    problem : LineProblem
+        The line (:func:`vsibf.lineproblem.line_problem`).
+    method : str
+        One of :data:`METHODS` (default :data:`DEFAULT_METHOD`).
+    options : dict, optional
+        Method options, as scipy groups them (see :data:`METHOD_OPTIONS`): all methods
+        take ``max_iter`` and ``max_evals``; ``"trf"`` ``ftol``, ``xtol``, ``gtol``,
+        ``fd_step``; ``"gps"`` ``search``, ``poll_basis``, ``mesh_tol``, ``mesh_size``,
+        ``max_mesh_size``; ``"powell"`` ``xtol``, ``ftol``; ``"nelder-mead"``
+        ``xatol``, ``fatol``.
+    x0 : array_like, optional
+        Starting pattern (e.g. a neighbouring line's solution on the same layout);
+        default: the plateau start (:meth:`LineProblem.initial_pattern`) refined by
+        ``init_iterations`` fixed-point corrections.  It is clipped to the bounds.
+    init_iterations : int
+        Fixed-point corrections of the starting apertures (0 disables; see
+        :func:`refine_start`).
+    dt_out_s : float
+        Sampling interval of the returned trajectory, s.
+    warn_relative_rmsd : float
+        Warn (:class:`UnreachableTargetWarning`) when the final RMSD exceeds this fraction
+        of the target's range (of its level, for a flat target).
+    callback : callable, optional
+        ``callback(iteration, x, fun)`` after each iteration; returning True stops.
+
+    Returns
+    -------
+    LineSolution
+    """
+    return _solve(
+        problem, method, options, x0, init_iterations, dt_out_s, warn_relative_rmsd, callback, 3
+    )
+
+
+def _solve(*args) -> LineSolution:
+    from threadpoolctl import threadpool_limits
+
+    # One BLAS thread: the matrices are small (hundreds x tens), and threads that wait
+    # for a busy core (two lines on two cores, or other work) make an SVD of 0.4 ms take
+    # up to 100 ms.  Parallelism comes from running lines side by side (vsibf.linejobs).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _solve_here(*args[:-1], args[-1] + 2)
+
+
+def _solve_here(
+    problem,
+    method,
+    options,
+    x0,
+    init_iterations,
+    dt_out_s,
+    warn_relative_rmsd,
+    callback,
+    stacklevel,
+) -> LineSolution:
+    if not isinstance(problem, LineProblem):
+        raise ValueError(f"problem must be a LineProblem, got {type(problem).__name__}")
+    opts = _method_options(method, options)
+    init_iterations = check_int("init_iterations", init_iterations, lo=0)
+    dt_out_s = check_scalar("dt_out_s", dt_out_s, lo=0, lo_open=True)
+    warn_relative_rmsd = check_scalar("warn_relative_rmsd", warn_relative_rmsd, lo=0)
+    n_out = problem.duration_s / dt_out_s
+    if n_out > MAX_LINE_SAMPLES:
+        raise ValueError(
+            f"dt_out_s={dt_out_s!r} over a {problem.duration_s:.6g} s line asks for "
+            f"{n_out:.3g} output samples (at most {MAX_LINE_SAMPLES:.0e}); use a larger dt_out_s"
+        )
+    pat = problem.pattern
+    lower, upper = pat.bounds()
+    scale = pat.scale()
+    model = LineModel(problem)
+    if x0 is None:
+        start = refine_start(model, problem.initial_pattern(), init_iterations)
+    else:
+        start = np.clip(np.asarray(x0, dtype=float), lower, upper)
+        if start.shape != (pat.size,):
+            raise ValueError(f"x0 must have shape ({pat.size},), got {start.shape}")
+    f0 = model.rmsd(start)
+
+    if method == "gps":
+        res, status, message = _run_gps(model, start, lower, upper, scale, opts, callback)
+        x, fun = res.x, float(res.fun)
+        history = dict(res.history)
+        nit = res.n_iter
+    else:
+        if method == "trf":
+            tr, status, message = _run_trf(model, start, lower, upper, scale, opts, callback)
+        else:
+            tr, status, message = _run_minimize(
+                model, start, lower, upper, scale, opts, callback, method
+            )
+        x, fun, history = tr.best_x, float(tr.best_f), tr.history()
+        nit = len(tr.fun) - 1
+    record = LineSolution(
+        x=np.asarray(x, dtype=float),
+        fun=fun,
+        nit=int(nit),
+        nfev=int(model.n_evals),
+        success=status == 0,
+        status=int(status),
+        message=message,
+        method=method,
+        history=history,
+        initial_fun=float(f0),
+    )
+    record["n_iter"], record["n_evals"] = record.nit, record.nfev
+    traj = _trajectory(problem, record, dt_out_s)
+    span = _target_span(problem.target_s)
+    if traj.rmsd_s > warn_relative_rmsd * span:
+        warnings.warn(
+            f"target not reached: RMSD {traj.rmsd_s:.4g} s = {100 * traj.rmsd_s / span:.2f} % "
+            f"of the target's {'range' if np.ptp(problem.target_s) > 0 else 'level'} after "
+            f"{record.nit} iterations of {method!r} (the motor limits or the smallest aperture "
+            f"{problem.limits.phi_min_mm:g} mm cannot follow this shape at "
+            f"v_scan={problem.v_scan_mm_s:.4g} mm/s)",
+            UnreachableTargetWarning,
+            stacklevel=stacklevel,
+        )
+    out = LineSolution(record)
+    out["trajectory"] = traj
+    return out
+
+
+def _trajectory(problem: LineProblem, record: LineSolution, dt_out_s: float) -> LineTrajectory:
+    """The trajectory of the solution, sampled every ``dt_out_s`` and checked."""
+    p, lim = problem, problem.limits
+    mv = p.moves(record.x)
+    program = p.program(record.x)
+    bad = program.violations(lim)
+    if bad:  # pragma: no cover - the pattern's box is feasible by construction
+        raise RuntimeError(f"internal error: optimised program violates the limits: {bad[:3]}")
+    t_end = mv.t_s[-1]
+    n_out = max(2, int(math.ceil(t_end / dt_out_s)) + 1)
+    t_out = np.linspace(0.0, t_end, n_out)
+    pos, _, _ = program.sample(t_out)
+    phi1 = np.clip(pos * lim.mm_per_step, lim.phi_min_mm, lim.phi_max_mm)
+    center = p.center_mm(t_out)
+    T_out = etching_time(
+        p.s_mm, t_out, center, phi1, phi2=p.phi2_mm, phi0=p.phi0_mm, cutoff_fwhm=p.cutoff_fwhm
+    )
+    return LineTrajectory(
+        s_mm=p.s_mm,
+        target_etching_time_s=p.target_s,
+        etching_time_s=T_out,
+        rmsd_s=float(np.sqrt(np.mean((T_out - p.target_s) ** 2))),
+        t_s=t_out,
+        center_mm=center,
+        phi1_mm=phi1,
+        v_scan_mm_s=p.v_scan_mm_s,
+        phi2_mm=p.phi2_mm,
+        phi0_mm=p.phi0_mm,
+        limits=lim,
+        program=program,
+        division_center_mm=p.center_mm(mv.t_s),
+        division_t_s=mv.t_s,
+        division_phi1_mm=mv.aperture_mm,
+        start_mm=p.start_mm,
+        end_mm=p.end_mm,
+        direction=p.direction,
+        history=np.asarray(record.history["fun"]),
+        search=record,
+        initial_rmsd_s=record.initial_fun,
+        stationary_s_mm=p.stationary_s_mm,
+    )
+
+
+# --------------------------------------------------------------------------- one call
+
+#: Pattern-search options of :func:`optimize_line` and their defaults.
+_GPS_KWARGS = {"search": "sweep", "poll_basis": "2n", "mesh_tol": 1e-3}
 
 
 def optimize_line(
@@ -447,8 +680,8 @@ def optimize_line(
     phi0_mm: float | None = None,
     limits: MachineLimits | None = None,
     v_scan_mm_s: float | None = None,
-    r: float = 0.9,
-    max_iter: int = 240,
+    r: float = TABLE1.r,
+    max_iter: int = TABLE1.n_iter_max,
     start_mm: float | None = None,
     end_mm: float | None = None,
     direction: int = 1,
@@ -467,71 +700,36 @@ def optimize_line(
     init_iterations: int = 8,
     end_rest: bool | str = "auto",
     shift_divisions: bool = True,
+    method: str = DEFAULT_METHOD,
+    options: dict | None = None,
 ) -> LineTrajectory:
     """Optimise the diaphragm trajectory of one scan line (paper sec. 4.2).
 
+    One call of :func:`vsibf.lineproblem.line_problem` and :func:`solve`; the keyword
+    arguments are grouped there as follows.
+
     Parameters
     ----------
-    s_mm : array_like
-        Increasing positions where the target is given, mm.
-    target_etching_time_s : array_like
-        Target etching time on ``s_mm``, s (``>= 0``, positive maximum).
-    phi2_mm : float
-        Fixed transverse aperture, mm.
-    phi0_mm : float, optional
-        Largest aperture of the removal model (default ``limits.phi_max_mm``).
-    limits : MachineLimits, optional
-        Motor limits (default Table 1).
-    v_scan_mm_s : float, optional
-        Constant scan speed, mm/s (default eq. 6 with ``r``).
-    r : float
-        Empirical factor of eq. 6 (Table 1: 0.9).
+    s_mm, target_etching_time_s, phi2_mm, phi0_mm, limits, v_scan_mm_s, r, start_mm, \
+end_mm, direction, margin_mm, node_spacing_mm, cutoff_fwhm
+        The line (:func:`vsibf.lineproblem.line_problem`): positions (mm), target (s),
+        apertures (mm), motor limits, scan speed (mm/s; default eq. 6 with ``r``), path
+        ends (mm), quadrature.
+    smoothing, min_segment_mm, min_prominence, shoulder_slope_ratio, end_rest, \
+shift_divisions
+        How the target is divided (:class:`vsibf.lineproblem.DivisionOptions`).
+    method : str
+        Optimiser (:data:`METHODS`, default :data:`DEFAULT_METHOD`).
     max_iter : int
-        Pattern-search iterations (Table 1: ``N_iter,max`` = 240).
-    start_mm, end_mm : float, optional
-        Beam-centre positions at the start and end of the line (defaults: the target's
-        ends extended by ``margin_mm``, in the scan ``direction``).
-    direction : {1, -1}
-        Scan towards increasing (+1) or decreasing (-1) s.
-    margin_mm : float, optional
-        Run-out beyond each end of the target, mm (default ``limits.phi_max_mm``,
-        one largest FWHM, so the spot fully passes the ends).
-    smoothing : float or "gcv", optional
-        Smoothing ``lam`` of the target spline (mm^3); ``"gcv"``: generalized
-        cross-validation (slower); None: damp wavelengths below half of
-        ``min_segment_mm``.
-    min_segment_mm, min_prominence : float
-        Division-point simplification (see :func:`vsibf.scurve.division_points`).
-    shoulder_slope_ratio : float
-        If > 0, monotone stretches are also divided at shoulders (inflection points
-        whose slope is below this fraction of the stretch's mean slope); see
-        :func:`vsibf.scurve.division_points`.  Beyond the paper (0 = extrema only):
-        on the 2-D lines of notebook 07 the default 1.0 more than halves the fit error.
-    search : {"sweep", None}
-        Pattern-search SEARCH step (``"sweep"``: coordinate sweep on the mesh).
-    poll_basis : {"2n", "n+1"}
-        Positive spanning set of the poll.
-    mesh_tol : float
-        Stop when the mesh falls below this (in units of 1 mm of aperture; 1e-3 = 1 step).
-    node_spacing_mm : float, optional
-        Quadrature node spacing of the forward model (default ``phi_min/3``).
-    cutoff_fwhm : float
-        Kernel truncation, FWHMs.
-    dt_out_s : float
-        Sampling interval of the returned trajectory, s.
-    end_rest : bool or "auto"
-        Make the target's ends division points (the diaphragm rests there) in
-        addition to the run-in and run-out ends of the path; ``"auto"`` does so where
-        the target is nearly flat at that end.
-    shift_divisions : bool
-        Add the times of the interior division points to the pattern (each may move
-        by up to 40 % of its shorter neighbouring move), beyond the paper's pattern.
-    init_iterations : int
-        Fixed-point corrections of the starting apertures before the search
-        (``A <- A sqrt(T_target/T)`` at the division points; 0 disables).
-    warn_relative_rmsd : float
-        Warn (``UnreachableTargetWarning``) when the final RMSD exceeds this fraction of
-        the target's range.
+        Iteration limit (Table 1: ``N_iter,max`` = 240).
+    search, poll_basis, mesh_tol
+        Pattern-search options (``method="gps"`` only; a non-default value with another
+        method is an error).
+    options : dict, optional
+        Further method options (see :func:`solve`).
+    init_iterations, dt_out_s, warn_relative_rmsd
+        Start refinement, output sampling (s) and the unreachable-target warning
+        threshold (see :func:`solve`).
 
     Returns
     -------
@@ -540,223 +738,45 @@ def optimize_line(
     Raises
     ------
     ValueError
-        Malformed input, or a target no feasible trajectory can reach (negative, or
-        deeper than the largest aperture gives at this speed), before optimising.
+        Malformed input, or a target no feasible trajectory can reach (negative, deeper
+        than the largest aperture gives at this speed, or shallower everywhere than the
+        smallest gives), before optimising.
     """
-    lim = MachineLimits() if limits is None else limits
-    if not isinstance(lim, MachineLimits):
-        raise ValueError(f"limits must be a MachineLimits, got {type(lim).__name__}")
-    s = as_float_array("s_mm", s_mm, ndim=1)
-    T = as_float_array("target_etching_time_s", target_etching_time_s, ndim=1)
-    check_same_length(s_mm=s, target_etching_time_s=T)
-    check_increasing("s_mm", s)
-    if s.size < 5:
-        raise ValueError(f"s_mm must hold at least 5 points, got {s.size}")
-    if np.any(T < 0):
-        i = int(np.argmin(T))
-        raise ValueError(
-            f"target_etching_time_s must be >= 0 (etching cannot deposit), got {T[i]!r} s at "
-            f"s_mm={s[i]!r}"
-        )
-    if T.max() <= 0:
-        raise ValueError("target_etching_time_s must have a positive maximum, got all zeros")
-    phi0 = (
-        lim.phi_max_mm if phi0_mm is None else check_scalar("phi0_mm", phi0_mm, lo=0, lo_open=True)
-    )
-    if lim.phi_max_mm > phi0 * (1 + 1e-12):
-        raise ValueError(f"limits.phi_max_mm={lim.phi_max_mm!r} must not exceed phi0_mm={phi0!r}")
-    phi2 = check_scalar("phi2_mm", phi2_mm, lo=0, hi=phi0, lo_open=True)
-    r = check_scalar("r", r, lo=0, hi=1, lo_open=True)
-    max_iter = check_int("max_iter", max_iter, lo=0)
-    init_iterations = check_int("init_iterations", init_iterations, lo=0)
-    if direction not in (1, -1):
-        raise ValueError(f"direction must be +1 or -1, got {direction!r}")
-    check_choice("search", search, ("sweep", None))
-    check_choice("end_rest", end_rest, (True, False, "auto"))
-    mesh_tol = check_scalar("mesh_tol", mesh_tol, lo=0, lo_open=True)
-    dt_out_s = check_scalar("dt_out_s", dt_out_s, lo=0, lo_open=True)
-    min_segment_mm = check_scalar("min_segment_mm", min_segment_mm, lo=0)
-    cutoff_fwhm = check_scalar("cutoff_fwhm", cutoff_fwhm, lo=1.0)
-    h = (
-        lim.phi_min_mm / 3
-        if node_spacing_mm is None
-        else check_scalar("node_spacing_mm", node_spacing_mm, lo=0, lo_open=True)
-    )
-    margin = lim.phi_max_mm if margin_mm is None else check_scalar("margin_mm", margin_mm, lo=0)
-
-    if v_scan_mm_s is None:
-        v = beam_scanning_velocity(T, phi2, phi0, r)
-    else:
-        v = check_scalar("v_scan_mm_s", v_scan_mm_s, lo=0, lo_open=True)
-    T_top = plateau_etching_time(lim.phi_max_mm, phi2, phi0, v)
-    if T.max() > T_top * (1 + 1e-9):
-        raise ValueError(
-            f"target_etching_time_s reaches {T.max():.6g} s, deeper than the largest aperture "
-            f"phi_max={lim.phi_max_mm:g} mm gives at v_scan_mm_s={v:.6g} ({T_top:.6g} s); "
-            "lower v_scan_mm_s (or r), or scale the target"
-        )
-    lo_end, hi_end = (s[0] - margin, s[-1] + margin)
-    start = (
-        (lo_end if direction == 1 else hi_end)
-        if start_mm is None
-        else check_scalar("start_mm", start_mm)
-    )
-    end = (
-        (hi_end if direction == 1 else lo_end) if end_mm is None else check_scalar("end_mm", end_mm)
-    )
-    if direction * (end - start) <= 0:
-        raise ValueError(
-            f"with direction={direction}, end_mm={end!r} must lie beyond start_mm={start!r}"
-        )
-    if min(start, end) > s[0] or max(start, end) < s[-1]:
-        raise ValueError(
-            f"the beam path [{min(start, end)!r}, {max(start, end)!r}] mm must cover s_mm "
-            f"[{s[0]!r}, {s[-1]!r}] mm"
-        )
-
-    # Division points: the target spline's extrema plus both ends of the path.
-    if smoothing is None:
-        # A smoothing spline damps wavelengths below ~2 pi (lam/h)^(1/4); put that
-        # cutoff at half the shortest S-curve (cheap, unlike cross-validation).
-        h_s = float(np.median(np.diff(s)))
-        lam = h_s * (0.5 * min_segment_mm / (2 * np.pi)) ** 4
-    elif smoothing == "gcv":
-        lam = None
-    else:
-        lam = check_scalar("smoothing", smoothing, lo=0)
-    spline = target_spline(s, T, lam)
-    dp = division_points(
-        spline,
-        s[0],
-        s[-1],
+    division = DivisionOptions(
+        smoothing=smoothing,
         min_segment_mm=min_segment_mm,
         min_prominence=min_prominence,
         shoulder_slope_ratio=shoulder_slope_ratio,
+        end_rest=end_rest,
+        shift_divisions=shift_divisions,
     )
-    # Division points along the path: beam start, [target end], extrema, [other
-    # target end], beam end.  The run-in and run-out are moves of their own; a target
-    # end is a rest point only where the target is nearly flat there (see end_rest).
-    rest_lo, rest_hi = _end_rests(end_rest, spline, s, T, dp)
-    inner = np.concatenate([[s[0]] if rest_lo else [], dp.s_mm, [s[-1]] if rest_hi else []])
-    inner_T = np.concatenate(
-        [[T[0]] if rest_lo else [], np.maximum(dp.value_s, 0.0), [T[-1]] if rest_hi else []]
-    )
-    if inner.size == 0:  # a monotone target without rest points: rest half-way
-        inner = np.array([0.5 * (s[0] + s[-1])])
-        inner_T = np.array([float(np.interp(inner[0], s, T))])
-    if direction == -1:
-        inner, inner_T = inner[::-1], inner_T[::-1]
-    end_T = (T[0], T[-1]) if direction == 1 else (T[-1], T[0])
-    div_c, T_at = [start], [end_T[0]]
-    for c, tv in zip(inner, inner_T):
-        if abs(c - div_c[-1]) > 1e-9:
-            div_c.append(c)
-            T_at.append(tv)
-    if abs(end - div_c[-1]) > 1e-9:
-        div_c.append(end)
-        T_at.append(end_T[1])
-    div_c, T_at = np.asarray(div_c), np.asarray(T_at)
-    div_t = np.abs(div_c - start) / v
-    A0 = aperture_guess_mm(T_at, v, phi2, phi0, lim)
-    # Make the starting pattern feasible: each move must fit in its time at the limits.
-    tau = np.diff(div_t)
-    A0 = _project_feasible(A0, tau, lim)
-    # Starting ramps: symmetric trapezoids with ramp fraction f = t_ramp/tau, the
-    # feasible one closest to thirds (accelerate, cruise, decelerate).
-    m = tau.size
-    dist_steps = np.abs(np.diff(A0)) / lim.mm_per_step
-    f_grid = np.linspace(RAMP_FRACTION_MIN, 0.5, 97)
-    f0 = np.empty(m)
-    for i in range(m):
-        v_c = dist_steps[i] / (tau[i] * (1 - f_grid))
-        a_c = dist_steps[i] / (tau[i] ** 2 * f_grid * (1 - f_grid))
-        ok = (v_c <= lim.v_max_steps_s) & (a_c <= lim.a_max_steps_s2)
-        f0[i] = f_grid[ok][np.argmin(np.abs(f_grid[ok] - 1 / 3))] if np.any(ok) else 0.5
-    p0 = f0
-    q0 = np.minimum(f0 / (1 - f0), 1.0)
-    x0 = np.concatenate([np.zeros(m + 1), p0, q0])
-    lower = np.concatenate([lim.phi_min_mm - A0, np.full(2 * m, RAMP_FRACTION_MIN)])
-    upper = np.concatenate([lim.phi_max_mm - A0, np.full(m, 1 - RAMP_FRACTION_MIN), np.ones(m)])
-    scale = np.concatenate([np.ones(m + 1), np.full(2 * m, 0.1)])
-    if shift_divisions and m > 1:
-        # Interior division times may move by up to 40 % of their shorter neighbour.
-        room = 0.4 * np.minimum(tau[:-1], tau[1:])
-        x0 = np.concatenate([x0, np.zeros(m - 1)])
-        lower = np.concatenate([lower, -room])
-        upper = np.concatenate([upper, room])
-        scale = np.concatenate([scale, np.full(m - 1, 2.0 / v)])  # 2 mm of scan path
-    shift = bool(shift_divisions and m > 1)
-
-    model = _LineModel(s, T, v, start, direction, div_t, A0, phi2, phi0, lim, h, cutoff_fwhm, shift)
-    if init_iterations:
-        A0 = _refine_start(model, x0, div_c, s, T, A0, tau, lim, init_iterations)
-        model = _LineModel(
-            s, T, v, start, direction, div_t, A0, phi2, phi0, lim, h, cutoff_fwhm, shift
-        )
-        lower[: m + 1] = lim.phi_min_mm - A0
-        upper[: m + 1] = lim.phi_max_mm - A0
-    f0 = model(x0)
-    if not np.isfinite(f0):  # pragma: no cover - the projection above guarantees feasibility
-        raise RuntimeError("internal error: starting pattern is infeasible")
-    res = pattern_search(
-        model,
-        x0,
-        lower=lower,
-        upper=upper,
-        scale=scale,
-        mesh_size=1.0,
-        max_mesh_size=2.0,
-        mesh_tol=mesh_tol,
-        max_iter=max_iter,
-        poll_basis=poll_basis,
-        search=search,
-    )
-    A, p_frac, q_frac, div_t = model.split(res.x)
-    div_c = start + direction * v * div_t
-    acc, dec = ramps_from_fractions(A, div_t, p_frac, q_frac, lim)
-    program = program_from_waypoints(div_t, A / lim.mm_per_step, acc, dec)
-    bad = program.violations(lim)
-    if bad:  # pragma: no cover - the barrier guarantees feasibility
-        raise RuntimeError(f"internal error: optimised program violates the limits: {bad[:3]}")
-    n_out = max(2, int(math.ceil(div_t[-1] / dt_out_s)) + 1)
-    t_out = np.linspace(0.0, div_t[-1], n_out)
-    pos, _, _ = program.sample(t_out)
-    phi1 = np.clip(pos * lim.mm_per_step, lim.phi_min_mm, lim.phi_max_mm)
-    center = start + direction * v * t_out
-    T_out = etching_time(s, t_out, center, phi1, phi2=phi2, phi0=phi0, cutoff_fwhm=cutoff_fwhm)
-    rmsd = float(np.sqrt(np.mean((T_out - T) ** 2)))
-    traj = LineTrajectory(
-        s_mm=s,
-        target_etching_time_s=T,
-        etching_time_s=T_out,
-        rmsd_s=rmsd,
-        t_s=t_out,
-        center_mm=center,
-        phi1_mm=phi1,
-        v_scan_mm_s=v,
-        phi2_mm=phi2,
-        phi0_mm=phi0,
-        limits=lim,
-        program=program,
-        division_center_mm=div_c,
-        division_t_s=div_t,
-        division_phi1_mm=A,
-        start_mm=start,
-        end_mm=end,
+    opts = {"max_iter": check_int("max_iter", max_iter, lo=0)}
+    gps = {"search": search, "poll_basis": poll_basis, "mesh_tol": mesh_tol}
+    check_choice("method", method, METHODS)
+    if method == "gps":
+        opts.update(gps)
+    else:
+        for k, v in gps.items():
+            if v != _GPS_KWARGS[k]:
+                raise ValueError(f"{k}={v!r} applies to method='gps' only, got method={method!r}")
+    opts.update(options or {})
+    problem = line_problem(
+        s_mm,
+        target_etching_time_s,
+        phi2_mm=phi2_mm,
+        phi0_mm=phi0_mm,
+        limits=limits,
+        v_scan_mm_s=v_scan_mm_s,
+        r=r,
+        start_mm=start_mm,
+        end_mm=end_mm,
         direction=direction,
-        history=res.history["fun"],
-        search=res,
-        initial_rmsd_s=f0,
-        stationary_s_mm=dp.s_mm,
+        margin_mm=margin_mm,
+        division=division,
+        node_spacing_mm=node_spacing_mm,
+        cutoff_fwhm=cutoff_fwhm,
     )
-    span = float(np.ptp(T))
-    if span > 0 and rmsd > warn_relative_rmsd * span:
-        warnings.warn(
-            f"target not reached: RMSD {rmsd:.4g} s = {100 * rmsd / span:.2f} % of the target's "
-            "range "
-            f"after {res.n_iter} iterations (the motor limits or the smallest aperture "
-            f"{lim.phi_min_mm:g} mm cannot follow this shape at v_scan={v:.4g} mm/s)",
-            UnreachableTargetWarning,
-            stacklevel=2,
-        )
-    return traj
+    sol = _solve(
+        problem, method, opts, None, init_iterations, dt_out_s, warn_relative_rmsd, None, 3
+    )
+    return sol.trajectory
