@@ -1,5 +1,4 @@
 import concurrent.futures as cf
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -9,28 +8,11 @@ from vsibf import figuring2d as f2
 from vsibf import programming as pg
 from vsibf.etching import beam_scanning_velocity, etching_time
 from vsibf.motion import MachineLimits
+from vsibf.prediction import SampledLine, SampledTrajectory
 from vsibf.removal import GAUSS_AREA_PER_FWHM, normalized_removal_2d
 from vsibf.surface import random_rough_surface
 
 # --------------------------------------------------------------------------- stand-in optimiser
-
-
-@dataclass
-class StandInTrajectory:
-    t_s: np.ndarray
-    center_mm: np.ndarray
-    phi1_mm: np.ndarray
-    s_mm: np.ndarray
-    target_etching_time_s: np.ndarray
-    etching_time_s: np.ndarray
-    rmsd_s: float
-    v_scan_mm_s: float
-    phi2_mm: float
-    phi0_mm: float
-    path_length_mm: float
-    duration_s: float
-    program: object = None
-    history: tuple = ()
 
 
 def standin_optimize_line(
@@ -67,9 +49,7 @@ def standin_optimize_line(
     )
     p = np.interp(c, s, phi_s)
     et = etching_time(s, t, c, p, phi2=phi2_mm, phi0=phi0)
-    return StandInTrajectory(
-        t, c, p, s, T, et, float(np.sqrt(np.mean((et - T) ** 2))), v, phi2_mm, phi0, L, L / v
-    )
+    return SampledLine(t, c, p, rmsd_s=float(np.sqrt(np.mean((et - T) ** 2))))
 
 
 def failing_optimizer(s_mm, target, **kw):
@@ -392,3 +372,95 @@ def test_compare_with_paper_table():
     c = f2.compare_with_paper(t[list(f2.TABLE2_COLUMNS)])
     assert list(c.columns) == ["case", "quantity", "ours", "paper", "ratio"]
     np.testing.assert_allclose(c["ratio"], 2.0)
+
+
+# --------------------------------------------------------------------------- jobs, executors
+
+
+def test_line_job_passes_the_line_and_the_case_options(surface):
+    import inspect
+
+    from vsibf.linejobs import LineOptions
+    from vsibf.trajectory import optimize_line
+
+    st = f2.FiguringSettings(optimizer_options={"shoulder_slope_ratio": 0.5})
+    jobs = f2.line_jobs(*_progs_speeds(surface, st), st)
+    kw = jobs[0].kwargs()
+    assert set(kw) <= set(inspect.signature(optimize_line).parameters)
+    assert kw["shoulder_slope_ratio"] == 0.5 and kw["max_iter"] == st.max_iter
+    assert kw["direction"] == jobs[0].direction and kw["v_scan_mm_s"] == jobs[0].v_scan_mm_s
+    assert all(j.options is jobs[0].options for j in jobs)  # one options object per case
+    with pytest.raises(ValueError, match="extra must not repeat"):
+        LineOptions(extra={"max_iter": 3})
+
+
+def _progs_speeds(surface, st):
+    spec = f2.CaseSpec("j", 2, 24.0)
+    _, progs, _ = f2.build_programmings(surface, spec, st)
+    return progs, f2._speeds(progs, spec, st)
+
+
+def test_real_trajectory_is_a_sampled_trajectory():
+    from vsibf.trajectory import optimize_line
+
+    s = np.arange(0.0, 60.5, 1.0)
+    tr = optimize_line(s, np.full(s.size, 10.0), phi2_mm=24.0, max_iter=2)
+    assert isinstance(tr, SampledTrajectory)
+    line = SampledLine(tr.t_s, tr.center_mm, tr.phi1_mm)
+    np.testing.assert_allclose(
+        f2.line_etching_profile(line, s, 24.0, 36.0), tr.etching_time_s, rtol=1e-12
+    )
+    with pytest.raises(ValueError, match="t_s must be strictly increasing"):
+        SampledLine(tr.t_s[::-1], tr.center_mm, tr.phi1_mm)
+    with pytest.raises(ValueError, match="rates_nm_s"):
+        f2.predicted_map([pg.make_map(np.ones((2, 2)), [0, 1], [0, 1], "m")], [1.0, 2.0])
+
+
+def test_finished_lines_are_streamed_and_kept_on_failure(surface, tmp_path):
+    from vsibf.linejobs import lines_folder
+
+    jobs = _jobs(surface)
+    part = tmp_path / "partial_case.nc"
+    with pytest.raises(f2.LineOptimizationError):
+        f2.optimize_lines(
+            jobs,
+            optimizer=failing_optimizer,
+            executor=InlineExecutor(),
+            progress=False,
+            partial_path=part,
+        )
+    streamed = sorted(lines_folder(part).glob("*.nc"))
+    assert len(streamed) == sum(j.direction == 1 for j in jobs)
+    with xr.open_dataset(streamed[0], engine="scipy") as ds:
+        assert ds.sizes["line"] == 1 and np.isfinite(ds.phi1_mm.values).any()
+    assert not list(tmp_path.rglob(".*tmp*"))  # atomic writes leave no temporary files
+    # A complete run returns its lines and removes the stream.
+    done = f2.optimize_lines(
+        jobs,
+        optimizer=standin_optimize_line,
+        executor=InlineExecutor(),
+        progress=False,
+        partial_path=tmp_path / "ok.nc",
+    )
+    assert len(done) == len(jobs) and not lines_folder(tmp_path / "ok.nc").exists()
+
+
+@pytest.mark.deadline(120)
+def test_lines_run_on_a_dask_distributed_executor(surface, deadline):
+    distributed = pytest.importorskip("distributed", reason="dask.distributed not installed")
+    jobs = _jobs(surface)[:6]
+    inline = f2.optimize_lines(
+        jobs, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False
+    )
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        got = f2.optimize_lines(
+            jobs, optimizer=standin_optimize_line, executor=client.get_executor(), progress=False
+        )
+    assert set(got) == set(inline)
+    for k in inline:
+        np.testing.assert_array_equal(got[k].phi1_mm, inline[k].phi1_mm)

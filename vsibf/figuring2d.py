@@ -63,6 +63,7 @@ from .etchrate import (
 from .linejobs import (
     LineJob,
     LineOptimizationError,
+    LineOptions,
     default_executor,
     default_optimizer,
     optimize_lines,
@@ -71,7 +72,9 @@ from .linejobs import (
 from .metrics import surface_metrics
 from .motion import MachineLimits
 from .paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
+from .parameters import TABLE1
 from .prediction import (
+    SampledLine,
     SampledTrajectory,
     line_etching_profile,
     predict_programming,
@@ -156,6 +159,11 @@ class CaseSpec:
     extra_piston_nm: float = 0.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str):
+            raise ValueError(f"name must be a string, got {self.name!r}")
+        for flag in ("crossed", "fine_tune"):
+            if not isinstance(getattr(self, flag), (bool, np.bool_)):
+                raise ValueError(f"{flag} must be True or False, got {getattr(self, flag)!r}")
         check_scalar("extra_piston_nm", self.extra_piston_nm, lo=0)
         check_layers(self.layers)
         if self.r is not None:
@@ -190,18 +198,22 @@ class FiguringSettings:
         Extra keyword arguments for the line optimiser.
     """
 
-    limits: MachineLimits = MachineLimits()
-    r: float = 0.9
-    max_iter: int = 240
-    r_etch_nm_s: float = 1.0
+    limits: MachineLimits = TABLE1.limits
+    r: float = TABLE1.r
+    max_iter: int = TABLE1.n_iter_max
+    r_etch_nm_s: float = TABLE1.r_etch_max_nm_s
     piston_nm: float | None = None
     floor_safety: float = 1.5
     centre_size_mm: float | None = None
     optimizer_options: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.limits, MachineLimits):
+            raise ValueError(f"limits must be a MachineLimits, got {type(self.limits).__name__}")
         check_scalar("r", self.r, lo=0, hi=1, lo_open=True)
-        check_int("max_iter", self.max_iter, lo=1)
+        check_int("max_iter", self.max_iter, lo=0)
+        if not isinstance(self.optimizer_options, dict):
+            raise ValueError(f"optimizer_options must be a dict, got {self.optimizer_options!r}")
         check_scalar("r_etch_nm_s", self.r_etch_nm_s, lo=0, lo_open=True)
         if self.piston_nm is not None:
             check_scalar("piston_nm", self.piston_nm, lo=0)
@@ -212,6 +224,16 @@ class FiguringSettings:
     @property
     def phi0_mm(self) -> float:
         return self.limits.phi_max_mm
+
+    def line_options(self) -> LineOptions:
+        """How every line is optimised (:class:`vsibf.linejobs.LineOptions`)."""
+        return LineOptions(
+            limits=self.limits,
+            phi0_mm=self.phi0_mm,
+            r=self.r,
+            max_iter=self.max_iter,
+            extra=dict(self.optimizer_options),
+        )
 
     @property
     def floor_ratio(self) -> float:
@@ -300,7 +322,9 @@ class CaseResult:
     @property
     def line_rmsd_s(self) -> np.ndarray:
         """Each line's RMSD of achieved vs programmed etching time, s."""
-        return np.concatenate([[float(t.rmsd_s) for t in ts] for ts in self.trajectories])
+        return np.concatenate(
+            [[float(getattr(t, "rmsd_s", np.nan)) for t in ts] for ts in self.trajectories]
+        )
 
     def metrics(self) -> dict[str, float]:
         return surface_metrics(self.error, self.centre_size_mm)
@@ -427,6 +451,7 @@ def line_jobs(
     progs: Sequence[Programming], speeds: Sequence[np.ndarray], settings: FiguringSettings
 ) -> list[LineJob]:
     """One :class:`LineJob` per line of every programming."""
+    options = settings.line_options()
     jobs = []
     for pi, (p, v) in enumerate(zip(progs, speeds)):
         x1, _ = map_coords(p.depth)
@@ -438,15 +463,11 @@ def line_jobs(
                     s_mm=x1,
                     target_etching_time_s=np.array(T[ln.index]),
                     phi2_mm=p.path.width_mm,
-                    phi0_mm=settings.phi0_mm,
-                    limits=settings.limits,
                     v_scan_mm_s=float(v[ln.index]),
-                    r=settings.r,
-                    max_iter=settings.max_iter,
                     start_mm=ln.start_mm,
                     end_mm=ln.end_mm,
                     direction=ln.direction,
-                    options=dict(settings.optimizer_options),
+                    options=options,
                 )
             )
     return jobs
@@ -477,7 +498,9 @@ def run_case(
     progress : bool
         Show a tqdm progress bar.
     partial_dir : path, optional
-        Folder for ``partial_<case>.nc`` if a line fails.
+        Folder where finished lines are streamed as they complete
+        (``partial_<case>.lines/``) and gathered into ``partial_<case>.nc`` if a line fails
+        or the run is interrupted (see :mod:`vsibf.linejobs`).
     """
     if spec.r is not None:
         settings = replace(settings, r=spec.r)
@@ -671,8 +694,10 @@ __all__ = [
     "FiguringSettings",
     "LineJob",
     "LineOptimizationError",
+    "LineOptions",
     "PAPER_ETCH_RATE_OPTIMUM",
     "PAPER_TABLE2",
+    "SampledLine",
     "SampledTrajectory",
     "TABLE2_COLUMNS",
     "auto_piston_nm",

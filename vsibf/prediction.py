@@ -15,11 +15,13 @@ is one.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 import xarray as xr
 
+from ._validation import as_float_array, check_increasing, check_same_length
 from .etching import etching_time
 from .programming import Programming, make_map, map_coords, superpose_lines, unrotate_quarter
 
@@ -41,6 +43,31 @@ class SampledTrajectory(Protocol):
     t_s: np.ndarray
     center_mm: np.ndarray
     phi1_mm: np.ndarray
+
+
+@dataclass(frozen=True)
+class SampledLine:
+    """The smallest :class:`SampledTrajectory`: a line's samples and nothing else.
+
+    For trajectories that did not come from :func:`vsibf.trajectory.solve` (a log of a
+    machine run, another planner).  Times in s, positions and apertures in mm;
+    ``rmsd_s`` is the line's etching-time RMSD against its target if known (s).
+    """
+
+    t_s: np.ndarray
+    center_mm: np.ndarray
+    phi1_mm: np.ndarray
+    rmsd_s: float = float("nan")
+
+    def __post_init__(self) -> None:
+        t = as_float_array("t_s", self.t_s, ndim=1)
+        c = as_float_array("center_mm", self.center_mm, ndim=1)
+        p = as_float_array("phi1_mm", self.phi1_mm, ndim=1)
+        check_same_length(t_s=t, center_mm=c, phi1_mm=p)
+        check_increasing("t_s", t)
+        object.__setattr__(self, "t_s", t)
+        object.__setattr__(self, "center_mm", c)
+        object.__setattr__(self, "phi1_mm", p)
 
 
 def line_etching_profile(
@@ -82,4 +109,10 @@ def predicted_map(unit_maps: Sequence[xr.DataArray], rates_nm_s: Sequence[float]
     return pred
 
 
-__all__ = ["SampledTrajectory", "line_etching_profile", "predict_programming", "predicted_map"]
+__all__ = [
+    "SampledLine",
+    "SampledTrajectory",
+    "line_etching_profile",
+    "predict_programming",
+    "predicted_map",
+]

@@ -95,19 +95,24 @@ def fig05_iteration(traj: LineTrajectory, smoothing: float | None = 2.0) -> Figu
 
 
 def fig05b_convergence(traj: LineTrajectory) -> Figure:
-    """RMSD (s) per pattern-search iteration, with the mesh size, for one line."""
+    """RMSD (s) per iteration of the line optimiser, with the mesh size for pattern search."""
     h = traj.search.history
     it = np.arange(h["fun"].size)
+    method = traj.search.get("method", "gps")
     with style_context():
         fig, ax = plt.subplots(figsize=(4.8, 3.0))
         ax.semilogy(it, h["fun"], "C0-", label="RMSD (s)")
         ax.set_xlabel("iteration")
         ax.set_ylabel("RMSD of etching time (s)", color="C0")
-        ax2 = ax.twinx()
-        ax2.semilogy(it, h["mesh_size"], "C1:", label="mesh size")
-        ax2.set_ylabel("mesh size $\\Delta$", color="C1")
+        if "mesh_size" in h:
+            ax2 = ax.twinx()
+            ax2.semilogy(it, h["mesh_size"], "C1:", label="mesh size")
+            ax2.set_ylabel("mesh size $\\Delta$", color="C1")
+        name = {"gps": "pattern search", "trf": "least squares (trf)"}.get(method, method)
         ax.set_title(
-            f"pattern search: {traj.search.n_evals} evaluations, {traj.search.message}", fontsize=7
+            f"{name}: {traj.search.n_evals} evaluations, {traj.search.message}",
+            fontsize=7,
+            wrap=True,
         )
         fig.tight_layout()
     return fig
