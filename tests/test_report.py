@@ -168,8 +168,9 @@ def test_report_in_headless_chromium(browser, quick_report, tmp_path):  # skip b
         assert len(imgs) == len(IMAGES)
         assert all(i["complete"] and i["naturalWidth"] > 0 and i["width"] > 0 for i in imgs), imgs
         for s in image_pixels(page):
-            # A rendered figure: a fair share of ink and contrast (a blank one has ~0 of both).
-            assert s["nonwhite"] > 0.05 and s["std"] > 10, s
+            # A rendered figure has ink and contrast (a blank one has ~0 of both; a sparse line
+            # plot such as the quick convergence figure has about 4 % ink).
+            assert s["nonwhite"] > 0.02 and s["std"] > 10, s
         assert broken_links(page) == []
         page.screenshot(path=str(tmp_path / "index.png"), full_page=True)
         assert page.blocked == []
