@@ -46,7 +46,7 @@ import pandas as pd
 from vsibf import figuring2d as f2
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig11_etch_rate_tuning
-from vsibf.tables import write_table
+from vsibf.tables import write_grid, write_table
 
 desired, (m1, m2) = f2.load_unit_maps(Path(tables_dir) / maps_file)
 (cf1, cf2), cf_rmsd = f2.etch_rate_closed_form(desired, [m1, m2])
@@ -70,7 +70,7 @@ print(f"at the programmed rates (1, 1) nm/s: RMSD {rmsd_11:.4f} nm")
 # %%
 tab = grid.to_dataframe().reset_index()[["rate1_nm_s", "rate2_nm_s", "rmsd_nm"]]
 write_table(tab, "etch_rate_tuning", tables_dir, float_decimals=5, formats=("csv",))
-grid.to_dataset().to_netcdf(Path(tables_dir) / "etch_rate_tuning.nc", engine="scipy")
+write_grid(grid, "etch_rate_tuning", tables_dir)
 opt = pd.DataFrame(
     [
         {

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ._atomic import atomic_path, write_text
+from ._atomic import atomic_path, write_netcdf, write_text
 from ._validation import check_int
 
 
@@ -78,3 +78,18 @@ def write_table(
         write_text(p, text.to_latex(index=False, caption=caption, label=f"tab:{name}", escape=True))
         written.append(p)
     return written
+
+
+def write_grid(grid, name: str, tables_dir: str | Path) -> Path:
+    """Write an ``xarray`` grid (DataArray or Dataset) as ``<tables_dir>/<name>.nc``, atomically.
+
+    netCDF3 through scipy (no extra dependency, byte-stable); returns the path.
+    """
+    if not name or "/" in name or name.startswith("."):
+        raise ValueError(f"name must be a plain file stem, got {name!r}")
+    ds = (
+        grid.to_dataset()
+        if hasattr(grid, "to_dataset") and not hasattr(grid, "data_vars")
+        else grid
+    )
+    return write_netcdf(ds, Path(tables_dir) / f"{name}.nc")
