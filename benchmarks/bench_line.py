@@ -1,80 +1,95 @@
-"""Cost of optimising one 300 mm line with 240 pattern-search iterations (Table 1).
+"""One 300 mm line: the paper's pattern search, the new default and scipy peers, side by side.
 
-Prints wall time per line (one core), evaluations per second, and, in the same
-process, the cost of one objective evaluation through the incremental forward model
-against a full recomputation with ``vsibf.etching.etching_time`` (the ratio is what
-the incremental model buys).
+Every method optimises the same :class:`vsibf.lineproblem.LineProblem` of each 1-D quality
+target (notebook 05's targets, Table 1 limits, eq.-6 speed with r = 0.9); ``legacy`` is
+the optimiser as it was before issue 9 (``benchmarks/_legacy_trajectory.py``, 240
+pattern-search iterations), timed in the same process, and every time is also given as
+a ratio to it.  Peers at the default's evaluation budget: pattern search, Powell,
+Nelder-Mead and least squares with scipy's own finite differences (``trf 2-point``).
+Times are the best wall time of ``--repeat`` calls of the whole one-line optimisation
+(problem set-up, optimisation, the returned trajectory); the machine is shared, so the
+load average is printed too.
 
-    .venv/bin/python benchmarks/bench_line.py
+    .venv/bin/python benchmarks/bench_line.py [--repeat 3]
 """
 
+import argparse
+import os
+import sys
 import time
 import warnings
+from functools import partial
+from pathlib import Path
 
 import numpy as np
 
-import vsibf.trajectory as tj
-from vsibf.etching import etching_time
-from vsibf.targets import demo_targets
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _legacy_trajectory as legacy  # noqa: E402
+
+from vsibf import trajectory as tj  # noqa: E402
+from vsibf.targets import demo_targets, planted_target  # noqa: E402
+
+
+def best(fn, repeat):
+    out, t = None, np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        t = min(t, time.perf_counter() - t0)
+    return t, out
 
 
 def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3, help="calls per method (best time)")
+    args = ap.parse_args()
     warnings.simplefilter("ignore", tj.UnreachableTargetWarning)
+    warnings.simplefilter("ignore", legacy.UnreachableTargetWarning)
     s = np.arange(0.0, 300.5, 1.0)
     rows = []
     for name, T in demo_targets(s).items():
+        kw = dict(phi2_mm=36.0)
         if name == "planted_chain":
-            continue
-        best = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            tr = tj.optimize_line(s, T, phi2_mm=36.0, max_iter=240)
-            best = min(best, time.perf_counter() - t0)
-        rows.append((name, best, tr.search.n_iter, tr.search.n_evals, 100 * tr.relative_rmsd))
-    print("one 300 mm line, 240 iterations max (Table 1 limits, v_scan from eq. 6, r = 0.9):")
+            _, start, end = planted_target(s)
+            kw.update(v_scan_mm_s=1.1, start_mm=start, end_mm=end)
+        span = float(np.ptp(T))
+        t_leg, r_leg = best(partial(legacy.optimize_line, s, T, **kw), args.repeat)
+        t_def, r_def = best(partial(tj.optimize_line, s, T, **kw), args.repeat)
+        budget = int(r_def.search.n_evals)
+        found = [
+            ("legacy (before issue 9)", t_leg, r_leg.search.n_evals, r_leg.rmsd_s),
+            (f"{tj.DEFAULT_METHOD} (default)", t_def, budget, r_def.rmsd_s),
+        ]
+        peers = [
+            ("gps (paper, 240 iterations)", "gps", {}),
+            ("gps, same budget", "gps", {"max_evals": budget}),
+            ("powell, same budget", "powell", {"max_evals": budget}),
+            ("nelder-mead, same budget", "nelder-mead", {"max_evals": budget}),
+            ("trf 2-point, same budget", "trf", {"max_evals": budget, "jacobian": "2-point"}),
+        ]
+        for label, method, opts in peers:
+            t, r = best(partial(tj.optimize_line, s, T, method=method, options=opts, **kw), 1)
+            found.append((label, t, r.search.n_evals, r.rmsd_s))
+        rows += [(name, *f, span, t_leg) for f in found]
     print(
-        f"{'target':15s} {'time (s)':>9s} {'iters':>6s} {'evals':>7s} {'evals/s':>9s} "
-        f"{'RMSD % range':>13s}"
+        "one 300 mm line, Table 1 limits, v_scan from eq. 6 (r = 0.9); "
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
     )
-    for name, sec, it, ev, rel in rows:
-        print(f"{name:15s} {sec:9.3f} {it:6d} {ev:7d} {ev / sec:9.0f} {rel:13.2f}")
-
-    # Incremental model vs full recomputation, per evaluation (same process).
-    captured = {}
-    orig = tj._LineModel
-
-    class Spy(orig):
-        def __init__(self, *a, **k):
-            super().__init__(*a, **k)
-            captured["m"] = self
-
-    tj._LineModel = Spy
-    try:
-        tr = tj.optimize_line(s, demo_targets(s)["fig5_demo"], phi2_mm=36.0, max_iter=240)
-    finally:
-        tj._LineModel = orig
-    model = captured["m"]
-    x = tr.search.x.copy()
-    rng = np.random.default_rng(0)
-    n = 400
-    steps = rng.integers(0, x.size, n)
-    model(x)
-    t0 = time.perf_counter()
-    for j in steps:
-        y = x.copy()
-        y[j] += 1e-3 * (1 if j % 2 else -1)
-        model(y)
-        model.cache.clear()  # count real work, not cache hits
-    t_inc = (time.perf_counter() - t0) / n
-    A, p, q, div_t = model.split(x)
-    t0 = time.perf_counter()
-    for _ in range(20):
-        etching_time(s, tr.t_s, tr.center_mm, tr.phi1_mm, phi2=36.0, phi0=36.0)
-    t_full = (time.perf_counter() - t0) / 20
+    head = f"{'target':14s} {'method':30s} {'time (s)':>9s} {'x faster':>9s} {'evals':>7s} "
+    print(head + f"{'RMSD (s)':>9s} {'% range':>8s}")
+    for name, label, t, ev, rmsd, span, t_leg in rows:
+        print(
+            f"{name:14s} {label:30s} {t:9.3f} {t_leg / t:9.1f} {ev:7d} {rmsd:9.4f} "
+            f"{100 * rmsd / span:8.3f}"
+        )
+    d = [r for r in rows if r[1].endswith("(default)")]
+    g = [r for r in rows if r[1].startswith("legacy")]
+    ratio = [b[2] / a[2] for a, b in zip(d, g)]
     print(
-        f"\nper evaluation: incremental model {1e6 * t_inc:.0f} us, full etching_time "
-        f"{1e6 * t_full:.0f} us "
-        f"(ratio {t_full / t_inc:.1f} x)"
+        f"\ndefault vs legacy: speed-up per line min {min(ratio):.1f} x, total "
+        f"{sum(b[2] for b in g) / sum(a[2] for a in d):.1f} x; RMSD lower on "
+        f"{sum(a[4] <= b[4] for a, b in zip(d, g))} of {len(d)} targets"
     )
 
 

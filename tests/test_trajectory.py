@@ -2,12 +2,13 @@ import numpy as np
 import pytest
 
 from vsibf.etching import etching_time
-from vsibf.motion import MachineLimits, finite_difference_kinematics, program_from_waypoints
+from vsibf.motion import finite_difference_kinematics
+from vsibf.parameters import TABLE1  # noqa: E402
 from vsibf.scurve import division_points, target_spline
-from vsibf.targets import fig5_demo_target
+from vsibf.targets import fig5_demo_target, planted_target
 from vsibf.trajectory import UnreachableTargetWarning, optimize_line
 
-LIM = MachineLimits()
+LIM = TABLE1.limits
 S = np.arange(0.0, 300.5, 1.0)
 
 
@@ -64,23 +65,30 @@ def test_history_is_monotone(demo):
     _, tr = demo
     assert tr.history.size == tr.search.n_iter + 1
     assert np.all(np.diff(tr.history) <= 1e-15)
-    assert tr.search.n_iter <= 240
+    assert tr.search.n_iter <= TABLE1.n_iter_max
+    assert tr.history[0] == tr.initial_rmsd_s and tr.history[-1] == tr.search.fun
 
 
 def test_planted_solution_is_recovered():
-    v = 1.1
+    T, start, end = planted_target(S)
+    tr = optimize_line(S, T, phi2_mm=36.0, v_scan_mm_s=1.1, start_mm=start, end_mm=end)
+    assert tr.relative_rmsd < 0.002
+    # the recovered aperture follows the planted one over the part
+    t, planted = planted_aperture()
+    inside = (tr.center_mm > 20) & (tr.center_mm < 280)
+    err = tr.phi1_mm[inside] - np.interp(tr.t_s, t, planted)[inside]
+    assert np.sqrt(np.mean(err**2)) < 0.5  # mm
+
+
+def planted_aperture():
+    """The aperture (mm) over time (s) that :func:`planted_target` was made with."""
+    from vsibf.motion import program_from_waypoints
+
     times = np.array([0, 50, 110, 160, 230, 290, 366.0])
     A = np.array([20, 33, 18, 30, 22, 32, 25.0])
     prog = program_from_waypoints(times, A * 1000, [30] * 6, [30] * 6)
     t = np.linspace(0, times[-1], 3661)
-    pos, _, _ = prog.sample(t)
-    T = etching_time(S, t, -33 + v * t, pos / 1000, phi2=36, phi0=36)
-    tr = optimize_line(S, T, phi2_mm=36.0, v_scan_mm_s=v, start_mm=-33, end_mm=-33 + v * times[-1])
-    assert tr.relative_rmsd < 0.02
-    # the recovered aperture follows the planted one over the part
-    planted = np.interp(tr.t_s, t, pos / 1000)
-    inside = (tr.center_mm > 20) & (tr.center_mm < 280)
-    assert np.sqrt(np.mean((tr.phi1_mm[inside] - planted[inside]) ** 2)) < 1.5  # mm
+    return t, prog.sample(t)[0] / 1000
 
 
 def test_constant_target_gives_constant_aperture():
@@ -90,7 +98,9 @@ def test_constant_target_gives_constant_aperture():
     tr = optimize_line(S, T, phi2_mm=24.0, v_scan_mm_s=v, margin_mm=60.0)
     inside = (tr.center_mm > 40) & (tr.center_mm < 260)
     np.testing.assert_allclose(tr.phi1_mm[inside], phi, rtol=2e-3)
-    assert tr.relative_rmsd != tr.relative_rmsd or tr.rmsd_s < 2e-3 * T[0]
+    # A flat target has no range: the relative RMSD is taken against its level.
+    assert tr.relative_rmsd == pytest.approx(tr.rmsd_s / T[0])
+    assert tr.relative_rmsd < 2e-3
 
 
 def test_reverse_direction_mirrors():

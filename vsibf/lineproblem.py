@@ -814,13 +814,11 @@ class LineModel:
                 continue
             d = self.s[None, j0:j1] - self.c_nodes[b0:b1, None]
             q = (FOUR_LN2 / (ph * ph))[:, None] * (d * d)
-            # Truncate each node's Gaussian at cutoff_fwhm of its own aperture: beyond it
-            # the values are negligible, and their underflow to subnormal numbers would
-            # slow every later product (and the least-squares SVD) a hundredfold.
-            far = q > self._q_cut
-            E = np.exp(-np.minimum(q, self._q_cut))
-            E[far] = 0.0
-            out.append((b0, b1, j0, j1, q, E))
+            # Beyond cutoff_fwhm of a node's own aperture its Gaussian is held at its value
+            # there (~1e-11): negligible, and it never underflows to subnormal numbers,
+            # which would slow every later product (and the least-squares SVD) a hundredfold.
+            q = np.minimum(q, self._q_cut, out=q)
+            out.append((b0, b1, j0, j1, q, np.exp(-q)))
         return out
 
     def part(self, key: tuple) -> tuple[int, int, np.ndarray]:

@@ -74,6 +74,7 @@ METHOD_OPTIONS: dict[str, dict] = {
         "x_scale": 1.0,
         "snap": 0.05,
         "max_rounds": 1,
+        "jacobian": "model",
     },
     "gps": {
         "max_iter": TABLE1.n_iter_max,
@@ -344,7 +345,7 @@ def _run_trf(model, x0, lower, upper, scale, opts, callback):
         res = least_squares(
             residual,
             np.zeros(idx.size),
-            jac=jac,
+            jac=jac if opts["jacobian"] == "model" else "2-point",
             bounds=((lower[idx] - base[idx]) / sc, (upper[idx] - base[idx]) / sc),
             method="trf",
             x_scale=opts["x_scale"],
@@ -417,9 +418,6 @@ def _run_minimize(model, x0, lower, upper, scale, opts, callback, method):
         message, status = stop["why"], 1
     if stop["why"] == "stopped by callback":
         status, message = 2, stop["why"]
-    if len(tr.fun) == 1 or tr.fun[-1] != tr.best_f:
-        tr.fun.append(tr.best_f)
-        tr.n_evals.append(model.n_evals)
     return tr, status, message
 
 
@@ -479,6 +477,8 @@ def _method_options(method: str, options: dict | None) -> dict:
     ):
         if k in opts:
             opts[k] = check_scalar(k, opts[k], lo=0, lo_open=True)
+    if method == "trf":
+        check_choice("jacobian", opts["jacobian"], ("model", "2-point"))
     if method == "gps":
         check_choice("search", opts["search"], ("sweep", None))
         check_choice("poll_basis", opts["poll_basis"], ("2n", "n+1"))
@@ -591,6 +591,9 @@ def _solve_here(
             tr, status, message = _run_minimize(
                 model, start, lower, upper, scale, opts, callback, method
             )
+        if tr.fun[-1] != tr.best_f:  # the best point came from the last trial step
+            tr.fun.append(tr.best_f)
+            tr.n_evals.append(model.n_evals)
         x, fun, history = tr.best_x, float(tr.best_f), tr.history()
         nit = len(tr.fun) - 1
     record = LineSolution(
