@@ -19,8 +19,28 @@ def _show(value: Any) -> str:
         return f"array(shape={arr.shape}, values={arr})"
 
 
+#: numpy dtype kinds that are not real numbers (text, bytes, bool, complex, dates).
+_NOT_REAL = {"U": "text", "S": "bytes", "b": "bool", "c": "complex", "M": "dates", "m": "times"}
+
+
 def as_float_array(name: str, value: Any, *, ndim: int | None = None) -> np.ndarray:
-    """Return ``value`` as a float array, rejecting NaN/inf and wrong dimensionality."""
+    """Return ``value`` as a float array, rejecting NaN/inf and wrong dimensionality.
+
+    Text (even ``"600"``), booleans, complex numbers and dates are rejected rather than
+    converted: numpy would turn ``"600"`` into 600.0 and ``True`` into 1.0 silently.
+    """
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
+    kind = _NOT_REAL.get(raw.dtype.kind)
+    if kind is None and raw.dtype.kind == "O":
+        for v in raw.ravel()[:10_000]:
+            if isinstance(v, (str, bytes, bool, np.bool_, complex)):
+                kind = type(v).__name__
+                break
+    if kind is not None:
+        raise ValueError(f"{name} must be a real number (not {kind}), got {_show(value)}")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -25,7 +25,6 @@ from numpy.typing import ArrayLike
 from ._validation import (
     as_float_array,
     check_increasing,
-    check_positive,
     check_same_length,
     check_scalar,
 )
@@ -37,21 +36,49 @@ def plateau_etching_time(phi1_mm: float, phi2_mm: float, phi0_mm: float, v_mm_s:
 
     ``T = phi1*phi2/phi0**2 * 1.0645*phi1 / v``.
     """
+    for name, val in (("phi1_mm", phi1_mm), ("phi2_mm", phi2_mm), ("phi0_mm", phi0_mm)):
+        check_scalar(name, val, lo=0, lo_open=True)
+    check_scalar("v_mm_s", v_mm_s, lo=0, lo_open=True)
     return phi1_mm * phi2_mm / phi0_mm**2 * GAUSS_AREA_PER_FWHM * phi1_mm / v_mm_s
 
 
+#: Most quadrature nodes one etching-time evaluation may ask for (~0.5 GB of work arrays).
+MAX_NODES = 20_000_000
+#: Most (node, position) pairs evaluated at once by :func:`gaussian_track_sum`.
+MAX_BLOCK_PAIRS = 4_000_000
+
+
 def _refine(t: np.ndarray, c: np.ndarray, p: np.ndarray, max_step: float):
-    """Subdivide intervals so that no node moves more than ``max_step`` FWHM."""
+    """Subdivide intervals so that no node moves more than ``max_step`` FWHM.
+
+    One subdivision factor for all intervals when that stays within :data:`MAX_NODES`:
+    the trapezoid rule is spectrally accurate on uniform nodes, and changes of node
+    spacing would cost that.  Otherwise (one coarse interval among many fine ones) each
+    interval gets its own factor, which keeps the node count to what the motion needs at
+    the price of a second-order error where the spacing changes; a request that even then
+    exceeds :data:`MAX_NODES` is refused before any work.
+    """
     if t.size < 2:
         return t, c, p
     pmin = np.minimum(p[:-1], p[1:])
     ratio = np.maximum(np.abs(np.diff(c)), np.abs(np.diff(p))) / pmin
-    # One subdivision factor for all intervals: the trapezoid rule is spectrally
-    # accurate on uniform nodes, and changes of node spacing would cost that.
-    n = int(max(1, np.ceil(np.max(ratio) / max_step - 1e-9)))
+    need = np.maximum(1, np.ceil(ratio / max_step - 1e-9)).astype(np.int64)
+    n = int(need.max())
     if n == 1:
         return t, c, p
-    n_sub = np.full(t.size - 1, n, dtype=np.int64)
+    if n * (t.size - 1) + 1 <= MAX_NODES:
+        n_sub = np.full(t.size - 1, n, dtype=np.int64)
+    elif int(need.sum()) + 1 <= MAX_NODES:
+        n_sub = need
+    else:
+        i = int(np.argmax(need))
+        raise ValueError(
+            f"the trajectory moves too far between samples: resolving it to max_step_fwhm="
+            f"{max_step:g} needs {int(need.sum()) + 1:.3g} quadrature nodes (at most "
+            f"{MAX_NODES:.0e}); interval {i} (t={t[i]!r}..{t[i + 1]!r} s) alone moves "
+            f"{ratio[i]:.3g} FWHM.  Sample the trajectory more finely where it moves, or "
+            "coarsen max_step_fwhm"
+        )
     # Fractional positions inside each interval: 0, 1/n, ..., (n-1)/n, then the last node.
     idx = np.repeat(np.arange(t.size - 1), n_sub)
     first = np.cumsum(n_sub) - n_sub
@@ -116,8 +143,12 @@ def gaussian_track_sum(
         j1 = int(np.searchsorted(s_sorted, np.max(c[k0:k1] + reach[k0:k1]), side="right"))
         if j1 <= j0:
             continue
-        d = s_sorted[None, j0:j1] - c[k0:k1, None]
-        out[j0:j1] += w[k0:k1] @ np.exp(coef[k0:k1, None] * (d * d))
+        # Dense positions: fewer nodes at a time, so a block never exceeds MAX_BLOCK_PAIRS.
+        step = max(1, MAX_BLOCK_PAIRS // (j1 - j0))
+        for a in range(k0, k1, step):
+            b = min(a + step, k1)
+            d = s_sorted[None, j0:j1] - c[a:b, None]
+            out[j0:j1] += w[a:b] @ np.exp(coef[a:b, None] * (d * d))
     return out
 
 
@@ -220,8 +251,12 @@ def beam_scanning_velocity(
             "target_etching_time_s must have a positive maximum, got "
             f"max={float(np.max(T)) if T.size else 'empty'}"
         )
-    check_positive("phi0", phi0)
-    p2 = float(check_positive("phi2", phi2))
+    if np.min(T) < 0:
+        raise ValueError(
+            f"target_etching_time_s must be >= 0 (etching cannot deposit), got min={T.min()!r} s"
+        )
+    phi0 = check_scalar("phi0", phi0, lo=0, lo_open=True)
+    p2 = check_scalar("phi2", phi2, lo=0, lo_open=True)
     if p2 > phi0:
         raise ValueError(f"phi2 must not exceed phi0={phi0!r} mm, got {phi2!r}")
     r = check_scalar("r", r, lo=0, hi=1.0, lo_open=True)

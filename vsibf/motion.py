@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -431,6 +431,19 @@ class TrapezoidalMove:
     decel_steps_s2: float
     hold_s: float = 0.0
 
+    def __post_init__(self) -> None:
+        for name in ("t0_s", "x0_steps", "distance_steps"):
+            check_scalar(name, getattr(self, name))
+        check_scalar("v_cruise_steps_s", self.v_cruise_steps_s, lo=0)
+        check_scalar("hold_s", self.hold_s, lo=0)
+        for name in ("accel_steps_s2", "decel_steps_s2"):
+            check_scalar(name, getattr(self, name), lo=0, lo_open=True)
+        if self.distance_steps != 0 and self.v_cruise_steps_s <= 0:
+            raise ValueError(
+                f"v_cruise_steps_s must be > 0 for a move of distance_steps="
+                f"{self.distance_steps!r}, got {self.v_cruise_steps_s!r}"
+            )
+
     def _phases(self) -> tuple[np.ndarray, ...]:
         return trapezoid_phases(
             self.distance_steps, self.v_cruise_steps_s, self.accel_steps_s2, self.decel_steps_s2
@@ -518,8 +531,12 @@ def fastest_move(
 
     A move shorter than ``v_max**2 / a_max`` steps never reaches ``v_max``.
     """
+    if not isinstance(limits, MachineLimits):
+        raise ValueError(f"limits must be a MachineLimits, got {type(limits).__name__}")
     a = limits.a_max_steps_s2
-    dist = abs(float(distance_steps))
+    dist = abs(check_scalar("distance_steps", distance_steps))
+    check_scalar("t0_s", t0_s)
+    check_scalar("x0_steps", x0_steps)
     v_peak = min(limits.v_max_steps_s, math.sqrt(a * dist))
     return TrapezoidalMove(t0_s, x0_steps, float(distance_steps), v_peak if dist else 0.0, a, a)
 
@@ -590,9 +607,17 @@ class MotorProgram:
         Consecutive moves; each starts where and when the previous one ends.
     """
 
-    moves: tuple[TrapezoidalMove, ...] = field(default_factory=tuple)
+    moves: tuple[TrapezoidalMove, ...]
 
     def __post_init__(self) -> None:
+        if not self.moves:
+            raise ValueError("moves must hold at least one TrapezoidalMove, got none")
+        bad = [i for i, m in enumerate(self.moves) if not isinstance(m, TrapezoidalMove)]
+        if bad:
+            raise ValueError(
+                f"moves must be TrapezoidalMove objects; moves[{bad[0]}] is "
+                f"{type(self.moves[bad[0]]).__name__}"
+            )
         for i in range(1, len(self.moves)):
             a, b = self.moves[i - 1], self.moves[i]
             if not math.isclose(a.t1_s, b.t0_s, rel_tol=1e-9, abs_tol=1e-9):

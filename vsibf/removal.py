@@ -25,6 +25,7 @@ def _check_apertures(phi1: ArrayLike, phi2: ArrayLike, phi0: ArrayLike) -> tuple
     p0 = check_positive("phi0", phi0)
     p1 = check_positive("phi1", phi1)
     p2 = check_positive("phi2", phi2)
+    _broadcast(phi1=p1, phi2=p2, phi0=p0)
     if np.any(p1 > p0 * (1 + 1e-12)):
         raise ValueError(
             f"phi1 must not exceed phi0={float(np.max(p0))!r} mm (the largest aperture), "
@@ -35,6 +36,15 @@ def _check_apertures(phi1: ArrayLike, phi2: ArrayLike, phi0: ArrayLike) -> tuple
             f"phi2 must not exceed phi0={float(np.max(p0))!r} mm, got phi2={float(np.max(p2))!r} mm"
         )
     return p1, p2, p0
+
+
+def _broadcast(**arrays: np.ndarray) -> None:
+    """The arrays broadcast together, or a ValueError naming them and their shapes."""
+    try:
+        np.broadcast_shapes(*(np.shape(a) for a in arrays.values()))
+    except ValueError:
+        desc = ", ".join(f"{k} {np.shape(a)}" for k, a in arrays.items())
+        raise ValueError(f"shapes do not broadcast together: {desc}") from None
 
 
 def gaussian_profile(x: ArrayLike, fwhm: ArrayLike) -> np.ndarray:
@@ -69,6 +79,7 @@ def normalized_removal_1d(
     p1, p2, p0 = _check_apertures(phi1, phi2, phi0)
     s = as_float_array("s", s)
     c = as_float_array("center", center)
+    _broadcast(s=s, center=c, phi1=p1, phi2=p2, phi0=p0)
     return p1 * p2 / p0**2 * np.exp(-FOUR_LN2 * ((s - c) / p1) ** 2)
 
 
@@ -104,5 +115,6 @@ def normalized_removal_2d(
     x2 = as_float_array("x2", x2)
     s1 = as_float_array("s1", s1)
     s2 = as_float_array("s2", s2)
+    _broadcast(x1=x1, x2=x2, s1=s1, s2=s2, phi1=p1, phi2=p2, phi0=p0)
     arg = ((x1 - s1) / p1) ** 2 + ((x2 - s2) / p2) ** 2
     return p1 * p2 / p0**2 * np.exp(-FOUR_LN2 * arg)

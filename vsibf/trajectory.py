@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import OptimizeResult
 
-from ._validation import check_choice, check_int, check_scalar
+from ._validation import as_float_array, check_choice, check_int, check_scalar
 from .etching import etching_time
 from .lineproblem import (
     MAX_LINE_SAMPLES,
@@ -574,9 +574,10 @@ def _solve_here(
     if x0 is None:
         start = refine_start(model, problem.initial_pattern(), init_iterations)
     else:
-        start = np.clip(np.asarray(x0, dtype=float), lower, upper)
+        start = as_float_array("x0", x0, ndim=1)
         if start.shape != (pat.size,):
             raise ValueError(f"x0 must have shape ({pat.size},), got {start.shape}")
+        start = np.clip(start, lower, upper)
     f0 = model.rmsd(start)
 
     if method == "gps":
