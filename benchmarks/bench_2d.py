@@ -1,7 +1,8 @@
 """Cost of 2-D figuring: per line, per case, and how it grows with map size and resolution.
 
 Prints
-- the wall time of one line optimisation (several lines of case 2, one core);
+- one line's optimisation, old (``_legacy_trajectory``, before issue 9) and new, on every
+  ``--step``-th line of case 2, in the same process: time and line RMSD, and the ratio;
 - the wall time of case 2 on the full benchmark map (process pool on all cores) and of
   its parts (programming, line optimisation, 2-D prediction);
 - programming + prediction time over map sizes (1 mm cells) and cell sizes (300 mm),
@@ -9,20 +10,28 @@ Prints
 
 The cost model: lines ``~ (L + 2 margin) / (W/2n)``, per-line optimisation roughly
 independent of the grid (the optimiser's forward model uses its own nodes), prediction
-``~ lines x cells``.  The machine is shared, so times are noisy: run it twice.
+``~ lines x cells``.  The machine is shared, so the load average is printed with the
+times (CPU time too, which other processes disturb less).
 
-    .venv/bin/python benchmarks/bench_2d.py [--no-case]
+    .venv/bin/python benchmarks/bench_2d.py [--no-case] [--step 4]
 """
 
 import argparse
+import os
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
-from vsibf import figuring2d as f2
-from vsibf.surface import random_rough_surface
-from vsibf.trajectory import optimize_line
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _legacy_trajectory as legacy  # noqa: E402
+
+from vsibf import figuring2d as f2  # noqa: E402
+from vsibf.surface import random_rough_surface  # noqa: E402
+from vsibf.trajectory import optimize_line  # noqa: E402
 
 
 def surface(n, length, pv_nm=None):
@@ -40,6 +49,7 @@ def prepared(z, spec, st=None):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--no-case", action="store_true", help="skip the full case-2 run")
+    ap.add_argument("--step", type=int, default=4, help="compare every STEP-th line of case 2")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     spec = f2.CaseSpec("case 2", 4, 24.0)
@@ -48,32 +58,49 @@ def main():
     t0 = time.perf_counter()
     desired, progs, jobs = prepared(z, spec)
     t_prog = time.perf_counter() - t0
-    times = []
-    for j in jobs[10:50:10]:
-        t0 = time.perf_counter()
-        f2.run_line_job(optimize_line, j)
-        times.append(time.perf_counter() - t0)
+    rows = []
+    for j in jobs[:: args.step]:
+        kw = j.kwargs()
+        c0, t0 = time.process_time(), time.perf_counter()
+        old = legacy.optimize_line(j.s_mm, j.target_etching_time_s, **kw)
+        c1, t1 = time.process_time(), time.perf_counter()
+        new = optimize_line(j.s_mm, j.target_etching_time_s, **kw)
+        c2, t2 = time.process_time(), time.perf_counter()
+        rows.append((t1 - t0, c1 - c0, old.rmsd_s, t2 - t1, c2 - c1, new.rmsd_s))
+    a = np.array(rows)
     print(
-        f"per line (case 2, 300 mm + 2 x 30 mm, v = {jobs[0].v_scan_mm_s:.3f} mm/s, one core): "
-        f"mean {np.mean(times):.2f} s, min {np.min(times):.2f} s, max {np.max(times):.2f} s over "
-        f"{len(times)} lines"
+        f"case 2 lines (every {args.step}th of {len(jobs)}; 300 mm + 2 x 30 mm at "
+        f"v = {jobs[0].v_scan_mm_s:.3f} mm/s, one core; load average {os.getloadavg()[0]:.2f}):"
     )
     print(
-        f"case 2: {len(jobs)} lines; programming {t_prog:.2f} s; "
-        f"line optimisation estimate {len(jobs) * np.mean(times) / 2:.0f} s on 2 cores"
+        f"  legacy: mean {a[:, 0].mean():.3f} s wall ({a[:, 1].mean():.3f} s CPU), mean line "
+        f"RMSD {a[:, 2].mean():.4f} s"
     )
+    print(
+        f"  new   : mean {a[:, 3].mean():.3f} s wall ({a[:, 4].mean():.3f} s CPU), mean line "
+        f"RMSD {a[:, 5].mean():.4f} s"
+    )
+    ratio_wall, ratio_cpu = a[:, 0].sum() / a[:, 3].sum(), a[:, 1].sum() / a[:, 4].sum()
+    print(
+        f"  speed-up {ratio_wall:.1f} x wall, {ratio_cpu:.1f} x CPU (per line min "
+        f"{np.min(a[:, 1] / a[:, 4]):.1f} x CPU); new RMSD lower on "
+        f"{int(np.sum(a[:, 5] <= a[:, 2]))} of {len(a)} lines, mean "
+        f"{100 * (a[:, 5].mean() / a[:, 2].mean() - 1):+.0f} %"
+    )
+    print(f"case 2: {len(jobs)} lines; programming {t_prog:.2f} s")
 
     if not args.no_case:
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         res = f2.run_case(z, spec, progress=False)
         wall = time.perf_counter() - t0
         t0 = time.perf_counter()
         f2.predict_programming(res.programmings[0], res.trajectories[0], 36.0)
         t_pred = time.perf_counter() - t0
         print(
-            f"case 2 full run (process pool): {wall:.1f} s wall ({wall / len(jobs):.2f} s per "
-            "line), "
-            f"prediction {t_pred:.2f} s; centre RMS {res.row()['rms_centre_nm']:.3f} nm"
+            f"case 2 full run (process pool, {os.cpu_count()} cores): {wall:.1f} s wall "
+            f"(parent CPU {time.process_time() - c0:.1f} s), prediction {t_pred:.2f} s; centre "
+            f"RMS {res.row()['rms_centre_nm']:.3f} nm; mean line RMSD "
+            f"{np.mean(res.line_rmsd_s):.4f} s; load average {os.getloadavg()[0]:.2f}"
         )
 
     print(

@@ -14,8 +14,11 @@
 #
 # The target etching-time profile is represented by a B-spline, split at its stationary
 # points into S-curves; each S-curve is matched by one trapezoidal velocity profile of the
-# diaphragm motor, and generalized pattern search adjusts the apertures at the division
-# points and the ramps of each trapezoid (the S-curve transformation, paper sec. 4.2).
+# diaphragm motor, and the optimiser adjusts the apertures at the division points and the
+# ramps of each trapezoid (the S-curve transformation, paper sec. 4.2). The paper used
+# generalized pattern search (`method = "gps"`); our default, bounded least squares on the
+# same pattern (`"trf"`), reaches a lower RMSD about ten times faster
+# (`benchmarks/bench_line.py`).
 # Parameters are Table 1's: $v_{scan}$ = 1.10 mm/s from eq. 6 with $r$ = 0.9,
 # $v_u$ = 600 steps/s, $a_u$ = 30 steps/s², $\Phi_0$ = 36 mm, $N_{iter,max}$ = 240.
 # Try a smaller `max_iter`; set `shift_divisions = False` and `shoulder_slope_ratio = 0.0` to
@@ -31,6 +34,7 @@ r = 0.9
 max_iter = 240
 shift_divisions = True
 shoulder_slope_ratio = 1.0
+method = "trf"
 
 # %%
 import numpy as np
@@ -40,7 +44,7 @@ from vsibf.figures import save_figure
 from vsibf.figures.oned import fig05_iteration, fig05b_convergence, fig06_etching_time_calculation
 from vsibf.parameters import TABLE1
 from vsibf.tables import write_table
-from vsibf.targets import demo_targets, fig5_demo_target, planted_target
+from vsibf.targets import demo_quality_table, fig5_demo_target
 from vsibf.trajectory import optimize_line
 
 s = np.arange(0.0, length_mm + ds_mm / 2, ds_mm)
@@ -54,6 +58,7 @@ traj = optimize_line(
     max_iter=max_iter,
     shift_divisions=shift_divisions,
     shoulder_slope_ratio=shoulder_slope_ratio,
+    method=method,
 )
 print(
     f"v_scan = {traj.v_scan_mm_s:.3f} mm/s, RMSD = {traj.rmsd_s:.4f} s "
@@ -86,39 +91,16 @@ program
 # from a known feasible trajectory, so it is reachable by construction.
 
 # %%
-rows = []
-for name, T in demo_targets(s).items():
-    kw = {}
-    if name == "planted_chain":
-        _, start, end = planted_target(s)
-        kw = dict(v_scan_mm_s=1.1, start_mm=start, end_mm=end)
-    tr = optimize_line(
-        s,
-        T,
-        phi2_mm=phi2_mm,
-        limits=TABLE1.limits,
-        r=r,
-        max_iter=max_iter,
-        shift_divisions=shift_divisions,
-        shoulder_slope_ratio=shoulder_slope_ratio,
-        **kw,
-    )
-    rows.append(
-        {
-            "target": name,
-            "s_curves": int(
-                np.sum((tr.division_center_mm > s[0]) & (tr.division_center_mm <= s[-1]))
-            ),
-            "v_scan_mm_s": tr.v_scan_mm_s,
-            "target_range_s": float(np.ptp(T)),
-            "initial_rmsd_s": tr.initial_rmsd_s,
-            "rmsd_s": tr.rmsd_s,
-            "rmsd_pct_of_range": 100 * tr.relative_rmsd,
-            "iterations": tr.search.n_iter,
-            "evaluations": tr.search.n_evals,
-        }
-    )
-quality = pd.DataFrame(rows)
+quality = demo_quality_table(
+    s,
+    phi2_mm=phi2_mm,
+    limits=TABLE1.limits,
+    r=r,
+    max_iter=max_iter,
+    shift_divisions=shift_divisions,
+    shoulder_slope_ratio=shoulder_slope_ratio,
+    method=method,
+)
 write_table(
     quality,
     "line_optimisation_quality",

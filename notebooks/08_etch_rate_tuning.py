@@ -43,17 +43,24 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vsibf import figuring2d as f2
+from vsibf.casefiles import load_unit_maps, save_dataset
+from vsibf.etchrate import (
+    etch_rate_axes,
+    etch_rate_closed_form,
+    etch_rate_grid,
+    grid_quadratic_optimum,
+)
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig11_etch_rate_tuning
+from vsibf.paper import PAPER_ETCH_RATE_OPTIMUM
 from vsibf.tables import write_table
 
-desired, (m1, m2) = f2.load_unit_maps(Path(tables_dir) / maps_file)
-(cf1, cf2), cf_rmsd = f2.etch_rate_closed_form(desired, [m1, m2])
-rate1, rate2 = f2.etch_rate_axes((cf1, cf2), pad_nm_s=pad_nm_s, n=n_rates)
-grid = f2.etch_rate_grid(desired, m1, m2, rate1, rate2)
-(nn1, nn2), nn_rmsd = f2.etch_rate_closed_form(desired, [m1, m2], nonnegative=True)
-q1, q2, q_rmsd = f2.grid_quadratic_optimum(grid)
+desired, (m1, m2) = load_unit_maps(Path(tables_dir) / maps_file)
+(cf1, cf2), cf_rmsd = etch_rate_closed_form(desired, [m1, m2])
+rate1, rate2 = etch_rate_axes((cf1, cf2), pad_nm_s=pad_nm_s, n=n_rates)
+grid = etch_rate_grid(desired, m1, m2, rate1, rate2)
+(nn1, nn2), nn_rmsd = etch_rate_closed_form(desired, [m1, m2], nonnegative=True)
+q1, q2, q_rmsd = grid_quadratic_optimum(grid)
 i, j = np.unravel_index(int(np.argmin(grid.values)), grid.shape)
 inside = 0 < i < n_rates - 1 and 0 < j < n_rates - 1
 print(
@@ -64,13 +71,13 @@ print(
     f"closed form ({cf1:.4f}, {cf2:.4f}) nm/s, RMSD {cf_rmsd:.4f} nm; quadratic fit of the grid "
     f"({q1:.4f}, {q2:.4f})"
 )
-rmsd_11 = float(f2.etch_rate_grid(desired, m1, m2, [1.0], [1.0]).values[0, 0])
+rmsd_11 = float(etch_rate_grid(desired, m1, m2, [1.0], [1.0]).values[0, 0])
 print(f"at the programmed rates (1, 1) nm/s: RMSD {rmsd_11:.4f} nm")
 
 # %%
 tab = grid.to_dataframe().reset_index()[["rate1_nm_s", "rate2_nm_s", "rmsd_nm"]]
 write_table(tab, "etch_rate_tuning", tables_dir, float_decimals=5, formats=("csv",))
-grid.to_dataset().to_netcdf(Path(tables_dir) / "etch_rate_tuning.nc", engine="scipy")
+save_dataset(grid.to_dataset(), Path(tables_dir) / "etch_rate_tuning.nc")
 opt = pd.DataFrame(
     [
         {
@@ -93,7 +100,7 @@ opt = pd.DataFrame(
             "rmsd_nm": nn_rmsd,
         },
         {"source": "programmed", "rate1_nm_s": 1.0, "rate2_nm_s": 1.0, "rmsd_nm": rmsd_11},
-        {"source": "paper", **f2.PAPER_ETCH_RATE_OPTIMUM},
+        {"source": "paper", **PAPER_ETCH_RATE_OPTIMUM},
     ]
 )
 write_table(
@@ -109,6 +116,6 @@ opt
 fig = fig11_etch_rate_tuning(
     grid,
     (float(cf1), float(cf2), cf_rmsd),
-    (f2.PAPER_ETCH_RATE_OPTIMUM["rate1_nm_s"], f2.PAPER_ETCH_RATE_OPTIMUM["rate2_nm_s"]),
+    (PAPER_ETCH_RATE_OPTIMUM["rate1_nm_s"], PAPER_ETCH_RATE_OPTIMUM["rate2_nm_s"]),
 )
 save_figure(fig, "fig11_etch_rate_tuning", figures_dir)

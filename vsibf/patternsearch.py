@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._validation import as_float_array, check_choice, check_int, check_scalar
+from .parameters import TABLE1
 
 Objective = Callable[[np.ndarray], float]
 SearchFn = Callable[[np.ndarray, float, float], Iterable[np.ndarray]]
@@ -137,7 +138,7 @@ def pattern_search(
     mesh_size: float = 1.0,
     mesh_tol: float = 1e-6,
     max_mesh_size: float | None = None,
-    max_iter: int = 240,
+    max_iter: int = TABLE1.n_iter_max,
     max_evals: int | None = None,
     expansion: float = 2.0,
     contraction: float = 0.5,
@@ -167,7 +168,7 @@ def pattern_search(
     max_mesh_size : float, optional
         Cap on ``Delta`` after expansions (default ``mesh_size``).
     max_iter : int
-        Iteration limit (240 = the paper's ``N_iter,max``).
+        Iteration limit (default: the paper's ``N_iter,max``, ``TABLE1.n_iter_max``).
     max_evals : int, optional
         Evaluation limit.
     expansion, contraction : float

@@ -10,11 +10,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .parameters import TABLE1
 from .removal import GAUSS_AREA_PER_FWHM
 
 
 def fig5_max_etching_time_s(
-    v_scan_mm_s: float = 1.10, r: float = 0.9, phi2_mm: float = 36.0
+    v_scan_mm_s: float = TABLE1.v_scan_mm_s, r: float = TABLE1.r, phi2_mm: float = TABLE1.phi0_mm
 ) -> float:
     """Largest target etching time (s) for which eq. 6 gives ``v_scan_mm_s``."""
     return r * GAUSS_AREA_PER_FWHM * phi2_mm / v_scan_mm_s
@@ -38,16 +39,11 @@ def fig5_demo_target(
     return tmax * f / f.max()
 
 
-def sinusoidal_target(
-    s_mm: ArrayLike, mean_s: float, amplitude_s: float, period_mm: float, phase: float = 0.0
-) -> np.ndarray:
-    """``mean + amplitude * sin(2 pi s / period + phase)``, s (fig. 3's target shape)."""
-    s = np.asarray(s_mm, dtype=float)
-    return mean_s + amplitude_s * np.sin(2 * np.pi * s / period_mm + phase)
-
-
 def planted_target(
-    s_mm: ArrayLike, v_scan_mm_s: float = 1.1, phi2_mm: float = 36.0, phi0_mm: float = 36.0
+    s_mm: ArrayLike,
+    v_scan_mm_s: float = TABLE1.v_scan_mm_s,
+    phi2_mm: float = TABLE1.phi0_mm,
+    phi0_mm: float = TABLE1.phi0_mm,
 ):
     """Etching time (s) of a known feasible trapezoid chain (a planted solution).
 
@@ -83,3 +79,41 @@ def demo_targets(s_mm: ArrayLike) -> dict[str, np.ndarray]:
         "linear_ramp": tmax * (0.5 + 0.5 * u),
         "planted_chain": planted_target(s)[0],
     }
+
+
+def demo_quality_table(s_mm: ArrayLike, **optimizer_kwargs):
+    """Notebook 05's quality table: each of :func:`demo_targets` optimised alike.
+
+    ``optimizer_kwargs`` go to :func:`vsibf.trajectory.optimize_line` for every target;
+    the planted chain is scanned as it was made (its speed and path ends).  Returns a
+    DataFrame: ``target, s_curves, v_scan_mm_s, target_range_s, initial_rmsd_s, rmsd_s``
+    (s), ``rmsd_pct_of_range``, ``iterations``, ``evaluations``.
+    """
+    import pandas as pd
+
+    from .trajectory import optimize_line
+
+    s = np.asarray(s_mm, dtype=float)
+    rows = []
+    for name, T in demo_targets(s).items():
+        kw = dict(optimizer_kwargs)
+        if name == "planted_chain":
+            _, start, end = planted_target(s)
+            kw.update(v_scan_mm_s=TABLE1.v_scan_mm_s, start_mm=start, end_mm=end)
+        tr = optimize_line(s, T, **kw)
+        rows.append(
+            {
+                "target": name,
+                "s_curves": int(
+                    np.sum((tr.division_center_mm > s[0]) & (tr.division_center_mm <= s[-1]))
+                ),
+                "v_scan_mm_s": tr.v_scan_mm_s,
+                "target_range_s": float(np.ptp(T)),
+                "initial_rmsd_s": tr.initial_rmsd_s,
+                "rmsd_s": tr.rmsd_s,
+                "rmsd_pct_of_range": 100 * tr.relative_rmsd,
+                "iterations": tr.search.n_iter,
+                "evaluations": tr.search.n_evals,
+            }
+        )
+    return pd.DataFrame(rows)
