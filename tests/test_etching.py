@@ -135,3 +135,30 @@ def test_scanning_velocity_bad_input():
         beam_scanning_velocity([1.0], 36.0, 36.0, r=1.5)
     with pytest.raises(ValueError, match="phi2"):
         beam_scanning_velocity([1.0], 40.0, 36.0)
+
+
+def test_one_coarse_interval_gets_its_own_subdivision(monkeypatch):
+    """Issue 10: one factor for every interval asked a long fine trajectory for 1e8 nodes."""
+    from vsibf import etching
+
+    s = np.arange(0.0, 100.5, 1.0)
+    t = np.r_[np.linspace(0.0, 10.0, 2001), 20.0]  # 2000 fine samples, then one coarse one
+    c = np.r_[np.linspace(0.0, 10.0, 2001), 100.0]
+    ref = etching_time(s, t, c, 10.0, phi2=24.0, phi0=36.0)  # uniform factor: 29 x 2001 nodes
+    monkeypatch.setattr(etching, "MAX_NODES", 20_000)  # now only per-interval fits
+    got = etching_time(s, t, c, 10.0, phi2=24.0, phi0=36.0)
+    np.testing.assert_allclose(got, ref, rtol=2e-3, atol=1e-6 * ref.max())
+    monkeypatch.setattr(etching, "MAX_NODES", 1_000)
+    with pytest.raises(ValueError, match="quadrature nodes"):
+        etching_time(s, t, c, 10.0, phi2=24.0, phi0=36.0)
+
+
+def test_dense_positions_are_summed_in_bounded_blocks(monkeypatch):
+    from vsibf import etching
+
+    s = np.linspace(-50.0, 150.0, 4001)
+    t = np.linspace(0.0, 100.0, 501)
+    ref = etching_time(s, t, t, 12.0 + 0.05 * t, phi2=24.0, phi0=36.0)
+    monkeypatch.setattr(etching, "MAX_BLOCK_PAIRS", 5_000)
+    got = etching_time(s, t, t, 12.0 + 0.05 * t, phi2=24.0, phi0=36.0)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)

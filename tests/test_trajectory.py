@@ -179,7 +179,7 @@ def test_shoulder_becomes_a_division_point():
     assert ours.s_mm[0] == pytest.approx(150, abs=3)
     # and the optimiser does better with it than with the extrema alone
     v = 1.1
-    T = 0.8 * T / T.max() * 1.0645 * 36 / v
+    T = 0.8 * (T + 4) / (T.max() + 4) * 1.0645 * 36 / v  # a piston keeps it above the floor
     with_sh = optimize_line(S, T, phi2_mm=36.0, v_scan_mm_s=v)
     without = optimize_line(S, T, phi2_mm=36.0, v_scan_mm_s=v, shoulder_slope_ratio=0.0)
     assert with_sh.rmsd_s < without.rmsd_s

@@ -517,6 +517,7 @@ def line_problem(
     division: DivisionOptions | None = None,
     node_spacing_mm: float | None = None,
     cutoff_fwhm: float = 3.0,
+    stacklevel: int = 2,
 ) -> LineProblem:
     """Describe one line: validate, fit the spline, place the division points.
 
@@ -550,6 +551,8 @@ def line_problem(
         ``phi_min / 3``), mm.
     cutoff_fwhm : float
         Kernel truncation, FWHMs.
+    stacklevel : int
+        Where a warning points (2: the caller; wrappers add their own frames).
 
     Raises
     ------
@@ -625,7 +628,7 @@ def line_problem(
             f"{int(below.sum())} of {T.size} points (down to {T.min():.4g} s): it will be "
             "over-etched there; raise v_scan_mm_s or add a piston",
             UnreachableTargetWarning,
-            stacklevel=2,
+            stacklevel=stacklevel,
         )
     lo_end, hi_end = (s[0] - margin, s[-1] + margin)
     start = (

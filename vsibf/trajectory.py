@@ -202,9 +202,11 @@ class LineSolution(OptimizeResult):
     ``nit``, ``nfev`` (trajectories evaluated, Jacobian columns included), ``success``,
     ``status`` (0 converged, 1 iteration or evaluation limit, 2 stopped by the
     callback), ``message``, ``method``, ``history`` (dict of per-iteration arrays:
-    ``fun`` and ``n_evals``; GPS adds ``mesh_size``), ``initial_fun`` (s), ``n_iter`` and
-    ``n_evals`` (aliases of ``nit`` and ``nfev``), and ``trajectory``
-    (:class:`LineTrajectory`, checked against the limits).
+    ``fun`` and ``n_evals``; GPS adds ``mesh_size``), ``initial_fun`` (s), ``n_iter``,
+    ``n_evals`` and ``converged`` (aliases of ``nit``, ``nfev`` and ``success``, the names
+    of :class:`vsibf.patternsearch.PatternSearchResult`; GPS also gives the final
+    ``mesh_size`` and ``n_cache_hits``), and ``trajectory`` (:class:`LineTrajectory`,
+    checked against the limits).
     """
 
 
@@ -610,6 +612,9 @@ def _solve_here(
         initial_fun=float(f0),
     )
     record["n_iter"], record["n_evals"] = record.nit, record.nfev
+    record["converged"] = status == 0  # PatternSearchResult's name for success
+    if method == "gps":
+        record["mesh_size"], record["n_cache_hits"] = float(res.mesh_size), int(res.n_cache_hits)
     traj = _trajectory(problem, record, dt_out_s)
     span = _target_span(problem.target_s)
     if traj.rmsd_s > warn_relative_rmsd * span:
@@ -779,6 +784,7 @@ shift_divisions
         division=division,
         node_spacing_mm=node_spacing_mm,
         cutoff_fwhm=cutoff_fwhm,
+        stacklevel=3,
     )
     sol = _solve(
         problem, method, opts, None, init_iterations, dt_out_s, warn_relative_rmsd, None, 3
