@@ -55,6 +55,7 @@ from ._validation import (
     as_float_array,
     check_choice,
     check_increasing,
+    check_int,
     check_same_length,
     check_scalar,
 )
@@ -129,6 +130,19 @@ class LinePattern:
     phi_max_mm: float
     shift_room_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     v_scan_mm_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_int("n_moves", self.n_moves, lo=1)
+        check_scalar("phi_min_mm", self.phi_min_mm, lo=0, lo_open=True)
+        check_scalar("phi_max_mm", self.phi_max_mm, lo=self.phi_min_mm, lo_open=True)
+        check_scalar("v_scan_mm_s", self.v_scan_mm_s, lo=0, lo_open=True)
+        room = as_float_array("shift_room_s", self.shift_room_s, ndim=1)
+        if room.size not in (0, self.n_moves - 1) or np.any(room < 0):
+            raise ValueError(
+                f"shift_room_s must be empty or hold n_moves - 1 = {self.n_moves - 1} values "
+                f">= 0, got {room!r}"
+            )
+        object.__setattr__(self, "shift_room_s", room)
 
     @property
     def shifts(self) -> bool:

@@ -9,9 +9,15 @@ between the computed and the target etching time over the pattern with one of
 
 ``"trf"`` (default)
     :func:`scipy.optimize.least_squares` (trust-region reflective, bounded) on the
-    residual vector, with a forward-difference Jacobian whose columns each recompute only
-    the one or two moves they touch (:meth:`vsibf.lineproblem.LineModel.jacobian`).
-    Chosen by measurement: ``benchmarks/bench_line.py`` prints it against the others.
+    residual vector.  Its Jacobian is the chain rule through the apertures at the
+    quadrature nodes: analytic in the Gaussian, a forward difference of the kinematics
+    alone for all coordinates at once (:meth:`vsibf.lineproblem.LineModel.jacobian`), so
+    one costs about two evaluations.  It starts from the analytic start (the plateau
+    inversion ``T ~ 1.0645 phi1^2 phi2 / (phi0^2 v)`` along the path, refined at the
+    division points: :func:`refine_start`) and stops when the RMSD falls by less than
+    ``stall_tol`` over ``stall_iter`` iterations.  Chosen by measurement:
+    ``benchmarks/bench_line.py`` prints it against the others (about ten times faster
+    than the pattern search before issue 9, at a lower RMSD on every 1-D target).
 ``"gps"``
     The paper's generalized pattern search (:mod:`vsibf.patternsearch`), Table 1's
     ``N_iter,max = 240`` iterations.
@@ -507,11 +513,19 @@ def solve(
     method : str
         One of :data:`METHODS` (default :data:`DEFAULT_METHOD`).
     options : dict, optional
-        Method options, as scipy groups them (see :data:`METHOD_OPTIONS`): all methods
-        take ``max_iter`` and ``max_evals``; ``"trf"`` ``ftol``, ``xtol``, ``gtol``,
-        ``fd_step``; ``"gps"`` ``search``, ``poll_basis``, ``mesh_tol``, ``mesh_size``,
-        ``max_mesh_size``; ``"powell"`` ``xtol``, ``ftol``; ``"nelder-mead"``
-        ``xatol``, ``fatol``.
+        Method options, as scipy groups them (defaults in :data:`METHOD_OPTIONS`).  All
+        methods take ``max_iter`` and ``max_evals`` (trajectories evaluated, Jacobian
+        columns included).  ``"trf"``: scipy's ``ftol``, ``xtol``, ``gtol``, ``x_scale``;
+        ``stall_iter``, ``stall_tol`` (stop when the RMSD falls by less than this
+        fraction over that many iterations); ``rmsd_tol`` (stop below this fraction of
+        the target's range); ``fd_step`` (kinematics difference step, in units of the
+        pattern's scale); ``bound_margin`` (start this far inside the box);
+        ``ridge`` (weight of the offset kept in the residuals, so that coordinates
+        without effect stay put); ``max_rounds`` and ``snap`` (rounds that fix
+        coordinates pressing on a bound: slower, a little better); ``jacobian``
+        (``"model"`` or scipy's ``"2-point"``).  ``"gps"``: ``search``,
+        ``poll_basis``, ``mesh_tol``, ``mesh_size``, ``max_mesh_size``.  ``"powell"``:
+        ``xtol``, ``ftol``.  ``"nelder-mead"``: ``xatol``, ``fatol``.
     x0 : array_like, optional
         Starting pattern (e.g. a neighbouring line's solution on the same layout);
         default: the plateau start (:meth:`LineProblem.initial_pattern`) refined by
