@@ -122,7 +122,7 @@ CASES = [
     ("dt_out_s", lambda: _line(dt_out_s=1e-8)),
     ("node_spacing_mm", lambda: _line(node_spacing_mm=1e-6)),
     ("method", lambda: _line(method="BFGS")),
-    ("mesh_tol", lambda: _line(mesh_tol=1e-2)),
+    ("mesh_tol", lambda: _line(mesh_tol=1e-2, method="trf")),
     ("init_iterations", lambda: _line(init_iterations=-1)),
     ("shift_divisions", lambda: DivisionOptions(shift_divisions="yes")),
     ("end_rest", lambda: DivisionOptions(end_rest="sometimes")),

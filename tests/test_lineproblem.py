@@ -137,8 +137,11 @@ def test_options_are_checked(problem):
         solve(problem, "bfgs")
     with pytest.raises(ValueError, match=r"options\['mesh_tol'\] is not an option of method='trf'"):
         solve(problem, "trf", options={"mesh_tol": 1e-3})
-    with pytest.raises(ValueError, match="search='sweep'|search=None"):
-        optimize_line(S, fig5_demo_target(S), phi2_mm=36.0, search=None)
+    with pytest.raises(ValueError, match="search=None applies to method='gps' only"):
+        optimize_line(S, fig5_demo_target(S), phi2_mm=36.0, search=None, method="trf")
+    # a call written for the pattern search still gets it
+    tr = optimize_line(S, fig5_demo_target(S), phi2_mm=36.0, poll_basis="n+1", max_iter=3)
+    assert tr.search.method == "gps" and "mesh_size" in tr.search.history
     with pytest.raises(ValueError, match="max_evals"):
         solve(problem, options={"max_evals": 0})
 

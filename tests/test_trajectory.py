@@ -5,7 +5,7 @@ from vsibf.etching import etching_time
 from vsibf.motion import finite_difference_kinematics
 from vsibf.parameters import TABLE1  # noqa: E402
 from vsibf.scurve import division_points, target_spline
-from vsibf.targets import fig5_demo_target, planted_target
+from vsibf.targets import fig5_demo_target, planted_program, planted_target
 from vsibf.trajectory import UnreachableTargetWarning, optimize_line
 
 LIM = TABLE1.limits
@@ -82,13 +82,9 @@ def test_planted_solution_is_recovered():
 
 def planted_aperture():
     """The aperture (mm) over time (s) that :func:`planted_target` was made with."""
-    from vsibf.motion import program_from_waypoints
-
-    times = np.array([0, 50, 110, 160, 230, 290, 366.0])
-    A = np.array([20, 33, 18, 30, 22, 32, 25.0])
-    prog = program_from_waypoints(times, A * 1000, [30] * 6, [30] * 6)
-    t = np.linspace(0, times[-1], 3661)
-    return t, prog.sample(t)[0] / 1000
+    prog = planted_program()
+    t = np.linspace(0, prog.t_end_s, 3661)
+    return t, LIM.steps_to_mm(prog.sample(t)[0])
 
 
 def test_constant_target_gives_constant_aperture():

@@ -39,6 +39,20 @@ def fig5_demo_target(
     return tmax * f / f.max()
 
 
+def planted_program():
+    """The known feasible trapezoid chain behind :func:`planted_target` (a MotorProgram).
+
+    It rests at 7 waypoints (0 ... 366 s) with apertures 18-33 mm and ramps at the
+    Table 1 limit of 30 steps/s^2; positions in steps of ``TABLE1.limits``.
+    """
+    from .motion import program_from_waypoints
+
+    times = np.array([0, 50, 110, 160, 230, 290, 366.0])
+    A = np.array([20, 33, 18, 30, 22, 32, 25.0])
+    a = TABLE1.limits.a_max_steps_s2
+    return program_from_waypoints(times, TABLE1.limits.mm_to_steps(A), [a] * 6, [a] * 6)
+
+
 def planted_target(
     s_mm: ArrayLike,
     v_scan_mm_s: float = TABLE1.v_scan_mm_s,
@@ -48,21 +62,18 @@ def planted_target(
     """Etching time (s) of a known feasible trapezoid chain (a planted solution).
 
     Returns ``(target_s, start_mm, end_mm)``: the beam runs from ``start_mm`` at
-    ``v_scan_mm_s``; the chain rests at 7 waypoints with apertures 18-33 mm and ramps
-    at the Table 1 limit of 30 steps/s^2.
+    ``v_scan_mm_s`` while the diaphragm runs :func:`planted_program`.
     """
     from .etching import etching_time
-    from .motion import program_from_waypoints
 
     s = np.asarray(s_mm, dtype=float)
-    times = np.array([0, 50, 110, 160, 230, 290, 366.0])
-    A = np.array([20, 33, 18, 30, 22, 32, 25.0])
-    prog = program_from_waypoints(times, A * 1000, [30] * 6, [30] * 6)
-    t = np.linspace(0, times[-1], 3661)
+    prog = planted_program()
+    t = np.linspace(0, prog.t_end_s, 3661)
     pos, _, _ = prog.sample(t)
     start = -33.0
-    T = etching_time(s, t, start + v_scan_mm_s * t, pos / 1000, phi2=phi2_mm, phi0=phi0_mm)
-    return T, start, start + v_scan_mm_s * times[-1]
+    phi = TABLE1.limits.steps_to_mm(pos)
+    T = etching_time(s, t, start + v_scan_mm_s * t, phi, phi2=phi2_mm, phi0=phi0_mm)
+    return T, start, start + v_scan_mm_s * prog.t_end_s
 
 
 def demo_targets(s_mm: ArrayLike) -> dict[str, np.ndarray]:

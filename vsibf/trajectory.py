@@ -723,7 +723,7 @@ def optimize_line(
     init_iterations: int = 8,
     end_rest: bool | str = "auto",
     shift_divisions: bool = True,
-    method: str = DEFAULT_METHOD,
+    method: str | None = None,
     options: dict | None = None,
 ) -> LineTrajectory:
     """Optimise the diaphragm trajectory of one scan line (paper sec. 4.2).
@@ -741,13 +741,15 @@ end_mm, direction, margin_mm, node_spacing_mm, cutoff_fwhm
     smoothing, min_segment_mm, min_prominence, shoulder_slope_ratio, end_rest, \
 shift_divisions
         How the target is divided (:class:`vsibf.lineproblem.DivisionOptions`).
-    method : str
-        Optimiser (:data:`METHODS`, default :data:`DEFAULT_METHOD`).
+    method : str, optional
+        Optimiser (:data:`METHODS`).  Default :data:`DEFAULT_METHOD`, or ``"gps"`` when a
+        pattern-search option below is set to another value than its default (so calls
+        written for the pattern search keep getting it).
     max_iter : int
         Iteration limit (Table 1: ``N_iter,max`` = 240).
     search, poll_basis, mesh_tol
         Pattern-search options (``method="gps"`` only; a non-default value with another
-        method is an error).
+        method named explicitly is an error).
     options : dict, optional
         Further method options (see :func:`solve`).
     init_iterations, dt_out_s, warn_relative_rmsd
@@ -775,6 +777,8 @@ shift_divisions
     )
     opts = {"max_iter": check_int("max_iter", max_iter, lo=0)}
     gps = {"search": search, "poll_basis": poll_basis, "mesh_tol": mesh_tol}
+    if method is None:
+        method = "gps" if any(v != _GPS_KWARGS[k] for k, v in gps.items()) else DEFAULT_METHOD
     check_choice("method", method, METHODS)
     if method == "gps":
         opts.update(gps)
