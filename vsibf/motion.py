@@ -182,11 +182,19 @@ def ramp_sum_range(
     """
     D = np.abs(np.asarray(distance, dtype=float))
     T = np.asarray(duration_s, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        triangle = np.where(D > 0, T * T / (2.0 * D), np.inf)
-        capped = 2.0 * (v_max * T - D) / v_max**2
-    s_max = np.where(2.0 * D <= v_max * T, triangle, capped)
-    return np.broadcast_to(2.0 / a_max, s_max.shape).copy(), s_max
+    s_max = np.where(D > 0, _ramp_sum_max(D, T, v_max), np.inf)
+    return np.full(s_max.shape, 2.0 / a_max), s_max
+
+
+def _ramp_sum_max(D: np.ndarray, T: np.ndarray, v_max: float) -> np.ndarray:
+    """``S_max`` of :func:`ramp_sum_range` for ``|D| > 0`` (huge, finite, for ``D = 0``)."""
+    triangle = T * T / (2.0 * np.maximum(D, 1e-12))
+    return np.where(2.0 * D <= v_max * T, triangle, 2.0 * (v_max * T - D) / v_max**2)
+
+
+def _cruise_small_root(D: np.ndarray, T: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """Small root of ``|D| = v T - v^2 S / 2`` (the cruise speed), stable form; no checks."""
+    return 2.0 * D / (T + np.sqrt(np.maximum(T * T - 2.0 * S * D, 0.0)))
 
 
 def shaped_trapezoid(
@@ -211,20 +219,22 @@ def shaped_trapezoid(
     """
     D = np.abs(np.asarray(distance, dtype=float))
     T = np.asarray(duration_s, dtype=float)
-    sg = np.clip(np.asarray(sigma, dtype=float), 0.0, 1.0)
-    om = np.clip(np.asarray(omega, dtype=float), 0.0, 1.0)
-    s_min, s_max = ramp_sum_range(D, T, v_max, a_max)
+    sg = np.clip(sigma, 0.0, 1.0)
+    om = np.clip(omega, 0.0, 1.0)
+    s_min = 2.0 / a_max
     # A hair inside the range, so that the cruise speed's discriminant stays >= 0 after
     # round-off (timed_move recomputes it from the ramps).
-    s_max = np.maximum(np.where(np.isfinite(s_max), s_max * (1 - 1e-9), s_min), s_min)
+    s_max = np.maximum(_ramp_sum_max(D, T, v_max) * (1 - 1e-9), s_min)
     S = s_min + sg * (s_max - s_min)
     inv_acc = 0.5 * s_min + om * (S - s_min)
-    inv_dec = S - inv_acc
-    acc, dec = 1.0 / inv_acc, 1.0 / inv_dec
-    v = cruise_speed_for_duration(D, T, acc, dec)
-    # At the edge of the range the discriminant is ~0 and may round below it.
-    v = np.where(np.isnan(v), 2.0 * D / np.maximum(T, 1e-300), v)
-    return np.minimum(v, v_max), np.minimum(acc, a_max), np.minimum(dec, a_max)
+    acc, dec = 1.0 / inv_acc, 1.0 / (S - inv_acc)
+    hold = D == 0
+    v = np.where(hold, 0.0, np.minimum(_cruise_small_root(D, T, S), v_max))
+    return (
+        v,
+        np.where(hold, a_max, np.minimum(acc, a_max)),
+        np.where(hold, a_max, np.minimum(dec, a_max)),
+    )
 
 
 def trapezoid_shape(
@@ -560,11 +570,10 @@ def cruise_speed_for_duration(
     """
     D = np.abs(np.asarray(distance_steps, dtype=float))
     T = np.asarray(duration_s, dtype=float)
-    c = 0.5 / np.asarray(accel, dtype=float) + 0.5 / np.asarray(decel, dtype=float)
-    disc = T * T - 4.0 * c * D
+    S = 1.0 / np.asarray(accel, dtype=float) + 1.0 / np.asarray(decel, dtype=float)
+    # Numerically stable form of the small root, (T - sqrt(disc)) / S.
     with np.errstate(invalid="ignore", divide="ignore"):
-        # Numerically stable form of the small root, (T - sqrt(disc)) / (2c).
-        v = np.where(disc >= 0, 2.0 * D / (T + np.sqrt(np.maximum(disc, 0.0))), np.nan)
+        v = np.where(T * T - 2.0 * S * D >= 0, _cruise_small_root(D, T, S), np.nan)
     return np.where(D == 0, 0.0, v)
 
 
