@@ -55,6 +55,7 @@ from ._validation import (
     as_float_array,
     check_choice,
     check_increasing,
+    check_int,
     check_same_length,
     check_scalar,
 )
@@ -129,6 +130,19 @@ class LinePattern:
     phi_max_mm: float
     shift_room_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     v_scan_mm_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_int("n_moves", self.n_moves, lo=1)
+        check_scalar("phi_min_mm", self.phi_min_mm, lo=0, lo_open=True)
+        check_scalar("phi_max_mm", self.phi_max_mm, lo=self.phi_min_mm, lo_open=True)
+        check_scalar("v_scan_mm_s", self.v_scan_mm_s, lo=0, lo_open=True)
+        room = as_float_array("shift_room_s", self.shift_room_s, ndim=1)
+        if room.size not in (0, self.n_moves - 1) or np.any(room < 0):
+            raise ValueError(
+                f"shift_room_s must be empty or hold n_moves - 1 = {self.n_moves - 1} values "
+                f">= 0, got {room!r}"
+            )
+        object.__setattr__(self, "shift_room_s", room)
 
     @property
     def shifts(self) -> bool:
@@ -517,6 +531,7 @@ def line_problem(
     division: DivisionOptions | None = None,
     node_spacing_mm: float | None = None,
     cutoff_fwhm: float = 3.0,
+    stacklevel: int = 2,
 ) -> LineProblem:
     """Describe one line: validate, fit the spline, place the division points.
 
@@ -550,6 +565,8 @@ def line_problem(
         ``phi_min / 3``), mm.
     cutoff_fwhm : float
         Kernel truncation, FWHMs.
+    stacklevel : int
+        Where a warning points (2: the caller; wrappers add their own frames).
 
     Raises
     ------
@@ -625,7 +642,7 @@ def line_problem(
             f"{int(below.sum())} of {T.size} points (down to {T.min():.4g} s): it will be "
             "over-etched there; raise v_scan_mm_s or add a piston",
             UnreachableTargetWarning,
-            stacklevel=2,
+            stacklevel=stacklevel,
         )
     lo_end, hi_end = (s[0] - margin, s[-1] + margin)
     start = (
@@ -814,13 +831,11 @@ class LineModel:
                 continue
             d = self.s[None, j0:j1] - self.c_nodes[b0:b1, None]
             q = (FOUR_LN2 / (ph * ph))[:, None] * (d * d)
-            # Truncate each node's Gaussian at cutoff_fwhm of its own aperture: beyond it
-            # the values are negligible, and their underflow to subnormal numbers would
-            # slow every later product (and the least-squares SVD) a hundredfold.
-            far = q > self._q_cut
-            E = np.exp(-np.minimum(q, self._q_cut))
-            E[far] = 0.0
-            out.append((b0, b1, j0, j1, q, E))
+            # Beyond cutoff_fwhm of a node's own aperture its Gaussian is held at its value
+            # there (~1e-11): negligible, and it never underflows to subnormal numbers,
+            # which would slow every later product (and the least-squares SVD) a hundredfold.
+            q = np.minimum(q, self._q_cut, out=q)
+            out.append((b0, b1, j0, j1, q, np.exp(-q)))
         return out
 
     def part(self, key: tuple) -> tuple[int, int, np.ndarray]:

@@ -10,11 +10,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .parameters import TABLE1
 from .removal import GAUSS_AREA_PER_FWHM
 
 
 def fig5_max_etching_time_s(
-    v_scan_mm_s: float = 1.10, r: float = 0.9, phi2_mm: float = 36.0
+    v_scan_mm_s: float = TABLE1.v_scan_mm_s, r: float = TABLE1.r, phi2_mm: float = TABLE1.phi0_mm
 ) -> float:
     """Largest target etching time (s) for which eq. 6 gives ``v_scan_mm_s``."""
     return r * GAUSS_AREA_PER_FWHM * phi2_mm / v_scan_mm_s
@@ -38,35 +39,41 @@ def fig5_demo_target(
     return tmax * f / f.max()
 
 
-def sinusoidal_target(
-    s_mm: ArrayLike, mean_s: float, amplitude_s: float, period_mm: float, phase: float = 0.0
-) -> np.ndarray:
-    """``mean + amplitude * sin(2 pi s / period + phase)``, s (fig. 3's target shape)."""
-    s = np.asarray(s_mm, dtype=float)
-    return mean_s + amplitude_s * np.sin(2 * np.pi * s / period_mm + phase)
+def planted_program():
+    """The known feasible trapezoid chain behind :func:`planted_target` (a MotorProgram).
+
+    It rests at 7 waypoints (0 ... 366 s) with apertures 18-33 mm and ramps at the
+    Table 1 limit of 30 steps/s^2; positions in steps of ``TABLE1.limits``.
+    """
+    from .motion import program_from_waypoints
+
+    times = np.array([0, 50, 110, 160, 230, 290, 366.0])
+    A = np.array([20, 33, 18, 30, 22, 32, 25.0])
+    a = TABLE1.limits.a_max_steps_s2
+    return program_from_waypoints(times, TABLE1.limits.mm_to_steps(A), [a] * 6, [a] * 6)
 
 
 def planted_target(
-    s_mm: ArrayLike, v_scan_mm_s: float = 1.1, phi2_mm: float = 36.0, phi0_mm: float = 36.0
+    s_mm: ArrayLike,
+    v_scan_mm_s: float = TABLE1.v_scan_mm_s,
+    phi2_mm: float = TABLE1.phi0_mm,
+    phi0_mm: float = TABLE1.phi0_mm,
 ):
     """Etching time (s) of a known feasible trapezoid chain (a planted solution).
 
     Returns ``(target_s, start_mm, end_mm)``: the beam runs from ``start_mm`` at
-    ``v_scan_mm_s``; the chain rests at 7 waypoints with apertures 18-33 mm and ramps
-    at the Table 1 limit of 30 steps/s^2.
+    ``v_scan_mm_s`` while the diaphragm runs :func:`planted_program`.
     """
     from .etching import etching_time
-    from .motion import program_from_waypoints
 
     s = np.asarray(s_mm, dtype=float)
-    times = np.array([0, 50, 110, 160, 230, 290, 366.0])
-    A = np.array([20, 33, 18, 30, 22, 32, 25.0])
-    prog = program_from_waypoints(times, A * 1000, [30] * 6, [30] * 6)
-    t = np.linspace(0, times[-1], 3661)
+    prog = planted_program()
+    t = np.linspace(0, prog.t_end_s, 3661)
     pos, _, _ = prog.sample(t)
     start = -33.0
-    T = etching_time(s, t, start + v_scan_mm_s * t, pos / 1000, phi2=phi2_mm, phi0=phi0_mm)
-    return T, start, start + v_scan_mm_s * times[-1]
+    phi = TABLE1.limits.steps_to_mm(pos)
+    T = etching_time(s, t, start + v_scan_mm_s * t, phi, phi2=phi2_mm, phi0=phi0_mm)
+    return T, start, start + v_scan_mm_s * prog.t_end_s
 
 
 def demo_targets(s_mm: ArrayLike) -> dict[str, np.ndarray]:
@@ -83,3 +90,41 @@ def demo_targets(s_mm: ArrayLike) -> dict[str, np.ndarray]:
         "linear_ramp": tmax * (0.5 + 0.5 * u),
         "planted_chain": planted_target(s)[0],
     }
+
+
+def demo_quality_table(s_mm: ArrayLike, **optimizer_kwargs):
+    """Notebook 05's quality table: each of :func:`demo_targets` optimised alike.
+
+    ``optimizer_kwargs`` go to :func:`vsibf.trajectory.optimize_line` for every target;
+    the planted chain is scanned as it was made (its speed and path ends).  Returns a
+    DataFrame: ``target, s_curves, v_scan_mm_s, target_range_s, initial_rmsd_s, rmsd_s``
+    (s), ``rmsd_pct_of_range``, ``iterations``, ``evaluations``.
+    """
+    import pandas as pd
+
+    from .trajectory import optimize_line
+
+    s = np.asarray(s_mm, dtype=float)
+    rows = []
+    for name, T in demo_targets(s).items():
+        kw = dict(optimizer_kwargs)
+        if name == "planted_chain":
+            _, start, end = planted_target(s)
+            kw.update(v_scan_mm_s=TABLE1.v_scan_mm_s, start_mm=start, end_mm=end)
+        tr = optimize_line(s, T, **kw)
+        rows.append(
+            {
+                "target": name,
+                "s_curves": int(
+                    np.sum((tr.division_center_mm > s[0]) & (tr.division_center_mm <= s[-1]))
+                ),
+                "v_scan_mm_s": tr.v_scan_mm_s,
+                "target_range_s": float(np.ptp(T)),
+                "initial_rmsd_s": tr.initial_rmsd_s,
+                "rmsd_s": tr.rmsd_s,
+                "rmsd_pct_of_range": 100 * tr.relative_rmsd,
+                "iterations": tr.search.n_iter,
+                "evaluations": tr.search.n_evals,
+            }
+        )
+    return pd.DataFrame(rows)

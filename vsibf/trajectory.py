@@ -9,9 +9,15 @@ between the computed and the target etching time over the pattern with one of
 
 ``"trf"`` (default)
     :func:`scipy.optimize.least_squares` (trust-region reflective, bounded) on the
-    residual vector, with a forward-difference Jacobian whose columns each recompute only
-    the one or two moves they touch (:meth:`vsibf.lineproblem.LineModel.jacobian`).
-    Chosen by measurement: ``benchmarks/bench_line.py`` prints it against the others.
+    residual vector.  Its Jacobian is the chain rule through the apertures at the
+    quadrature nodes: analytic in the Gaussian, a forward difference of the kinematics
+    alone for all coordinates at once (:meth:`vsibf.lineproblem.LineModel.jacobian`), so
+    one costs about two evaluations.  It starts from the analytic start (the plateau
+    inversion ``T ~ 1.0645 phi1^2 phi2 / (phi0^2 v)`` along the path, refined at the
+    division points: :func:`refine_start`) and stops when the RMSD falls by less than
+    ``stall_tol`` over ``stall_iter`` iterations.  Chosen by measurement:
+    ``benchmarks/bench_line.py`` prints it against the others (about ten times faster
+    than the pattern search before issue 9, at a lower RMSD on every 1-D target).
 ``"gps"``
     The paper's generalized pattern search (:mod:`vsibf.patternsearch`), Table 1's
     ``N_iter,max = 240`` iterations.
@@ -37,7 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import OptimizeResult
 
-from ._validation import check_choice, check_int, check_scalar
+from ._validation import as_float_array, check_choice, check_int, check_scalar
 from .etching import etching_time
 from .lineproblem import (
     MAX_LINE_SAMPLES,
@@ -74,6 +80,7 @@ METHOD_OPTIONS: dict[str, dict] = {
         "x_scale": 1.0,
         "snap": 0.05,
         "max_rounds": 1,
+        "jacobian": "model",
     },
     "gps": {
         "max_iter": TABLE1.n_iter_max,
@@ -201,9 +208,11 @@ class LineSolution(OptimizeResult):
     ``nit``, ``nfev`` (trajectories evaluated, Jacobian columns included), ``success``,
     ``status`` (0 converged, 1 iteration or evaluation limit, 2 stopped by the
     callback), ``message``, ``method``, ``history`` (dict of per-iteration arrays:
-    ``fun`` and ``n_evals``; GPS adds ``mesh_size``), ``initial_fun`` (s), ``n_iter`` and
-    ``n_evals`` (aliases of ``nit`` and ``nfev``), and ``trajectory``
-    (:class:`LineTrajectory`, checked against the limits).
+    ``fun`` and ``n_evals``; GPS adds ``mesh_size``), ``initial_fun`` (s), ``n_iter``,
+    ``n_evals`` and ``converged`` (aliases of ``nit``, ``nfev`` and ``success``, the names
+    of :class:`vsibf.patternsearch.PatternSearchResult`; GPS also gives the final
+    ``mesh_size`` and ``n_cache_hits``), and ``trajectory`` (:class:`LineTrajectory`,
+    checked against the limits).
     """
 
 
@@ -344,7 +353,7 @@ def _run_trf(model, x0, lower, upper, scale, opts, callback):
         res = least_squares(
             residual,
             np.zeros(idx.size),
-            jac=jac,
+            jac=jac if opts["jacobian"] == "model" else "2-point",
             bounds=((lower[idx] - base[idx]) / sc, (upper[idx] - base[idx]) / sc),
             method="trf",
             x_scale=opts["x_scale"],
@@ -417,9 +426,6 @@ def _run_minimize(model, x0, lower, upper, scale, opts, callback, method):
         message, status = stop["why"], 1
     if stop["why"] == "stopped by callback":
         status, message = 2, stop["why"]
-    if len(tr.fun) == 1 or tr.fun[-1] != tr.best_f:
-        tr.fun.append(tr.best_f)
-        tr.n_evals.append(model.n_evals)
     return tr, status, message
 
 
@@ -479,6 +485,8 @@ def _method_options(method: str, options: dict | None) -> dict:
     ):
         if k in opts:
             opts[k] = check_scalar(k, opts[k], lo=0, lo_open=True)
+    if method == "trf":
+        check_choice("jacobian", opts["jacobian"], ("model", "2-point"))
     if method == "gps":
         check_choice("search", opts["search"], ("sweep", None))
         check_choice("poll_basis", opts["poll_basis"], ("2n", "n+1"))
@@ -505,11 +513,19 @@ def solve(
     method : str
         One of :data:`METHODS` (default :data:`DEFAULT_METHOD`).
     options : dict, optional
-        Method options, as scipy groups them (see :data:`METHOD_OPTIONS`): all methods
-        take ``max_iter`` and ``max_evals``; ``"trf"`` ``ftol``, ``xtol``, ``gtol``,
-        ``fd_step``; ``"gps"`` ``search``, ``poll_basis``, ``mesh_tol``, ``mesh_size``,
-        ``max_mesh_size``; ``"powell"`` ``xtol``, ``ftol``; ``"nelder-mead"``
-        ``xatol``, ``fatol``.
+        Method options, as scipy groups them (defaults in :data:`METHOD_OPTIONS`).  All
+        methods take ``max_iter`` and ``max_evals`` (trajectories evaluated, Jacobian
+        columns included).  ``"trf"``: scipy's ``ftol``, ``xtol``, ``gtol``, ``x_scale``;
+        ``stall_iter``, ``stall_tol`` (stop when the RMSD falls by less than this
+        fraction over that many iterations); ``rmsd_tol`` (stop below this fraction of
+        the target's range); ``fd_step`` (kinematics difference step, in units of the
+        pattern's scale); ``bound_margin`` (start this far inside the box);
+        ``ridge`` (weight of the offset kept in the residuals, so that coordinates
+        without effect stay put); ``max_rounds`` and ``snap`` (rounds that fix
+        coordinates pressing on a bound: slower, a little better); ``jacobian``
+        (``"model"`` or scipy's ``"2-point"``).  ``"gps"``: ``search``,
+        ``poll_basis``, ``mesh_tol``, ``mesh_size``, ``max_mesh_size``.  ``"powell"``:
+        ``xtol``, ``ftol``.  ``"nelder-mead"``: ``xatol``, ``fatol``.
     x0 : array_like, optional
         Starting pattern (e.g. a neighbouring line's solution on the same layout);
         default: the plateau start (:meth:`LineProblem.initial_pattern`) refined by
@@ -574,9 +590,10 @@ def _solve_here(
     if x0 is None:
         start = refine_start(model, problem.initial_pattern(), init_iterations)
     else:
-        start = np.clip(np.asarray(x0, dtype=float), lower, upper)
+        start = as_float_array("x0", x0, ndim=1)
         if start.shape != (pat.size,):
             raise ValueError(f"x0 must have shape ({pat.size},), got {start.shape}")
+        start = np.clip(start, lower, upper)
     f0 = model.rmsd(start)
 
     if method == "gps":
@@ -591,6 +608,9 @@ def _solve_here(
             tr, status, message = _run_minimize(
                 model, start, lower, upper, scale, opts, callback, method
             )
+        if tr.fun[-1] != tr.best_f:  # the best point came from the last trial step
+            tr.fun.append(tr.best_f)
+            tr.n_evals.append(model.n_evals)
         x, fun, history = tr.best_x, float(tr.best_f), tr.history()
         nit = len(tr.fun) - 1
     record = LineSolution(
@@ -606,6 +626,9 @@ def _solve_here(
         initial_fun=float(f0),
     )
     record["n_iter"], record["n_evals"] = record.nit, record.nfev
+    record["converged"] = status == 0  # PatternSearchResult's name for success
+    if method == "gps":
+        record["mesh_size"], record["n_cache_hits"] = float(res.mesh_size), int(res.n_cache_hits)
     traj = _trajectory(problem, record, dt_out_s)
     span = _target_span(problem.target_s)
     if traj.rmsd_s > warn_relative_rmsd * span:
@@ -700,7 +723,7 @@ def optimize_line(
     init_iterations: int = 8,
     end_rest: bool | str = "auto",
     shift_divisions: bool = True,
-    method: str = DEFAULT_METHOD,
+    method: str | None = None,
     options: dict | None = None,
 ) -> LineTrajectory:
     """Optimise the diaphragm trajectory of one scan line (paper sec. 4.2).
@@ -718,13 +741,15 @@ end_mm, direction, margin_mm, node_spacing_mm, cutoff_fwhm
     smoothing, min_segment_mm, min_prominence, shoulder_slope_ratio, end_rest, \
 shift_divisions
         How the target is divided (:class:`vsibf.lineproblem.DivisionOptions`).
-    method : str
-        Optimiser (:data:`METHODS`, default :data:`DEFAULT_METHOD`).
+    method : str, optional
+        Optimiser (:data:`METHODS`).  Default :data:`DEFAULT_METHOD`, or ``"gps"`` when a
+        pattern-search option below is set to another value than its default (so calls
+        written for the pattern search keep getting it).
     max_iter : int
         Iteration limit (Table 1: ``N_iter,max`` = 240).
     search, poll_basis, mesh_tol
         Pattern-search options (``method="gps"`` only; a non-default value with another
-        method is an error).
+        method named explicitly is an error).
     options : dict, optional
         Further method options (see :func:`solve`).
     init_iterations, dt_out_s, warn_relative_rmsd
@@ -752,6 +777,8 @@ shift_divisions
     )
     opts = {"max_iter": check_int("max_iter", max_iter, lo=0)}
     gps = {"search": search, "poll_basis": poll_basis, "mesh_tol": mesh_tol}
+    if method is None:
+        method = "gps" if any(v != _GPS_KWARGS[k] for k, v in gps.items()) else DEFAULT_METHOD
     check_choice("method", method, METHODS)
     if method == "gps":
         opts.update(gps)
@@ -775,6 +802,7 @@ shift_divisions
         division=division,
         node_spacing_mm=node_spacing_mm,
         cutoff_fwhm=cutoff_fwhm,
+        stacklevel=3,
     )
     sol = _solve(
         problem, method, opts, None, init_iterations, dt_out_s, warn_relative_rmsd, None, 3
