@@ -52,8 +52,12 @@ def test_aperture_mask_from_nan_or_coordinate(disc):
 def test_a_plane_stays_a_plane(disc, method):
     x1, x2, m = disc
     plane = 3.0 + 0.4 * x1[:, None] - 0.25 * x2[None, :]
-    e = apm.extend_map(masked_map(plane, m, x1, x2), method)
+    e = apm.extend_map(masked_map(plane, m, x1, x2), method, clip=False)
     np.testing.assert_allclose(e.values, plane, atol=1e-9)
+    # Clipped (the default): the plane inside the aperture's range, held beyond it.
+    c = apm.extend_map(masked_map(plane, m, x1, x2), method)
+    lo, hi = plane[m].min(), plane[m].max()
+    np.testing.assert_allclose(c.values, np.clip(plane, lo, hi), atol=1e-9)
 
 
 @pytest.mark.parametrize("method", apm.EXTENSION_METHODS)
@@ -94,7 +98,7 @@ def test_gerchberg_continues_a_band_limited_surface_better_than_nearest(disc):
     ring = (dist > 0) & (dist <= 3.0)
     err = {}
     for method in ("zero", "nearest", "gerchberg"):
-        e = apm.extend_map(d, method, cutoff_mm=12.0)
+        e = apm.extend_map(d, method, cutoff_mm=12.0, clip=False)
         err[method] = float(np.sqrt(np.mean((e.values - truth)[ring] ** 2)))
     # Measured: zero 5.3, nearest 1.9, gerchberg 0.89 (amplitude 10).
     assert err["gerchberg"] < 0.6 * err["nearest"] < err["zero"]

@@ -270,3 +270,22 @@ def test_check_case_geometry():
         pg.check_case_geometry(dm, 12.0, 2, margin_mm=8.0, centre_margin_mm=16.0)
     with pytest.raises(ValueError, match="two pixels"):
         pg.check_case_geometry(dm, 1.5, 2, margin_mm=8.0)
+
+
+def test_crossed_maps_keep_exact_workpiece_coordinates():
+    # A pitch that is not a binary fraction: turning back rounds coordinates in the last
+    # bits, which would make xarray drop misaligned cells when maps are added.
+    z = random_rough_surface(50, 26.0, 2.0, 6.0, seed=1)  # 0.52 mm pixels
+    d = z - float(z.min()) + 1.0
+    back = pg.unrotate_quarter(pg.rotate_quarter(d))
+    assert not np.array_equal(back.x1.values, d.x1.values)  # the rounding exists
+    for method in ("belt", "deconvolution"):
+        progs = pg.program(d, 6.0, 2, crossed=True, method=method, margin_mm=4.0)
+        for p in progs:
+            assert np.array_equal(p.programmed.x1.values, d.x1.values)
+            assert np.array_equal(p.programmed.x2.values, d.x2.values)
+        prog = pg.programmed_map(progs)
+        assert prog.shape == d.shape and np.isfinite(prog.values).all()
+        m = progs[1].to_workpiece(np.ones(progs[1].depth.shape), "ones")
+        assert (d - m).shape == d.shape
+    assert np.isfinite(pg.programming_rmsd(d, 6.0, 2, crossed=True, margin_mm=4.0, superposed=True))

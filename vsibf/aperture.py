@@ -39,10 +39,19 @@ FWHM, so what is planned past the edge should have no such features either; a
 band-limited continuation keeps the line times continuous and smooth across the edge
 (what the diaphragm can follow) and continues the aperture's local slope, where
 ``"zero"`` puts a step of the whole depth at the edge and ``"nearest"`` a kink.  The
-measured effect on programming is reported in the README/report (programming RMSD on
-a round aperture for the three methods).  A plane stays exactly a plane under
-``"nearest"`` and ``"gerchberg"`` (the plane is removed first and added back), and the
-values inside the aperture are never changed by any method.
+measured effect on programming (``benchmarks/bench_aperture.py``: a 48 mm disc in a
+50 mm grid, W = 8 mm, 2n = 2, four seeds; RMSD on the disc of the lines' superposed
+cross-profiles, belt / deconvolution): the full map programmed without a mask gives
+1.31 / 0.009 nm; masked with zero extension 1.92 / 1.37 nm, nearest 1.32 / 0.044 nm,
+Gerchberg 1.31 / 0.019 nm.  With the line times smoothed along ``x1`` by the beam's
+width (what a line can follow) the deconvolution gives 0.936 (full), 4.25 (zero),
+0.947 (nearest), 0.930 nm (Gerchberg).
+
+Values inside the aperture are never changed by any method.  By default the
+continuation of ``"nearest"`` and ``"gerchberg"`` is clipped to the aperture's range of
+values (``clip``): the beam is never planned to remove more outside the part than on
+it.  Without clipping a plane stays exactly a plane under ``"nearest"`` and
+``"gerchberg"`` (the plane is removed first and added back).
 """
 
 from __future__ import annotations
@@ -371,6 +380,7 @@ def extend_map(
     cutoff_mm: float | None = None,
     iterations: int = 300,
     tol: float = 1e-6,
+    clip: bool = True,
 ) -> xr.DataArray:
     """Extend a map beyond its clear aperture (see the module docstring for the methods).
 
@@ -389,7 +399,16 @@ def extend_map(
         Gerchberg: shortest spatial period kept, mm; default a tenth of the aperture's
         smaller extent (at least 4 pixels).  Pass the removal width ``W``.
     iterations, tol
-        Gerchberg: iteration limit and relative stopping tolerance.
+        Gerchberg: iteration limit and relative stopping tolerance.  Gerchberg
+        converges slowly far from the aperture; stopping after a fixed number of
+        iterations is its usual regularisation (the result is deterministic).
+    clip : bool
+        ``"nearest"``/``"gerchberg"``: clip the extension to the aperture's range of
+        values (default).  The plane continued past the edge would otherwise ask for
+        more (or less) removal outside the aperture than anywhere on it (up to 20 % of
+        the range in the corners of a round part's grid), which slows the eq.-6 speed
+        and raises the piston for cells nobody measures.  ``False`` keeps the pure
+        continuation (a plane stays a plane).
 
     Returns
     -------
@@ -423,6 +442,9 @@ def extend_map(
             out = ext + p
             attrs["extension_cutoff_mm"] = float(cutoff_mm)
             attrs["extension_iterations"] = int(used)
+        if clip:
+            out = np.clip(out, v[m].min(), v[m].max())
+        attrs["extension_clipped"] = int(bool(clip))
         out[m] = v[m]
     res = xr.DataArray(
         out,

@@ -48,9 +48,12 @@ see :mod:`vsibf.aperture`); any shape, any ``x1``/``x2`` extents and cell counts
   edge) the profile is the band average of the extended map, so the line times
   continue past the edge as planned by the extension.
 * The deconvolution fits aperture cells with weight 1 and extension cells with
-  ``outside_weight`` (default :data:`DEFAULT_OUTSIDE_WEIGHT`): the aperture is what is
-  measured and figured, the extension only keeps the line times continuous past the
-  edge.
+  ``outside_weight`` (default :data:`DEFAULT_OUTSIDE_WEIGHT` = 0.1): the aperture is
+  what is measured and figured, the extension only keeps the line times continuous
+  past the edge.  Measured (``benchmarks/bench_aperture.py``, 48 mm disc, W = 8 mm):
+  weight 0 leaves only the ridge past the edge, so the line times drop to their floor
+  there (RMSD 3.28 nm once the times are smoothed along ``x1`` by the beam's width);
+  0.1 gives 0.019 nm exact and 0.930 nm smoothed, 1 gives 0.025 and 0.930 nm.
 * :func:`programming_rmsd` is over the aperture; :func:`check_case_geometry` checks a
   whole case (map, width, margins, crossing, centre region) before any work.
 
@@ -541,6 +544,10 @@ class Programming:
         superposed Gaussian cross-profiles of the line times for ``"deconvolution"``.
     r_etch_nm_s : float
         Maximum etch rate the times were programmed for, nm/s.
+    workpiece_coords : tuple of ndarray
+        The workpiece frame's ``x1`` and ``x2`` cell centres (mm), so that maps turned
+        back from a crossed frame get exactly the workpiece's coordinates
+        (:meth:`to_workpiece`).
     """
 
     path: ScanPath
@@ -551,6 +558,19 @@ class Programming:
     target_etching_time_s: xr.DataArray = field(repr=False)
     programmed: xr.DataArray = field(repr=False)
     r_etch_nm_s: float = 1.0
+    workpiece_coords: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    def to_workpiece(self, values: np.ndarray, name: str, units: str = "nm") -> xr.DataArray:
+        """A map given in this programming's frame (``(x1, x2)`` array), in the workpiece frame.
+
+        Turned back for a crossed programming, with the workpiece's coordinates set
+        exactly (``unrotate_quarter`` alone rounds them in the last bits for pitches
+        that are not binary fractions, and xarray would then misalign the maps); the
+        ``aperture`` coordinate is attached for a masked map.
+        """
+        x1, x2 = map_coords(self.depth)
+        m = make_map(values, x1, x2, name, units, aperture=_mask_coord(self.depth))
+        return _from_frame(m, self.rotated, self.workpiece_coords)
 
     @property
     def aperture(self) -> np.ndarray | None:
@@ -562,8 +582,30 @@ def _to_frame(depth: xr.DataArray, rotated: bool) -> xr.DataArray:
     return rotate_quarter(depth) if rotated else depth.transpose("x1", "x2")
 
 
-def _from_frame(da: xr.DataArray, rotated: bool) -> xr.DataArray:
-    return unrotate_quarter(da) if rotated else da
+def _from_frame(
+    da: xr.DataArray, rotated: bool, coords: tuple[np.ndarray, np.ndarray] | None = None
+) -> xr.DataArray:
+    if not rotated:
+        return da
+    out = unrotate_quarter(da)
+    if coords is not None:
+        # Exact workpiece coordinates (the turn back rounds them in the last bits).
+        w1, w2 = coords
+        u1, u2 = map_coords(out)
+        if (
+            u1.shape != w1.shape
+            or u2.shape != w2.shape
+            or not (
+                np.allclose(u1, w1, rtol=1e-9, atol=1e-9)
+                and np.allclose(u2, w2, rtol=1e-9, atol=1e-9)
+            )
+        ):
+            raise ValueError("workpiece coordinates do not match the turned-back map")
+        out = out.assign_coords(
+            x1=("x1", np.asarray(w1, float), {"units": "mm"}),
+            x2=("x2", np.asarray(w2, float), {"units": "mm"}),
+        )
+    return out
 
 
 def program_belt(
@@ -585,7 +627,9 @@ def program_belt(
     """
     r = check_scalar("r_etch_nm_s", r_etch_nm_s, lo=0, lo_open=True)
     w = check_scalar("width_mm", width_mm, lo=0, lo_open=True)
-    d = _to_frame(prepare_depth(depth, extension=extension, cutoff_mm=w), rotated)
+    ref = prepare_depth(depth, extension=extension, cutoff_mm=w)
+    wc = map_coords(ref)
+    d = _to_frame(ref, rotated)
     path = raster(d, width_mm, layers, margin_mm)
     prof = belt_profiles(d, path)
     x1, x2 = map_coords(d)
@@ -593,7 +637,7 @@ def program_belt(
     prog = make_map(bm.mean(axis=0), x1, x2, "programmed_nm", aperture=_mask_coord(d))
     T = prof / (r * GAUSS_AREA_PER_FWHM * path.layers)
     T.name, T.attrs = "target_etching_time_s", {"units": "s"}
-    return Programming(path, rotated, "belt", d, prof, T, _from_frame(prog, rotated), r)
+    return Programming(path, rotated, "belt", d, prof, T, _from_frame(prog, rotated, wc), r, wc)
 
 
 def deconvolve_lines(
@@ -694,7 +738,9 @@ def program_deconvolution(
     r = check_scalar("r_etch_nm_s", r_etch_nm_s, lo=0, lo_open=True)
     w = check_scalar("width_mm", width_mm, lo=0, lo_open=True)
     ow = check_scalar("outside_weight", outside_weight, lo=0, hi=1)
-    d = _to_frame(prepare_depth(depth, extension=extension, cutoff_mm=w), rotated)
+    ref = prepare_depth(depth, extension=extension, cutoff_mm=w)
+    wc = map_coords(ref)
+    d = _to_frame(ref, rotated)
     path = raster(d, width_mm, layers, margin_mm)
     x1, x2 = map_coords(d)
     ap = map_aperture(d)
@@ -725,7 +771,9 @@ def program_deconvolution(
     prog = make_map(
         superpose_lines(T, x2, path, r), x1, x2, "programmed_nm", aperture=_mask_coord(d)
     )
-    return Programming(path, rotated, "deconvolution", d, prof, Tda, _from_frame(prog, rotated), r)
+    return Programming(
+        path, rotated, "deconvolution", d, prof, Tda, _from_frame(prog, rotated, wc), r, wc
+    )
 
 
 def superpose_lines(
@@ -833,7 +881,7 @@ def programming_rmsd(
                 x2,
                 "m",
             )
-            maps.append(_from_frame(m, p.rotated))
+            maps.append(_from_frame(m, p.rotated, p.workpiece_coords))
         prog = sum(maps[1:], maps[0])
     else:
         prog = programmed_map(progs)
