@@ -29,9 +29,10 @@ Formats (by extension)
     and the file's length are checked first so a malformed file gets a clear error.
 ``.datx``
     Zygo Mx HDF5, read with ``h5py`` (extra ``metrology``).  Written out here because
-    no maintained library returns the surface with its lateral pitch: prysm's
-    ``read_zygo_datx`` drops the ``X/Y Converter`` pitch and fails on the flat
-    ``Data/Surface`` layout written by some Mx versions.  The surface is the dataset
+    prysm's ``read_zygo_datx`` (0.21.1) returns no lateral pitch (it ignores the
+    ``X/Y Converter`` attributes) and requires the file's ``Attributes`` group for its
+    metadata; the few lines below read exactly the format's surface, factors and
+    pitch.  The surface is the dataset
     under ``Data/Surface/{GUID}`` (the one ``MetaData`` links to when there are several);
     its attributes give ``Unit`` (``Fringes``, or a length such as ``NanoMeters``),
     ``Wavelength`` (m), ``Interferometric Scale Factor``, ``Obliquity Factor``,
