@@ -17,6 +17,25 @@ import numpy as np
 import xarray as xr
 
 from ._validation import check_int, check_scalar
+from .aperture import aperture_mask
+
+
+def _on_aperture(desired: xr.DataArray, maps: Sequence[xr.DataArray]) -> list[np.ndarray]:
+    """``desired`` and ``maps`` as 1-D arrays over the desired map's clear aperture.
+
+    The aperture is the desired map's ``aperture`` coordinate, else its finite cells
+    (:func:`vsibf.aperture.aperture_mask`); a full map keeps every cell in the same
+    order as before, so its numbers do not change.
+    """
+    d = desired.transpose("x1", "x2")
+    m = aperture_mask(d, "desired")
+    out = [np.asarray(d.values, float)[m]]
+    for k, a in enumerate(maps, 1):
+        v = np.asarray(a.transpose("x1", "x2").values, float)
+        if v.shape != m.shape:
+            raise ValueError(f"map {k} has shape {v.shape}, the desired map {m.shape}")
+        out.append(v[m])
+    return out
 
 
 def etch_rate_closed_form(
@@ -29,12 +48,12 @@ def etch_rate_closed_form(
     nearly collinear (each is about half the desired map), so the optimum along the
     lowlands ``r1 + r2 = const`` is set by the small differences of the two
     programmings' errors and may fall at a negative (unphysical) rate;
-    ``nonnegative=True`` solves with ``rates >= 0`` instead.
+    ``nonnegative=True`` solves with ``rates >= 0`` instead.  Only the clear aperture
+    of ``desired`` counts (its ``aperture`` coordinate or finite cells): the extension
+    past a masked part's edge is planned, not figured.
     """
-    d = np.asarray(desired.transpose("x1", "x2").values, float).ravel()
-    A = np.stack(
-        [np.asarray(m.transpose("x1", "x2").values, float).ravel() for m in unit_maps], axis=1
-    )
+    d, *cols = _on_aperture(desired, unit_maps)
+    A = np.stack(cols, axis=1)
     G = A.T @ A
     if nonnegative:
         from scipy.optimize import nnls
@@ -55,10 +74,11 @@ def etch_rate_grid(
     rate1_nm_s: np.ndarray,
     rate2_nm_s: np.ndarray,
 ) -> xr.DataArray:
-    """RMSD (nm) of ``desired - (r1 M1 + r2 M2)`` on a grid of rates (direct evaluation)."""
-    d = np.asarray(desired.transpose("x1", "x2").values, float).ravel()
-    a = np.asarray(m1.transpose("x1", "x2").values, float).ravel()
-    b = np.asarray(m2.transpose("x1", "x2").values, float).ravel()
+    """RMSD (nm) of ``desired - (r1 M1 + r2 M2)`` on a grid of rates (direct evaluation).
+
+    Over the clear aperture of ``desired`` only, as :func:`etch_rate_closed_form`.
+    """
+    d, a, b = _on_aperture(desired, [m1, m2])
     r1 = np.asarray(rate1_nm_s, float)
     r2 = np.asarray(rate2_nm_s, float)
     out = np.empty((r1.size, r2.size))

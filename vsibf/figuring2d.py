@@ -47,12 +47,23 @@ import concurrent.futures as cf
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import xarray as xr
 
 from ._validation import check_choice, check_int, check_scalar
+from .aperture import (
+    APERTURE_COORD,
+    DEFAULT_EXTENSION,
+    EXTENSION_METHODS,
+    aperture_mask,
+    extend_map,
+    is_full,
+    map_values,
+    remove_piston_tilt,
+)
 from .casefiles import load_unit_maps, save_case_maps, trajectories_dataset
 from .etchrate import (
     etch_rate_axes,
@@ -80,9 +91,12 @@ from .prediction import (
 from .programming import (
     DEFAULT_MARGIN_MM,
     Programming,
+    aperture_bounds,
+    check_case_geometry,
     check_layers,
     map_coords,
     part_extent,
+    profile_extremes,
     program,
     program_deconvolution,
     programmed_map,
@@ -173,21 +187,46 @@ class FiguringSettings:
     Attributes
     ----------
     limits : MachineLimits
-        Diaphragm motor limits and aperture range (``phi0 = limits.phi_max_mm``).
+        Diaphragm motor limits and aperture range ``[phi_min, phi_max]``, mm
+        (e.g. :data:`vsibf.machines.NUDT_2025`).
     r : float
         Empirical factor of eq. 6.
     max_iter : int
         Iteration limit of the 1-D optimiser.
     r_etch_nm_s : float
-        Maximum etch rate the times are programmed for, nm/s.
+        Peak etch rate (at aperture ``phi0``) the times are programmed for, nm/s.
     piston_nm : float or None
         Piston added to ``surface - min``, nm; ``None``: :func:`auto_piston_nm`.
     floor_safety : float
         Factor on the reachable floor ``(phi_min/phi0)**2 / r`` (>= 1).
     centre_size_mm : float or None
-        Side of the centre square, mm; ``None``: 80 % of the part (240 of 300 mm).
+        Side of the centre square of the metrics, mm.
     optimizer_options : dict
         Extra keyword arguments for the line optimiser.
+    phi0_mm : float or None
+        Largest aperture the beam is used at (the removal model's ``phi0``, where the
+        etch rate peaks at ``r_etch_nm_s``), mm; ``None``: ``limits.phi_max_mm``.  An
+        8 mm beam on a 1-20 mm device: ``phi0_mm=8``; the lines then use apertures in
+        ``[phi_min, phi0]`` (:attr:`line_limits`).  Must satisfy
+        ``phi_min < phi0 <= phi_max``.
+    remove_piston_tilt : bool
+        Remove the clear aperture's piston and tilt (least-squares plane,
+        :func:`vsibf.aperture.remove_piston_tilt`) before the desired map: a shop
+        aligns tilt away rather than etching it.  What was removed is kept in
+        :attr:`CaseResult.piston_tilt`.
+    extension : str or None
+        How a masked map is extended past its clear aperture (one of
+        :data:`vsibf.aperture.EXTENSION_METHODS`); ``None``:
+        :data:`vsibf.aperture.DEFAULT_EXTENSION` (Gerchberg, cutoff ``W``).
+    pad_mm : float or None
+        Masked map: the programmed grid is the aperture's bounding box grown by
+        ``pad_mm`` (mm) on every side (``None``: the map's own grid); at most the
+        case's ``margin_mm``.
+    centre_margin_mm : float or None
+        Centre of the metrics = the clear aperture eroded by this width, mm (any
+        shape).  When neither this nor ``centre_size_mm`` is given: a full map's centre
+        is the centred square of 0.8 x its extent (the paper's 240 of 300 mm), a masked
+        map's the aperture eroded by 0.1 x the aperture's smaller extent.
     """
 
     limits: MachineLimits = MachineLimits()
@@ -198,8 +237,15 @@ class FiguringSettings:
     floor_safety: float = 1.5
     centre_size_mm: float | None = None
     optimizer_options: dict = field(default_factory=dict)
+    phi0_mm: float | None = None
+    remove_piston_tilt: bool = False
+    extension: str | None = None
+    pad_mm: float | None = None
+    centre_margin_mm: float | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.limits, MachineLimits):
+            raise ValueError(f"limits must be a MachineLimits, got {type(self.limits).__name__}")
         check_scalar("r", self.r, lo=0, hi=1, lo_open=True)
         check_int("max_iter", self.max_iter, lo=1)
         check_scalar("r_etch_nm_s", self.r_etch_nm_s, lo=0, lo_open=True)
@@ -208,27 +254,169 @@ class FiguringSettings:
         check_scalar("floor_safety", self.floor_safety, lo=1)
         if self.centre_size_mm is not None:
             check_scalar("centre_size_mm", self.centre_size_mm, lo=0, lo_open=True)
+        if self.centre_margin_mm is not None:
+            check_scalar("centre_margin_mm", self.centre_margin_mm, lo=0)
+            if self.centre_size_mm is not None:
+                raise ValueError(
+                    f"give centre_size_mm ({self.centre_size_mm!r}) or centre_margin_mm "
+                    f"({self.centre_margin_mm!r}), not both"
+                )
+        if self.phi0_mm is not None:
+            lim = self.limits
+            check_scalar("phi0_mm", self.phi0_mm, lo=0, lo_open=True)
+            if self.phi0_mm > lim.phi_max_mm * (1 + 1e-12) or self.phi0_mm <= lim.phi_min_mm:
+                raise ValueError(
+                    f"phi0_mm={self.phi0_mm!r} must lie in the diaphragm's range "
+                    f"(phi_min_mm={lim.phi_min_mm:g}, phi_max_mm={lim.phi_max_mm:g}] mm: the "
+                    "beam cannot be used at an aperture the machine does not open to"
+                )
+        if not isinstance(self.remove_piston_tilt, (bool, np.bool_)):
+            raise ValueError(
+                f"remove_piston_tilt must be True or False, got {self.remove_piston_tilt!r}"
+            )
+        if self.extension is not None:
+            check_choice("extension", self.extension, EXTENSION_METHODS)
+        if self.pad_mm is not None:
+            check_scalar("pad_mm", self.pad_mm, lo=0)
 
     @property
-    def phi0_mm(self) -> float:
-        return self.limits.phi_max_mm
+    def phi0_eff_mm(self) -> float:
+        """The removal model's ``phi0`` in use, mm (``phi0_mm`` or ``limits.phi_max_mm``)."""
+        return self.limits.phi_max_mm if self.phi0_mm is None else float(self.phi0_mm)
+
+    @property
+    def line_limits(self) -> MachineLimits:
+        """The limits the lines are optimised with: the apertures ``[phi_min, phi0]``."""
+        if self.phi0_eff_mm >= self.limits.phi_max_mm:
+            return self.limits
+        return replace(self.limits, phi_max_mm=self.phi0_eff_mm)
 
     @property
     def floor_ratio(self) -> float:
         """Smallest reachable target over the line's largest: ``safety (phi_min/phi0)^2 / r``."""
-        return self.floor_safety * (self.limits.phi_min_mm / self.limits.phi_max_mm) ** 2 / self.r
+        return self.floor_safety * (self.limits.phi_min_mm / self.phi0_eff_mm) ** 2 / self.r
+
+
+def check_machine(spec: CaseSpec, settings: FiguringSettings) -> None:
+    """``ValueError`` unless the case's removal width fits the machine: ``phi_min <= W <= phi0``.
+
+    ``W = phi2`` is a fixed aperture of the same diaphragm, so it must be one the
+    machine opens to (``phi_min <= W <= phi_max``) and no wider than the beam's
+    ``phi0`` (the removal model's largest aperture).
+    """
+    lim = settings.limits
+    w = float(spec.width_mm)
+    if w < lim.phi_min_mm * (1 - 1e-12) or w > lim.phi_max_mm * (1 + 1e-12):
+        raise ValueError(
+            f"width_mm={spec.width_mm!r} (case {spec.name!r}) is outside the diaphragm's "
+            f"aperture range [{lim.phi_min_mm:g}, {lim.phi_max_mm:g}] mm "
+            "(settings.limits.phi_min_mm/phi_max_mm)"
+        )
+    if w > settings.phi0_eff_mm * (1 + 1e-12):
+        raise ValueError(
+            f"width_mm={spec.width_mm!r} (case {spec.name!r}) is larger than the beam's "
+            f"phi0_mm={settings.phi0_eff_mm:g} mm; use W <= phi0"
+        )
 
 
 # --------------------------------------------------------------------------- desired map
 
 
 def desired_depth(surface: xr.DataArray, piston_nm: float = 0.0) -> xr.DataArray:
-    """Desired etch-depth map (nm): ``surface - min(surface) + piston_nm``."""
+    """Desired etch-depth map (nm): ``surface - min(surface) + piston_nm``.
+
+    The minimum is over the clear aperture (the ``aperture`` coordinate, else the
+    finite cells): cells outside it (NaN, or an extension) do not set the depth.  NaN
+    and the ``aperture`` coordinate are kept.
+    """
     map_coords(surface)
     p = check_scalar("piston_nm", piston_nm, lo=0)
-    d = surface.transpose("x1", "x2") - float(surface.min()) + p
+    lo = float(map_values(surface)[aperture_mask(surface)].min())
+    d = surface.transpose("x1", "x2") - lo + p
     d.name, d.attrs = "desired_nm", {"units": "nm", "piston_nm": p}
     return d
+
+
+def centre_region(
+    surface: xr.DataArray, settings: FiguringSettings
+) -> tuple[float | None, float | None]:
+    """``(centre_size_mm, centre_margin_mm)`` of the metrics for a map (one is None).
+
+    The settings' value when given; otherwise a full map gets the centred square of
+    0.8 x its ``x1`` extent (the paper's 240 of 300 mm) and a masked map the clear
+    aperture eroded by 0.1 x the aperture's smaller extent.
+    """
+    if settings.centre_margin_mm is not None:
+        return None, float(settings.centre_margin_mm)
+    if settings.centre_size_mm is not None:
+        return float(settings.centre_size_mm), None
+    x1, _ = map_coords(surface)
+    if is_full(surface):
+        lo, hi = part_extent(x1)
+        return 0.8 * (hi - lo), None
+    (lo1, hi1), (lo2, hi2) = aperture_bounds(surface)
+    return None, 0.1 * min(hi1 - lo1, hi2 - lo2)
+
+
+def check_case(surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings) -> dict:
+    """Everything about a case that can be wrong, checked before any work (``ValueError``).
+
+    The map and geometry (:func:`vsibf.programming.check_case_geometry`: NaN means
+    outside the clear aperture, any extents and cell counts, crossed too), the centre
+    region of the metrics, the removal width against the machine
+    (:func:`check_machine`) and ``pad_mm <= margin_mm``.  Returns the geometry dict.
+    """
+    if spec.r is not None:
+        settings = replace(settings, r=spec.r)
+    if settings.floor_ratio >= 1:
+        raise ValueError(
+            f"floor ratio {settings.floor_ratio!r} >= 1: phi_min too close to phi0 for "
+            f"r={settings.r!r}"
+        )
+    check_machine(spec, settings)
+    size, margin = centre_region(surface, settings)
+    geo = check_case_geometry(
+        surface,
+        spec.width_mm,
+        spec.layers,
+        margin_mm=spec.margin_mm,
+        crossed=spec.crossed,
+        centre_size_mm=size,
+        centre_margin_mm=margin,
+    )
+    if settings.pad_mm is not None and settings.pad_mm > spec.margin_mm * (1 + 1e-12):
+        raise ValueError(
+            f"pad_mm={settings.pad_mm!r} must not exceed the case's margin_mm="
+            f"{spec.margin_mm!r} (case {spec.name!r}): the lines reach margin_mm past the "
+            "aperture"
+        )
+    return geo
+
+
+def figuring_depth(
+    surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings
+) -> tuple[xr.DataArray, dict | None]:
+    """Depth map to figure before the piston, and the piston/tilt removed (or None).
+
+    Optional piston/tilt removal (:attr:`FiguringSettings.remove_piston_tilt`), then
+    ``surface - min`` over the clear aperture (:func:`desired_depth`), then, for a
+    masked map, one extension past the aperture
+    (:func:`vsibf.aperture.extend_map`, method ``settings.extension``, cutoff ``W``,
+    ``pad_mm``): the returned map is finite and carries the ``aperture`` coordinate.
+    """
+    info = None
+    s = surface
+    if settings.remove_piston_tilt:
+        s, info = remove_piston_tilt(surface, tilt=True)
+    base = desired_depth(s, 0.0)
+    if APERTURE_COORD not in base.coords and not is_full(base):
+        base = extend_map(
+            base,
+            settings.extension or DEFAULT_EXTENSION,
+            cutoff_mm=spec.width_mm,
+            pad_mm=settings.pad_mm,
+        )
+    return base, info
 
 
 def auto_piston_nm(depth: xr.DataArray, spec: CaseSpec, settings: FiguringSettings) -> float:
@@ -237,16 +425,21 @@ def auto_piston_nm(depth: xr.DataArray, spec: CaseSpec, settings: FiguringSettin
     With floor ratio ``c`` (:attr:`FiguringSettings.floor_ratio`) a line needs
     ``min + P >= c (max + P)``, i.e. ``P >= (c max - min) / (1 - c)``, over the
     relevant maximum: the case's largest belt profile for a global speed, each line's
-    own for per-line speeds (profiles of the belt programming of ``depth``).
+    own for per-line speeds (profiles of the belt programming of ``depth``; a masked
+    map is extended first, :func:`figuring_depth`).
     """
     c = settings.floor_ratio
     if c >= 1:
         raise ValueError(f"floor ratio {c!r} >= 1: phi_min too close to phi0 for r={settings.r!r}")
     progs = program(
-        depth, spec.width_mm, spec.layers, crossed=spec.crossed, margin_mm=spec.margin_mm
+        depth,
+        spec.width_mm,
+        spec.layers,
+        crossed=spec.crossed,
+        margin_mm=spec.margin_mm,
+        extension=settings.extension or DEFAULT_EXTENSION,
     )
-    prof = np.concatenate([p.profiles_nm.values for p in progs])
-    lo, hi = prof.min(axis=1), prof.max(axis=1)
+    lo, hi = profile_extremes(progs)
     top = hi.max() if spec.speed == "global" else hi
     # Crossed programmings each take half of depth + P: the condition scales, P does not change.
     need = (c * top - lo) * (1.0 if not spec.crossed else 2.0) / (1 - c)
@@ -258,7 +451,14 @@ def auto_piston_nm(depth: xr.DataArray, spec: CaseSpec, settings: FiguringSettin
 
 @dataclass
 class CaseResult:
-    """Everything one case produced (maps in nm on the part, workpiece frame)."""
+    """Everything one case produced (maps in nm on the part, workpiece frame).
+
+    For a masked part the maps are on the programmed (extended) grid and carry the
+    ``aperture`` coordinate; every metric is over the clear aperture.  ``centre_size_mm``
+    or ``centre_margin_mm`` (mm, one of them set) define the centre region of the
+    metrics (:func:`vsibf.metrics.region_masks`); ``piston_tilt`` is what
+    :func:`vsibf.aperture.remove_piston_tilt` removed (None when it was not asked for).
+    """
 
     spec: CaseSpec
     desired: xr.DataArray
@@ -270,12 +470,27 @@ class CaseResult:
     trajectories: list[list[SampledTrajectory]]
     v_scan_mm_s: list[np.ndarray]
     piston_nm: float
-    centre_size_mm: float
+    centre_size_mm: float | None
+    centre_margin_mm: float | None = None
+    piston_tilt: dict | None = None
+
+    @property
+    def aperture(self) -> np.ndarray:
+        """Clear aperture on the maps' grid, ``(x1, x2)`` boolean (all True for a full map)."""
+        return aperture_mask(self.desired)
 
     @property
     def error(self) -> xr.DataArray:
-        """Error map ``desired - predicted``, nm."""
-        e = self.desired - self.predicted
+        """Error map ``desired - predicted`` (nm); keeps a masked map's ``aperture`` coordinate."""
+        d = self.desired.transpose("x1", "x2")
+        e = d - self.predicted.transpose("x1", "x2")
+        if e.shape != d.shape:
+            raise ValueError(
+                f"predicted map {self.predicted.shape} does not align with the desired map "
+                f"{d.shape} (coordinates differ)"
+            )
+        if APERTURE_COORD in d.coords:
+            e = e.assign_coords({APERTURE_COORD: d.coords[APERTURE_COORD]})
         e.name, e.attrs = "error_nm", {"units": "nm"}
         return e
 
@@ -303,7 +518,16 @@ class CaseResult:
         return np.concatenate([[float(t.rmsd_s) for t in ts] for ts in self.trajectories])
 
     def metrics(self) -> dict[str, float]:
+        """RMS/PV (nm) of the error over the clear aperture, its centre and margin."""
+        if self.centre_margin_mm is not None:
+            return surface_metrics(self.error, centre_margin_mm=self.centre_margin_mm)
         return surface_metrics(self.error, self.centre_size_mm)
+
+    def initial_metrics(self) -> dict[str, float]:
+        """RMS/PV (nm) of the map to figure (the desired map) over the same regions."""
+        if self.centre_margin_mm is not None:
+            return surface_metrics(self.desired, centre_margin_mm=self.centre_margin_mm)
+        return surface_metrics(self.desired, self.centre_size_mm)
 
     def row(self) -> dict:
         """Table 2 row (:data:`TABLE2_COLUMNS`)."""
@@ -335,6 +559,17 @@ class CaseResult:
             }
         for v in ds.data_vars:
             ds[v].attrs.setdefault("units", "nm")
+        if APERTURE_COORD in self.desired.coords:
+            # netCDF-3 has no boolean type: xarray writes int8 and reads it back as bool.
+            ap = self.desired.coords[APERTURE_COORD].transpose("x1", "x2")
+            ds = ds.assign_coords({APERTURE_COORD: (("x1", "x2"), np.asarray(ap.values, bool))})
+        extra: dict[str, Any] = {}
+        if self.centre_size_mm is not None:
+            extra["centre_size_mm"] = float(self.centre_size_mm)
+        if self.centre_margin_mm is not None:
+            extra["centre_margin_mm"] = float(self.centre_margin_mm)
+        for k, v in (self.piston_tilt or {}).items():
+            extra[f"removed_{k}"] = float(v)
         ds.attrs = {
             "case": self.spec.name,
             "layers": self.spec.layers,
@@ -347,6 +582,7 @@ class CaseResult:
             "rates_nm_s": np.asarray(self.rates_nm_s, float),
             "total_time_s": self.total_time_s,
             "path_length_mm": self.path_length_mm,
+            **extra,
         }
         return ds
 
@@ -368,18 +604,28 @@ def _speeds(
 def build_programmings(
     surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings
 ) -> tuple[xr.DataArray, list[Programming], float]:
-    """Desired map (with piston) and the case's programmings: ``(desired, progs, piston_nm)``."""
-    base = desired_depth(surface, 0.0)
-    raster(
-        base, spec.width_mm, spec.layers, spec.margin_mm
-    )  # validates W and margin before any work
+    """Desired map (with piston) and the case's programmings: ``(desired, progs, piston_nm)``.
+
+    The case is checked first (:func:`check_case`); a masked map is extended once
+    (:func:`figuring_depth`), and the desired map carries its ``aperture`` coordinate.
+    """
+    desired, progs, piston, _ = _build(surface, spec, settings)
+    return desired, progs, piston
+
+
+def _build(
+    surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings
+) -> tuple[xr.DataArray, list[Programming], float, dict | None]:
+    check_case(surface, spec, settings)
+    base, tilt = figuring_depth(surface, spec, settings)
     piston = (
         settings.piston_nm
         if settings.piston_nm is not None
         else auto_piston_nm(base, spec, settings)
     )
     piston += spec.extra_piston_nm
-    desired = desired_depth(surface, piston)
+    desired = desired_depth(base, piston)
+    ext = settings.extension or DEFAULT_EXTENSION
     if spec.method == "belt":
         progs = program(
             desired,
@@ -388,6 +634,7 @@ def build_programmings(
             crossed=spec.crossed,
             margin_mm=spec.margin_mm,
             r_etch_nm_s=settings.r_etch_nm_s,
+            extension=ext,
         )
     else:
         # Floor of each line = floor ratio x the largest target (the case's or the line's);
@@ -406,6 +653,7 @@ def build_programmings(
                     floor_s=f,
                     regularization=spec.regularization,
                     rotated=t,
+                    extension=ext,
                 )
                 for t, f in zip(turns, floors)
             ]
@@ -420,7 +668,7 @@ def build_programmings(
                     for t in tmax
                 ]
             )
-    return desired, progs, piston
+    return desired, progs, piston, tilt
 
 
 def line_jobs(
@@ -438,8 +686,8 @@ def line_jobs(
                     s_mm=x1,
                     target_etching_time_s=np.array(T[ln.index]),
                     phi2_mm=p.path.width_mm,
-                    phi0_mm=settings.phi0_mm,
-                    limits=settings.limits,
+                    phi0_mm=settings.phi0_eff_mm,
+                    limits=settings.line_limits,
                     v_scan_mm_s=float(v[ln.index]),
                     r=settings.r,
                     max_iter=settings.max_iter,
@@ -481,7 +729,7 @@ def run_case(
     """
     if spec.r is not None:
         settings = replace(settings, r=spec.r)
-    desired, progs, piston = build_programmings(surface, spec, settings)
+    desired, progs, piston, tilt = _build(surface, spec, settings)
     speeds = _speeds(progs, spec, settings)
     jobs = line_jobs(progs, speeds, settings)
     safe = "".join(ch if ch.isalnum() else "_" for ch in spec.name)
@@ -496,7 +744,7 @@ def run_case(
     )
     trajs = [[res[(pi, ln.index)] for ln in p.path.lines] for pi, p in enumerate(progs)]
     unit = [
-        predict_programming(p, t, settings.phi0_mm).transpose("x1", "x2")
+        predict_programming(p, t, settings.phi0_eff_mm).transpose("x1", "x2")
         for p, t in zip(progs, trajs)
     ]
     if spec.fine_tune:
@@ -504,9 +752,7 @@ def run_case(
     else:
         rates = np.full(len(unit), settings.r_etch_nm_s)
     pred = predicted_map(unit, rates)
-    x1, _ = map_coords(desired)
-    lo, hi = part_extent(x1)
-    centre = settings.centre_size_mm if settings.centre_size_mm is not None else 0.8 * (hi - lo)
+    size, margin = centre_region(surface, settings)
     return CaseResult(
         spec,
         desired,
@@ -518,7 +764,9 @@ def run_case(
         trajs,
         speeds,
         piston,
-        centre,
+        size,
+        margin,
+        tilt,
     )
 
 
@@ -532,9 +780,9 @@ def run_cases(
     progress: bool = True,
     partial_dir: str | Path | None = None,
 ) -> list[CaseResult]:
-    """:func:`run_case` for several cases, sharing one executor (validated up front)."""
+    """:func:`run_case` for several cases, sharing one executor (all checked up front)."""
     for s in specs:
-        raster(desired_depth(surface), s.width_mm, s.layers, s.margin_mm)
+        check_case(surface, s, settings)
     own = executor is None
     ex = default_executor() if own else executor
     try:

@@ -5,7 +5,10 @@ removes ``r_etch * T(x1) * exp(-4 ln2 ((x2 - c)/W)**2)`` (nm), where ``T`` (s) i
 line's eq.-4 etching time computed from its trajectory on the part's cells.  Eq. 2
 factorises at every instant and ``s2`` is constant along a line, so this separable form
 is the exact time integral of eq. 2.  Crossed lines are predicted in the turned frame and
-turned back.
+turned back onto the workpiece's exact coordinates (:meth:`Programming.to_workpiece`: a
+quarter turn and back rounds coordinates that are not binary fractions, e.g. a 0.52 mm
+pitch, in the last bits, and xarray would then drop the misaligned rows when the maps
+are added).
 
 Anything with a sampled beam trajectory (:class:`SampledTrajectory`: ``t_s``,
 ``center_mm``, ``phi1_mm``) can be predicted; :class:`vsibf.trajectory.LineTrajectory`
@@ -21,7 +24,7 @@ import numpy as np
 import xarray as xr
 
 from .etching import etching_time
-from .programming import Programming, make_map, map_coords, superpose_lines, unrotate_quarter
+from .programming import Programming, map_coords, superpose_lines
 
 
 @runtime_checkable
@@ -55,7 +58,8 @@ def predict_programming(
 ) -> xr.DataArray:
     """Removal (nm) of one programming's lines at unit etch rate (1 nm/s), workpiece frame.
 
-    ``sum_j T_j(x1) exp(-4 ln2 ((x2-c_j)/W)^2)`` with ``T_j`` from each trajectory.
+    ``sum_j T_j(x1) exp(-4 ln2 ((x2-c_j)/W)^2)`` with ``T_j`` from each trajectory, on
+    the workpiece's exact coordinates, with the ``aperture`` coordinate of a masked map.
     """
     if len(trajectories) != len(prog.path.lines):
         raise ValueError(
@@ -63,8 +67,7 @@ def predict_programming(
         )
     x1, x2 = map_coords(prog.depth)
     T = np.array([line_etching_profile(tr, x1, prog.path.width_mm, phi0_mm) for tr in trajectories])
-    m = make_map(superpose_lines(T, x2, prog.path, 1.0), x1, x2, "removal_unit_rate_nm")
-    return unrotate_quarter(m) if prog.rotated else m
+    return prog.to_workpiece(superpose_lines(T, x2, prog.path, 1.0), "removal_unit_rate_nm")
 
 
 def predicted_map(unit_maps: Sequence[xr.DataArray], rates_nm_s: Sequence[float]) -> xr.DataArray:
