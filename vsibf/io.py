@@ -765,4 +765,40 @@ def coords_to_mm(da: xr.DataArray) -> xr.DataArray:
     return out
 
 
-__all__ = ["coords_to_mm", "read_surface", "unit_scale_nm"]
+def write_mat_surface(
+    path: str | Path,
+    da: xr.DataArray,
+    *,
+    z: str = "Zca",
+    x: str = "Xca",
+    y: str = "Yca",
+    units: str = "m",
+) -> dict[str, str]:
+    """Write a map (nm over ``x1, x2`` in mm) as a MATLAB v5 file, the way metrology exports do.
+
+    Heights and coordinate vectors in ``units`` (default metres, as the NSLS-II codes
+    store ``Zca``, ``Xca``, ``Yca``), ``z`` as MATLAB's ``Z(y, x)`` (rows along
+    ``x2``), NaN outside the clear aperture.  Written atomically with
+    ``scipy.io.savemat``.
+
+    Returns
+    -------
+    dict
+        The keyword arguments that read it back with :func:`read_surface`
+        (``z``, ``x``, ``y``, ``units``).
+    """
+    import scipy.io
+
+    from ._atomic import atomic_path
+    from .programming import map_coords
+
+    x1, x2 = map_coords(da)
+    s = 1.0 / unit_scale_nm(units)  # nm -> units
+    ls = 1e6 / unit_scale_nm(units)  # mm -> units
+    Z = np.asarray(da.transpose("x1", "x2").values, float).T * s
+    with atomic_path(path) as tmp:
+        scipy.io.savemat(tmp, {z: Z, x: x1 * ls, y: x2 * ls}, do_compression=True)
+    return {"z": z, "x": x, "y": y, "units": units}
+
+
+__all__ = ["write_mat_surface", "coords_to_mm", "read_surface", "unit_scale_nm"]

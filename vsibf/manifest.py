@@ -244,6 +244,32 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         est_minutes=8.0,
     ),
     NotebookEntry(
+        name="11_measured_surface",
+        description="Fig. 15 + tables: a measured (or stand-in) round part figured end to end "
+        "on its clear aperture: piston/tilt, machine scaled to the part (NUDT 2025 device, "
+        "8 mm beam), CA RMS/PV before and after, process time, diaphragm programs",
+        outputs=(
+            "figures/fig15_measured_surface.png",
+            "paper_tables/measured_surface.csv",
+            "paper_tables/measured_surface.md",
+            "paper_tables/measured_surface.tex",
+            "paper_tables/measured_surface_maps.nc",
+            "paper_tables/measured_surface_programs.csv",
+            "paper_tables/measured_surface_programs.md",
+            "paper_tables/measured_surface_programs.tex",
+            "paper_tables/measured_surface_moves.csv",
+        ),
+        quick={
+            "seeds": [3],
+            "diameter_mm": 24.0,
+            "field_mm": 28.0,
+            "synthetic_pixel_mm": 1.0,
+            "corr_length_mm": 8.0,
+            "max_iter": 4,
+        },
+        est_minutes=1.0,
+    ),
+    NotebookEntry(
         name="13_claims_ledger",
         description="Claims ledger: every result and conclusion of the paper's sections 4-6, "
         "ours next to it, with a verdict from the ensemble",

@@ -1,0 +1,67 @@
+"""Figure of a measured part figured end to end (fig. 15): initial, removal, residual on the CA.
+
+Maps are drawn with ``x1`` horizontal and ``x2`` vertical (mm), on the clear aperture
+only (blank outside it), each with its RMS and PV over the aperture in the title.
+"""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+import xarray as xr
+from matplotlib.figure import Figure
+
+from ..aperture import APERTURE_COORD, aperture_mask
+from ..metrics import pv, rms
+from ._style import style_context
+from .twod import _show
+
+
+def _on_ca(da: xr.DataArray, mask: np.ndarray) -> xr.DataArray:
+    d = da.transpose("x1", "x2")
+    out = d.where(xr.DataArray(mask, dims=("x1", "x2"), coords={"x1": d.x1, "x2": d.x2}))
+    return out.drop_vars(APERTURE_COORD, errors="ignore")
+
+
+def fig15_measured_surface(maps: xr.Dataset, title: str = "") -> Figure:
+    """Initial figure error, predicted removal and predicted residual on the clear aperture.
+
+    Parameters
+    ----------
+    maps : xarray.Dataset
+        ``initial_nm``, ``removal_nm``, ``residual_nm`` over ``x1, x2`` (mm) with the
+        ``aperture`` coordinate (:func:`vsibf.measured.measured_maps`).
+    title : str
+        Figure title (e.g. the part and the case).
+    """
+    ap = aperture_mask(maps["initial_nm"].assign_coords({APERTURE_COORD: maps[APERTURE_COORD]}))
+    panels = [
+        ("initial_nm", "initial (to figure)", "RdBu_r"),
+        ("removal_nm", "predicted removal", "viridis"),
+        ("residual_nm", "predicted residual", "RdBu_r"),
+    ]
+    with style_context():
+        fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.2), layout="constrained")
+        for ax, (name, label, cmap) in zip(axes, panels):
+            da = _on_ca(maps[name], ap)
+            v = np.asarray(da.values, float)
+            v = v[np.isfinite(v)]
+            if cmap == "RdBu_r":
+                lim = float(np.max(np.abs(v))) or 1.0
+                vmin, vmax = -lim, lim
+            else:
+                vmin, vmax = float(v.min()), float(v.max())
+            _show(
+                ax,
+                da,
+                f"{label}\nCA RMS {rms(v):.2f} nm, PV {pv(v):.2f} nm",
+                cmap=cmap,
+                vmin=vmin,
+                vmax=vmax,
+            )
+        if title:
+            fig.suptitle(title)
+    return fig
+
+
+__all__ = ["fig15_measured_surface"]
