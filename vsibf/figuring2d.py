@@ -44,6 +44,7 @@ rates and its optimum is the least-squares solution
 from __future__ import annotations
 
 import concurrent.futures as cf
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -95,7 +96,6 @@ from .programming import (
     check_case_geometry,
     check_layers,
     map_coords,
-    part_extent,
     profile_extremes,
     program,
     program_deconvolution,
@@ -342,20 +342,20 @@ def centre_region(
 ) -> tuple[float | None, float | None]:
     """``(centre_size_mm, centre_margin_mm)`` of the metrics for a map (one is None).
 
-    The settings' value when given; otherwise a full map gets the centred square of
-    0.8 x its ``x1`` extent (the paper's 240 of 300 mm) and a masked map the clear
-    aperture eroded by 0.1 x the aperture's smaller extent.
+    The settings' value when given; otherwise a full square map gets the centred
+    square of 0.8 x its extent (the paper's 240 of 300 mm), and any other map (masked,
+    or a non-square rectangle) the clear aperture eroded by 0.1 x the aperture's
+    smaller extent (on a square the same cells as the 0.8 x square).
     """
     if settings.centre_margin_mm is not None:
         return None, float(settings.centre_margin_mm)
     if settings.centre_size_mm is not None:
         return float(settings.centre_size_mm), None
-    x1, _ = map_coords(surface)
-    if is_full(surface):
-        lo, hi = part_extent(x1)
-        return 0.8 * (hi - lo), None
     (lo1, hi1), (lo2, hi2) = aperture_bounds(surface)
-    return None, 0.1 * min(hi1 - lo1, hi2 - lo2)
+    e1, e2 = hi1 - lo1, hi2 - lo2
+    if is_full(surface) and math.isclose(e1, e2, rel_tol=1e-9):
+        return 0.8 * e1, None
+    return None, 0.1 * min(e1, e2)
 
 
 def check_case(surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings) -> dict:
