@@ -40,6 +40,8 @@
 # %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
+# The measured map: None = stand-in maps written to build/ (see below); else a file
+# read by vsibf.io.read_surface with these names and units (None: not passed).
 surface_file = None
 z_name = None
 x_name = None
@@ -48,19 +50,24 @@ units = None
 lateral_units = None
 pixel_mm = None
 remove_piston_tilt = True
+# Stand-in maps (surface_file = None): one per seed, a disc in a square field.
 seeds = [3, 5, 7]
 diameter_mm = 50.0
 field_mm = 56.0
 synthetic_pixel_mm = 0.5
 rms_nm = 5.0
 corr_length_mm = 12.0
-tilt_x1_urad = 0.3
-tilt_x2_urad = -0.1
+synthetic_piston_nm = 20.0
+synthetic_tilt_x1_urad = 0.3
+synthetic_tilt_x2_urad = -0.1
+# The machine: aperture range (mm), full-range time (s), the beam's phi0 (mm), peak rate.
 phi_min_mm = 1.0
 phi_max_mm = 20.0
 full_range_s = 0.45
 phi0_mm = 8.0
 r_etch_nm_s = 1.0
+# The case: W = phi2 (mm), 2n, crossing, scan margin and grid pad past the CA (mm),
+# centre of the metrics = CA eroded by centre_margin_mm (None: 0.1 x the CA's extent).
 width_mm = 8.0
 layers = 2
 crossed = True
@@ -116,8 +123,9 @@ if surface_file is None:
             pixel_mm=synthetic_pixel_mm,
             rms_nm=rms_nm,
             corr_length_mm=corr_length_mm,
-            tilt_x1_urad=tilt_x1_urad,
-            tilt_x2_urad=tilt_x2_urad,
+            piston_nm=synthetic_piston_nm,
+            tilt_x1_urad=synthetic_tilt_x1_urad,
+            tilt_x2_urad=synthetic_tilt_x2_urad,
         )
         path = build_dir / f"measured_surface_seed{seed}.mat"
         read_kw.append(write_mat_surface(path, part))

@@ -1,0 +1,45 @@
+"""Notebook 11 (measured surface), run by the quick runner into a temporary root."""
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+
+from vsibf.measured import MEASURED_COLUMNS
+
+pytestmark = pytest.mark.notebooks
+
+
+def test_measured_surface_table(quick_outputs):
+    df = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface.csv")
+    assert list(df.columns) == list(MEASURED_COLUMNS)
+    assert len(df) >= 1 and df["case"].str.startswith("synthetic seed").all()
+    assert (df["rms_residual_nm"] < df["rms_initial_nm"]).all()
+    assert (df["rms_initial_nm"] > 0).all() and (df["pv_initial_nm"] >= df["rms_initial_nm"]).all()
+    assert (df["process_time_min"] >= df["scan_time_min"]).all() and (df["scan_time_min"] > 0).all()
+    # The stand-in map carries a planted tilt: measured RMS includes it, the figured map not.
+    assert (df["rms_measured_nm"] > df["rms_initial_nm"]).all()
+    assert (df["tilt_removed_rms_nm"] > 0).all()
+
+
+def test_measured_surface_maps_and_programs(quick_outputs):
+    with xr.open_dataset(
+        quick_outputs / "paper_tables" / "measured_surface_maps.nc", engine="scipy"
+    ) as ds:
+        assert {"initial_nm", "removal_nm", "residual_nm"} <= set(ds.data_vars)
+        ap = ds["aperture"].transpose("x1", "x2").values
+        res = ds["residual_nm"].transpose("x1", "x2").values
+        assert ap.dtype == bool and 0 < ap.sum() < ap.size
+        assert np.isnan(res[~ap]).all() and np.isfinite(res[ap]).all()
+        assert ds["x1"].attrs["units"] == "mm"
+    table = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface.csv")
+    progs = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface_programs.csv")
+    assert len(progs) == int(table["lines"].iloc[0])
+    assert progs["feasible"].all() and (progs["moves"] >= 1).all()
+    assert (progs["phi1_min_mm"] >= 1.0 - 1e-4).all() and (progs["phi1_max_mm"] <= 8.0 + 1e-4).all()
+    scan_min = float((progs["duration_s"]).sum()) / 60
+    assert scan_min == pytest.approx(float(table["scan_time_min"].iloc[0]), rel=1e-3)
+    moves = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface_moves.csv")
+    assert len(moves) == int(progs["moves"].sum())
+    # The stand-in measurement was written and read back as a MATLAB file.
+    assert (quick_outputs / "build" / "measured_surface_seed3.mat").is_file()
