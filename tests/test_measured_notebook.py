@@ -43,3 +43,28 @@ def test_measured_surface_maps_and_programs(quick_outputs):
     assert len(moves) == int(progs["moves"].sum())
     # The stand-in measurement was written and read back as a MATLAB file.
     assert (quick_outputs / "build" / "measured_surface_seed3.mat").is_file()
+
+
+def test_own_zygo_dat_file_runs_in_one_command(tmp_path):
+    # A user's Zygo MetroPro .dat of a round mirror (written with the format's header),
+    # figured by the notebook with -p surface_file=... and nothing else.
+    from metrology_files import write_metropro_dat
+
+    from vsibf.manifest import entry
+    from vsibf.measured import synthetic_measured_map
+    from vsibf.reproduce import run_notebook
+
+    z = synthetic_measured_map(
+        11, diameter_mm=24.0, field_mm=28.0, pixel_mm=1.0, rms_nm=5.0, corr_length_mm=8.0
+    )
+    dat = tmp_path / "mirror.dat"
+    write_metropro_dat(dat, z.values.T[::-1], 1e-3)  # image rows top-down
+    out = tmp_path / "out"
+    run_notebook(
+        entry("11_measured_surface"), out, quick=True, parameters={"surface_file": str(dat)}
+    )
+    df = pd.read_csv(out / "paper_tables" / "measured_surface.csv")
+    assert list(df["case"]) == ["mirror.dat"]
+    assert int(df["aperture_cells"].iloc[0]) == int(np.isfinite(z.values).sum())
+    assert (df["rms_residual_nm"] < df["rms_initial_nm"]).all()
+    assert (out / "figures" / "fig15_measured_surface.png").stat().st_size > 0
