@@ -8,7 +8,16 @@ paths), :mod:`vsibf.linejobs` (line jobs on an executor, partial saves),
 
 Data flow of one case (:func:`run_case`)
 ---------------------------------------
-1. Desired etch-depth map ``D = surface - min(surface) + piston`` (:func:`desired_depth`).
+0. Checks, before any work (:func:`check_case`): the map and geometry
+   (:func:`vsibf.programming.check_case_geometry`; NaN = outside the clear aperture,
+   any extents and cell counts, crossed too), ``phi_min <= W <= phi0 <= phi_max``
+   (:func:`check_machine`), ``pad_mm <= margin_mm`` and a non-empty centre region.
+   Optionally the clear aperture's piston and tilt are removed
+   (:attr:`FiguringSettings.remove_piston_tilt`); a masked map is then extended once
+   past its aperture (:func:`figuring_depth`, Gerchberg with cutoff ``W`` by default),
+   so every later step sees a finite map with an ``aperture`` coordinate.
+1. Desired etch-depth map ``D = surface - min(surface) + piston`` (:func:`desired_depth`;
+   the minimum over the clear aperture).
    The piston makes the smallest target reachable with the smallest aperture: at the
    eq.-6 speed a line's largest aperture delivers ``T_max / r`` and the smallest
    ``(phi_min/phi0)**2`` of that, so targets must not fall below
@@ -30,9 +39,16 @@ Data flow of one case (:func:`run_case`)
    separable form is the exact time integral of eq. 2 (a test checks it against a
    brute-force 2-D quadrature).  Crossed lines are predicted in the turned frame and
    turned back (they run along ``x2`` and spread along ``x1``).
-6. Error map ``desired - predicted``; RMS (piston removed) and PV over the whole part,
-   its centre (240 x 240 mm of 300 x 300 mm) and the margin; total time
-   ``sum(path_length / v_scan)``.
+6. Error map ``desired - predicted`` (with the ``aperture`` coordinate); RMS (piston
+   removed) and PV over the whole clear aperture, its centre (240 x 240 mm of the
+   paper's 300 x 300 mm; for other maps the aperture eroded by a margin,
+   :func:`centre_region`) and the margin; total time ``sum(path_length / v_scan)``.
+
+The machine is a parameter: ``FiguringSettings.limits`` (aperture range, motor limits;
+:mod:`vsibf.machines`), ``phi0_mm`` (the beam's largest aperture, where the etch rate
+peaks at ``r_etch_nm_s``) and the floor ratio that follows from them, so a 50 mm optic
+with an 8 mm beam on a 1-20 mm device runs like the paper's 300 mm part with a 36 mm
+beam.
 
 Etch-rate fine tuning (sec. 5.2.2): with the trajectories fixed the prediction is
 ``sum_p rate_p * M_p`` (``M_p``: programming ``p``'s map at unit rate), so
