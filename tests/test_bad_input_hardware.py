@@ -366,7 +366,7 @@ OTHER = [
     (
         "gcode_empty",
         lambda: program_to_gcode(MotorProgram(()), 1000),
-        r"program must be a non-empty MotorProgram",
+        r"moves must hold at least one TrapezoidalMove",
     ),
     ("step_text_zero_spm", lambda: step_text(5, 0), r"steps_per_mm must be finite and > 0"),
     ("parse_exponent", lambda: parse_number("1e3"), r"text must be a number as GRBL reads it"),

@@ -40,7 +40,7 @@ def params(name: str) -> dict:
             out[key] = ast.literal_eval(info["default"])
         except (ValueError, SyntaxError):
             out[key] = info["default"]
-    return out | entry(name).defaults
+    return out
 
 
 def test_line_quality_table_matches_the_committed_one():
