@@ -44,7 +44,7 @@ figures_dir = "../figures"
 tables_dir = "../paper_tables"
 seeds = [3, 0, 2, 7, 1, 4]
 corr_lengths_mm = [30.0, 50.0, 75.0, 100.0, 150.0]
-cases = ["case 1", "case 2", "case 3", "deconvolution 2n=2"]
+cases = ["case 1", "case 2", "case 3", "improved"]  # "improved": vsibf.cases.BEST_IMPROVED
 reference_seed = 3
 reference_corr_length_mm = 50.0
 n_cells = None

@@ -219,3 +219,16 @@ def test_executed_notebook_is_byte_stable(quick_outputs, tmp_path):
     run_notebook(e, tmp_path, quick=True)
     name = f"build/notebooks/{e.name}.quick.ipynb"
     assert (tmp_path / name).read_bytes() == (quick_outputs / name).read_bytes()
+
+
+@pytest.mark.parametrize("e", MANIFEST, ids=lambda e: e.name)
+def test_papermill_parses_every_parameter(e):
+    """papermill silently skips a parameter it cannot parse (e.g. a value holding '='):
+    then ``-p`` rejects it and the runner cannot set it."""
+    import ast
+
+    nb = json.loads(e.path.read_text())
+    cell = next(c for c in nb["cells"] if "parameters" in c["metadata"].get("tags", []))
+    src = "".join(cell["source"]) if isinstance(cell["source"], list) else cell["source"]
+    assigned = [n.targets[0].id for n in ast.parse(src).body if isinstance(n, ast.Assign)]
+    assert sorted(assigned) == sorted(notebook_parameters(e.path)), e.name

@@ -49,8 +49,17 @@ def improved_cases(
     ]
 
 
+#: Short names for notebook parameters (papermill cannot parse a parameter whose value holds
+#: an ``=``, as our improved rows' names do).
+ALIASES = {"improved": BEST_IMPROVED}
+
+
 def case_by_name(name: str, specs: list[CaseSpec]) -> CaseSpec:
-    """The spec called ``name`` among ``specs`` (``ValueError`` listing the names)."""
+    """The spec called ``name`` (or its alias, :data:`ALIASES`) among ``specs``.
+
+    Raises ``ValueError`` listing the names.
+    """
+    name = ALIASES.get(name, name)
     for s in specs:
         if s.name == name:
             return s
