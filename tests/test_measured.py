@@ -1,7 +1,5 @@
 """Figuring a measured part: masked, non-square maps, piston/tilt, the machine as a parameter."""
 
-from dataclasses import dataclass, fields
-
 import numpy as np
 import pytest
 import xarray as xr
@@ -20,38 +18,12 @@ from vsibf.measured import (
     synthetic_measured_map,
 )
 from vsibf.metrics import rms
-from vsibf.motion import MachineLimits, fastest_move
+from vsibf.motion import fastest_move
 from vsibf.removal import GAUSS_AREA_PER_FWHM
 from vsibf.surface import masked_rough_surface, random_rough_surface
 
 
-@dataclass
-class StandInWithLimits:
-    """The stand-in trajectory plus the limits it was made for (what process_time reads)."""
-
-    t_s: np.ndarray
-    center_mm: np.ndarray
-    phi1_mm: np.ndarray
-    s_mm: np.ndarray
-    target_etching_time_s: np.ndarray
-    etching_time_s: np.ndarray
-    rmsd_s: float
-    v_scan_mm_s: float
-    phi2_mm: float
-    phi0_mm: float
-    path_length_mm: float
-    duration_s: float
-    limits: MachineLimits = None
-    program: object = None
-
-
-def standin_with_limits(s_mm, target, **kw):
-    tr = standin_optimize_line(s_mm, target, **kw)
-    vals = {f.name: getattr(tr, f.name) for f in fields(StandInWithLimits) if hasattr(tr, f.name)}
-    return StandInWithLimits(**{**vals, "limits": kw["limits"]})
-
-
-def run(surface, spec, settings, optimizer=standin_with_limits):
+def run(surface, spec, settings, optimizer=standin_optimize_line):
     return f2.run_case(
         surface, spec, settings, optimizer=optimizer, executor=InlineExecutor(), progress=False
     )
@@ -311,9 +283,9 @@ def test_an_8mm_beam_on_a_1_to_20mm_device(round_part, round_result):
     st = NUDT_8MM
     assert st.phi0_eff_mm == 8.0 and st.line_limits.phi_max_mm == 8.0
     assert st.floor_ratio == pytest.approx(1.5 * (1 / 8) ** 2 / 0.9)
+    assert round_result.limits.phi_max_mm == 8.0  # what the lines were optimised with
     for ts in round_result.trajectories:
         for tr in ts:
-            assert tr.phi0_mm == 8.0 and tr.limits.phi_max_mm == 8.0
             assert tr.phi1_mm.min() >= 1.0 - 1e-12 and tr.phi1_mm.max() <= 8.0 + 1e-12
     # Eq. 6 with phi0 = 8 mm: the speed follows the largest target of the case.
     tmax = max(float(p.target_etching_time_s.max()) for p in round_result.programmings)

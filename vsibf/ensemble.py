@@ -43,7 +43,7 @@ from .figuring2d import (
 )
 from .metrics import pv, rms, surface_metrics
 from .process import DEFAULT_STEP_ACCEL_MM_S2, time_columns
-from .programming import make_map, map_coords, superpose_lines, unrotate_quarter
+from .programming import map_coords, superpose_lines
 from .surface import random_rough_surface
 
 #: Metric columns of Table 2 (nm): RMS and PV over the whole area, the centre, the margin.
@@ -104,10 +104,9 @@ def _superposed_targets(result: CaseResult) -> xr.DataArray:
     """What the lines remove if every 1-D target is met exactly (nm, workpiece frame)."""
     total = None
     for p in result.programmings:
-        x1, x2 = map_coords(p.depth)
+        _, x2 = map_coords(p.depth)
         T = p.target_etching_time_s.values
-        m = make_map(superpose_lines(T, x2, p.path, p.r_etch_nm_s), x1, x2, "superposed_nm")
-        m = unrotate_quarter(m) if p.rotated else m
+        m = p.to_workpiece(superpose_lines(T, x2, p.path, p.r_etch_nm_s), "superposed_nm")
         total = m if total is None else total + m.transpose(*total.dims)
     return total.transpose("x1", "x2")
 

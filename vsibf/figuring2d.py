@@ -509,6 +509,8 @@ class CaseResult:
     centre_size_mm: float | None
     centre_margin_mm: float | None = None
     piston_tilt: dict | None = None
+    #: The diaphragm's limits the lines were optimised with (``settings.line_limits``).
+    limits: MachineLimits | None = None
 
     @property
     def aperture(self) -> np.ndarray:
@@ -804,6 +806,7 @@ def run_case(
         size,
         margin,
         tilt,
+        settings.line_limits,
     )
 
 

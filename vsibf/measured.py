@@ -217,7 +217,7 @@ def programs_table(result) -> pd.DataFrame:
     ):
         for ln, tr, v in zip(prog.path.lines, trajs, speeds):
             mp = getattr(tr, "program", None)
-            lim = getattr(tr, "limits", None)
+            lim = getattr(tr, "limits", None) or result.limits
             span = float(np.ptp(tr.target_etching_time_s)) if hasattr(tr, "s_mm") else 0.0
             rows.append(
                 {

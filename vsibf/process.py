@@ -98,7 +98,11 @@ def process_time(
     if step_speed_mm_s is not None:
         check_scalar("step_speed_mm_s", step_speed_mm_s, lo=0, lo_open=True)
     check_scalar("step_accel_mm_s2", step_accel_mm_s2, lo=0, lo_open=True)
-    limits = result.trajectories[0][0].limits
+    limits = result.limits or getattr(result.trajectories[0][0], "limits", None)
+    if limits is None:
+        raise ValueError(
+            "result carries no MachineLimits (result.limits): cannot time the diaphragm"
+        )
     x1, _ = map_coords(result.desired)
     lo1, hi1 = part_extent(x1)
     # Lines in machining order: programming by programming, each in raster order.
