@@ -57,9 +57,11 @@ from pathlib import Path
 from IPython.display import display
 
 from vsibf import figuring2d as f2
+from vsibf.cases import improved_cases, paper_cases
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig07_error_maps, fig08_error_distribution, fig10_centre_and_margin
 from vsibf.parameters import TABLE1
+from vsibf.process import add_time_columns
 from vsibf.surface import random_rough_surface
 from vsibf.tables import write_table
 
@@ -72,40 +74,8 @@ settings = f2.FiguringSettings(
     floor_safety=floor_safety,
     centre_size_mm=centre_size_mm,
 )
-paper = [
-    f2.CaseSpec("case 1", 2, 24.0, crossed=True, margin_mm=margin_mm),
-    f2.CaseSpec("case 2", 4, 24.0, margin_mm=margin_mm),
-    f2.CaseSpec("case 3", 2, 12.0, margin_mm=margin_mm),
-]
-improved = [
-    f2.CaseSpec(
-        "deconvolution 2n=2",
-        2,
-        24.0,
-        method="deconvolution",
-        regularization=regularization,
-        margin_mm=margin_mm,
-    ),
-    f2.CaseSpec(
-        "deconvolution 2n=2 r=0.75 fine-tuned",
-        2,
-        24.0,
-        method="deconvolution",
-        r=0.75,
-        fine_tune=True,
-        regularization=regularization,
-        margin_mm=margin_mm,
-    ),
-    f2.CaseSpec(
-        "deconvolution 2n=2 W=21.5 fine-tuned",
-        2,
-        21.5,
-        method="deconvolution",
-        fine_tune=True,
-        regularization=regularization,
-        margin_mm=margin_mm,
-    ),
-]
+paper = paper_cases(margin_mm)
+improved = improved_cases(margin_mm, regularization)
 specs = paper + (improved if include_improved else [])
 build_dir = Path(tables_dir).parent / "build"
 results = f2.run_cases(
@@ -119,13 +89,13 @@ by_name = {res.spec.name: res for res in results}
 # ## Table 2 (with the extra rows) and the comparison with the paper
 
 # %%
-t2 = f2.table2(results)
+t2 = add_time_columns(f2.table2(results), results)  # scan (the paper's) and process time
 write_table(
     t2,
     "table2_three_cases",
     tables_dir,
     float_decimals=3,
-    caption="Predicted results after one figuring iteration (RMS/PV in nm, total time in min)",
+    caption="Predicted results after one figuring iteration (RMS/PV in nm, times in min)",
 )
 cmp = f2.compare_with_paper(t2)
 write_table(
