@@ -987,3 +987,28 @@ def acceleration_sweep(
         "residual_rms_nm": np.asarray(res),
         "process_time_s": np.asarray(dur),
     }
+
+
+# ------------------------------------------------------------------------ 2-D (re-exports)
+
+#: The 2-D conventional process lives in :mod:`vsibf.dwell2d`; these names are re-exported
+#: here lazily (``dwell2d`` imports this module's stage model, so an eager import would be
+#: circular).
+_DWELL2D_NAMES = (
+    "dwell_time_2d",
+    "DwellMap2D",
+    "RemovalOperator",
+    "realise_raster",
+    "RasterRealisation",
+    "conventional_rows",
+    "rough_strip",
+    "spot_peak_rate_nm_s",
+)
+
+
+def __getattr__(name: str):
+    if name in _DWELL2D_NAMES:
+        from . import dwell2d
+
+        return getattr(dwell2d, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
