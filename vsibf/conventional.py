@@ -998,6 +998,7 @@ _DWELL2D_NAMES = (
     "dwell_time_2d",
     "DwellMap2D",
     "RemovalOperator",
+    "removal_operator",
     "realise_raster",
     "RasterRealisation",
     "conventional_rows",

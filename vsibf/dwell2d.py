@@ -253,12 +253,20 @@ class RemovalOperator:
         Clear-aperture cells (the rows of the least-squares problem).
     support : numpy.ndarray of bool, shape (n1, n2)
         Dwell points in use (the unknowns).
+    x1_mm, x2_mm : numpy.ndarray
+        Map cell centres, mm.
+    s1_mm, s2_mm : numpy.ndarray
+        Dwell grid, mm.
     """
 
     a1: sp.csr_array
     a2: sp.csr_array
     ca: np.ndarray
     support: np.ndarray
+    x1_mm: np.ndarray
+    x2_mm: np.ndarray
+    s1_mm: np.ndarray
+    s2_mm: np.ndarray
     _a1t: sp.csr_array = field(init=False, repr=False, compare=False)
     _a2t: sp.csr_array = field(init=False, repr=False, compare=False)
 
@@ -515,7 +523,7 @@ def _solve_tikhonov(op, z, t_min, eps, bounded, piston, max_iter):
             jac=True,
             method="L-BFGS-B",
             bounds=bounds,
-            options={"maxiter": max_iter * 4, "maxfun": max_iter * 8, "ftol": 1e-12, "gtol": 1e-9},
+            options={"maxiter": max_iter * 4, "maxfun": max_iter * 8, "ftol": 1e-9, "gtol": 1e-9},
         )
         t = np.maximum(res.x[: t.size] / d, t_min)
         if free_p:
@@ -603,7 +611,9 @@ def _solve_rl(op, z_ca, z_grid_sup, t_min, n_iter, piston):
     norm = op.rmatvec(np.ones(zp.size))
     reach = norm > 0
     safe = np.where(reach, norm, 1.0)
-    ksum = float(op.a1.sum(axis=0).max() * op.a2.sum(axis=0).max())
+    # t_0: the target over the removal of a uniform unit dwell (the kernel summed over
+    # the dwell grid at one map cell), as the 1-D z / sum(b).
+    ksum = float(op.a1.sum(axis=1).max() * op.a2.sum(axis=1).max())
     t = np.where(reach, np.maximum(z_grid_sup + p, 0.0) / ksum, 0.0)
     t = np.maximum(t, t_min)
     best_t, best_rms, history = t, math.inf, []
@@ -623,6 +633,78 @@ def _solve_rl(op, z_ca, z_grid_sup, t_min, n_iter, piston):
 
 
 # --------------------------------------------------------------------------- public API
+
+
+def _build_operator(
+    desired_nm, fwhm_mm, peak_rate_nm_s, dwell_pitch_mm, extension_mm, spot_model, cutoff_fwhm
+):
+    """Check the map and the geometry; return ``(operator, z_map, h1, h2, ext, f, q, cut)``."""
+    x1, x2, z_map, ca = _check_map("desired_nm", desired_nm)
+    f = check_scalar("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
+    q = check_scalar("peak_rate_nm_s", peak_rate_nm_s, lo=0, lo_open=True)
+    check_choice("spot_model", spot_model, SPOT_MODELS)
+    if dwell_pitch_mm is None:
+        d1 = d2 = DWELL_PITCH_PER_FWHM * f
+    elif np.ndim(dwell_pitch_mm) == 0:
+        d1 = d2 = check_scalar("dwell_pitch_mm", dwell_pitch_mm, lo=0, lo_open=True)
+    else:
+        if len(dwell_pitch_mm) != 2:
+            raise ValueError(f"dwell_pitch_mm must be a float or a pair, got {dwell_pitch_mm!r}")
+        d1 = check_scalar("dwell_pitch_mm[0]", dwell_pitch_mm[0], lo=0, lo_open=True)
+        d2 = check_scalar("dwell_pitch_mm[1]", dwell_pitch_mm[1], lo=0, lo_open=True)
+    if max(d1, d2) > 0.5 * f:
+        raise ValueError(
+            f"dwell_pitch_mm must be <= fwhm_mm/2 = {0.5 * f!r} mm, got {dwell_pitch_mm!r}"
+        )
+    h1, h2 = float(x1[1] - x1[0]), float(x2[1] - x2[0])
+    if max(h1, h2) > 0.5 * f:
+        raise ValueError(
+            f"desired_nm's cells ({h1:g} x {h2:g} mm) must be <= fwhm_mm/2 = {0.5 * f!r} mm "
+            "to resolve the spot"
+        )
+    ext = EXTENSION_PER_FWHM * f if extension_mm is None else extension_mm
+    ext = check_scalar("extension_mm", ext, lo=0)
+    cut = check_scalar("cutoff_fwhm", cutoff_fwhm, lo=1.5)
+
+    # Dwell grid over the CA's bounding box (cell edges) plus the extension.
+    i1 = np.flatnonzero(ca.any(axis=1))
+    i2 = np.flatnonzero(ca.any(axis=0))
+    s1 = _dwell_axis(x1[i1[0]] - h1 / 2, x1[i1[-1]] + h1 / 2, d1, ext)
+    s2 = _dwell_axis(x2[i2[0]] - h2 / 2, x2[i2[-1]] + h2 / 2, d2, ext)
+    if s1.size * s2.size > MAX_DWELL_POINTS:
+        raise ValueError(
+            f"the dwell grid would hold {s1.size * s2.size} points (> {MAX_DWELL_POINTS}); "
+            f"raise dwell_pitch_mm (got {d1:g} x {d2:g} mm) or lower extension_mm ({ext:g} mm)"
+        )
+    X1, X2 = np.meshgrid(x1, x2, indexing="ij")
+    tree = cKDTree(np.stack([X1[ca], X2[ca]], axis=1))
+    S1, S2 = np.meshgrid(s1, s2, indexing="ij")
+    dist, _ = tree.query(np.stack([S1.ravel(), S2.ravel()], axis=1))
+    # A point belongs to the grid if it lies within the extension of a CA cell (a cell's
+    # half-diagonal of slack, so a rectangle's grid reaches the full extension).
+    support = (dist <= ext + 0.5 * math.hypot(h1, h2) + 1e-9).reshape(S1.shape)
+
+    pix = d1 if spot_model == "raster" else 0.0
+    a1 = _kernel_matrix(x1, s1, f, pix, cut * f) * q
+    a2 = _kernel_matrix(x2, s2, f, 0.0, cut * f)
+    op = RemovalOperator(sp.csr_array(a1), a2, ca, support, x1, x2, s1, s2)
+    return op, z_map, h1, h2, ext, f, q, cut
+
+
+def removal_operator(
+    desired_nm: xr.DataArray,
+    *,
+    fwhm_mm: float,
+    peak_rate_nm_s: float,
+    dwell_pitch_mm: float | tuple[float, float] | None = None,
+    extension_mm: float | None = None,
+    spot_model: str = "raster",
+    cutoff_fwhm: float = 3.0,
+) -> RemovalOperator:
+    """The removal matrix of :func:`dwell_time_2d` for a map, without solving (same parameters)."""
+    return _build_operator(
+        desired_nm, fwhm_mm, peak_rate_nm_s, dwell_pitch_mm, extension_mm, spot_model, cutoff_fwhm
+    )[0]
 
 
 def dwell_time_2d(
@@ -671,9 +753,11 @@ def dwell_time_2d(
     min_dwell_s : float
         Lower bound of every dwell, s (e.g. ``pitch/v_max`` so that a stage can make it).
     piston_nm : float, optional
-        Uniform removal added to ``desired_nm``, nm.  Default: chosen by the method
-        (tikhonov: the smallest that makes every dwell feasible, then optimised by the
-        bounded step; rifta: its piston loop; rl: ``-min(desired)``).
+        Uniform removal added to ``desired_nm``, nm; ``0`` removes exactly ``desired_nm``.
+        Default (``None``): only the map's shape is figured and the method chooses the
+        piston (tikhonov: the smallest that makes every dwell feasible, which may be
+        negative, then optimised by the bounded step; rifta: its piston loop from
+        ``-min(desired)``; rl: ``-min(desired)``).
     eps : float
         Tikhonov: ``lambda = eps * sigma_max`` (``0 < eps < 1``).
     bounded : bool
@@ -695,32 +779,7 @@ def dwell_time_2d(
     -------
     DwellMap2D
     """
-    x1, x2, z_map, ca = _check_map("desired_nm", desired_nm)
-    f = check_scalar("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
-    q = check_scalar("peak_rate_nm_s", peak_rate_nm_s, lo=0, lo_open=True)
     check_choice("method", method, METHODS)
-    check_choice("spot_model", spot_model, SPOT_MODELS)
-    if dwell_pitch_mm is None:
-        d1 = d2 = DWELL_PITCH_PER_FWHM * f
-    elif np.ndim(dwell_pitch_mm) == 0:
-        d1 = d2 = check_scalar("dwell_pitch_mm", dwell_pitch_mm, lo=0, lo_open=True)
-    else:
-        if len(dwell_pitch_mm) != 2:
-            raise ValueError(f"dwell_pitch_mm must be a float or a pair, got {dwell_pitch_mm!r}")
-        d1 = check_scalar("dwell_pitch_mm[0]", dwell_pitch_mm[0], lo=0, lo_open=True)
-        d2 = check_scalar("dwell_pitch_mm[1]", dwell_pitch_mm[1], lo=0, lo_open=True)
-    if max(d1, d2) > 0.5 * f:
-        raise ValueError(
-            f"dwell_pitch_mm must be <= fwhm_mm/2 = {0.5 * f!r} mm, got {dwell_pitch_mm!r}"
-        )
-    h1, h2 = float(x1[1] - x1[0]), float(x2[1] - x2[0])
-    if max(h1, h2) > 0.5 * f:
-        raise ValueError(
-            f"desired_nm's cells ({h1:g} x {h2:g} mm) must be <= fwhm_mm/2 = {0.5 * f!r} mm "
-            "to resolve the spot"
-        )
-    ext = EXTENSION_PER_FWHM * f if extension_mm is None else extension_mm
-    ext = check_scalar("extension_mm", ext, lo=0)
     t_min = check_scalar("min_dwell_s", min_dwell_s, lo=0)
     piston = None if piston_nm is None else check_scalar("piston_nm", piston_nm)
     eps = check_scalar("eps", eps, lo=0, hi=1, lo_open=True, hi_open=True)
@@ -731,32 +790,15 @@ def dwell_time_2d(
         gamma = check_scalar("gamma", gamma, lo=0, lo_open=True)
     n_piston_iter = check_int("n_piston_iter", n_piston_iter, lo=1)
     n_iter = check_int("n_iter", n_iter, lo=1)
-    cut = check_scalar("cutoff_fwhm", cutoff_fwhm, lo=1.5)
-    ew = EDGE_WIDTH_PER_FWHM * f if edge_width_mm is None else edge_width_mm
-    ew = check_scalar("edge_width_mm", ew, lo=0)
-
-    # Dwell grid over the CA's bounding box (cell edges) plus the extension.
-    i1 = np.flatnonzero(ca.any(axis=1))
-    i2 = np.flatnonzero(ca.any(axis=0))
-    s1 = _dwell_axis(x1[i1[0]] - h1 / 2, x1[i1[-1]] + h1 / 2, d1, ext)
-    s2 = _dwell_axis(x2[i2[0]] - h2 / 2, x2[i2[-1]] + h2 / 2, d2, ext)
-    if s1.size * s2.size > MAX_DWELL_POINTS:
-        raise ValueError(
-            f"the dwell grid would hold {s1.size * s2.size} points (> {MAX_DWELL_POINTS}); "
-            f"raise dwell_pitch_mm (got {d1:g} x {d2:g} mm) or lower extension_mm ({ext:g} mm)"
-        )
-    X1, X2 = np.meshgrid(x1, x2, indexing="ij")
-    tree = cKDTree(np.stack([X1[ca], X2[ca]], axis=1))
-    S1, S2 = np.meshgrid(s1, s2, indexing="ij")
-    dist, _ = tree.query(np.stack([S1.ravel(), S2.ravel()], axis=1))
-    # A point belongs to the grid if it lies within the extension of a CA cell (a cell's
-    # half-diagonal of slack, so a rectangle's grid reaches the full extension).
-    support = (dist <= ext + 0.5 * math.hypot(h1, h2) + 1e-9).reshape(S1.shape)
-
+    if edge_width_mm is not None:
+        check_scalar("edge_width_mm", edge_width_mm, lo=0)
+    op, z_map, h1, h2, ext, f, q, cut = _build_operator(
+        desired_nm, fwhm_mm, peak_rate_nm_s, dwell_pitch_mm, extension_mm, spot_model, cutoff_fwhm
+    )
+    ew = EDGE_WIDTH_PER_FWHM * f if edge_width_mm is None else float(edge_width_mm)
+    x1, x2, s1, s2, ca, support = op.x1_mm, op.x2_mm, op.s1_mm, op.s2_mm, op.ca, op.support
+    d1, d2 = float(s1[1] - s1[0]), float(s2[1] - s2[0])
     pix = d1 if spot_model == "raster" else 0.0
-    a1 = _kernel_matrix(x1, s1, f, pix, cut * f) * q
-    a2 = _kernel_matrix(x2, s2, f, 0.0, cut * f)
-    op = RemovalOperator(sp.csr_array(a1), a2, ca, support)
     z_ca = z_map[ca]
 
     t0 = time.perf_counter()
@@ -1109,6 +1151,7 @@ def conventional_rows(
     time = total dwell).  Solutions are shared between equal ``min_dwell_s``;
     ``dwell_options`` go to :func:`dwell_time_2d`.  Process times are in minutes.
     """
+    fwhm_mm = check_scalar("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
     if isinstance(stages, StageLimits) or not all(isinstance(x, StageLimits) for x in stages):
         raise ValueError(f"stages must be a sequence of StageLimits, got {stages!r:.120}")
     if len(stages) == 0 and not include_ideal:
