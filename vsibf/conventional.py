@@ -525,9 +525,12 @@ def inverse_filter_dwell(
 
 def _check_limit(name: str, value: float) -> float:
     # inf is allowed here (no limit), unlike check_scalar.
-    if isinstance(value, bool) or np.ndim(value) != 0:
+    if isinstance(value, (bool, str, bytes)) or np.ndim(value) != 0:
         raise ValueError(f"{name} must be a real scalar, got {value!r}")
-    x = float(value)
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a real scalar, got {value!r}") from exc
     if not x > 0:
         raise ValueError(f"{name} must be > 0 (math.inf for no limit), got {value!r}")
     return x

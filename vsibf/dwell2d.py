@@ -133,15 +133,22 @@ SIGMA_PER_FWHM = 1.0 / math.sqrt(8.0 * math.log(2.0))
 # --------------------------------------------------------------------------- the spot
 
 
+def _real(name: str, value, **bounds) -> float:
+    """:func:`check_scalar`, but a string is refused (numpy would parse ``"4"`` as 4.0)."""
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be a real number, got the string {value!r}")
+    return check_scalar(name, value, **bounds)
+
+
 def spot_peak_rate_nm_s(fwhm_mm: float, r_etch_max_nm_s: float, phi0_mm: float) -> float:
     """Peak removal rate (nm/s) of a fixed spot of FWHM ``fwhm_mm`` on the variable-spot machine.
 
     :func:`vsibf.removal.normalized_removal_2d` at ``phi1 = phi2 = fwhm`` peaks at
     ``fwhm^2/phi0^2``, so the rate is ``r_etch_max * fwhm^2/phi0^2`` (nm/s).
     """
-    f = check_scalar("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
-    r = check_scalar("r_etch_max_nm_s", r_etch_max_nm_s, lo=0, lo_open=True)
-    p0 = check_scalar("phi0_mm", phi0_mm, lo=0, lo_open=True)
+    f = _real("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
+    r = _real("r_etch_max_nm_s", r_etch_max_nm_s, lo=0, lo_open=True)
+    p0 = _real("phi0_mm", phi0_mm, lo=0, lo_open=True)
     if f > p0 * (1 + 1e-12):
         raise ValueError(f"fwhm_mm must not exceed phi0_mm={p0!r} mm, got {f!r}")
     return r * f * f / (p0 * p0)
@@ -201,7 +208,7 @@ def _check_axis(name: str, da: xr.DataArray, dim: str) -> np.ndarray:
     if np.any(d <= 0) or not np.allclose(d, d[0], rtol=1e-6, atol=0):
         raise ValueError(
             f"{name} coordinate {dim} must be uniform and increasing (cell centres, mm); got "
-            f"spacings from {d.min()!r} to {d.max()!r} mm"
+            f"spacings from {float(d.min())!r} to {float(d.max())!r} mm"
         )
     return x
 
@@ -209,7 +216,9 @@ def _check_axis(name: str, da: xr.DataArray, dim: str) -> np.ndarray:
 def _check_map(name: str, da) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``x1, x2`` (mm), values (nm, NaN outside the CA) in (x1, x2) order, and the CA mask."""
     if not isinstance(da, xr.DataArray):
-        raise ValueError(f"{name} must be an xarray.DataArray over (x1, x2) in mm, got {da!r:.80}")
+        raise ValueError(
+            f"{name} must be an xarray.DataArray over (x1, x2) in mm, got {type(da).__name__}"
+        )
     if set(da.dims) != {"x1", "x2"} or da.ndim != 2:
         raise ValueError(f"{name} must have dims ('x1', 'x2'), got {da.dims}")
     units = da.attrs.get("units")
@@ -640,18 +649,18 @@ def _build_operator(
 ):
     """Check the map and the geometry; return ``(operator, z_map, h1, h2, ext, f, q, cut)``."""
     x1, x2, z_map, ca = _check_map("desired_nm", desired_nm)
-    f = check_scalar("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
-    q = check_scalar("peak_rate_nm_s", peak_rate_nm_s, lo=0, lo_open=True)
+    f = _real("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
+    q = _real("peak_rate_nm_s", peak_rate_nm_s, lo=0, lo_open=True)
     check_choice("spot_model", spot_model, SPOT_MODELS)
     if dwell_pitch_mm is None:
         d1 = d2 = DWELL_PITCH_PER_FWHM * f
     elif np.ndim(dwell_pitch_mm) == 0:
-        d1 = d2 = check_scalar("dwell_pitch_mm", dwell_pitch_mm, lo=0, lo_open=True)
+        d1 = d2 = _real("dwell_pitch_mm", dwell_pitch_mm, lo=0, lo_open=True)
     else:
         if len(dwell_pitch_mm) != 2:
             raise ValueError(f"dwell_pitch_mm must be a float or a pair, got {dwell_pitch_mm!r}")
-        d1 = check_scalar("dwell_pitch_mm[0]", dwell_pitch_mm[0], lo=0, lo_open=True)
-        d2 = check_scalar("dwell_pitch_mm[1]", dwell_pitch_mm[1], lo=0, lo_open=True)
+        d1 = _real("dwell_pitch_mm[0]", dwell_pitch_mm[0], lo=0, lo_open=True)
+        d2 = _real("dwell_pitch_mm[1]", dwell_pitch_mm[1], lo=0, lo_open=True)
     if max(d1, d2) > 0.5 * f:
         raise ValueError(
             f"dwell_pitch_mm must be <= fwhm_mm/2 = {0.5 * f!r} mm, got {dwell_pitch_mm!r}"
@@ -663,8 +672,8 @@ def _build_operator(
             "to resolve the spot"
         )
     ext = EXTENSION_PER_FWHM * f if extension_mm is None else extension_mm
-    ext = check_scalar("extension_mm", ext, lo=0)
-    cut = check_scalar("cutoff_fwhm", cutoff_fwhm, lo=1.5)
+    ext = _real("extension_mm", ext, lo=0)
+    cut = _real("cutoff_fwhm", cutoff_fwhm, lo=1.5)
 
     # Dwell grid over the CA's bounding box (cell edges) plus the extension.
     i1 = np.flatnonzero(ca.any(axis=1))
@@ -780,18 +789,18 @@ def dwell_time_2d(
     DwellMap2D
     """
     check_choice("method", method, METHODS)
-    t_min = check_scalar("min_dwell_s", min_dwell_s, lo=0)
-    piston = None if piston_nm is None else check_scalar("piston_nm", piston_nm)
-    eps = check_scalar("eps", eps, lo=0, hi=1, lo_open=True, hi_open=True)
+    t_min = _real("min_dwell_s", min_dwell_s, lo=0)
+    piston = None if piston_nm is None else _real("piston_nm", piston_nm)
+    eps = _real("eps", eps, lo=0, hi=1, lo_open=True, hi_open=True)
     if not isinstance(bounded, (bool, np.bool_)):
         raise ValueError(f"bounded must be True or False, got {bounded!r}")
     max_iter = check_int("max_iter", max_iter, lo=1)
     if gamma is not None:
-        gamma = check_scalar("gamma", gamma, lo=0, lo_open=True)
+        gamma = _real("gamma", gamma, lo=0, lo_open=True)
     n_piston_iter = check_int("n_piston_iter", n_piston_iter, lo=1)
     n_iter = check_int("n_iter", n_iter, lo=1)
     if edge_width_mm is not None:
-        check_scalar("edge_width_mm", edge_width_mm, lo=0)
+        _real("edge_width_mm", edge_width_mm, lo=0)
     op, z_map, h1, h2, ext, f, q, cut = _build_operator(
         desired_nm, fwhm_mm, peak_rate_nm_s, dwell_pitch_mm, extension_mm, spot_model, cutoff_fwhm
     )
@@ -1006,7 +1015,7 @@ def realise_raster(
     """
     if not isinstance(solution, DwellMap2D):
         raise ValueError(
-            f"solution must be a DwellMap2D (from dwell_time_2d), got {solution!r:.80}"
+            f"solution must be a DwellMap2D (from dwell_time_2d), got {type(solution).__name__}"
         )
     if not isinstance(limits, StageLimits):
         raise ValueError(f"limits must be a vsibf.conventional.StageLimits, got {limits!r}")
@@ -1151,7 +1160,7 @@ def conventional_rows(
     time = total dwell).  Solutions are shared between equal ``min_dwell_s``;
     ``dwell_options`` go to :func:`dwell_time_2d`.  Process times are in minutes.
     """
-    fwhm_mm = check_scalar("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
+    fwhm_mm = _real("fwhm_mm", fwhm_mm, lo=0, lo_open=True)
     if isinstance(stages, StageLimits) or not all(isinstance(x, StageLimits) for x in stages):
         raise ValueError(f"stages must be a sequence of StageLimits, got {stages!r:.120}")
     if len(stages) == 0 and not include_ideal:
@@ -1164,9 +1173,10 @@ def conventional_rows(
     check_choice("select", select, ("best", "all"))
     if np.ndim(dwell_floors_s) != 1 or len(dwell_floors_s) == 0:
         raise ValueError(
-            f"dwell_floors_s must be a non-empty sequence of s, got {dwell_floors_s!r}"
+            "dwell_floors_s must be a non-empty sequence of dwell times (s), got "
+            f"{dwell_floors_s!r}"
         )
-    floors = [check_scalar(f"dwell_floors_s[{i}]", x, lo=0) for i, x in enumerate(dwell_floors_s)]
+    floors = [_real(f"dwell_floors_s[{i}]", x, lo=0) for i, x in enumerate(dwell_floors_s)]
     cache: dict = {}
 
     def solve(t_min: float) -> DwellMap2D:
@@ -1254,9 +1264,9 @@ def rough_strip(
     """
     if len(size_mm) != 2:
         raise ValueError(f"size_mm must be a pair (x1, x2) in mm, got {size_mm!r}")
-    l1 = check_scalar("size_mm[0]", size_mm[0], lo=0, lo_open=True)
-    l2 = check_scalar("size_mm[1]", size_mm[1], lo=0, lo_open=True)
-    h = check_scalar("pitch_mm", pitch_mm, lo=0, lo_open=True)
+    l1 = _real("size_mm[0]", size_mm[0], lo=0, lo_open=True)
+    l2 = _real("size_mm[1]", size_mm[1], lo=0, lo_open=True)
+    h = _real("pitch_mm", pitch_mm, lo=0, lo_open=True)
     n1, n2 = round(l1 / h), round(l2 / h)
     if min(n1, n2) < 3:
         raise ValueError(f"pitch_mm={h!r} leaves fewer than 3 cells across size_mm={size_mm!r}")
@@ -1264,7 +1274,7 @@ def rough_strip(
     big = random_rough_surface(nb, nb * h, 1.0, corr_length_mm, seed)
     i0, j0 = (nb - n1) // 2, (nb - n2) // 2
     v = big.values[i0 : i0 + n1, j0 : j0 + n2]
-    rms_nm = check_scalar("rms_nm", rms_nm, lo=0, lo_open=True)
+    rms_nm = _real("rms_nm", rms_nm, lo=0, lo_open=True)
     v = (v - v.mean()) / v.std() * rms_nm
     attrs = {
         "long_name": "surface height",
