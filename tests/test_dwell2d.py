@@ -189,10 +189,12 @@ def test_reachable_target_is_recovered(method, tol):
 
 def test_tikhonov_piston_makes_every_dwell_feasible_and_bounded_step_saves_time():
     rng = np.random.default_rng(8)
-    z = _map(rng.normal(0.0, 3.0, (40, 24)))
-    step1 = dwell_time_2d(z, fwhm_mm=F, peak_rate_nm_s=Q, bounded=False, min_dwell_s=0.02)
+    z = _map(rng.normal(0.0, 3.0, (24, 16)))
+    kw = dict(fwhm_mm=F, peak_rate_nm_s=Q, min_dwell_s=0.02, eps=1e-2)
+    step1 = dwell_time_2d(z, bounded=False, **kw)
     assert step1.dwell_s.values[step1.operator.support].min() == pytest.approx(0.02, rel=1e-9)
-    full = dwell_time_2d(z, fwhm_mm=F, peak_rate_nm_s=Q, min_dwell_s=0.02)
+    full = dwell_time_2d(z, bounded=True, **kw)
+    assert full.dwell_s.values[full.operator.support].min() >= 0.02
     assert full.total_dwell_s < step1.total_dwell_s
     assert full.info["piston_step1_nm"] == pytest.approx(step1.piston_nm)
     # A fixed piston is honoured.

@@ -39,16 +39,18 @@ Methods (``method``)
     beam transfers spatial frequency ``k`` with gain ``sigma_max exp(-k^2 sigma^2/2)``
     (``sigma = f/2.355``), so the filter halves the modes the beam transfers at less
     than ``eps`` (for ``1e-3``: wavelengths below ``0.72 f``) and keeps the rest.
-    Step 1 (:func:`scipy.sparse.linalg.lsmr`, damped): the solution is linear in the
-    target, ``t(p) = t_z + p t_1`` (``t_1``: the dwell of a uniform 1 nm), so the
-    smallest piston ``p`` that makes every dwell feasible is exact:
-    ``p = max_j (min_dwell - t_z,j)/t_1,j``.  Step 2 (``bounded=True``): the bounded
-    problem with the piston free, solved by :func:`scipy.optimize.minimize` (L-BFGS-B,
-    Jacobi-scaled) from step 1.  It lets dwell points sit on the bound instead of
-    lifting the whole map, which shortens the total dwell (measured: about half of
-    step 1's on the UDO-like strip, at the same residual).  ``scipy.optimize.lsq_linear``
-    (TRF) was measured too: it converges too slowly on this problem (see
-    ``benchmarks/bench_dwell2d.py``).
+    Solved by :func:`scipy.sparse.linalg.lsmr` (damped, matrix-free).  The solution is
+    linear in the target, ``t(p) = t_z + p t_1`` (``t_1``: the dwell of a uniform 1 nm),
+    so the smallest piston that makes every dwell feasible is exact:
+    ``p = max_j (min_dwell - t_z,j)/t_1,j``; non-negativity (``t >= min_dwell_s``)
+    holds without clipping.  ``bounded=True`` adds a bounded step: the same objective
+    with the piston free, solved by :func:`scipy.optimize.minimize` (L-BFGS-B,
+    Jacobi-scaled) from the LSMR solution.  It lets dwell points sit on the bound instead
+    of lifting the whole map: about 45 % less total dwell on the UDO-like strip at a
+    similar residual, but a dwell map that a stage follows much worse (its speed jumps to
+    ``v_max`` where the dwell sits on the floor), so it is not the default.
+    ``scipy.optimize.lsq_linear`` (TRF) was measured too and converges too slowly here
+    (``benchmarks/bench_dwell2d.py``).
 ``"rifta"``
     Robust iterative Fourier-transform algorithm (Wang et al., Sci. Rep. 10, 8135,
     2020), 2-D: the target is sampled on the dwell grid (continued outside the CA by
@@ -383,7 +385,7 @@ def _da(values, x1, x2, name, units, attrs=None) -> xr.DataArray:
 # --------------------------------------------------------------------------- the result
 
 
-def _residual_metrics(residual: xr.DataArray, edge: xr.DataArray) -> dict:
+def residual_metrics(residual: xr.DataArray, edge: xr.DataArray) -> dict:
     """RMS (about the mean) and PV (nm) of a residual on the CA, its edge band and interior."""
     v = residual.values
     e = edge.values
@@ -459,7 +461,7 @@ class DwellMap2D:
 
     def metrics(self) -> dict:
         """RMS/PV (nm) on the CA, its edge band and its interior, total dwell (s), piston (nm)."""
-        out = _residual_metrics(self.residual_nm, self.edge)
+        out = residual_metrics(self.residual_nm, self.edge)
         out.update(total_dwell_s=self.total_dwell_s, piston_nm=self.piston_nm)
         return out
 
@@ -728,7 +730,7 @@ def dwell_time_2d(
     min_dwell_s: float = 0.0,
     piston_nm: float | None = None,
     eps: float = DEFAULT_EPS,
-    bounded: bool = True,
+    bounded: bool = False,
     max_iter: int = 5000,
     gamma: float | None = None,
     n_piston_iter: int = 10,
@@ -765,12 +767,13 @@ def dwell_time_2d(
         Uniform removal added to ``desired_nm``, nm; ``0`` removes exactly ``desired_nm``.
         Default (``None``): only the map's shape is figured and the method chooses the
         piston (tikhonov: the smallest that makes every dwell feasible, which may be
-        negative, then optimised by the bounded step; rifta: its piston loop from
+        negative, then optimised with ``bounded``; rifta: its piston loop from
         ``-min(desired)``; rl: ``-min(desired)``).
     eps : float
         Tikhonov: ``lambda = eps * sigma_max`` (``0 < eps < 1``).
     bounded : bool
-        Tikhonov: run the bounded step (L-BFGS-B) after the damped LSMR.
+        Tikhonov: run the bounded step (L-BFGS-B, free piston) after the damped LSMR
+        (shorter total dwell, harder for a stage; see the module docstring).
     max_iter : int
         Tikhonov: LSMR iteration limit (L-BFGS-B gets four times as many).
     gamma : float, optional
@@ -916,7 +919,7 @@ class RasterRealisation:
 
     def metrics(self) -> dict:
         """Residual RMS/PV (nm) on the CA, edge and interior; times (s); peaks."""
-        out = _residual_metrics(self.residual_nm, self.edge)
+        out = residual_metrics(self.residual_nm, self.edge)
         out.update(
             process_time_s=self.process_time_s,
             line_time_s=self.line_time_s,
