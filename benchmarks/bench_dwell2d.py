@@ -245,8 +245,7 @@ def main():
                         "turn_min": m["turnaround_time_s"] / 60,
                         "v_peak": r.v_peak_mm_s,
                         "a_peak": r.a_peak_mm_s2,
-                        "ok": r.v_peak_mm_s <= lim.v_max_mm_s * (1 + 1e-9)
-                        and r.a_peak_mm_s2 <= lim.a_max_mm_s2 * (1 + 1e-9),
+                        "ok": r.respects_limits,
                         "realise_s": wall,
                     }
                 )

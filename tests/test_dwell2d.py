@@ -187,6 +187,17 @@ def test_reachable_target_is_recovered(method, tol):
     assert abs(k - 3) <= 1 and abs(m - 3) <= 1
 
 
+def test_rl_conserves_removal_volume_on_the_ca():
+    rng = np.random.default_rng(9)
+    ca = np.ones((30, 20), bool)
+    ca[20:, 12:] = False
+    z = _map(np.where(ca, rng.normal(0.0, 2.0, ca.shape), np.nan))
+    for n_iter in (1, 7, 40):
+        sol = dwell_time_2d(z, fwhm_mm=F, peak_rate_nm_s=Q, method="rl", n_iter=n_iter)
+        target = z.values[ca] + sol.piston_nm
+        assert np.sum(sol.predicted_nm.values[ca]) == pytest.approx(np.sum(target), rel=1e-10)
+
+
 def test_tikhonov_piston_makes_every_dwell_feasible_and_bounded_step_saves_time():
     rng = np.random.default_rng(8)
     z = _map(rng.normal(0.0, 3.0, (24, 16)))
@@ -258,7 +269,8 @@ def test_slow_stage_is_worse_slower_and_within_its_limits(strip_solution):
             assert r.process_time_s >= r.line_time_s >= sol.total_dwell_s * (1 - 1e-12)
             assert r.turnaround_time_s > 0
             assert r.v_peak_mm_s <= lim.v_max_mm_s * (1 + 1e-9)
-            assert r.a_peak_mm_s2 <= lim.a_max_mm_s2 * (1 + 1e-9)
+            assert r.a_peak_mm_s2 <= lim.a_max_mm_s2 * (1 + 1e-6) and r.respects_limits
+            assert r.a_peak_mm_s2 == pytest.approx(lim.a_max_mm_s2, rel=1e-6)  # active
         assert r.rms_ca_nm > previous
         previous = r.rms_ca_nm
 

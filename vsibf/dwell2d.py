@@ -65,7 +65,7 @@ Methods (``method``)
     Richardson-Lucy (Jiao et al. 2009), 2-D with the CA mask:
     ``t <- t C^T(z/(C t)) / C^T 1``; multiplicative, so ``t >= 0``; volume on the CA is
     conserved at every iteration; the best iterate (CA RMS) of ``n_iter`` is returned.
-    Needs ``z + p >= 0``: the piston is ``-min(z)``.
+    Needs ``z + p >= 0``: the piston is ``max(0, -min(z))``.
 
 Realisation by a stage
 ----------------------
@@ -127,6 +127,8 @@ DEFAULT_EPS = 1e-3
 #: Size guards: refuse problems that would not fit a workstation's memory or time.
 MAX_MAP_CELLS = 4_000_000
 MAX_DWELL_POINTS = 250_000
+#: Relative slack of :attr:`RasterRealisation.respects_limits`.
+PEAK_RTOL = 1e-6
 #: Stand-in for an infinite acceleration in rest-to-rest moves (ramps of ~1e-150 s).
 _HUGE_ACCEL = 1e150
 SIGMA_PER_FWHM = 1.0 / math.sqrt(8.0 * math.log(2.0))
@@ -496,13 +498,15 @@ def _solve_tikhonov(op, z, t_min, eps, bounded, piston, max_iter):
         r_1 = lsmr(A, np.ones(z.size), damp=lam, atol=tol, btol=tol, maxiter=max_iter)
         t_1 = r_1[0]
         info["lsmr_iterations"].append(int(r_1[2]))
-        need = t_z < t_min
         ok = t_1 > 0
         p = float(np.max(np.where(ok, (t_min - t_z) / np.where(ok, t_1, 1.0), -np.inf)))
         if not np.isfinite(p):
             p = 0.0
         t = t_z + p * t_1
-        info["clipped_after_piston"] = int(np.sum(need & ~ok & (t < t_min)))
+        # Points where a uniform removal needs no dwell (t_1 <= 0) cannot be lifted by
+        # the piston; they are clipped to the bound below (counted, normally none).
+        slack = 1e-12 * max(t_min, float(np.max(np.abs(t))))
+        info["clipped_after_piston"] = int(np.sum(t < t_min - slack))
     else:
         p = piston
         t = lsmr(A, z + p, damp=lam, atol=tol, btol=tol, maxiter=max_iter)[0]
@@ -627,19 +631,21 @@ def _solve_rl(op, z_ca, z_grid_sup, t_min, n_iter, piston):
     ksum = float(op.a1.sum(axis=1).max() * op.a2.sum(axis=1).max())
     t = np.where(reach, np.maximum(z_grid_sup + p, 0.0) / ksum, 0.0)
     t = np.maximum(t, t_min)
+    # Candidates are the iterates after an update (each conserves the CA's removal
+    # volume); the start t_0 is not one.
     best_t, best_rms, history = t, math.inf, []
-    for _ in range(n_iter):
+    for k in range(n_iter + 1):
         est = op.matvec(t)
-        r_k = rms(est - zp)
-        history.append(r_k)
-        if r_k < best_rms:
-            best_t, best_rms = t, r_k
+        if k > 0:
+            r_k = rms(est - zp)
+            history.append(r_k)
+            if r_k < best_rms:
+                best_t, best_rms = t, r_k
+        if k == n_iter:
+            break
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(est > 0, zp / est, 0.0)
         t = np.where(reach, np.maximum(t * op.rmatvec(ratio) / safe, t_min), 0.0)
-    est = op.matvec(t)
-    if rms(est - zp) < best_rms:
-        best_t = t
     return best_t, p, {"n_iter": n_iter, "history_rms_nm": history}
 
 
@@ -908,6 +914,20 @@ class RasterRealisation:
         return max(self.peaks["a_peak_x1_mm_s2"], self.peaks["a_peak_x2_mm_s2"])
 
     @property
+    def respects_limits(self) -> bool:
+        """Whether every speed and acceleration is within ``limits`` (relative slack 1e-6).
+
+        The slack covers round-off in the measured accelerations of ramps as short as
+        the line planner keeps (1e-9 pitch): ``dv^2 / (2 ds)`` of such a ramp carries a
+        relative error up to ~1e-6.
+        """
+        tol = 1.0 + PEAK_RTOL
+        return (
+            self.v_peak_mm_s <= self.limits.v_max_mm_s * tol
+            and self.a_peak_mm_s2 <= self.limits.a_max_mm_s2 * tol
+        )
+
+    @property
     def rms_ca_nm(self) -> float:
         """RMS of the realised CA residual about its mean, nm."""
         return rms(self.residual_nm.values)
@@ -1046,7 +1066,11 @@ def realise_raster(
     x2 = solution.predicted_nm.x2.values
     f, q = solution.fwhm_mm, solution.peak_rate_nm_s
     a_max = limits.a_max_mm_s2
-    n_path = 24
+
+    def n_path(dist_mm: float) -> int:
+        # Nodes uniform in time; at most a quarter FWHM apart where the stage is fastest.
+        return 24 + int(8.0 * abs(dist_mm) / f)
+
     removal = np.zeros((x1.size, x2.size))
     paths: list = []
     line_time = turn_time = 0.0
@@ -1072,14 +1096,15 @@ def realise_raster(
         end = sign * float(m.pixel_edges_mm[-1])
         v_in, v_out = float(m.knot_v_mm_s[0]), float(m.knot_v_mm_s[-1])
         # Run-up from rest into the line's first pixel.
-        u, dist, dur = _ramp(v_in, a_max, True, n_path)
+        u, dist, dur = _ramp(v_in, a_max, True, n_path(v_in * v_in / (2 * a_max)))
         rest_in = start - sign * (dist[-1] if dist.size else 0.0)
         if dur > 0:
             paths.append((u, rest_in + sign * dist, np.full(u.size, s2[k])))
             a1 = max(a1, a_max)
         turn_time += dur
         if prev_rest is not None:
-            u, pos, dur, pk = _move(prev_rest, (rest_in, s2[k]), limits, n_path)
+            reach = max(abs(rest_in - prev_rest[0]), abs(s2[k] - prev_rest[1]))
+            u, pos, dur, pk = _move(prev_rest, (rest_in, s2[k]), limits, n_path(reach))
             paths.append((u, pos[:, 0], pos[:, 1]))
             turn_time += dur
             v1, v2 = max(v1, float(pk[0])), max(v2, float(pk[1]))
@@ -1089,7 +1114,7 @@ def realise_raster(
             if pk[1] > 0:
                 a2 = max(a2, a_mv)
         # Overrun: decelerate to rest beyond the line's end.
-        u, dist, dur = _ramp(v_out, a_max, False, n_path)
+        u, dist, dur = _ramp(v_out, a_max, False, n_path(v_out * v_out / (2 * a_max)))
         if dur > 0:
             paths.append((u, end + sign * dist, np.full(u.size, s2[k])))
             a1 = max(a1, a_max)
