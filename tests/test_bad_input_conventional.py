@@ -94,6 +94,11 @@ CASES = [
         lambda: _dwell(desired_nm=_map(np.full((24, 16), "a"))),
         "desired_nm must be numeric",
     ),
+    (
+        "map-complex",
+        lambda: _dwell(desired_nm=_map(np.ones((24, 16)) * (1 + 1j))),
+        "desired_nm must be real",
+    ),
     ("map-too-coarse", lambda: _dwell(desired_nm=_map(h=3.0)), "fwhm_mm/2"),
     (
         "map-too-large",

@@ -341,3 +341,14 @@ def test_conventional_rows_schema_and_selection():
     # Raising the floor costs time.
     t = [r["process_time_min"] for r in every[:3]]
     assert t[0] < t[1] < t[2]
+    front = conventional_rows(
+        z, stages=stages, dwell_floors_s=(0.0, 0.1, 0.3), select="pareto", include_ideal=False, **kw
+    )
+    for lim in stages:
+        mine = [r for r in front if r["stage_v_max_mm_s"] == lim.v_max_mm_s]
+        times = [r["process_time_min"] for r in mine]
+        rms_ = [r["rms_ca_nm"] for r in mine]
+        assert times == sorted(times) and rms_ == sorted(rms_, reverse=True)
+        # The front's last point is the best row's.
+        best = [r for r in rows if r["stage_v_max_mm_s"] == lim.v_max_mm_s][0]
+        assert rms_[-1] == best["rms_ca_nm"]

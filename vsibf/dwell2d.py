@@ -212,7 +212,8 @@ def _check_axis(name: str, da: xr.DataArray, dim: str) -> np.ndarray:
     if np.any(d <= 0) or not np.allclose(d, d[0], rtol=1e-6, atol=0):
         raise ValueError(
             f"{name} coordinate {dim} must be uniform and increasing (cell centres, mm); got "
-            f"spacings from {float(d.min())!r} to {float(d.max())!r} mm"
+            f"spacings from {float(d.min())!r} to {float(d.max())!r} mm (a map stored top-down "
+            f"can be turned with {name}.sortby({dim!r}))"
         )
     return x
 
@@ -236,6 +237,8 @@ def _check_map(name: str, da) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
             f"{name} has {x1.size * x2.size} cells, more than {MAX_MAP_CELLS}; resample it "
             "coarser (a few cells per beam FWHM suffice)"
         )
+    if np.iscomplexobj(da.values):
+        raise ValueError(f"{name} must be real (nm), got complex values")
     try:
         z = np.asarray(da.values, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -491,10 +494,10 @@ def _solve_tikhonov(op, z, t_min, eps, bounded, piston, max_iter):
     lam = eps * s_max
     info.update(sigma_max=s_max, **{"lambda": lam})
     tol = 1e-6
-    r_z = lsmr(A, z, damp=lam, atol=tol, btol=tol, maxiter=max_iter)
-    t_z = r_z[0]
-    info["lsmr_iterations"] = [int(r_z[2])]
     if piston is None:
+        r_z = lsmr(A, z, damp=lam, atol=tol, btol=tol, maxiter=max_iter)
+        t_z = r_z[0]
+        info["lsmr_iterations"] = [int(r_z[2])]
         r_1 = lsmr(A, np.ones(z.size), damp=lam, atol=tol, btol=tol, maxiter=max_iter)
         t_1 = r_1[0]
         info["lsmr_iterations"].append(int(r_1[2]))
@@ -508,8 +511,14 @@ def _solve_tikhonov(op, z, t_min, eps, bounded, piston, max_iter):
         slack = 1e-12 * max(t_min, float(np.max(np.abs(t))))
         info["clipped_after_piston"] = int(np.sum(t < t_min - slack))
     else:
+        # A fixed piston: the LSMR solution is clipped to the bound (counted); the bounded
+        # step (bounded=True) solves the bounded problem properly.
         p = piston
-        t = lsmr(A, z + p, damp=lam, atol=tol, btol=tol, maxiter=max_iter)[0]
+        r_z = lsmr(A, z + p, damp=lam, atol=tol, btol=tol, maxiter=max_iter)
+        t = r_z[0]
+        info["lsmr_iterations"] = [int(r_z[2])]
+        info["clipped_after_piston"] = int(np.sum(t < t_min))
+    info["lsmr_reached_max_iter"] = bool(r_z[1] == 7)
     t = np.maximum(t, t_min)
     info["piston_step1_nm"] = p
     info["total_dwell_step1_s"] = float(t.sum())
@@ -774,7 +783,9 @@ def dwell_time_2d(
         Default (``None``): only the map's shape is figured and the method chooses the
         piston (tikhonov: the smallest that makes every dwell feasible, which may be
         negative, then optimised with ``bounded``; rifta: its piston loop from
-        ``-min(desired)``; rl: ``-min(desired)``).
+        ``max(0, -min(desired))``; rl: ``max(0, -min(desired))``).  With a fixed piston,
+        tikhonov clips
+        dwells below ``min_dwell_s`` (counted in ``info``) unless ``bounded=True``.
     eps : float
         Tikhonov: ``lambda = eps * sigma_max`` (``0 < eps < 1``).
     bounded : bool
@@ -1182,8 +1193,10 @@ def conventional_rows(
     shorter dwell; a higher floor lifts the piston, which slows the stage down and makes
     the dwell map easier to follow at the cost of process time) and realised with
     :func:`realise_raster`.  ``select="best"`` keeps, per stage, the floor with the
-    lowest realised CA RMS (what an engineer would pick after simulating the run);
-    ``"all"`` keeps every floor.  With ``include_ideal`` a first row gives the dwell
+    lowest realised CA RMS (what an engineer would pick after simulating the run, if
+    time is no object); ``"pareto"`` the floors no other floor beats in both residual
+    and time (the stage's residual-time trade-off, in order of time); ``"all"`` every
+    floor.  With ``include_ideal`` a first row gives the dwell
     model itself (``process = "conventional, ideal dwell"``, stage limits ``inf``,
     time = total dwell).  Solutions are shared between equal ``min_dwell_s``;
     ``dwell_options`` go to :func:`dwell_time_2d`.  Process times are in minutes.
@@ -1198,7 +1211,7 @@ def conventional_rows(
     if "min_dwell_s" in dwell_options:
         raise ValueError("min_dwell_s is set per stage and floor; use dwell_floors_s instead")
     check_choice("method", method, METHODS)
-    check_choice("select", select, ("best", "all"))
+    check_choice("select", select, ("best", "pareto", "all"))
     if np.ndim(dwell_floors_s) != 1 or len(dwell_floors_s) == 0:
         raise ValueError(
             "dwell_floors_s must be a non-empty sequence of dwell times (s), got "
@@ -1267,6 +1280,15 @@ def conventional_rows(
             )
         if select == "best":
             per_stage = [min(per_stage, key=lambda r: (r["rms_ca_nm"], r["process_time_min"]))]
+        elif select == "pareto":
+            # Non-dominated floors: none other is both faster and better (by time).
+            per_stage.sort(key=lambda r: (r["process_time_min"], r["rms_ca_nm"]))
+            front, best_rms = [], math.inf
+            for r in per_stage:
+                if r["rms_ca_nm"] < best_rms:
+                    front.append(r)
+                    best_rms = r["rms_ca_nm"]
+            per_stage = front
         rows.extend(per_stage)
     return rows
 
