@@ -36,6 +36,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import math  # noqa: E402
 import time  # noqa: E402
+import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
@@ -44,6 +45,7 @@ from scipy.sparse.linalg import LinearOperator  # noqa: E402
 
 from vsibf.conventional import StageLimits  # noqa: E402
 from vsibf.dwell2d import (  # noqa: E402
+    DwellClippedWarning,
     dwell_time_2d,
     realise_raster,
     removal_operator,
@@ -149,6 +151,8 @@ def main():
     ap.add_argument("--seeds", type=int, default=5, help="number of strips (seeds 1..N)")
     ap.add_argument("--quick", action="store_true", help="2 seeds, fewer sensitivity rows")
     args = ap.parse_args()
+    # The clip warning of the short-extension row is the point of that row.
+    warnings.simplefilter("ignore", DwellClippedWarning)
     seeds = list(range(1, (2 if args.quick else args.seeds) + 1))
     print(
         f"UDO-like strip {SIZE_MM[0]} x {SIZE_MM[1]} mm, {RMS_NM} nm RMS, cl {CORR_MM} mm, "
@@ -189,7 +193,8 @@ def main():
     sens.append(row("tikhonov", ref, wall))
     variants = [
         ("dwell pitch 0.5 mm", z, {"dwell_pitch_mm": 0.5}),
-        ("extension 2 mm", z, {"extension_mm": 2.0}),
+        ("extension 2 mm (clip warned)", z, {"extension_mm": 2.0}),
+        ("extension 2 mm, bounded", z, {"extension_mm": 2.0, "bounded": True}),
         ("extension 8 mm", z, {"extension_mm": 8.0}),
         ("eps 1e-2", z, {"eps": 1e-2}),
         ("eps 1e-4", z, {"eps": 1e-4}),

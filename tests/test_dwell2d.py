@@ -10,6 +10,7 @@ import xarray as xr
 from vsibf.conventional import StageLimits, dwell_time_2d
 from vsibf.dwell2d import (
     ROW_COLUMNS,
+    DwellClippedWarning,
     conventional_rows,
     realise_raster,
     removal_operator,
@@ -209,8 +210,20 @@ def test_tikhonov_piston_makes_every_dwell_feasible_and_bounded_step_saves_time(
     assert full.total_dwell_s < step1.total_dwell_s
     assert full.info["piston_step1_nm"] == pytest.approx(step1.piston_nm)
     # A fixed piston is honoured.
-    fixed = dwell_time_2d(z, fwhm_mm=F, peak_rate_nm_s=Q, piston_nm=30.0)
-    assert fixed.piston_nm == 30.0
+    with pytest.warns(DwellClippedWarning, match="piston_nm=30.0"):
+        fixed = dwell_time_2d(z, fwhm_mm=F, peak_rate_nm_s=Q, piston_nm=30.0)
+    assert fixed.piston_nm == 30.0 and fixed.info["clipped_after_piston"] > 0
+
+
+def test_clipping_is_warned():
+    # A dwell grid only half a FWHM beyond the CA: some of its corner points get no dwell
+    # from a uniform removal, so no piston lifts them; the clip is reported (the bounded
+    # step's repair is measured in benchmarks/bench_dwell2d.py: it takes seconds).
+    z = rough_strip((40.0, 15.7), 0.5, 6.32, 4.0, 1)
+    with pytest.warns(DwellClippedWarning, match="bounded=True"):
+        clipped = dwell_time_2d(z, fwhm_mm=F, peak_rate_nm_s=Q, extension_mm=2.0)
+    assert clipped.info["clipped_after_piston"] > 0
+    assert clipped.dwell_s.values[clipped.operator.support].min() >= 0.0
 
 
 def test_udo_like_strip_beats_the_anchor():

@@ -1000,6 +1000,7 @@ def acceleration_sweep(
 _DWELL2D_NAMES = (
     "dwell_time_2d",
     "DwellMap2D",
+    "DwellClippedWarning",
     "RemovalOperator",
     "removal_operator",
     "realise_raster",

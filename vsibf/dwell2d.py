@@ -86,6 +86,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -132,6 +133,10 @@ PEAK_RTOL = 1e-6
 #: Stand-in for an infinite acceleration in rest-to-rest moves (ramps of ~1e-150 s).
 _HUGE_ACCEL = 1e150
 SIGMA_PER_FWHM = 1.0 / math.sqrt(8.0 * math.log(2.0))
+
+
+class DwellClippedWarning(UserWarning):
+    """Tikhonov dwell times below the bound were clipped (the fit is spoilt there)."""
 
 
 # --------------------------------------------------------------------------- the spot
@@ -519,6 +524,19 @@ def _solve_tikhonov(op, z, t_min, eps, bounded, piston, max_iter):
         info["lsmr_iterations"] = [int(r_z[2])]
         info["clipped_after_piston"] = int(np.sum(t < t_min))
     info["lsmr_reached_max_iter"] = bool(r_z[1] == 7)
+    if info["clipped_after_piston"] and not bounded:
+        why = (
+            "where no piston can lift them"
+            if piston is None
+            else f"with the fixed piston_nm={piston!r} nm"
+        )
+        fix = "an extension_mm of at least one FWHM" if piston is None else "a larger piston_nm"
+        warnings.warn(
+            f"{info['clipped_after_piston']} dwell times fell below min_dwell_s={t_min!r} s "
+            f"{why} and were clipped, which spoils the fit there; use bounded=True or {fix}",
+            DwellClippedWarning,
+            stacklevel=3,
+        )
     t = np.maximum(t, t_min)
     info["piston_step1_nm"] = p
     info["total_dwell_step1_s"] = float(t.sum())
