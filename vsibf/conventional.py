@@ -525,9 +525,12 @@ def inverse_filter_dwell(
 
 def _check_limit(name: str, value: float) -> float:
     # inf is allowed here (no limit), unlike check_scalar.
-    if isinstance(value, bool) or np.ndim(value) != 0:
+    if isinstance(value, (bool, str, bytes)) or np.ndim(value) != 0:
         raise ValueError(f"{name} must be a real scalar, got {value!r}")
-    x = float(value)
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a real scalar, got {value!r}") from exc
     if not x > 0:
         raise ValueError(f"{name} must be > 0 (math.inf for no limit), got {value!r}")
     return x
@@ -987,3 +990,30 @@ def acceleration_sweep(
         "residual_rms_nm": np.asarray(res),
         "process_time_s": np.asarray(dur),
     }
+
+
+# ------------------------------------------------------------------------ 2-D (re-exports)
+
+#: The 2-D conventional process lives in :mod:`vsibf.dwell2d`; these names are re-exported
+#: here lazily (``dwell2d`` imports this module's stage model, so an eager import would be
+#: circular).
+_DWELL2D_NAMES = (
+    "dwell_time_2d",
+    "DwellMap2D",
+    "DwellClippedWarning",
+    "RemovalOperator",
+    "removal_operator",
+    "realise_raster",
+    "RasterRealisation",
+    "conventional_rows",
+    "rough_strip",
+    "spot_peak_rate_nm_s",
+)
+
+
+def __getattr__(name: str):
+    if name in _DWELL2D_NAMES:
+        from . import dwell2d
+
+        return getattr(dwell2d, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
