@@ -242,14 +242,29 @@ def build_claims(tables_dir: str | Path) -> pd.DataFrame:
     v = conv.set_index("process")["residual_rms_nm"]
     vs = float(v[[p for p in v.index if p.startswith("variable spot")][0]])
     cv = float(v[[p for p in v.index if "within stage limits" in p][0]])
+    two_d = d / "vs_conventional_2d_verdicts.csv"
+    if two_d.exists():
+        h2h = pd.read_csv(two_d)
+        wins = float(np.mean(h2h["winner"] == "variable spot"))
+        slow = h2h.loc[h2h["stage_v_max_mm_s"].idxmin()]
+        add(
+            "3.2, 6",
+            "variable-spot IBF is a promising alternative to conventional IBF (2-D, same maps: "
+            "fraction of (surface, stage) pairs where variable spot leaves the smaller residual; "
+            f"at the slowest stage its residual is {slow['rms_ratio']:.3g}x the conventional's "
+            f"in {slow['time_ratio']:.3g}x the time)",
+            np.nan,
+            wins,
+            "reproduced" if wins >= 0.8 else "partly" if wins > 0 else "not reproduced",
+            "vs_conventional_2d_verdicts.csv (winner, rms_ratio, time_ratio); fig16",
+        )
     add(
         "3.2, 6",
-        "variable-spot IBF is a promising alternative to conventional IBF (1-D, fig. 3's "
-        "target: residual of variable spot / conventional with a 20 mm/s, 2 mm/s^2 stage; "
-        "the 2-D head-to-head is open)",
+        "variable-spot IBF is a possible alternative to conventional IBF (1-D, fig. 3's "
+        "target: residual of variable spot / conventional with a 20 mm/s, 2 mm/s^2 stage)",
         np.nan,
         vs / cv,
-        "partly",
+        "reproduced" if vs / cv <= 1 else "partly",
         "conventional_vs_variable_spot.csv (residual_rms_nm); fig03x",
     )
     df = pd.DataFrame(out, columns=list(CLAIM_COLUMNS))

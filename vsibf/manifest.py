@@ -270,6 +270,31 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         est_minutes=1.0,
     ),
     NotebookEntry(
+        name="12_variable_vs_conventional",
+        description="2-D head-to-head: variable spot vs conventional dwell-time figuring on the "
+        "same maps, across stage dynamics (fig. 16)",
+        outputs=(
+            "paper_tables/vs_conventional_2d.csv",
+            "paper_tables/vs_conventional_2d.md",
+            "paper_tables/vs_conventional_2d.tex",
+            "paper_tables/vs_conventional_2d_verdicts.csv",
+            "paper_tables/vs_conventional_2d_verdicts.md",
+            "paper_tables/vs_conventional_2d_verdicts.tex",
+            "figures/fig16_vs_conventional.png",
+        ),
+        quick={
+            "n_cells": 32,
+            "length_mm": 96.0,
+            "corr_length_mm": 16.0,
+            "margin_mm": 15.0,
+            "centre_size_mm": 72.0,
+            "max_iter": 4,
+            "round_part": False,
+            "dwell_floors_s": [0.0],
+        },
+        est_minutes=1.0,
+    ),
+    NotebookEntry(
         name="13_claims_ledger",
         description="Claims ledger: every result and conclusion of the paper's sections 4-6, "
         "ours next to it, with a verdict from the ensemble",
@@ -285,6 +310,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/fig09_programming_rmsd.csv",
             "paper_tables/line_optimisation_quality.csv",
             "paper_tables/conventional_vs_variable_spot.csv",
+            "paper_tables/vs_conventional_2d_verdicts.csv",
         ),
         est_minutes=0.1,
     ),

@@ -82,3 +82,57 @@ def fig14_error_budget(budget: pd.DataFrame) -> Figure:
         ax.set_title("Error budget: what the programming and the diaphragm's dynamics cost")
         ax.legend(fontsize=7, ncols=2)
     return fig
+
+
+def fig16_vs_conventional(rows: pd.DataFrame) -> Figure:
+    """Residual (CA RMS, nm) against process time (min): one curve per process and surface,
+    points labelled by the stage (``v_max``/``a_max``); the ideal dwell as an open marker.
+
+    ``rows`` has the columns of :data:`vsibf.headtohead.COLUMNS`.
+    """
+    surfaces = list(dict.fromkeys(rows["surface"]))
+    with style_context():
+        fig, axes = plt.subplots(
+            1, len(surfaces), figsize=(4.6 * len(surfaces), 3.8), constrained_layout=True
+        )
+        axes = np.atleast_1d(axes)
+        for ax, surf in zip(axes, surfaces):
+            g = rows[rows["surface"] == surf]
+            for i, (proc, gp) in enumerate(g.groupby("process", sort=False)):
+                gp = gp.sort_values("process_time_min")
+                ideal = ~np.isfinite(gp["stage_v_max_mm_s"].to_numpy(float))
+                style = "s--" if proc.startswith("conventional") else "o-"
+                real = gp[~ideal]
+                ax.plot(
+                    real["process_time_min"],
+                    real["rms_ca_nm"],
+                    style,
+                    color=f"C{i}",
+                    ms=4,
+                    label=proc,
+                )
+                if ideal.any():
+                    ax.plot(
+                        gp[ideal]["process_time_min"],
+                        gp[ideal]["rms_ca_nm"],
+                        "s",
+                        mfc="none",
+                        color=f"C{i}",
+                        ms=6,
+                        label=f"{proc} (no stage limits)",
+                    )
+                for _, r in real.iterrows():
+                    ax.annotate(
+                        f"{r['stage_v_max_mm_s']:g}/{r['stage_a_max_mm_s2']:g}",
+                        (r["process_time_min"], r["rms_ca_nm"]),
+                        fontsize=6,
+                        xytext=(3, 3),
+                        textcoords="offset points",
+                    )
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("process time (min)")
+            ax.set_title(f"{surf}\n(labels: stage v_max mm/s / a_max mm/s$^2$)")
+        axes[0].set_ylabel("residual RMS on the clear aperture (nm)")
+        axes[-1].legend(fontsize=6, loc="best")
+    return fig

@@ -1,0 +1,128 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: tags,-all
+#     notebook_metadata_filter: kernelspec,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %%
+
+# %% [markdown]
+# # 2-D head-to-head: variable spot against conventional dwell-time figuring
+#
+# The paper concludes that variable-spot IBF "is a promising alternative to the
+# conventional IBF" but never runs conventional IBF in 2-D. Here both figure the same maps:
+# the paper's surface (notebook 07's, seed 3) and a measured-like 50 mm round mirror
+# (notebook 11's stand-in, on a machine scaled to it). Variable spot: the paper's case 2 and
+# our improved row. Conventional: a fixed spot of the same width (FWHM = W, the
+# variable-spot machine's diaphragm fixed), its dwell map by `vsibf.conventional.dwell_time_2d`
+# (`method`), realised as feed rates along a raster by a stage of limited speed and
+# acceleration (the dwell floor that leaves the least residual, per stage). The stages run
+# from slow (the paper's premise in its introduction and fig. 3: a stage that cannot follow
+# the dwell map) to modern. Variable spot scans at its constant eq.-6 speed; the stage only
+# steps between its lines, so its residual does not depend on the stage.
+
+# %% tags=["parameters"]
+figures_dir = "../figures"
+tables_dir = "../paper_tables"
+stages_v_max_mm_s = [2.0, 20.0, 200.0]
+stages_a_max_mm_s2 = [0.2, 2.0, 20.0]
+dwell_floors_s = [0.0, 0.1, 0.2, 0.4]
+method = "tikhonov"
+cases = ["case 2", "improved"]
+n_cells = None
+length_mm = None
+corr_length_mm = None
+margin_mm = 30.0
+centre_size_mm = 240.0
+max_iter = None
+round_part = True
+round_seed = 3
+round_width_mm = 8.0
+round_phi0_mm = 8.0
+workers = 0
+
+# %%
+import pandas as pd
+from IPython.display import display
+
+from vsibf import figuring2d as f2
+from vsibf.cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
+from vsibf.conventional import StageLimits, conventional_rows
+from vsibf.dwell2d import spot_peak_rate_nm_s
+from vsibf.ensemble import ensemble_surface
+from vsibf.figures import save_figure
+from vsibf.figures.judge import fig16_vs_conventional
+from vsibf.headtohead import COLUMNS, variable_spot_rows, verdicts
+from vsibf.machines import NUDT_2025
+from vsibf.measured import synthetic_measured_map
+from vsibf.tables import write_table
+
+stages = [StageLimits(v, a) for v, a in zip(stages_v_max_mm_s, stages_a_max_mm_s2)]
+opt = {} if max_iter is None else {"max_iter": max_iter}
+paper_settings = f2.FiguringSettings(centre_size_mm=centre_size_mm, **opt)
+surface = ensemble_surface(
+    PAPER_SURFACE["seed"],
+    corr_length_mm or PAPER_SURFACE["corr_length_mm"],
+    n_cells=n_cells or PAPER_SURFACE["n_cells"],
+    length_mm=length_mm or PAPER_SURFACE["length_mm"],
+)
+known = paper_cases(margin_mm) + improved_cases(margin_mm)
+specs = [case_by_name(c, known) for c in cases]
+maps = [("paper surface (seed 3)", surface, specs, paper_settings)]
+if round_part:
+    round_settings = f2.FiguringSettings(
+        limits=NUDT_2025, phi0_mm=round_phi0_mm, pad_mm=round_width_mm, **opt
+    )
+    part = synthetic_measured_map(round_seed)
+    round_specs = [
+        f2.CaseSpec(
+            "belt, 2n=2, crossed", 2, round_width_mm, crossed=True, margin_mm=round_width_mm
+        ),
+        f2.CaseSpec(
+            "deconvolution, 2n=2",
+            2,
+            round_width_mm,
+            method="deconvolution",
+            margin_mm=round_width_mm,
+        ),
+    ]
+    maps.append(
+        (
+            f"round mirror {part.attrs.get('diameter_mm', 50):g} mm",
+            part,
+            round_specs,
+            round_settings,
+        )
+    )
+
+rows = []
+executor = f2.default_executor(workers or None)
+try:
+    for label, z, sp, st in maps:
+        results = f2.run_cases(z, sp, st, executor=executor, progress=False)
+        for res in results:
+            rows += variable_spot_rows(res, stages, surface=label)
+        w = sp[0].width_mm  # the conventional spot: the variable-spot lines' width, fixed
+        rows += conventional_rows(
+            results[0].desired,
+            fwhm_mm=w,
+            peak_rate_nm_s=spot_peak_rate_nm_s(w, st.r_etch_nm_s, st.phi0_eff_mm),
+            stages=stages,
+            surface=label,
+            method=method,
+            dwell_floors_s=dwell_floors_s,
+            select="best",
+        )
+finally:
+    executor.shutdown()
+table = pd.DataFrame(rows)[list(COLUMNS)]
+write_table(table, "vs_conventional_2d", tables_dir, float_decimals=4)
+v = verdicts(table)
+write_table(v, "vs_conventional_2d_verdicts", tables_dir, float_decimals=4)
+save_figure(fig16_vs_conventional(table), "fig16_vs_conventional", figures_dir)
+display(v)
