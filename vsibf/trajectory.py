@@ -310,6 +310,10 @@ def _run_trf(model, x0, lower, upper, scale, opts, callback):
                 f"converged: RMSD below rmsd_tol={opts['rmsd_tol']:g} of the target's range"
             )
         elif since > stall_iter and tr.fun[-1] > (1 - stall_tol) * tr.fun[-1 - stall_iter]:
+            state["stalled"] = (
+                f"converged: RMSD fell by less than {100 * stall_tol:g} % over "
+                f"{stall_iter} iterations"
+            )
             raise StopIteration  # this round has stalled; snap to the bounds and go on
         if state["why"] is not None:
             raise StopIteration
@@ -363,7 +367,7 @@ def _run_trf(model, x0, lower, upper, scale, opts, callback):
             callback=on_iteration,
         )
         x = tr.best_x
-        message = str(res.message) if res.status > 0 else "converged: RMSD stalled"
+        message = str(res.message) if res.status > 0 else state.get("stalled", str(res.message))
         if state["why"] is not None:
             break
         # Active set: free coordinates next to a bound that the gradient pushes against.
