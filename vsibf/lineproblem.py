@@ -829,13 +829,17 @@ class LineModel:
             j1 = int(np.searchsorted(self.s, max(c0, c1) + reach, side="right"))
             if j1 <= j0:
                 continue
-            d = self.s[None, j0:j1] - self.c_nodes[b0:b1, None]
-            q = (FOUR_LN2 / (ph * ph))[:, None] * (d * d)
+            # q = 4 ln2 (s - c)^2 / phi^2, built in place (this is the model's inner loop).
+            q = np.subtract.outer(self.c_nodes[b0:b1], self.s[j0:j1])
+            np.square(q, out=q)
+            q *= (FOUR_LN2 / (ph * ph))[:, None]
             # Beyond cutoff_fwhm of a node's own aperture its Gaussian is held at its value
             # there (~1e-11): negligible, and it never underflows to subnormal numbers,
             # which would slow every later product (and the least-squares SVD) a hundredfold.
-            q = np.minimum(q, self._q_cut, out=q)
-            out.append((b0, b1, j0, j1, q, np.exp(-q)))
+            np.minimum(q, self._q_cut, out=q)
+            E = np.negative(q)
+            np.exp(E, out=E)
+            out.append((b0, b1, j0, j1, q, E))
         return out
 
     def part(self, key: tuple) -> tuple[int, int, np.ndarray]:
