@@ -515,6 +515,86 @@ def _end_rests(end_rest, spline, s, dp) -> tuple[bool, bool]:
     return out[0], out[1]
 
 
+def _check_reach(T, lim, phi2, phi0, v, stacklevel) -> None:
+    """The target must lie between what the smallest and the largest aperture give."""
+    import warnings
+
+    T_top = plateau_etching_time(lim.phi_max_mm, phi2, phi0, v)
+    if T.max() > T_top * (1 + 1e-9):
+        raise ValueError(
+            f"target_etching_time_s reaches {T.max():.6g} s, deeper than the largest aperture "
+            f"phi_max={lim.phi_max_mm:g} mm gives at v_scan_mm_s={v:.6g} ({T_top:.6g} s); "
+            "lower v_scan_mm_s (or r), or scale the target"
+        )
+    T_floor = plateau_etching_time(lim.phi_min_mm, phi2, phi0, v)
+    if T.max() < T_floor * (1 - 1e-9):
+        raise ValueError(
+            f"target_etching_time_s is at most {T.max():.6g} s, shallower everywhere than the "
+            f"smallest aperture phi_min={lim.phi_min_mm:g} mm gives at v_scan_mm_s={v:.6g} "
+            f"({T_floor:.6g} s, {T_floor / T.max():.3g} x the target); raise v_scan_mm_s, or "
+            "add a constant (piston) to the target"
+        )
+    below = T < T_floor * (1 - 1e-9)
+    if np.any(below):
+        warnings.warn(
+            f"target_etching_time_s falls below the smallest aperture's etching time "
+            f"{T_floor:.4g} s (phi_min={lim.phi_min_mm:g} mm at v_scan_mm_s={v:.4g}) at "
+            f"{int(below.sum())} of {T.size} points (down to {T.min():.4g} s): it will be "
+            "over-etched there; raise v_scan_mm_s or add a piston",
+            UnreachableTargetWarning,
+            stacklevel=stacklevel,
+        )
+
+
+def _divisions(s, T, div, direction, start, end):
+    """Target spline, its division points, and the division points along the path.
+
+    Along the path: beam start, [target end], extrema (and shoulders), [other target
+    end], beam end.  The run-in and run-out are moves of their own; a target end is a rest
+    point only where the target is nearly flat there (``end_rest``).  Returns
+    ``(spline, division_points, centres_mm, target_there_s)``.
+    """
+    # Division points: the target spline's extrema (and shoulders) plus both path ends.
+    if div.smoothing is None:
+        # A smoothing spline damps wavelengths below ~2 pi (lam/h)^(1/4); put that
+        # cutoff at half the shortest S-curve (cheap, unlike cross-validation).
+        h_s = float(np.median(np.diff(s)))
+        lam = h_s * (0.5 * div.min_segment_mm / (2 * np.pi)) ** 4
+    elif div.smoothing == "gcv":
+        lam = None
+    else:
+        lam = float(div.smoothing)
+    spline = target_spline(s, T, lam)
+    dp = division_points(
+        spline,
+        s[0],
+        s[-1],
+        min_segment_mm=div.min_segment_mm,
+        min_prominence=div.min_prominence,
+        shoulder_slope_ratio=div.shoulder_slope_ratio,
+    )
+    rest_lo, rest_hi = _end_rests(div.end_rest, spline, s, dp)
+    inner = np.concatenate([[s[0]] if rest_lo else [], dp.s_mm, [s[-1]] if rest_hi else []])
+    inner_T = np.concatenate(
+        [[T[0]] if rest_lo else [], np.maximum(dp.value_s, 0.0), [T[-1]] if rest_hi else []]
+    )
+    if inner.size == 0:  # a monotone target without rest points: rest half-way
+        inner = np.array([0.5 * (s[0] + s[-1])])
+        inner_T = np.array([float(np.interp(inner[0], s, T))])
+    if direction == -1:
+        inner, inner_T = inner[::-1], inner_T[::-1]
+    end_T = (T[0], T[-1]) if direction == 1 else (T[-1], T[0])
+    div_c, T_at = [start], [end_T[0]]
+    for c, tv in zip(inner, inner_T):
+        if abs(c - div_c[-1]) > 1e-9:
+            div_c.append(c)
+            T_at.append(tv)
+    if abs(end - div_c[-1]) > 1e-9:
+        div_c.append(end)
+        T_at.append(end_T[1])
+    return spline, dp, np.asarray(div_c), np.asarray(T_at)
+
+
 def line_problem(
     s_mm: ArrayLike,
     target_etching_time_s: ArrayLike,
@@ -576,8 +656,6 @@ def line_problem(
         smallest aperture gives.  A target partly below that floor is accepted with an
         :class:`UnreachableTargetWarning` (it is over-etched there).
     """
-    import warnings
-
     lim = TABLE1.limits if limits is None else limits
     if not isinstance(lim, MachineLimits):
         raise ValueError(f"limits must be a MachineLimits, got {type(lim).__name__}")
@@ -619,31 +697,7 @@ def line_problem(
         v = beam_scanning_velocity(T, phi2, phi0, r)
     else:
         v = check_scalar("v_scan_mm_s", v_scan_mm_s, lo=0, lo_open=True)
-    T_top = plateau_etching_time(lim.phi_max_mm, phi2, phi0, v)
-    if T.max() > T_top * (1 + 1e-9):
-        raise ValueError(
-            f"target_etching_time_s reaches {T.max():.6g} s, deeper than the largest aperture "
-            f"phi_max={lim.phi_max_mm:g} mm gives at v_scan_mm_s={v:.6g} ({T_top:.6g} s); "
-            "lower v_scan_mm_s (or r), or scale the target"
-        )
-    T_floor = plateau_etching_time(lim.phi_min_mm, phi2, phi0, v)
-    if T.max() < T_floor * (1 - 1e-9):
-        raise ValueError(
-            f"target_etching_time_s is at most {T.max():.6g} s, shallower everywhere than the "
-            f"smallest aperture phi_min={lim.phi_min_mm:g} mm gives at v_scan_mm_s={v:.6g} "
-            f"({T_floor:.6g} s, {T_floor / T.max():.3g} x the target); raise v_scan_mm_s, or "
-            "add a constant (piston) to the target"
-        )
-    below = T < T_floor * (1 - 1e-9)
-    if np.any(below):
-        warnings.warn(
-            f"target_etching_time_s falls below the smallest aperture's etching time "
-            f"{T_floor:.4g} s (phi_min={lim.phi_min_mm:g} mm at v_scan_mm_s={v:.4g}) at "
-            f"{int(below.sum())} of {T.size} points (down to {T.min():.4g} s): it will be "
-            "over-etched there; raise v_scan_mm_s or add a piston",
-            UnreachableTargetWarning,
-            stacklevel=stacklevel,
-        )
+    _check_reach(T, lim, phi2, phi0, v, stacklevel + 1)
     lo_end, hi_end = (s[0] - margin, s[-1] + margin)
     start = (
         (lo_end if direction == 1 else hi_end)
@@ -670,48 +724,7 @@ def line_problem(
             "node_spacing_mm"
         )
 
-    # Division points: the target spline's extrema (and shoulders) plus both path ends.
-    if div.smoothing is None:
-        # A smoothing spline damps wavelengths below ~2 pi (lam/h)^(1/4); put that
-        # cutoff at half the shortest S-curve (cheap, unlike cross-validation).
-        h_s = float(np.median(np.diff(s)))
-        lam = h_s * (0.5 * div.min_segment_mm / (2 * np.pi)) ** 4
-    elif div.smoothing == "gcv":
-        lam = None
-    else:
-        lam = float(div.smoothing)
-    spline = target_spline(s, T, lam)
-    dp = division_points(
-        spline,
-        s[0],
-        s[-1],
-        min_segment_mm=div.min_segment_mm,
-        min_prominence=div.min_prominence,
-        shoulder_slope_ratio=div.shoulder_slope_ratio,
-    )
-    # Along the path: beam start, [target end], extrema, [other target end], beam end.
-    # The run-in and run-out are moves of their own; a target end is a rest point only
-    # where the target is nearly flat there (see end_rest).
-    rest_lo, rest_hi = _end_rests(div.end_rest, spline, s, dp)
-    inner = np.concatenate([[s[0]] if rest_lo else [], dp.s_mm, [s[-1]] if rest_hi else []])
-    inner_T = np.concatenate(
-        [[T[0]] if rest_lo else [], np.maximum(dp.value_s, 0.0), [T[-1]] if rest_hi else []]
-    )
-    if inner.size == 0:  # a monotone target without rest points: rest half-way
-        inner = np.array([0.5 * (s[0] + s[-1])])
-        inner_T = np.array([float(np.interp(inner[0], s, T))])
-    if direction == -1:
-        inner, inner_T = inner[::-1], inner_T[::-1]
-    end_T = (T[0], T[-1]) if direction == 1 else (T[-1], T[0])
-    div_c, T_at = [start], [end_T[0]]
-    for c, tv in zip(inner, inner_T):
-        if abs(c - div_c[-1]) > 1e-9:
-            div_c.append(c)
-            T_at.append(tv)
-    if abs(end - div_c[-1]) > 1e-9:
-        div_c.append(end)
-        T_at.append(end_T[1])
-    div_c, T_at = np.asarray(div_c), np.asarray(T_at)
+    spline, dp, div_c, T_at = _divisions(s, T, div, direction, start, end)
     m = div_c.size - 1
     tau = np.diff(np.abs(div_c - start) / v)
     room = SHIFT_ROOM * np.minimum(tau[:-1], tau[1:]) if div.shift_divisions and m > 1 else None
