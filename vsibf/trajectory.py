@@ -272,13 +272,15 @@ class _Tracker:
 
 
 def _run_trf(model, x0, lower, upper, scale, opts, callback):
-    """Bounded least squares (trf) in rounds with an active set of bounds.
+    """Bounded least squares (trf), in one or more rounds.
 
-    trf approaches an optimum that lies on a bound (a ramp as slow as the limits allow,
-    an aperture at phi_max) only geometrically, each step a fraction of the remaining
-    distance; so a round ends when the RMSD stalls, coordinates that are within
-    ``snap`` of a bound and whose gradient points out of the box are put on it and
-    frozen, and the next round optimises the others.  Rounds end when nothing new snaps.
+    A round ends when the RMSD stalls (``stall_tol`` over ``stall_iter`` iterations) or
+    scipy's tolerances are met.  trf approaches an optimum that lies on a bound (a ramp
+    as slow as the limits allow, an aperture at phi_max) only geometrically, each step a
+    fraction of the remaining distance; with ``max_rounds > 1`` (default 1: measured,
+    the extra rounds cost about twice the time for ~3 % lower line RMSD on case 2)
+    coordinates within ``snap`` of a bound whose gradient points out of the box are put
+    on it and frozen, and the next round optimises the others.
     """
     from scipy.optimize import least_squares
 
