@@ -277,8 +277,8 @@ def _run_trf(model, x0, lower, upper, scale, opts, callback):
     A round ends when the RMSD stalls (``stall_tol`` over ``stall_iter`` iterations) or
     scipy's tolerances are met.  trf approaches an optimum that lies on a bound (a ramp
     as slow as the limits allow, an aperture at phi_max) only geometrically, each step a
-    fraction of the remaining distance; with ``max_rounds > 1`` (default 1: measured,
-    the extra rounds cost about twice the time for ~3 % lower line RMSD on case 2)
+    fraction of the remaining distance; with ``max_rounds > 1`` (default 1: measured on
+    21 lines of case 2, four rounds cost 1.5 x the time for 2 % lower line RMSD)
     coordinates within ``snap`` of a bound whose gradient points out of the box are put
     on it and frozen, and the next round optimises the others.
     """
