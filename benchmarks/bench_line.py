@@ -6,9 +6,10 @@ the optimiser as it was before issue 9 (``benchmarks/_legacy_trajectory.py``, 24
 pattern-search iterations), timed in the same process, and every time is also given as
 a ratio to it.  Peers at the default's evaluation budget: pattern search, Powell,
 Nelder-Mead and least squares with scipy's own finite differences (``trf 2-point``).
-Times are the best wall time of ``--repeat`` calls of the whole one-line optimisation
-(problem set-up, optimisation, the returned trajectory); the machine is shared, so the
-load average is printed too.
+Times are the best CPU time of ``--repeat`` calls of the whole one-line optimisation
+(problem set-up, optimisation, the returned trajectory; single-threaded), with that
+call's wall time; ratios use CPU time, which other processes on the shared machine
+disturb less than wall time (the load average is printed too).
 
     .venv/bin/python benchmarks/bench_line.py [--repeat 3]
 """
@@ -32,12 +33,13 @@ from vsibf.targets import demo_targets, planted_target  # noqa: E402
 
 
 def best(fn, repeat):
-    out, t = None, np.inf
+    """``((cpu_s, wall_s), result)``: the best CPU time (and its call's wall time)."""
+    out, best_t = None, (np.inf, np.inf)
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         out = fn()
-        t = min(t, time.perf_counter() - t0)
-    return t, out
+        best_t = min(best_t, (time.process_time() - c0, time.perf_counter() - t0))
+    return best_t, out
 
 
 def main():
@@ -76,19 +78,19 @@ def main():
         "one 300 mm line, Table 1 limits, v_scan from eq. 6 (r = 0.9); "
         f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
     )
-    head = f"{'target':14s} {'method':30s} {'time (s)':>9s} {'x faster':>9s} {'evals':>7s} "
-    print(head + f"{'RMSD (s)':>9s} {'% range':>8s}")
-    for name, label, t, ev, rmsd, span, t_leg in rows:
+    head = f"{'target':14s} {'method':30s} {'CPU (s)':>8s} {'wall (s)':>8s} {'x faster':>9s} "
+    print(head + f"{'evals':>7s} {'RMSD (s)':>9s} {'% range':>8s}")
+    for name, label, (cpu, wall), ev, rmsd, span, (cpu_leg, _) in rows:
         print(
-            f"{name:14s} {label:30s} {t:9.3f} {t_leg / t:9.1f} {ev:7d} {rmsd:9.4f} "
-            f"{100 * rmsd / span:8.3f}"
+            f"{name:14s} {label:30s} {cpu:8.3f} {wall:8.3f} {cpu_leg / cpu:9.1f} {ev:7d} "
+            f"{rmsd:9.4f} {100 * rmsd / span:8.3f}"
         )
     d = [r for r in rows if r[1].endswith("(default)")]
     g = [r for r in rows if r[1].startswith("legacy")]
-    ratio = [b[2] / a[2] for a, b in zip(d, g)]
+    ratio = [b[2][0] / a[2][0] for a, b in zip(d, g)]
     print(
-        f"\ndefault vs legacy: speed-up per line min {min(ratio):.1f} x, total "
-        f"{sum(b[2] for b in g) / sum(a[2] for a in d):.1f} x; RMSD lower on "
+        f"\ndefault vs legacy (CPU time): speed-up per line min {min(ratio):.1f} x, total "
+        f"{sum(b[2][0] for b in g) / sum(a[2][0] for a in d):.1f} x; RMSD lower on "
         f"{sum(a[4] <= b[4] for a, b in zip(d, g))} of {len(d)} targets"
     )
 

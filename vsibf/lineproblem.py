@@ -948,8 +948,10 @@ class LineModel:
                 self.part(key)
                 blocks = self._gauss.get(key, [])
             for k0, k1, j0, j1, q, E in blocks:
-                G = (self.w_nodes[k0:k1] * self.amp)[:, None] * E * (1.0 + 2.0 * q)
-                J[j0:j1] += G.T @ dphi[:, k0:k1].T
+                # sum_k w_k amp E_kj (1 + 2 q_kj) dphi_k: two products, no (k, j) temporaries
+                # but q * E (this loop is half the cost of a trf iteration).
+                D = (self.w_nodes[k0:k1] * self.amp)[:, None] * dphi[:, k0:k1].T
+                J[j0:j1] += E.T @ D + 2.0 * ((q * E).T @ D)
         return J
 
 

@@ -556,13 +556,19 @@ def solve(
     )
 
 
-def _solve(*args) -> LineSolution:
-    from threadpoolctl import threadpool_limits
+_THREADPOOLS: list = []
 
+
+def _solve(*args) -> LineSolution:
     # One BLAS thread: the matrices are small (hundreds x tens), and threads that wait
     # for a busy core (two lines on two cores, or other work) make an SVD of 0.4 ms take
     # up to 100 ms.  Parallelism comes from running lines side by side (vsibf.linejobs).
-    with threadpool_limits(limits=1, user_api="blas"):
+    # The controller is made once per process: inspecting the libraries costs 0.5 ms.
+    if not _THREADPOOLS:
+        from threadpoolctl import ThreadpoolController
+
+        _THREADPOOLS.append(ThreadpoolController())
+    with _THREADPOOLS[0].limit(limits=1, user_api="blas"):
         return _solve_here(*args[:-1], args[-1] + 2)
 
 
