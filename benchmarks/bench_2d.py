@@ -18,6 +18,7 @@ times (CPU time too, which other processes disturb less).
 
 import argparse
 import os
+import resource
 import sys
 import time
 import warnings
@@ -90,15 +91,19 @@ def main():
     print(f"case 2: {len(jobs)} lines; programming {t_prog:.2f} s")
 
     if not args.no_case:
+        kids = resource.getrusage(resource.RUSAGE_CHILDREN)
         c0, t0 = time.process_time(), time.perf_counter()
         res = f2.run_case(z, spec, progress=False)
         wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the pool's workers, reaped
+        workers_cpu = after.ru_utime + after.ru_stime - kids.ru_utime - kids.ru_stime
         t0 = time.perf_counter()
         f2.predict_programming(res.programmings[0], res.trajectories[0], 36.0)
         t_pred = time.perf_counter() - t0
         print(
             f"case 2 full run (process pool, {os.cpu_count()} cores): {wall:.1f} s wall "
-            f"(parent CPU {time.process_time() - c0:.1f} s), prediction {t_pred:.2f} s; centre "
+            f"(parent CPU {time.process_time() - c0:.1f} s, workers' CPU {workers_cpu:.1f} s), "
+            f"prediction {t_pred:.2f} s; centre "
             f"RMS {res.row()['rms_centre_nm']:.3f} nm; mean line RMSD "
             f"{np.mean(res.line_rmsd_s):.4f} s; load average {os.getloadavg()[0]:.2f}"
         )
