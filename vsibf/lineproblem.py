@@ -14,8 +14,8 @@ them.  Three objects describe it:
     The layout of the decision vector ``x``: the aperture at every division point (mm),
     two shape numbers of every move in ``[0, 1]`` (:func:`vsibf.motion.shaped_trapezoid`)
     and, optionally, the shift of every interior division time (s).  ``pack``,
-    ``unpack``, ``bounds``, ``scale`` and the moves each coordinate touches; no other code
-    indexes ``x``.
+    ``unpack``, ``bounds``, ``scale`` and the slices of each part; no other code indexes
+    ``x``.
 :class:`LineModel`
     The etching time (s) on the target grid for a pattern: a pure function of ``x``.
 
@@ -37,8 +37,11 @@ to ~1e-10, see :mod:`vsibf.etching`).  A move only changes the aperture at the n
 spans, so each move's contribution (positions within ``cutoff_fwhm`` apertures of its
 nodes) is computed once per distinct set of move parameters and memoised; an
 evaluation sums the moves' parts.  The memo is a cache of a pure function: the value of
-a pattern does not depend on what was evaluated before.  The reported etching time of a
-solution is recomputed independently with :func:`vsibf.etching.etching_time`.
+a pattern does not depend on what was evaluated before.  The Jacobian
+(:meth:`LineModel.jacobian`) is the chain rule through the apertures at the nodes:
+analytic in the Gaussians, a forward difference of the kinematics alone.  The reported
+etching time of a solution is recomputed independently with
+:func:`vsibf.etching.etching_time`.
 """
 
 from __future__ import annotations
