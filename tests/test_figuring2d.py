@@ -464,3 +464,30 @@ def test_lines_run_on_a_dask_distributed_executor(surface, deadline):
     assert set(got) == set(inline)
     for k in inline:
         np.testing.assert_array_equal(got[k].phi1_mm, inline[k].phi1_mm)
+
+
+def test_ctrl_c_keeps_the_finished_lines(surface, tmp_path, monkeypatch, capsys):
+    import vsibf.linejobs as lj
+
+    real = lj.cf.as_completed
+
+    def interrupted_after_three(fs, timeout=None):
+        for i, f in enumerate(real(fs)):
+            if i == 3:
+                raise KeyboardInterrupt
+            yield f
+
+    monkeypatch.setattr(lj.cf, "as_completed", interrupted_after_three)
+    part = tmp_path / "partial_case.nc"
+    with pytest.raises(KeyboardInterrupt):
+        f2.optimize_lines(
+            _jobs(surface),
+            optimizer=standin_optimize_line,
+            executor=InlineExecutor(),
+            progress=False,
+            partial_path=part,
+        )
+    with xr.open_dataset(part, engine="scipy") as ds:
+        assert ds.sizes["line"] == 3
+    assert len(list(lj.lines_folder(part).glob("*.nc"))) == 3
+    assert "3 of" in capsys.readouterr().out
