@@ -272,13 +272,15 @@ class _Tracker:
 
 
 def _run_trf(model, x0, lower, upper, scale, opts, callback):
-    """Bounded least squares (trf) in rounds with an active set of bounds.
+    """Bounded least squares (trf), in one or more rounds.
 
-    trf approaches an optimum that lies on a bound (a ramp as slow as the limits allow,
-    an aperture at phi_max) only geometrically, each step a fraction of the remaining
-    distance; so a round ends when the RMSD stalls, coordinates that are within
-    ``snap`` of a bound and whose gradient points out of the box are put on it and
-    frozen, and the next round optimises the others.  Rounds end when nothing new snaps.
+    A round ends when the RMSD stalls (``stall_tol`` over ``stall_iter`` iterations) or
+    scipy's tolerances are met.  trf approaches an optimum that lies on a bound (a ramp
+    as slow as the limits allow, an aperture at phi_max) only geometrically, each step a
+    fraction of the remaining distance; with ``max_rounds > 1`` (default 1: measured on
+    21 lines of case 2, four rounds cost 1.5 x the time for 2 % lower line RMSD)
+    coordinates within ``snap`` of a bound whose gradient points out of the box are put
+    on it and frozen, and the next round optimises the others.
     """
     from scipy.optimize import least_squares
 
@@ -310,6 +312,10 @@ def _run_trf(model, x0, lower, upper, scale, opts, callback):
                 f"converged: RMSD below rmsd_tol={opts['rmsd_tol']:g} of the target's range"
             )
         elif since > stall_iter and tr.fun[-1] > (1 - stall_tol) * tr.fun[-1 - stall_iter]:
+            state["stalled"] = (
+                f"converged: RMSD fell by less than {100 * stall_tol:g} % over "
+                f"{stall_iter} iterations"
+            )
             raise StopIteration  # this round has stalled; snap to the bounds and go on
         if state["why"] is not None:
             raise StopIteration
@@ -363,7 +369,7 @@ def _run_trf(model, x0, lower, upper, scale, opts, callback):
             callback=on_iteration,
         )
         x = tr.best_x
-        message = str(res.message) if res.status > 0 else "converged: RMSD stalled"
+        message = str(res.message) if res.status > 0 else state.get("stalled", str(res.message))
         if state["why"] is not None:
             break
         # Active set: free coordinates next to a bound that the gradient pushes against.
@@ -550,13 +556,19 @@ def solve(
     )
 
 
-def _solve(*args) -> LineSolution:
-    from threadpoolctl import threadpool_limits
+_THREADPOOLS: list = []
 
+
+def _solve(*args) -> LineSolution:
     # One BLAS thread: the matrices are small (hundreds x tens), and threads that wait
     # for a busy core (two lines on two cores, or other work) make an SVD of 0.4 ms take
     # up to 100 ms.  Parallelism comes from running lines side by side (vsibf.linejobs).
-    with threadpool_limits(limits=1, user_api="blas"):
+    # The controller is made once per process: inspecting the libraries costs 0.5 ms.
+    if not _THREADPOOLS:
+        from threadpoolctl import ThreadpoolController
+
+        _THREADPOOLS.append(ThreadpoolController())
+    with _THREADPOOLS[0].limit(limits=1, user_api="blas"):
         return _solve_here(*args[:-1], args[-1] + 2)
 
 
