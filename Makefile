@@ -57,6 +57,8 @@ benchmark: $(STAMP)
 	$(PY) benchmarks/bench_etching.py
 	$(PY) benchmarks/bench_line.py
 	$(PY) benchmarks/bench_2d.py
+	$(PY) benchmarks/bench_aperture.py
+	$(PY) benchmarks/bench_dwell2d.py
 
 clean:
 	rm -rf build .pytest_cache
