@@ -147,7 +147,9 @@ def test_table2_columns_and_values(quick_outputs):
     from vsibf.figuring2d import TABLE2_COLUMNS
 
     df = pd.read_csv(quick_outputs / "paper_tables" / "table2_three_cases.csv")
-    assert list(df.columns) == list(TABLE2_COLUMNS)
+    assert list(df.columns) == [*TABLE2_COLUMNS, "scan_time_min", "process_time_min"]
+    assert (df["process_time_min"] > df["scan_time_min"]).all()
+    assert (df["scan_time_min"] - df["total_time_min"]).abs().max() < 1e-3
     assert list(df["case"][:3]) == ["case 1", "case 2", "case 3"] and len(df) > 3
     assert list(df["layers"][:3]) == [2, 4, 2] and list(df["width_mm"][:3]) == [24, 24, 12]
     assert list(df["crossed"][:3]) == [True, False, False]
