@@ -108,3 +108,27 @@ write_table(
     caption="1-D trajectory optimisation on several targets (RMSD in s and % of the target range)",
 )
 quality
+
+# %% [markdown]
+# ## The paper's method on the same targets
+# Generalized pattern search (`method = "gps"`, Table 1's 240 iterations): the feasibility
+# the paper claims for fig. 5, measured on every target (every trajectory within the limits).
+
+# %%
+quality_gps = demo_quality_table(
+    s,
+    phi2_mm=phi2_mm,
+    limits=TABLE1.limits,
+    r=r,
+    max_iter=max_iter,
+    shift_divisions=shift_divisions,
+    shoulder_slope_ratio=shoulder_slope_ratio,
+    method="gps",
+)
+write_table(
+    quality_gps,
+    "line_optimisation_quality_gps",
+    tables_dir,
+    caption="The paper's pattern search (240 iterations) on the same targets",
+)
+quality_gps

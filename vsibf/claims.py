@@ -58,7 +58,7 @@ def build_claims(tables_dir: str | Path) -> pd.DataFrame:
     """The ledger (:data:`CLAIM_COLUMNS`) from the tables in ``tables_dir``.
 
     Reads ``table2_ensemble.csv``, ``table2_ensemble_summary.csv``, ``paper_consistency.csv``,
-    ``fig09_programming_rmsd.csv``, ``line_optimisation_quality.csv`` and
+    ``fig09_programming_rmsd.csv``, ``line_optimisation_quality_gps.csv`` and
     ``conventional_vs_variable_spot.csv``.
     """
     d = Path(tables_dir)
@@ -67,7 +67,7 @@ def build_claims(tables_dir: str | Path) -> pd.DataFrame:
         "table2_ensemble_summary.csv",
         "paper_consistency.csv",
         "fig09_programming_rmsd.csv",
-        "line_optimisation_quality.csv",
+        "line_optimisation_quality_gps.csv",
         "conventional_vs_variable_spot.csv",
     )
     missing = [n for n in need if not (d / n).exists()]
@@ -79,7 +79,7 @@ def build_claims(tables_dir: str | Path) -> pd.DataFrame:
     summ = pd.read_csv(d / "table2_ensemble_summary.csv")
     cons = pd.read_csv(d / "paper_consistency.csv")
     fig9 = pd.read_csv(d / "fig09_programming_rmsd.csv")
-    quality = pd.read_csv(d / "line_optimisation_quality.csv")
+    quality = pd.read_csv(d / "line_optimisation_quality_gps.csv")
     conv = pd.read_csv(d / "conventional_vs_variable_spot.csv")
     best_cl, _, _, _ = best_matching(cons)
     out: list[dict] = []
@@ -225,7 +225,7 @@ def build_claims(tables_dir: str | Path) -> pd.DataFrame:
         np.nan,
         pct,
         "reproduced" if pct < 3.0 else "partly",
-        "line_optimisation_quality.csv (fig5_demo, rmsd_pct_of_range)",
+        "line_optimisation_quality_gps.csv (fig5_demo, rmsd_pct_of_range)",
     )
     c1 = summ[(summ["case"] == "case 1") & (summ["quantity"] == "rms_whole_nm")]
     c1 = c1[c1["corr_length_mm"] == best_cl]
