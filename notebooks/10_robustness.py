@@ -29,7 +29,7 @@
 # seeds whose natural PV/RMS is too high for a monotone cubic (short correlation lengths) a
 # monotone `asinh` compression is used instead (column `pv_method`).
 #
-# Size: 6 seeds x 5 correlation lengths keeps `make reproduce` under 15 minutes on 2 cores
+# Size: 10 seeds x 5 correlation lengths keeps `make reproduce` under 15 minutes on 2 cores
 # (the README gives the measured times). A larger ensemble, e.g. 16 seeds:
 # `python -m vsibf reproduce --only 10_robustness --only 13_claims_ledger
 # -p "seeds=[3,0,1,2,4,5,6,7,8,9,10,11,12,13,14,15]"`; the log resumes, so it can run in
@@ -42,7 +42,7 @@
 # %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
-seeds = [3, 0, 2, 7, 1, 4]
+seeds = [3, 0, 1, 2, 4, 5, 6, 7, 8, 9]
 corr_lengths_mm = [30.0, 50.0, 75.0, 100.0, 150.0]
 cases = ["case 1", "case 2", "case 3", "improved"]  # "improved": vsibf.cases.BEST_IMPROVED
 reference_seed = 3

@@ -236,7 +236,12 @@ def build_claims(tables_dir: str | Path) -> pd.DataFrame:
         "area): variable-spot IBF is competent for precision figuring",
         PAPER_TABLE2["case 1"]["rms_whole_nm"],
         whole,
-        "partly" if whole < 0.25 * 12.9 else "not reproduced",
+        # As good as the paper's (within 25 %) reproduces it; a large gain short of it, partly.
+        "reproduced"
+        if whole <= 1.25 * PAPER_TABLE2["case 1"]["rms_whole_nm"]
+        else "partly"
+        if whole < 0.25 * 12.9
+        else "not reproduced",
         f"table2_ensemble_summary.csv (case 1, rms_whole_nm, cl {best_cl:g} mm)",
     )
     v = conv.set_index("process")["residual_rms_nm"]
