@@ -17,18 +17,12 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from _browser import CHROMIUM_FLAGS, chromium_path
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMIUM = chromium_path()
 REPO = Path(__file__).resolve().parents[1]
-FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+# Playwright adds --headless itself.
+FLAGS = [f for f in CHROMIUM_FLAGS if f != "--headless"]
 
 pytestmark = [
     pytest.mark.skipif(

@@ -19,21 +19,13 @@ from collections.abc import Sequence
 
 import pandas as pd
 
+from .dwell2d import ROW_COLUMNS
 from .figuring2d import CaseResult
 from .metrics import pv, rms
 from .process import process_time
 
-#: Columns of a head-to-head row.
-COLUMNS = (
-    "surface",
-    "process",
-    "method",
-    "stage_v_max_mm_s",
-    "stage_a_max_mm_s2",
-    "rms_ca_nm",
-    "pv_ca_nm",
-    "process_time_min",
-)
+#: Columns of a head-to-head row (the conventional side's, :data:`vsibf.dwell2d.ROW_COLUMNS`).
+COLUMNS = ROW_COLUMNS
 
 
 def variable_spot_rows(
