@@ -24,8 +24,9 @@
 #
 # Things to try: close the aperture in the middle and see the removal drop like
 # $\Phi_1^2$; scan faster and see every removal fall like $1/v$; make the profile steep
-# and see the motor's limits turn the title red. Executed without a browser (papermill,
-# `make reproduce`) the notebook draws the static figure for the values below.
+# and see the motor's limits turn the title red. Executed without a browser (`make
+# reproduce`, which runs it through papermill) the notebook draws the static figure for
+# the values below and builds no widgets.
 
 # %% tags=["parameters"]
 figures_dir = "../figures"
@@ -42,7 +43,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import display
 
-from vsibf.explore import hand_set_line
+from vsibf.explore import hand_set_line, headless
 from vsibf.figures import save_figure
 from vsibf.figures.explore import fig00_explore
 from vsibf.parameters import TABLE1
@@ -71,7 +72,7 @@ save_figure(fig, "fig00_explore", figures_dir)
 # ## Turn the knobs (JupyterLab: `make lab`)
 
 # %%
-if interactive:
+if interactive and not headless():  # the runner (papermill) has no frontend for widgets
     import ipywidgets as widgets
 
     def knob(value, lo, hi, step, label):

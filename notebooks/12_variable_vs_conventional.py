@@ -16,7 +16,8 @@
 #
 # The paper concludes that variable-spot IBF "is a promising alternative to the
 # conventional IBF" but never runs conventional IBF in 2-D. Here both figure the same maps:
-# the paper's surface (notebook 07's, seed 3) and a measured-like 50 mm round mirror
+# the paper's surface (notebook 07's recipe, for the ensemble's `seeds` at its correlation
+# length; seed 3 is notebook 07's map) and a measured-like 50 mm round mirror
 # (notebook 11's stand-in, on a machine scaled to it). Variable spot: the paper's case 2 and
 # our improved row. Conventional: a fixed spot of the same width (FWHM = W, the
 # variable-spot machine's diaphragm fixed), its dwell map by `vsibf.conventional.dwell_time_2d`
@@ -34,6 +35,7 @@ stages_a_max_mm_s2 = [0.2, 2.0, 20.0]
 dwell_floors_s = [0.0, 0.1, 0.2, 0.4]
 method = "tikhonov"
 cases = ["case 2", "improved"]
+seeds = [3, 0, 1, 2]
 n_cells = None
 length_mm = None
 corr_length_mm = None
@@ -65,15 +67,22 @@ from vsibf.tables import write_table
 stages = [StageLimits(v, a) for v, a in zip(stages_v_max_mm_s, stages_a_max_mm_s2)]
 opt = {} if max_iter is None else {"max_iter": max_iter}
 paper_settings = f2.FiguringSettings(centre_size_mm=centre_size_mm, **opt)
-surface = ensemble_surface(
-    PAPER_SURFACE["seed"],
-    corr_length_mm or PAPER_SURFACE["corr_length_mm"],
-    n_cells=n_cells or PAPER_SURFACE["n_cells"],
-    length_mm=length_mm or PAPER_SURFACE["length_mm"],
-)
 known = paper_cases(margin_mm) + improved_cases(margin_mm)
 specs = [case_by_name(c, known) for c in cases]
-maps = [("paper surface (seed 3)", surface, specs, paper_settings)]
+maps = [
+    (
+        f"paper surface (seed {seed})",
+        ensemble_surface(
+            seed,
+            corr_length_mm or PAPER_SURFACE["corr_length_mm"],
+            n_cells=n_cells or PAPER_SURFACE["n_cells"],
+            length_mm=length_mm or PAPER_SURFACE["length_mm"],
+        ),
+        specs,
+        paper_settings,
+    )
+    for seed in seeds
+]
 if round_part:
     round_settings = f2.FiguringSettings(
         limits=NUDT_2025, phi0_mm=round_phi0_mm, pad_mm=round_width_mm, **opt

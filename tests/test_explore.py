@@ -48,3 +48,13 @@ def test_bad_input_names_the_parameter(kw, name):
     phis = args.pop("control_phi1_mm")
     with pytest.raises(ValueError, match=name):
         hand_set_line(phis, **args)
+
+
+def test_headless_flag(monkeypatch):
+    from vsibf.explore import headless
+    from vsibf.reproduce import HEADLESS_ENV
+
+    monkeypatch.delenv(HEADLESS_ENV, raising=False)
+    assert not headless()
+    monkeypatch.setenv(HEADLESS_ENV, "1")
+    assert headless()

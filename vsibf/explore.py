@@ -10,6 +10,7 @@ and the diaphragm's speed and acceleration (``dPhi1/dt = v dPhi1/ds``,
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -121,3 +122,8 @@ def hand_set_line(
     speed = np.where(inside, v * np.nan_to_num(dp_ds), 0.0)
     accel = np.where(inside, v * v * np.nan_to_num(d2p_ds2), 0.0)
     return HandSetLine(s, cs, phi, t, c, p, T, rate * T, speed, accel, v, p2, rate, limits)
+
+
+def headless() -> bool:
+    """True in a kernel started by ``python -m vsibf reproduce`` (no frontend shows widgets)."""
+    return os.environ.get("VSIBF_HEADLESS") == "1"

@@ -123,7 +123,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "sweep_n_accel": 4,
             "sweep_n_periods": 3,
         },
-        est_minutes=0.6,
+        est_minutes=0.1,
     ),
     NotebookEntry(
         name="05_trajectory_optimisation",
@@ -145,7 +145,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/line_optimisation_quality_gps.tex",
         ),
         quick={"ds_mm": 2.0, "max_iter": 15},
-        est_minutes=0.3,
+        est_minutes=0.25,
     ),
     NotebookEntry(
         name="06_scan_path_programming",
@@ -165,7 +165,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "widths_mm": [12.0, 24.0],
             "layers_list": [2, 4],
         },
-        est_minutes=0.3,
+        est_minutes=0.1,
     ),
     NotebookEntry(
         name="07_figuring_2d",
@@ -196,7 +196,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "centre_size_mm": 72.0,
             "max_iter": 4,
         },
-        est_minutes=4.0,
+        est_minutes=0.3,
     ),
     NotebookEntry(
         name="08_etch_rate_tuning",
@@ -244,7 +244,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "centre_size_mm": 72.0,
             "max_iter": 4,
         },
-        est_minutes=8.0,
+        est_minutes=7.0,
     ),
     NotebookEntry(
         name="11_measured_surface",
@@ -270,7 +270,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "corr_length_mm": 8.0,
             "max_iter": 4,
         },
-        est_minutes=1.0,
+        est_minutes=0.1,
     ),
     NotebookEntry(
         name="12_variable_vs_conventional",
@@ -294,8 +294,9 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "max_iter": 4,
             "round_part": False,
             "dwell_floors_s": [0.0],
+            "seeds": [3],
         },
-        est_minutes=1.0,
+        est_minutes=0.8,
     ),
     NotebookEntry(
         name="13_claims_ledger",

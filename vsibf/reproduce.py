@@ -528,6 +528,28 @@ def _shown(paths: Iterable[Path], root: Path) -> str:
     return ", ".join(shown) if shown else "none"
 
 
+#: Set for the kernels the runner starts (no frontend will display widgets).
+HEADLESS_ENV = "VSIBF_HEADLESS"
+
+
+@contextlib.contextmanager
+def _headless_kernel() -> Iterator[None]:
+    """Start kernels with :data:`HEADLESS_ENV` set (they inherit the environment).
+
+    Notebooks that offer widgets (00_explore) then draw their static figures only: no
+    frontend will display the widgets.  The runner's own environment is restored after.
+    """
+    old = os.environ.get(HEADLESS_ENV)
+    os.environ[HEADLESS_ENV] = "1"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(HEADLESS_ENV, None)
+        else:
+            os.environ[HEADLESS_ENV] = old
+
+
 def run_notebook(
     e: NotebookEntry,
     out_root: Path,
@@ -569,7 +591,7 @@ def run_notebook(
 
     t0 = time.monotonic()
     try:
-        with _stderr_to(log):
+        with _stderr_to(log), _headless_kernel():
             papermill.execute_notebook(
                 str(e.path),
                 str(work),

@@ -92,10 +92,14 @@ def fig16_vs_conventional(rows: pd.DataFrame) -> Figure:
     """
     surfaces = list(dict.fromkeys(rows["surface"]))
     with style_context():
+        ncols = min(3, len(surfaces))
+        nrows = -(-len(surfaces) // ncols)
         fig, axes = plt.subplots(
-            1, len(surfaces), figsize=(4.6 * len(surfaces), 3.8), constrained_layout=True
+            nrows, ncols, figsize=(4.6 * ncols, 3.8 * nrows), constrained_layout=True, squeeze=False
         )
-        axes = np.atleast_1d(axes)
+        axes = axes.ravel()
+        for ax in axes[len(surfaces) :]:
+            ax.set_visible(False)
         for ax, surf in zip(axes, surfaces):
             g = rows[rows["surface"] == surf]
             for i, (proc, gp) in enumerate(g.groupby("process", sort=False)):
@@ -133,6 +137,7 @@ def fig16_vs_conventional(rows: pd.DataFrame) -> Figure:
             ax.set_yscale("log")
             ax.set_xlabel("process time (min)")
             ax.set_title(f"{surf}\n(labels: stage v_max mm/s / a_max mm/s$^2$)")
-        axes[0].set_ylabel("residual RMS on the clear aperture (nm)")
-        axes[-1].legend(fontsize=6, loc="best")
+        for ax in axes[::ncols]:
+            ax.set_ylabel("residual RMS on the clear aperture (nm)")
+        axes[len(surfaces) - 1].legend(fontsize=6, loc="best")
     return fig
