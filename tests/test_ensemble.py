@@ -61,10 +61,14 @@ def test_seed3_surface_is_notebook07s():
     np.testing.assert_array_equal(z.values, ref.values)
 
 
-def test_notebook07_parameters_are_the_recipe():
+@pytest.mark.parametrize("name", ["06_scan_path_programming", "07_figuring_2d"])
+def test_notebook_surface_parameters_are_the_recipe(name):
+    """Notebooks 06 and 07 show the recipe in their parameters cells (so a reader can turn
+    it); they must not drift from ``vsibf.cases.PAPER_SURFACE``, which notebooks 10 and 12
+    draw their surfaces with."""
     from vsibf.reproduce import notebook_parameters
 
-    p = notebook_parameters(REPO / "notebooks" / "07_figuring_2d.ipynb")
+    p = notebook_parameters(REPO / "notebooks" / f"{name}.ipynb")
     for k, v in PAPER_SURFACE.items():
         assert float(p[k]["default"]) == v, k
 
