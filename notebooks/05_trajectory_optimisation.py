@@ -49,17 +49,16 @@ from vsibf.trajectory import optimize_line
 
 s = np.arange(0.0, length_mm + ds_mm / 2, ds_mm)
 target = fig5_demo_target(s, length_mm=length_mm)
-traj = optimize_line(
-    s,
-    target,
+# One set of optimiser settings for every line of this notebook.
+line_kw = dict(
     phi2_mm=phi2_mm,
     limits=TABLE1.limits,
     r=r,
     max_iter=max_iter,
     shift_divisions=shift_divisions,
     shoulder_slope_ratio=shoulder_slope_ratio,
-    method=method,
 )
+traj = optimize_line(s, target, method=method, **line_kw)
 print(
     f"v_scan = {traj.v_scan_mm_s:.3f} mm/s, RMSD = {traj.rmsd_s:.4f} s "
     f"({100 * traj.relative_rmsd:.2f} % of the target's range), {traj.search.n_iter} iterations"
@@ -91,16 +90,7 @@ program
 # from a known feasible trajectory, so it is reachable by construction.
 
 # %%
-quality = demo_quality_table(
-    s,
-    phi2_mm=phi2_mm,
-    limits=TABLE1.limits,
-    r=r,
-    max_iter=max_iter,
-    shift_divisions=shift_divisions,
-    shoulder_slope_ratio=shoulder_slope_ratio,
-    method=method,
-)
+quality = demo_quality_table(s, method=method, **line_kw)
 write_table(
     quality,
     "line_optimisation_quality",
@@ -115,16 +105,7 @@ quality
 # the paper claims for fig. 5, measured on every target (every trajectory within the limits).
 
 # %%
-quality_gps = demo_quality_table(
-    s,
-    phi2_mm=phi2_mm,
-    limits=TABLE1.limits,
-    r=r,
-    max_iter=max_iter,
-    shift_divisions=shift_divisions,
-    shoulder_slope_ratio=shoulder_slope_ratio,
-    method="gps",
-)
+quality_gps = demo_quality_table(s, method="gps", **line_kw)
 write_table(
     quality_gps,
     "line_optimisation_quality_gps",
