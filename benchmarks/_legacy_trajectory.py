@@ -13,19 +13,23 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from vsibf._validation import (
+from vsibf.core import (
+    FOUR_LN2,
+    GAUSS_AREA_PER_FWHM,
+    MachineLimits,
+    MotorProgram,
     as_float_array,
+    beam_scanning_velocity,
     check_choice,
     check_increasing,
     check_int,
     check_same_length,
     check_scalar,
+    etching_time,
+    plateau_etching_time,
+    program_from_waypoints,
 )
-from vsibf.etching import beam_scanning_velocity, etching_time, plateau_etching_time
-from vsibf.motion import MachineLimits, MotorProgram, program_from_waypoints
-from vsibf.patternsearch import PatternSearchResult, pattern_search
-from vsibf.removal import FOUR_LN2, GAUSS_AREA_PER_FWHM
-from vsibf.scurve import division_points, target_spline
+from vsibf.line import PatternSearchResult, division_points, pattern_search, target_spline
 
 #: Smallest ramp fraction (keeps accelerations finite).
 RAMP_FRACTION_MIN = 0.02
@@ -481,11 +485,11 @@ def optimize_line(
         cross-validation (slower); None: damp wavelengths below half of
         ``min_segment_mm``.
     min_segment_mm, min_prominence : float
-        Division-point simplification (see :func:`vsibf.scurve.division_points`).
+        Division-point simplification (see :func:`vsibf.line.scurve.division_points`).
     shoulder_slope_ratio : float
         If > 0, monotone stretches are also divided at shoulders (inflection points
         whose slope is below this fraction of the stretch's mean slope); see
-        :func:`vsibf.scurve.division_points`.  Beyond the paper (0 = extrema only):
+        :func:`vsibf.line.scurve.division_points`.  Beyond the paper (0 = extrema only):
         on the 2-D lines of notebook 07 the default 1.0 more than halves the fit error.
     search : {"sweep", None}
         Pattern-search SEARCH step (``"sweep"``: coordinate sweep on the mesh).

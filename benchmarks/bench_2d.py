@@ -30,9 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _legacy_trajectory as legacy  # noqa: E402
 
-from vsibf import figuring2d as f2  # noqa: E402
-from vsibf.surface import random_rough_surface  # noqa: E402
-from vsibf.trajectory import optimize_line  # noqa: E402
+from vsibf.line import optimize_line  # noqa: E402
+from vsibf.maps import random_rough_surface  # noqa: E402
+from vsibf.pipeline import case as f2  # noqa: E402
 
 
 def surface(n, length, pv_nm=None):

@@ -21,9 +21,8 @@ import argparse
 import numpy as np
 from scipy import ndimage
 
-from vsibf import programming as pg
-from vsibf.aperture import circular_mask
-from vsibf.surface import random_rough_surface
+from vsibf.maps import circular_mask, random_rough_surface
+from vsibf.programming import scan as pg
 
 W, N, L, MARGIN = 8.0, 100, 50.0, 8.0
 

@@ -2,9 +2,9 @@
 
 The anchor (Wang et al., Opt. Express 29, 38737, 2021, UDO): a simulated 6.32 nm -> 0.20 nm
 RMS on a 92.3 x 15.7 mm X-ray mirror with a 4 mm FWHM IBF beam (peak about 8.1 nm/s).
-Our strip has the same size and RMS: :func:`vsibf.dwell2d.rough_strip` (a crop of the RSG
-surface of :mod:`vsibf.surface`), 0.5 mm cells (8 per FWHM), correlation length 4 mm =
-one beam FWHM.  Why 4 mm: a Gaussian-correlated map's spectrum falls as
+Our strip has the same size and RMS: :func:`vsibf.conventional.dwell2d.rough_strip` (a crop
+of the RSG surface of :mod:`vsibf.maps.surface`), 0.5 mm cells (8 per FWHM), correlation
+length 4 mm = one beam FWHM.  Why 4 mm: a Gaussian-correlated map's spectrum falls as
 ``exp(-k^2 cl^2/8)`` and the beam's as ``exp(-k^2 sigma^2/2)``, so an exact dwell exists
 only for ``cl > 2 sigma = 0.85 FWHM`` (3.4 mm); 1 FWHM is the hardest round value above
 that limit, harder relative to its beam than the paper's own map (50 mm for a 36 mm
@@ -43,9 +43,9 @@ import pandas as pd  # noqa: E402
 from scipy.optimize import lsq_linear  # noqa: E402
 from scipy.sparse.linalg import LinearOperator  # noqa: E402
 
-from vsibf.conventional import StageLimits  # noqa: E402
-from vsibf.dwell2d import (  # noqa: E402
+from vsibf.conventional import (  # noqa: E402
     DwellClippedWarning,
+    StageLimits,  # noqa: E402
     dwell_time_2d,
     realise_raster,
     removal_operator,

@@ -1,6 +1,6 @@
 """Cost of the etching-time evaluation for one 300 mm line (the optimiser's inner loop).
 
-Prints the time of ``vsibf.etching.etching_time`` (banded, truncated kernel) and of a
+Prints the time of ``vsibf.core.etching.etching_time`` (banded, truncated kernel) and of a
 dense reference (every time sample against every position, no truncation) in the
 same process, and their ratio; checks that both agree.
 
@@ -11,8 +11,7 @@ import time
 
 import numpy as np
 
-from vsibf.etching import etching_time
-from vsibf.removal import normalized_removal_1d
+from vsibf.core import etching_time, normalized_removal_1d
 
 
 def best_of(fn, n=7):

@@ -1,6 +1,6 @@
 """One 300 mm line: the paper's pattern search, the new default and scipy peers, side by side.
 
-Every method optimises the same :class:`vsibf.lineproblem.LineProblem` of each 1-D quality
+Every method optimises the same :class:`vsibf.line.problem.LineProblem` of each 1-D quality
 target (notebook 05's targets, Table 1 limits, eq.-6 speed with r = 0.9); ``legacy`` is
 the optimiser as it was before issue 9 (``benchmarks/_legacy_trajectory.py``, 240
 pattern-search iterations), timed in the same process, and every time is also given as
@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _legacy_trajectory as legacy  # noqa: E402
 
-from vsibf import trajectory as tj  # noqa: E402
-from vsibf.targets import demo_targets, planted_target  # noqa: E402
+from vsibf.line import demo_targets, planted_target  # noqa: E402
+from vsibf.line import solve as tj  # noqa: E402
 
 
 def best(fn, repeat):

@@ -43,12 +43,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import display
 
-from vsibf.explore import hand_set_line, headless
+from vsibf.core import TABLE1
 from vsibf.figures import save_figure
 from vsibf.figures.explore import fig00_explore
-from vsibf.parameters import TABLE1
-from vsibf.targets import fig5_demo_target
-from vsibf.trajectory import aperture_guess_mm
+from vsibf.line import aperture_guess_mm, fig5_demo_target, hand_set_line, headless
 
 lim = TABLE1.limits
 s = np.arange(0.0, 300.5, 1.0)

@@ -25,9 +25,9 @@ phi2_mm = 36.0
 grid_step_mm = 0.5
 
 # %%
+from vsibf.core import TABLE1
 from vsibf.figures import save_figure
 from vsibf.figures.removal import fig02_removal_function, removal_function_map
-from vsibf.parameters import TABLE1
 
 phi0_mm = TABLE1.phi0_mm
 b = removal_function_map(phi1_mm, phi2_mm, phi0_mm, grid_step_mm)

@@ -12,7 +12,7 @@
 # %% [markdown]
 # # Table 1 — simulation parameters
 #
-# Written from `vsibf.parameters.TABLE1`, the object every model and notebook takes its
+# Written from `vsibf.core.parameters.TABLE1`, the object every model and notebook takes its
 # defaults from (not a typed copy of the paper). The last row, the smallest aperture,
 # is our documented choice: the paper leaves it open.
 
@@ -23,8 +23,7 @@ tables_dir = "../paper_tables"
 # %%
 import pandas as pd
 
-from vsibf.parameters import TABLE1
-from vsibf.tables import write_table
+from vsibf.core import TABLE1, write_table
 
 table1 = pd.DataFrame(TABLE1.rows())
 table1["value"] = [

@@ -16,13 +16,13 @@
 #
 # * (a) **Conventional IBF**: a fixed Gaussian spot (FWHM = `spot_fwhm_mm`) with variable
 #   speed. Dwell times come from Richardson-Lucy deconvolution (`deconvlucy`'s basic
-#   iteration, `vsibf.conventional.richardson_lucy_dwell`, a fixed number of
+#   iteration, `vsibf.conventional.dwell1d.richardson_lucy_dwell`, a fixed number of
 #   iterations) on a dwell grid extended by the spot radius; they are converted to a
 #   stage motion (`pitch / dwell` per pixel) within the stage's speed and acceleration
 #   limits, and the removal of that realised motion is computed with
-#   `vsibf.etching.etching_time` (paper eq. 4).
+#   `vsibf.core.etching.etching_time` (paper eq. 4).
 # * (b) **Variable-spot IBF**: constant scan speed (Table 1), aperture trajectory
-#   optimised by `vsibf.trajectory.optimize_line` within the diaphragm motor's limits.
+#   optimised by `vsibf.line.solve.optimize_line` within the diaphragm motor's limits.
 #
 # The image is the track of the normalized removal function $B_n(s;t)$ (eq. 3) in the
 # (s, t) plane; below it, the target removal (solid) and the calculated removal (dotted).
@@ -69,12 +69,11 @@ from vsibf.conventional import (
     richardson_lucy_dwell,
     sinusoid_target_nm,
 )
+from vsibf.core import TABLE1, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.spatiotemporal import fig03_spatiotemporal, fig03x_conventional_vs_variable_spot
-from vsibf.metrics import rms
-from vsibf.parameters import TABLE1
-from vsibf.tables import write_table
-from vsibf.trajectory import UnreachableTargetWarning, optimize_line
+from vsibf.line import UnreachableTargetWarning, optimize_line
+from vsibf.maps import rms
 
 phi0_mm = TABLE1.phi0_mm
 rate = TABLE1.r_etch_max_nm_s

@@ -40,12 +40,10 @@ method = "trf"
 import numpy as np
 import pandas as pd
 
+from vsibf.core import TABLE1, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.oned import fig05_iteration, fig05b_convergence, fig06_etching_time_calculation
-from vsibf.parameters import TABLE1
-from vsibf.tables import write_table
-from vsibf.targets import demo_quality_table, fig5_demo_target
-from vsibf.trajectory import optimize_line
+from vsibf.line import demo_quality_table, fig5_demo_target, optimize_line
 
 s = np.arange(0.0, length_mm + ds_mm / 2, ds_mm)
 target = fig5_demo_target(s, length_mm=length_mm)

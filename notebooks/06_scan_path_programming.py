@@ -40,12 +40,11 @@ widths_mm = [6.0, 9.0, 12.0, 18.0, 24.0, 30.0, 36.0]
 layers_list = [2, 4, 6, 8]
 
 # %%
+from vsibf.core import write_table
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig04_scan_path_programming, fig09_programming_rmsd
-from vsibf.figuring2d import desired_depth, programming_rmsd_grid
-from vsibf.metrics import pv, rms
-from vsibf.surface import random_rough_surface
-from vsibf.tables import write_table
+from vsibf.maps import pv, random_rough_surface, rms
+from vsibf.pipeline import desired_depth, programming_rmsd_grid
 
 surface = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
 depth = desired_depth(surface)

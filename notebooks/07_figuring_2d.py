@@ -14,7 +14,7 @@
 #
 # For each case: desired etch-depth map (surface minus its minimum, plus the smallest
 # piston that keeps every target reachable with the smallest aperture), scan path
-# programming, one 1-D trajectory optimisation per line (`vsibf.trajectory.optimize_line`,
+# programming, one 1-D trajectory optimisation per line (`vsibf.line.solve.optimize_line`,
 # in parallel), and a 2-D simulation of eq. 2 along the programmed path and speed with
 # each line's optimised $\Phi_1(t)$ and fixed $\Phi_2 = W$. Error map = desired -
 # predicted; RMS (piston removed) and PV over the whole 300 x 300 mm, the centre
@@ -56,14 +56,12 @@ from pathlib import Path
 
 from IPython.display import display
 
-from vsibf import figuring2d as f2
-from vsibf.cases import improved_cases, paper_cases
+from vsibf.core import TABLE1, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig07_error_maps, fig08_error_distribution, fig10_centre_and_margin
-from vsibf.parameters import TABLE1
-from vsibf.process import add_time_columns
-from vsibf.surface import random_rough_surface
-from vsibf.tables import write_table
+from vsibf.maps import random_rough_surface
+from vsibf.pipeline import add_time_columns, improved_cases, paper_cases
+from vsibf.pipeline import case as f2
 
 surface = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
 settings = f2.FiguringSettings(

@@ -43,17 +43,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vsibf.casefiles import load_unit_maps, save_dataset
-from vsibf.etchrate import (
+from vsibf.core import PAPER_ETCH_RATE_OPTIMUM, write_table
+from vsibf.figures import save_figure
+from vsibf.figures.twod import fig11_etch_rate_tuning
+from vsibf.pipeline import load_unit_maps, save_dataset
+from vsibf.prediction import (
     etch_rate_axes,
     etch_rate_closed_form,
     etch_rate_grid,
     grid_quadratic_optimum,
 )
-from vsibf.figures import save_figure
-from vsibf.figures.twod import fig11_etch_rate_tuning
-from vsibf.paper import PAPER_ETCH_RATE_OPTIMUM
-from vsibf.tables import write_table
 
 desired, (m1, m2) = load_unit_maps(Path(tables_dir) / maps_file)
 (cf1, cf2), cf_rmsd = etch_rate_closed_form(desired, [m1, m2])

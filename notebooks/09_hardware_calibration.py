@@ -65,10 +65,10 @@ tables_dir = "../paper_tables"
 from pathlib import Path
 
 import vsibf.hardware as hw
+from vsibf.core import write_table
 from vsibf.figures import save_figure
 from vsibf.figures.hardware import calibration_figure
 from vsibf.hardware.calibration import TraverseConfig, run_traverse, save_dataset
-from vsibf.tables import write_table
 
 if port == "emulator":
     url = (

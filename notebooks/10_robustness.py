@@ -33,10 +33,10 @@
 # (the README gives the measured times). A larger ensemble, e.g. 16 seeds:
 # `python -m vsibf reproduce --only 10_robustness --only 13_claims_ledger
 # -p "seeds=[3,0,1,2,4,5,6,7,8,9,10,11,12,13,14,15]"`; the log resumes, so it can run in
-# pieces, and `vsibf.ensemble.run_ensemble` takes any `concurrent.futures` executor (e.g. a
+# pieces, and `vsibf.judge.ensemble.run_ensemble` takes any `concurrent.futures` executor (e.g. a
 # dask.distributed client's) to run it on a cluster.
 #
-# `None` surface parameters take the paper recipe (`vsibf.cases.PAPER_SURFACE`, the values
+# `None` surface parameters take the paper recipe (`vsibf.pipeline.cases.PAPER_SURFACE`, the values
 # of notebook 07).
 
 # %% tags=["parameters"]
@@ -44,7 +44,7 @@ figures_dir = "../figures"
 tables_dir = "../paper_tables"
 seeds = [3, 0, 1, 2, 4, 5, 6, 7, 8, 9]
 corr_lengths_mm = [30.0, 50.0, 75.0, 100.0, 150.0]
-cases = ["case 1", "case 2", "case 3", "improved"]  # "improved": vsibf.cases.BEST_IMPROVED
+cases = ["case 1", "case 2", "case 3", "improved"]  # "improved": vsibf.pipeline.cases.BEST_IMPROVED
 reference_seed = 3
 reference_corr_length_mm = 50.0
 n_cells = None
@@ -60,9 +60,10 @@ from pathlib import Path
 import pandas as pd
 from IPython.display import display
 
-from vsibf import figuring2d as f2
-from vsibf.cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
-from vsibf.ensemble import (
+from vsibf.core import write_table
+from vsibf.figures import save_figure
+from vsibf.figures.judge import fig13_robustness, fig14_error_budget
+from vsibf.judge import (
     best_matching,
     error_budget_table,
     paper_consistency,
@@ -70,9 +71,8 @@ from vsibf.ensemble import (
     same_surface_ratio,
     summarise,
 )
-from vsibf.figures import save_figure
-from vsibf.figures.judge import fig13_robustness, fig14_error_budget
-from vsibf.tables import write_table
+from vsibf.pipeline import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
+from vsibf.pipeline import case as f2
 
 surface_kwargs = {
     "n_cells": n_cells or PAPER_SURFACE["n_cells"],

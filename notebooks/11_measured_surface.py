@@ -13,7 +13,7 @@
 # # Figuring a measured part: a round mirror, an 8 mm beam, a fast diaphragm (fig. 15)
 #
 # An interferometer map (Zygo `.dat`/`.datx`, MATLAB `.mat`, netCDF or text, read by
-# `vsibf.io.read_surface`: heights in nm, NaN outside the clear aperture) is figured end
+# `vsibf.maps.io.read_surface`: heights in nm, NaN outside the clear aperture) is figured end
 # to end: optional piston/tilt removal (a shop aligns tilt away), the desired depth
 # (the map less its minimum on the clear aperture, CA), its Gerchberg extension past the
 # CA so the beam's tail past the edge is planned, the scan path programming, one 1-D
@@ -21,10 +21,10 @@
 # RMS (about the mean) and PV of the map as measured, of the map to figure and of the
 # predicted residual, over the whole CA, its centre (the CA eroded by `centre_margin_mm`)
 # and its margin, with the scan time and the process time (scan plus line changes,
-# `vsibf.process`).
+# `vsibf.pipeline.process`).
 #
 # The machine is a parameter: the aperture range, the time the diaphragm takes over its
-# full range (`vsibf.machines.limits_full_range_in`: a symmetric trapezoid, a third of
+# full range (`vsibf.core.machines.limits_full_range_in`: a symmetric trapezoid, a third of
 # the move in each phase) and the peak etch rate at the beam's largest aperture
 # `phi0_mm`. Default: the NUDT 2025 device (1-20 mm, full range in 0.45 s) with an
 # 8 mm beam (`phi0_mm = 8`, `W = 8 mm`) on a 50 mm round mirror.
@@ -41,7 +41,7 @@
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 # The measured map: None = stand-in maps written to build/ (see below); else a file
-# read by vsibf.io.read_surface with these names and units (None: not passed).
+# read by vsibf.maps.io.read_surface with these names and units (None: not passed).
 surface_file = None
 z_name = None
 x_name = None
@@ -84,20 +84,18 @@ from pathlib import Path
 
 from IPython.display import display
 
-from vsibf import figuring2d as f2
-from vsibf._atomic import write_netcdf
+from vsibf.core import full_range_time_s, limits_full_range_in, write_netcdf, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.measured import fig15_measured_surface
-from vsibf.io import read_surface, write_mat_surface
-from vsibf.machines import full_range_time_s, limits_full_range_in
-from vsibf.measured import (
+from vsibf.maps import read_surface, write_mat_surface
+from vsibf.pipeline import case as f2
+from vsibf.pipeline import (
     measured_maps,
     measured_table,
     moves_table,
     programs_table,
     synthetic_measured_map,
 )
-from vsibf.tables import write_table
 
 limits = limits_full_range_in(full_range_s, phi_min_mm, phi_max_mm)
 settings = f2.FiguringSettings(

@@ -20,9 +20,10 @@
 # length; seed 3 is notebook 07's map) and a measured-like 50 mm round mirror
 # (notebook 11's stand-in, on a machine scaled to it). Variable spot: the paper's case 2 and
 # our improved row. Conventional: a fixed spot of the same width (FWHM = W, the
-# variable-spot machine's diaphragm fixed), its dwell map by `vsibf.conventional.dwell_time_2d`
-# (`method`), realised as feed rates along a raster by a stage of limited speed and
-# acceleration (the dwell floor that leaves the least residual, per stage). The stages run
+# variable-spot machine's diaphragm fixed), its dwell map by
+# `vsibf.conventional.dwell2d.dwell_time_2d` (`method`), realised as feed rates along a
+# raster by a stage of limited speed and acceleration (the dwell floor that leaves the
+# least residual, per stage). The stages run
 # from slow (the paper's premise in its introduction and fig. 3: a stage that cannot follow
 # the dwell map) to modern. Variable spot scans at its constant eq.-6 speed; the stage only
 # steps between its lines, so its residual does not depend on the stage.
@@ -52,17 +53,19 @@ workers = 0
 import pandas as pd
 from IPython.display import display
 
-from vsibf import figuring2d as f2
-from vsibf.cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
-from vsibf.conventional import StageLimits, conventional_rows
-from vsibf.dwell2d import spot_peak_rate_nm_s
-from vsibf.ensemble import ensemble_surface
+from vsibf.conventional import StageLimits, conventional_rows, spot_peak_rate_nm_s
+from vsibf.core import NUDT_2025, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.judge import fig16_vs_conventional
-from vsibf.headtohead import COLUMNS, variable_spot_rows, verdicts
-from vsibf.machines import NUDT_2025
-from vsibf.measured import synthetic_measured_map
-from vsibf.tables import write_table
+from vsibf.judge import COLUMNS, ensemble_surface, variable_spot_rows, verdicts
+from vsibf.pipeline import (
+    PAPER_SURFACE,
+    case_by_name,
+    improved_cases,
+    paper_cases,
+    synthetic_measured_map,
+)
+from vsibf.pipeline import case as f2
 
 stages = [StageLimits(v, a) for v, a in zip(stages_v_max_mm_s, stages_a_max_mm_s2)]
 opt = {} if max_iter is None else {"max_iter": max_iter}

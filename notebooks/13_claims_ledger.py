@@ -16,7 +16,7 @@
 #
 # Every quantitative result and conclusion of the paper's sections 4-6, next to what the
 # compendium measured and a verdict (`reproduced`, `partly`, `not reproduced`,
-# `not testable`) decided by the rules in `vsibf.claims` from the robustness ensemble
+# `not testable`) decided by the rules in `vsibf.judge.claims` from the robustness ensemble
 # (notebook 10), not from one seed. `evidence` names the table that backs each number.
 # The README's "Results next to the paper" is this table.
 
@@ -25,8 +25,8 @@ figures_dir = "../figures"
 tables_dir = "../paper_tables"
 
 # %%
-from vsibf.claims import build_claims, verdict_counts
-from vsibf.tables import write_table
+from vsibf.core import write_table
+from vsibf.judge import build_claims, verdict_counts
 
 claims = build_claims(tables_dir)
 write_table(claims, "claims", tables_dir, float_decimals=3, caption="Claims ledger")

@@ -34,7 +34,7 @@ def quick_outputs(tmp_path_factory):
     Returns the output root (``figures/``, ``paper_tables/``, ``build/notebooks/``,
     ``build/run-log.json``).
     """
-    from vsibf.reproduce import reproduce
+    from vsibf.compendium.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("quick")
     reproduce(quick=True, out=out)
@@ -48,12 +48,12 @@ def tiny_notebook(tmp_path, monkeypatch):
     ``make(name, parameters, *cells, outputs=(), inputs=(), quick=None)`` writes
     ``NAME.ipynb`` whose parameters cell holds ``figures_dir``, ``tables_dir`` and the
     assignments in ``parameters``, followed by ``cells`` (code; ``("md", text)`` for
-    Markdown), and returns its :class:`~vsibf.manifest.NotebookEntry`.  Cell ids are
+    Markdown), and returns its :class:`~vsibf.compendium.manifest.NotebookEntry`.  Cell ids are
     ``parameters``, ``c1``, ``c2``...
     """
     import nbformat
 
-    from vsibf import manifest
+    from vsibf.compendium import manifest
 
     nbdir = tmp_path / "notebooks"
     nbdir.mkdir()

@@ -5,8 +5,8 @@ import pytest
 import xarray as xr
 from scipy import ndimage
 
-from vsibf import aperture as apm
-from vsibf import programming as pg
+from vsibf.maps import aperture as apm
+from vsibf.programming import scan as pg
 
 DX = 0.5
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from vsibf._atomic import atomic_path, write_netcdf, write_text
+from vsibf.core import atomic_path, write_netcdf, write_text
 
 
 def test_success_replaces_and_leaves_no_temporary(tmp_path):

@@ -13,13 +13,11 @@ import xarray as xr
 
 from vsibf.conventional import (
     StageLimits,
-    plan_motion,
-    richardson_lucy_dwell,
-)
-from vsibf.dwell2d import (
     conventional_rows,
     dwell_time_2d,
+    plan_motion,
     realise_raster,
+    richardson_lucy_dwell,
     rough_strip,
     spot_peak_rate_nm_s,
 )

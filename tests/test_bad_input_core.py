@@ -7,24 +7,30 @@ Never a raw numpy traceback, never a NaN result (issue 10, item 8, and the floor
 import numpy as np
 import pytest
 
-from vsibf import figuring2d as f2
-from vsibf.etching import beam_scanning_velocity, etching_time, plateau_etching_time
-from vsibf.linejobs import LineOptions
-from vsibf.lineproblem import DivisionOptions, LinePattern, line_problem
-from vsibf.motion import (
+from vsibf.core import (
     MachineLimits,
     MotorProgram,
-    TrapezoidalMove,
+    beam_scanning_velocity,
+    etching_time,
     fastest_move,
+    normalized_removal_1d,
+    normalized_removal_2d,
+    plateau_etching_time,
     program_from_waypoints,
-    timed_move,
 )
-from vsibf.patternsearch import pattern_search
+from vsibf.core.motion import TrapezoidalMove, timed_move
+from vsibf.line import (
+    division_points,
+    fig5_demo_target,
+    optimize_line,
+    pattern_search,
+    target_spline,
+)
+from vsibf.line.problem import DivisionOptions, LinePattern, line_problem
+from vsibf.line.solve import solve
+from vsibf.pipeline import case as f2
+from vsibf.pipeline.linejobs import LineOptions
 from vsibf.prediction import SampledLine
-from vsibf.removal import normalized_removal_1d, normalized_removal_2d
-from vsibf.scurve import division_points, target_spline
-from vsibf.targets import fig5_demo_target
-from vsibf.trajectory import optimize_line, solve
 
 S = np.arange(0.0, 120.5, 1.0)
 T = fig5_demo_target(S, length_mm=120.0)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import vsibf.hardware as hw
+from vsibf.core import MachineLimits, MotorProgram, fastest_move
 from vsibf.hardware.calibration import (
     TraverseConfig,
     fit_linearity,
@@ -18,7 +19,6 @@ from vsibf.hardware.calibration import (
 from vsibf.hardware.emulator import _DEVICES, parse_url
 from vsibf.hardware.grbl import program_to_gcode
 from vsibf.hardware.numerics import parse_number, read_float, step_text
-from vsibf.motion import MachineLimits, MotorProgram, fastest_move
 
 TARGETS = (3.0, 10.5, 18.0, 25.5, 33.0)
 

@@ -12,10 +12,10 @@ import scipy.io
 import xarray as xr
 from metrology_files import write_datx, write_mat73, write_metropro_dat
 
-from vsibf import aperture as apm
-from vsibf import metrics as M
-from vsibf import programming as pg
-from vsibf.io import read_surface
+from vsibf.maps import aperture as apm
+from vsibf.maps import metrics as M
+from vsibf.maps import read_surface
+from vsibf.programming import scan as pg
 
 pytest.importorskip("h5py")
 pytest.importorskip("prysm")

@@ -1,6 +1,6 @@
 """Bad input to ``python -m vsibf reproduce``: each a one-line message and an exit code.
 
-Every case goes through the command line (``vsibf.cli.main``) and is found before any
+Every case goes through the command line (``vsibf.compendium.cli.main``) and is found before any
 notebook runs (papermill is replaced by a function that fails the test).  None may print
 a traceback.
 """
@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from vsibf import cli
-from vsibf import reproduce as rp
-from vsibf.manifest import REPO_ROOT
+from vsibf.compendium import cli
+from vsibf.compendium import reproduce as rp
+from vsibf.compendium.manifest import REPO_ROOT
 
 USAGE, FAILED = cli.EXIT_USAGE, cli.EXIT_FAILED
 MAPS = REPO_ROOT / "paper_tables" / "maps_case1.nc"

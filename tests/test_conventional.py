@@ -5,18 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from vsibf.conventional import (
+from vsibf.conventional import StageLimits, plan_motion, richardson_lucy_dwell
+from vsibf.conventional.dwell1d import (
     RADIUS_FWHM,
-    StageLimits,
     commanded_kinematics,
     convolve_dwell,
     dwell_grid,
     gaussian_kernel,
     inverse_filter_dwell,
-    plan_motion,
-    richardson_lucy_dwell,
 )
-from vsibf.etching import etching_time
+from vsibf.core import etching_time
 
 FWHM, PHI0, PITCH = 20.0, 36.0, 0.5
 
@@ -187,9 +185,9 @@ def test_bad_inputs_name_the_parameter():
 
 
 def test_pixel_times_match_the_motion_block_profile():
-    # Each pixel is one planner block (vsibf.motion.block_duration_s): entered and left at
+    # Each pixel is one planner block (vsibf.core.motion.block_duration_s): entered and left at
     # the boundary speeds of the forward/backward passes, nominal speed = its cap.
-    from vsibf.motion import block_duration_s
+    from vsibf.core import block_duration_s
 
     rng = np.random.default_rng(11)
     s = _line(30.0)

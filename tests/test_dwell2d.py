@@ -1,4 +1,4 @@
-"""Conventional 2-D dwell time (vsibf.dwell2d): removal model, solvers, stage realisation."""
+"""Conventional 2-D dwell time (vsibf.conventional.dwell2d): removal, solvers, stage realisation."""
 
 import dataclasses
 import math
@@ -7,20 +7,20 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from vsibf.conventional import StageLimits, dwell_time_2d
-from vsibf.dwell2d import (
+from vsibf.conventional import (
     ROW_COLUMNS,
     DwellClippedWarning,
+    StageLimits,
     conventional_rows,
+    dwell_time_2d,
     realise_raster,
     removal_operator,
     rough_strip,
     spot_peak_rate_nm_s,
-    spot_profile,
-    spot_volume_rate,
 )
-from vsibf.motion import MachineLimits, min_move_time_s
-from vsibf.removal import GAUSS_AREA_PER_FWHM, normalized_removal_2d
+from vsibf.conventional.dwell2d import spot_profile, spot_volume_rate
+from vsibf.core import GAUSS_AREA_PER_FWHM, MachineLimits, normalized_removal_2d
+from vsibf.core.motion import min_move_time_s
 
 F, Q = 4.0, 8.1  # the UDO beam: 4 mm FWHM, about 8.1 nm/s peak
 

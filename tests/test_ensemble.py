@@ -7,12 +7,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vsibf import ensemble as en
-from vsibf import figuring2d as f2
-from vsibf.cases import PAPER_SURFACE, improved_cases, paper_cases
-from vsibf.claims import CLAIM_COLUMNS, README_END, README_START, VERDICTS
-from vsibf.metrics import pv, rms
-from vsibf.process import process_time
+from vsibf.judge import ensemble as en
+from vsibf.judge.claims import CLAIM_COLUMNS, README_END, README_START, VERDICTS
+from vsibf.maps import pv, rms
+from vsibf.pipeline import PAPER_SURFACE, improved_cases, paper_cases, process_time
+from vsibf.pipeline import case as f2
 
 pytestmark = pytest.mark.filterwarnings("ignore:target not reached")
 REPO = Path(__file__).resolve().parents[1]
@@ -64,9 +63,9 @@ def test_seed3_surface_is_notebook07s():
 @pytest.mark.parametrize("name", ["06_scan_path_programming", "07_figuring_2d"])
 def test_notebook_surface_parameters_are_the_recipe(name):
     """Notebooks 06 and 07 show the recipe in their parameters cells (so a reader can turn
-    it); they must not drift from ``vsibf.cases.PAPER_SURFACE``, which notebooks 10 and 12
+    it); they must not drift from ``vsibf.pipeline.cases.PAPER_SURFACE``, which notebooks 10 and 12
     draw their surfaces with."""
-    from vsibf.reproduce import notebook_parameters
+    from vsibf.compendium.reproduce import notebook_parameters
 
     p = notebook_parameters(REPO / "notebooks" / f"{name}.ipynb")
     for k, v in PAPER_SURFACE.items():

@@ -2,8 +2,13 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from vsibf.etching import beam_scanning_velocity, etching_time, plateau_etching_time
-from vsibf.removal import GAUSS_AREA_PER_FWHM, normalized_removal_1d
+from vsibf.core import (
+    GAUSS_AREA_PER_FWHM,
+    beam_scanning_velocity,
+    etching_time,
+    normalized_removal_1d,
+    plateau_etching_time,
+)
 
 
 def constant_pass(phi1, v, length=300.0, dt=0.5, margin=120.0):
@@ -139,7 +144,7 @@ def test_scanning_velocity_bad_input():
 
 def test_one_coarse_interval_gets_its_own_subdivision(monkeypatch):
     """Issue 10: one factor for every interval asked a long fine trajectory for 1e8 nodes."""
-    from vsibf import etching
+    from vsibf.core import etching
 
     s = np.arange(0.0, 100.5, 1.0)
     t = np.r_[np.linspace(0.0, 10.0, 2001), 20.0]  # 2000 fine samples, then one coarse one
@@ -154,7 +159,7 @@ def test_one_coarse_interval_gets_its_own_subdivision(monkeypatch):
 
 
 def test_dense_positions_are_summed_in_bounded_blocks(monkeypatch):
-    from vsibf import etching
+    from vsibf.core import etching
 
     s = np.linspace(-50.0, 150.0, 4001)
     t = np.linspace(0.0, 100.0, 501)

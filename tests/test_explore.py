@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from vsibf.etching import plateau_etching_time
-from vsibf.explore import hand_set_line
-from vsibf.parameters import TABLE1
+from vsibf.core import TABLE1, plateau_etching_time
+from vsibf.line import hand_set_line
 
 
 def test_constant_aperture_gives_the_analytic_plateau():
@@ -51,8 +50,8 @@ def test_bad_input_names_the_parameter(kw, name):
 
 
 def test_headless_flag(monkeypatch):
-    from vsibf.explore import headless
-    from vsibf.reproduce import HEADLESS_ENV
+    from vsibf.compendium.reproduce import HEADLESS_ENV
+    from vsibf.line import headless
 
     monkeypatch.delenv(HEADLESS_ENV, raising=False)
     assert not headless()

@@ -4,13 +4,17 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from vsibf import figuring2d as f2
-from vsibf import programming as pg
-from vsibf.etching import beam_scanning_velocity, etching_time
-from vsibf.motion import MachineLimits
+from vsibf.core import (
+    GAUSS_AREA_PER_FWHM,
+    MachineLimits,
+    beam_scanning_velocity,
+    etching_time,
+    normalized_removal_2d,
+)
+from vsibf.maps import random_rough_surface
+from vsibf.pipeline import case as f2
 from vsibf.prediction import SampledLine, SampledTrajectory
-from vsibf.removal import GAUSS_AREA_PER_FWHM, normalized_removal_2d
-from vsibf.surface import random_rough_surface
+from vsibf.programming import scan as pg
 
 # --------------------------------------------------------------------------- stand-in optimiser
 
@@ -380,8 +384,8 @@ def test_compare_with_paper_table():
 def test_line_job_passes_the_line_and_the_case_options(surface):
     import inspect
 
-    from vsibf.linejobs import LineOptions
-    from vsibf.trajectory import optimize_line
+    from vsibf.line import optimize_line
+    from vsibf.pipeline.linejobs import LineOptions
 
     st = f2.FiguringSettings(optimizer_options={"shoulder_slope_ratio": 0.5})
     jobs = f2.line_jobs(*_progs_speeds(surface, st), st)
@@ -401,7 +405,7 @@ def _progs_speeds(surface, st):
 
 
 def test_real_trajectory_is_a_sampled_trajectory():
-    from vsibf.trajectory import optimize_line
+    from vsibf.line import optimize_line
 
     s = np.arange(0.0, 60.5, 1.0)
     tr = optimize_line(s, np.full(s.size, 10.0), phi2_mm=24.0, max_iter=2)
@@ -417,7 +421,7 @@ def test_real_trajectory_is_a_sampled_trajectory():
 
 
 def test_finished_lines_are_streamed_and_kept_on_failure(surface, tmp_path):
-    from vsibf.linejobs import lines_folder
+    from vsibf.pipeline.linejobs import lines_folder
 
     jobs = _jobs(surface)
     part = tmp_path / "partial_case.nc"
@@ -467,7 +471,7 @@ def test_lines_run_on_a_dask_distributed_executor(surface, deadline):
 
 
 def test_ctrl_c_keeps_the_finished_lines(surface, tmp_path, monkeypatch, capsys):
-    import vsibf.linejobs as lj
+    import vsibf.pipeline.linejobs as lj
 
     real = lj.cf.as_completed
 

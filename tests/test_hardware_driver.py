@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 import vsibf.hardware as hw
+from vsibf.core import MachineLimits, MotorProgram, fastest_move
+from vsibf.core.motion import timed_move
 from vsibf.hardware.grbl import TravelLimitError, program_to_gcode
-from vsibf.motion import MachineLimits, MotorProgram, fastest_move, timed_move
 
 pytestmark = pytest.mark.usefixtures("deadline")
 

@@ -24,8 +24,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vsibf.manifest import REPO_ROOT, entry
-from vsibf.reproduce import notebook_parameters
+from vsibf.compendium.manifest import REPO_ROOT, entry
+from vsibf.compendium.reproduce import notebook_parameters
 
 pytestmark = [pytest.mark.slow, pytest.mark.headline]
 
@@ -44,8 +44,8 @@ def params(name: str) -> dict:
 
 
 def test_line_quality_table_matches_the_committed_one():
-    from vsibf.parameters import TABLE1
-    from vsibf.targets import demo_quality_table
+    from vsibf.core import TABLE1
+    from vsibf.line import demo_quality_table
 
     p = params("05_trajectory_optimisation")
     s = np.arange(0.0, p["length_mm"] + p["ds_mm"] / 2, p["ds_mm"])
@@ -69,9 +69,9 @@ def test_line_quality_table_matches_the_committed_one():
 
 @pytest.mark.deadline(240)
 def test_case_2_of_table_2_matches_the_committed_row(deadline):
-    from vsibf import figuring2d as f2
-    from vsibf.parameters import TABLE1
-    from vsibf.surface import random_rough_surface
+    from vsibf.core import TABLE1
+    from vsibf.maps import random_rough_surface
+    from vsibf.pipeline import case as f2
 
     p = params("07_figuring_2d")
     surface = random_rough_surface(

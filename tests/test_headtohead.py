@@ -7,11 +7,10 @@ import pandas as pd
 import pytest
 from test_ensemble import SMALL, SerialExecutor
 
-from vsibf import figuring2d as f2
-from vsibf.cases import paper_cases
 from vsibf.conventional import StageLimits
-from vsibf.ensemble import ensemble_surface
-from vsibf.headtohead import COLUMNS, variable_spot_rows, verdicts
+from vsibf.judge import COLUMNS, ensemble_surface, variable_spot_rows, verdicts
+from vsibf.pipeline import case as f2
+from vsibf.pipeline import paper_cases
 
 
 @pytest.fixture(scope="module")

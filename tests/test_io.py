@@ -8,8 +8,9 @@ import scipy.io
 import xarray as xr
 from metrology_files import write_datx, write_mat73, write_metropro_dat
 
-from vsibf import programming as pg
-from vsibf.io import coords_to_mm, read_surface, unit_scale_nm
+from vsibf.maps import read_surface
+from vsibf.maps.io import coords_to_mm, unit_scale_nm
+from vsibf.programming import scan as pg
 
 pytest.importorskip("h5py")
 pytest.importorskip("prysm")

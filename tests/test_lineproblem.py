@@ -3,12 +3,11 @@
 import numpy as np
 import pytest
 
-from vsibf.etching import etching_time, plateau_etching_time
-from vsibf.lineproblem import LineModel, UnreachableTargetWarning, line_problem
-from vsibf.motion import shaped_trapezoid, timed_move, trapezoid_shape
-from vsibf.parameters import TABLE1
-from vsibf.targets import fig5_demo_target
-from vsibf.trajectory import METHODS, optimize_line, refine_start, solve
+from vsibf.core import TABLE1, etching_time, plateau_etching_time, shaped_trapezoid, trapezoid_shape
+from vsibf.core.motion import timed_move
+from vsibf.line import UnreachableTargetWarning, fig5_demo_target, optimize_line
+from vsibf.line.problem import LineModel, line_problem
+from vsibf.line.solve import METHODS, refine_start, solve
 
 LIM = TABLE1.limits
 S = np.arange(0.0, 300.5, 1.0)

@@ -5,22 +5,32 @@ import pytest
 import xarray as xr
 from test_figuring2d import InlineExecutor, must_not_run, standin_optimize_line
 
-from vsibf import figuring2d as f2
-from vsibf import programming as pg
-from vsibf.aperture import APERTURE_COORD, circular_mask, fit_plane
-from vsibf.machines import NUDT_2025, TABLE1_MACHINE, full_range_time_s, limits_full_range_in
-from vsibf.measured import (
-    MEASURED_COLUMNS,
+from vsibf.core import (
+    GAUSS_AREA_PER_FWHM,
+    NUDT_2025,
+    fastest_move,
+    full_range_time_s,
+    limits_full_range_in,
+)
+from vsibf.core.machines import TABLE1_MACHINE
+from vsibf.maps import (
+    APERTURE_COORD,
+    circular_mask,
+    masked_rough_surface,
+    random_rough_surface,
+    rms,
+)
+from vsibf.maps.aperture import fit_plane
+from vsibf.pipeline import case as f2
+from vsibf.pipeline import (
     measured_maps,
     measured_table,
     moves_table,
     programs_table,
     synthetic_measured_map,
 )
-from vsibf.metrics import rms
-from vsibf.motion import fastest_move
-from vsibf.removal import GAUSS_AREA_PER_FWHM
-from vsibf.surface import masked_rough_surface, random_rough_surface
+from vsibf.pipeline.measured import MEASURED_COLUMNS
+from vsibf.programming import scan as pg
 
 
 def run(surface, spec, settings, optimizer=standin_optimize_line):

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 import xarray as xr
 
-from vsibf.measured import MEASURED_COLUMNS
+from vsibf.pipeline.measured import MEASURED_COLUMNS
 
 pytestmark = pytest.mark.notebooks
 
@@ -50,9 +50,9 @@ def test_own_zygo_dat_file_runs_in_one_command(tmp_path):
     # figured by the notebook with -p surface_file=... and nothing else.
     from metrology_files import write_metropro_dat
 
-    from vsibf.manifest import entry
-    from vsibf.measured import synthetic_measured_map
-    from vsibf.reproduce import run_notebook
+    from vsibf.compendium.manifest import entry
+    from vsibf.compendium.reproduce import run_notebook
+    from vsibf.pipeline import synthetic_measured_map
 
     z = synthetic_measured_map(
         11, diameter_mm=24.0, field_mm=28.0, pixel_mm=1.0, rms_nm=5.0, corr_length_mm=8.0

@@ -1,14 +1,11 @@
 import numpy as np
 import pytest
 
-from vsibf.motion import (
-    MachineLimits,
-    MotorProgram,
+from vsibf.core import MachineLimits, MotorProgram, fastest_move, program_from_waypoints
+from vsibf.core.motion import (
     cruise_speed_for_duration,
-    fastest_move,
     finite_difference_kinematics,
     min_move_time_s,
-    program_from_waypoints,
     timed_move,
 )
 
@@ -113,7 +110,7 @@ def test_limits_validation():
 
 
 # ------------------------------------------------------------ the shared trapezoid kinematics
-from vsibf.motion import (  # noqa: E402
+from vsibf.core import (  # noqa: E402
     block_duration_s,
     block_speed_for_duration,
     fraction_trapezoid,
@@ -122,8 +119,8 @@ from vsibf.motion import (  # noqa: E402
     trapezoid_duration_s,
     trapezoid_phases,
     trapezoid_time_s,
-    trapezoid_velocity,
 )
+from vsibf.core.motion import trapezoid_velocity  # noqa: E402
 
 
 def test_trapezoid_phases_analytic_and_triangular_peak():

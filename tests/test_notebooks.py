@@ -5,8 +5,8 @@ import json
 import pandas as pd
 import pytest
 
-from vsibf.manifest import MANIFEST, NOTEBOOK_DIR
-from vsibf.reproduce import ReproduceError, notebook_parameters, run_notebook, validate
+from vsibf.compendium.manifest import MANIFEST, NOTEBOOK_DIR
+from vsibf.compendium.reproduce import ReproduceError, notebook_parameters, run_notebook, validate
 
 pytestmark = pytest.mark.notebooks
 
@@ -144,7 +144,7 @@ def test_programming_rmsd_table(quick_outputs):
 
 
 def test_table2_columns_and_values(quick_outputs):
-    from vsibf.figuring2d import TABLE2_COLUMNS
+    from vsibf.pipeline import TABLE2_COLUMNS
 
     df = pd.read_csv(quick_outputs / "paper_tables" / "table2_three_cases.csv")
     assert list(df.columns) == [*TABLE2_COLUMNS, "scan_time_min", "process_time_min"]

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from vsibf.patternsearch import pattern_search, positive_spanning_set
+from vsibf.line import pattern_search
+from vsibf.line.patternsearch import positive_spanning_set
 
 
 def test_quadratic_converges_to_minimiser():

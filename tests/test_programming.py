@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from vsibf import programming as pg
-from vsibf.removal import GAUSS_AREA_PER_FWHM
-from vsibf.surface import random_rough_surface
+from vsibf.core import GAUSS_AREA_PER_FWHM
+from vsibf.maps import random_rough_surface
+from vsibf.programming import scan as pg
 
 
 @pytest.fixture(scope="module")
@@ -148,7 +148,7 @@ def test_programming_rmsd_falls_with_more_layers_and_narrower_width():
 
 # --------------------------------------------------------------------------- masked maps
 
-from vsibf.aperture import aperture_mask, circular_mask, extend_map  # noqa: E402
+from vsibf.maps import aperture_mask, circular_mask, extend_map  # noqa: E402
 
 
 def _masked(n1=60, n2=44, dx=1.0, diameter=36.0, seed=4):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from vsibf.removal import GAUSS_AREA_PER_FWHM, normalized_removal_1d, normalized_removal_2d
+from vsibf.core import GAUSS_AREA_PER_FWHM, normalized_removal_1d, normalized_removal_2d
 
 
 def test_peak_is_aperture_area_ratio():

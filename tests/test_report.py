@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 from _browser import broken_links, image_pixels, image_report, offline_page
 
-from vsibf import cli
-from vsibf import report as rpt
-from vsibf import reproduce as rp
-from vsibf.manifest import MANIFEST
+from vsibf.compendium import cli
+from vsibf.compendium import report as rpt
+from vsibf.compendium import reproduce as rp
+from vsibf.compendium.manifest import MANIFEST
 
 TINY = textwrap.dedent(
     """\
@@ -22,7 +22,7 @@ TINY = textwrap.dedent(
     import pandas as pd
 
     from vsibf.figures import save_figure
-    from vsibf.tables import write_table
+    from vsibf.core.tables import write_table
 
     x = np.linspace(-1, 1, 50)
     fig, ax = plt.subplots(figsize=(4, 3))

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from vsibf import cli
-from vsibf import reproduce as rp
-from vsibf.manifest import MANIFEST, REPO_ROOT, NotebookEntry
+from vsibf.compendium import cli
+from vsibf.compendium import reproduce as rp
+from vsibf.compendium.manifest import MANIFEST, REPO_ROOT, NotebookEntry
 
 ECHO = textwrap.dedent(
     """\
@@ -29,7 +29,7 @@ ECHO = textwrap.dedent(
     import warnings
     from pathlib import Path
 
-    from vsibf._atomic import write_text
+    from vsibf.core.atomic import write_text
 
     warnings.warn("a warning from the notebook")  # its file name carries the kernel's PID
     out = Path(tables_dir) / "echo.json"
@@ -352,7 +352,7 @@ def test_real_sigint_stops_the_run_and_the_kernel(tiny_notebook, tmp_path):
             f"""\
             import sys
             from pathlib import Path
-            from vsibf import cli, manifest, reproduce
+            from vsibf.compendium import cli, manifest, reproduce
             manifest.NOTEBOOK_DIR = Path({str(e.path.parent)!r})
             reproduce.MANIFEST = (manifest.NotebookEntry({e.name!r}, "long", {e.outputs!r}),)
             sys.exit(cli.main(["reproduce", "--out", {str(out)!r}]))

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from vsibf.metrics import centre_mask, pv, rms, rmsd, surface_metrics
-from vsibf.surface import autocorrelation_length_mm, random_rough_surface
+from vsibf.maps import centre_mask, pv, random_rough_surface, rms, surface_metrics
+from vsibf.maps.metrics import rmsd
+from vsibf.maps.surface import autocorrelation_length_mm
 
 
 def test_rms_and_pv_exact_and_coords():
@@ -76,9 +77,9 @@ def test_bad_input(kw, name):
 
 # --------------------------------------------------------------------------- clear apertures
 
-from vsibf import metrics as M  # noqa: E402
-from vsibf.aperture import circular_mask, with_aperture  # noqa: E402
-from vsibf.programming import make_map  # noqa: E402
+from vsibf.maps import circular_mask, make_map  # noqa: E402
+from vsibf.maps import metrics as M  # noqa: E402
+from vsibf.maps.aperture import with_aperture  # noqa: E402
 
 
 def _legacy_surface_metrics(da, centre_size_mm=240.0):
@@ -107,7 +108,7 @@ def paper_map():
     return random_rough_surface(300, 300.0, 12.9, 50.0, seed=3, pv_nm=60.0)
 
 
-def test_paper_regions_exactly_as_before(paper_map):
+def test_paper_regions_as_before(paper_map):
     # Values of the implementation before clear apertures, on the paper's benchmark map.
     before = {
         "rms_whole_nm": 12.899999999999999,
@@ -117,11 +118,17 @@ def test_paper_regions_exactly_as_before(paper_map):
         "rms_margin_nm": 11.504590240983546,
         "pv_margin_nm": 49.21786216759039,
     }
-    assert _legacy_surface_metrics(paper_map) == before
-    assert surface_metrics(paper_map) == before
-    assert surface_metrics(paper_map, 240.0) == before
+    # The map comes from an FFT, whose last bits depend on the CPU's SIMD kernels: the
+    # recorded values hold to 1e-12 relative (measured: at most 4e-16 on an AMD EPYC
+    # against the Intel host they were recorded on).
+    legacy = _legacy_surface_metrics(paper_map)
+    assert legacy == pytest.approx(before, rel=1e-12, abs=0.0)
+    # On one machine, the new regions select the very same cells as the legacy ones, so
+    # the same reductions over them agree to the bit.
+    assert surface_metrics(paper_map) == legacy
+    assert surface_metrics(paper_map, 240.0) == legacy
     # The aperture-relative centre (the full square eroded by 30 mm) is the same region.
-    assert surface_metrics(paper_map, centre_margin_mm=30.0) == before
+    assert surface_metrics(paper_map, centre_margin_mm=30.0) == legacy
     for size in (100.5, 200.0, 241.0, 299.0, 300.0):
         a = centre_mask(paper_map, size).values
         b = centre_mask(paper_map, centre_margin_mm=(300.0 - size) / 2).values
@@ -191,7 +198,7 @@ def test_centre_size_on_a_masked_map_is_centred_on_the_aperture():
 
 
 def test_masked_rough_surface_on_a_disc():
-    from vsibf.surface import masked_rough_surface
+    from vsibf.maps import masked_rough_surface
 
     z = masked_rough_surface(100, 50.0, 4.0, 8.0, seed=1, diameter_mm=40.0)
     ap = np.isfinite(z.values)

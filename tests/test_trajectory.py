@@ -1,12 +1,20 @@
 import numpy as np
 import pytest
 
-from vsibf.etching import etching_time
-from vsibf.motion import finite_difference_kinematics
-from vsibf.parameters import TABLE1  # noqa: E402
-from vsibf.scurve import division_points, target_spline
-from vsibf.targets import fig5_demo_target, planted_program, planted_target
-from vsibf.trajectory import UnreachableTargetWarning, optimize_line
+from vsibf.core import (
+    TABLE1,  # noqa: E402
+    etching_time,
+)
+from vsibf.core.motion import finite_difference_kinematics
+from vsibf.line import (
+    UnreachableTargetWarning,
+    division_points,
+    fig5_demo_target,
+    optimize_line,
+    planted_target,
+    target_spline,
+)
+from vsibf.line.targets import planted_program
 
 LIM = TABLE1.limits
 S = np.arange(0.0, 300.5, 1.0)

@@ -1,14 +1,21 @@
 """vsibf: variable-spot ion beam figuring (Wu, Qiu, Fu), a reproducible compendium.
 
-Data flow, one module per step: :mod:`vsibf.surface` (desired map) ->
-:mod:`vsibf.programming` (scan path programming) -> :mod:`vsibf.lineproblem` (one line as
-an optimisation problem) and :mod:`vsibf.trajectory` (its solution; kinematics in
-:mod:`vsibf.motion`, the paper's search in :mod:`vsibf.patternsearch`) ->
-:mod:`vsibf.linejobs` (lines on any executor) -> :mod:`vsibf.prediction`,
-:mod:`vsibf.etching` / :mod:`vsibf.removal` (etching simulation) ->
-:mod:`vsibf.figuring2d` (a case, Table 2), :mod:`vsibf.etchrate` ->
-:mod:`vsibf.metrics`, :mod:`vsibf.tables`, :mod:`vsibf.casefiles` -> :mod:`vsibf.figures`.
-The paper's own numbers: :mod:`vsibf.parameters` (Table 1), :mod:`vsibf.paper` (results).
+The subpackages follow the data flow; each imports only from those before it
+(``tests/test_architecture.py`` keeps it so):
+
+- :mod:`vsibf.core`: removal function, etching time (eq. 4), trapezoid kinematics, machines,
+  the paper's Table 1 and published numbers, validation, atomic outputs, tables;
+- :mod:`vsibf.maps`: map grids (mm), clear apertures, metrics, random surfaces, readers;
+- :mod:`vsibf.programming`: scan path programming (raster, layers, belts, superposition);
+- :mod:`vsibf.line`: one line's diaphragm trajectory (S-curves, the line problem, solvers);
+- :mod:`vsibf.prediction`: the prediction sum and etch-rate fine tuning;
+- :mod:`vsibf.conventional`: conventional dwell-time IBF (1-D, 2-D, stage realisation);
+- :mod:`vsibf.pipeline`: a case end to end, Table 2, line jobs, case files, process time;
+- :mod:`vsibf.judge`: the ensemble, the claims ledger, the head-to-head;
+- :mod:`vsibf.hardware`: the diaphragm motor (GRBL 1.1 driver, emulator, calibration);
+- :mod:`vsibf.figures` and :mod:`vsibf.compendium` (runner, report, CLI) use all of these
+  and are imported by none.
+
 Units: mm, s, nm, nm/s, motor steps.
 """
 

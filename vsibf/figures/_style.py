@@ -12,7 +12,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
-from .._atomic import atomic_path
+from ..core.atomic import atomic_path
 
 #: Resolution of saved PNG figures, dots per inch.
 FIG_DPI = 150

@@ -6,8 +6,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..explore import HandSetLine
-from ..removal import normalized_removal_1d
+from ..core.removal import normalized_removal_1d
+from ..line.handset import HandSetLine
 from ._style import style_context
 
 

@@ -18,7 +18,7 @@ def fig13_robustness(summary: pd.DataFrame, paper: Mapping[str, Mapping[str, flo
     Parameters
     ----------
     summary : pandas.DataFrame
-        :func:`vsibf.ensemble.summarise` output (``case, corr_length_mm, quantity, p10, p50,
+        :func:`vsibf.judge.ensemble.summarise` output (``case, corr_length_mm, quantity, p10, p50,
         p90``).
     paper : mapping
         The paper's Table 2 by case name (``rms_centre_nm``, ``rms_whole_nm``); drawn as
@@ -51,7 +51,7 @@ def fig13_robustness(summary: pd.DataFrame, paper: Mapping[str, Mapping[str, flo
 def fig14_error_budget(budget: pd.DataFrame) -> Figure:
     """Stacked bars of the programming and dynamics errors (centre RMS, nm) per case.
 
-    ``budget`` is :func:`vsibf.ensemble.error_budget_table` output; one group of bars per
+    ``budget`` is :func:`vsibf.judge.ensemble.error_budget_table` output; one group of bars per
     ``surfaces`` label (e.g. seed 3 and the ensemble mean).  The black tick is the total
     error's RMS (RMS of a sum is not the sum of RMS: the tick shows how the two combine).
     """
@@ -88,7 +88,7 @@ def fig16_vs_conventional(rows: pd.DataFrame) -> Figure:
     """Residual (CA RMS, nm) against process time (min): one curve per process and surface,
     points labelled by the stage (``v_max``/``a_max``); the ideal dwell as an open marker.
 
-    ``rows`` has the columns of :data:`vsibf.headtohead.COLUMNS`.
+    ``rows`` has the columns of :data:`vsibf.judge.headtohead.COLUMNS`.
     """
     surfaces = list(dict.fromkeys(rows["surface"]))
     with style_context():

@@ -11,10 +11,10 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from ..aperture import APERTURE_COORD, aperture_mask
-from ..metrics import pv, rms
+from ..maps.aperture import APERTURE_COORD, aperture_mask
+from ..maps.metrics import pv, rms
 from ._style import style_context
-from .twod import _show
+from .twod import show_map
 
 
 def _on_ca(da: xr.DataArray, mask: np.ndarray) -> xr.DataArray:
@@ -30,7 +30,7 @@ def fig15_measured_surface(maps: xr.Dataset, title: str = "") -> Figure:
     ----------
     maps : xarray.Dataset
         ``initial_nm``, ``removal_nm``, ``residual_nm`` over ``x1, x2`` (mm) with the
-        ``aperture`` coordinate (:func:`vsibf.measured.measured_maps`).
+        ``aperture`` coordinate (:func:`vsibf.pipeline.measured.measured_maps`).
     title : str
         Figure title (e.g. the part and the case).
     """
@@ -51,7 +51,7 @@ def fig15_measured_surface(maps: xr.Dataset, title: str = "") -> Figure:
                 vmin, vmax = -lim, lim
             else:
                 vmin, vmax = float(v.min()), float(v.max())
-            _show(
+            show_map(
                 ax,
                 da,
                 f"{label}\nCA RMS {rms(v):.2f} nm, PV {pv(v):.2f} nm",

@@ -7,9 +7,9 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from ..removal import normalized_removal_1d
-from ..scurve import target_spline
-from ..trajectory import LineTrajectory
+from ..core.removal import normalized_removal_1d
+from ..line.scurve import target_spline
+from ..line.solve import LineTrajectory
 from ._style import style_context
 
 

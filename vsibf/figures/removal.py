@@ -8,7 +8,7 @@ import xarray as xr
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from ..removal import normalized_removal_2d
+from ..core.removal import normalized_removal_2d
 from ._style import style_context
 
 

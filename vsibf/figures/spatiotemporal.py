@@ -2,8 +2,8 @@
 comparison of the two that goes past the paper.
 
 A process is anything with a sampled beam trajectory ``t_s, center_mm, phi1_mm`` (s,
-mm, mm) and apertures ``phi2_mm, phi0_mm`` (mm): a :class:`vsibf.conventional.StageMotion`
-(fixed spot, variable speed) or a :class:`vsibf.trajectory.LineTrajectory` (constant
+mm, mm) and apertures ``phi2_mm, phi0_mm`` (mm): a :class:`vsibf.conventional.dwell1d.StageMotion`
+(fixed spot, variable speed) or a :class:`vsibf.line.solve.LineTrajectory` (constant
 speed, variable spot).  The figure functions take computed results; they compute only
 the image of the removal-function track.
 """
@@ -17,9 +17,9 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike
 
-from .._validation import as_float_array, check_int, check_same_length
-from ..metrics import rms
-from ..removal import normalized_removal_1d
+from ..core.removal import normalized_removal_1d
+from ..core.validation import as_float_array, check_int, check_same_length
+from ..maps.metrics import rms
 from ._style import style_context
 
 #: Colour map of the "rainbow" track.
@@ -102,7 +102,7 @@ def fig03_spatiotemporal(
         Clear aperture (mm) and the common target removal (nm).
     conventional, variable_spot
         Processes (see the module docstring), e.g. a realised
-        :class:`vsibf.conventional.StageMotion` and a ``LineTrajectory``.
+        :class:`vsibf.conventional.dwell1d.StageMotion` and a ``LineTrajectory``.
     conventional_removal_nm, variable_spot_removal_nm : array_like
         Removal each achieves on ``s_mm``, nm.
     n_t : int
@@ -214,7 +214,7 @@ def fig03x_conventional_vs_variable_spot(
         Stage speed limit drawn in (a), mm/s.
     accel_sweep : mapping
         ``a_max_mm_s2`` and ``residual_rms_nm`` arrays
-        (:func:`vsibf.conventional.acceleration_sweep`).
+        (:func:`vsibf.conventional.dwell1d.acceleration_sweep`).
     reference_rms_nm : mapping
         Label -> residual RMS (nm) drawn as horizontal lines in (c).
     period_sweep : mapping

@@ -18,17 +18,10 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import FormatStrFormatter
 
-from ..aperture import APERTURE_COORD, masked
-from ..metrics import centre_mask
-from ..programming import (
-    belt_maps,
-    cell_edges,
-    map_coords,
-    part_extent,
-    program,
-    programmed_map,
-    raster,
-)
+from ..maps.aperture import APERTURE_COORD, masked
+from ..maps.grid import cell_edges, map_coords, part_extent
+from ..maps.metrics import centre_mask
+from ..programming.scan import belt_maps, program, programmed_map, raster
 from ._style import style_context
 
 
@@ -43,7 +36,7 @@ def _on_aperture(da: xr.DataArray) -> xr.DataArray:
     return masked(da) if APERTURE_COORD in da.coords else da
 
 
-def _show(
+def show_map(
     ax,
     da: xr.DataArray,
     title: str,
@@ -91,7 +84,7 @@ def fig04_scan_path_programming(
     colors = plt.get_cmap("tab10")
     with style_context():
         fig, axs = plt.subplots(1, 4, figsize=(13.0, 3.4), constrained_layout=True)
-        _show(axs[0], depth, "(a) rastering and grouping", vmin=vmin, vmax=vmax)
+        show_map(axs[0], depth, "(a) rastering and grouping", vmin=vmin, vmax=vmax)
         lines = path.lines if show_lines is None else path.lines[:show_lines]
         xs, ys = [], []
         for ln in lines:
@@ -114,7 +107,7 @@ def fig04_scan_path_programming(
         axs[0].set_xlim(lo1 - margin_mm - 5, hi1 + margin_mm + 5)
         axs[0].set_ylim(lo2 - margin_mm - 5, hi2 + margin_mm + 5)
         for k, ax in zip(range(min(2, layers)), axs[1:3]):
-            _show(
+            show_map(
                 ax,
                 belts.isel(layer=k).rename("belt"),
                 f"({'bc'[k]}) belt-like surface, layer {k + 1}",
@@ -125,7 +118,7 @@ def fig04_scan_path_programming(
                 ax.axhline(ln.center_mm - width_mm / 2, color="w", lw=0.4)
                 ax.axhline(ln.center_mm, color=colors(k % 10), lw=0.6, ls="--")
             ax.set_ylim(lo2, hi2)
-        _show(axs[3], prog, f"(d) superposed ({layers} layers)", vmin=vmin, vmax=vmax)
+        show_map(axs[3], prog, f"(d) superposed ({layers} layers)", vmin=vmin, vmax=vmax)
         fig.suptitle(
             f"Scan path programming, W = {width_mm:g} mm, 2n = {layers}, spacing "
             f"{path.pitch_mm:g} mm"
@@ -142,12 +135,12 @@ def fig07_error_maps(
     vmin, vmax = float(desired.min()), float(desired.max())
     with style_context():
         fig, axs = plt.subplots(2, 2, figsize=(7.6, 6.4), constrained_layout=True)
-        _show(axs[0, 0], desired, "(a) desired", vmin=vmin, vmax=vmax)
-        _show(axs[0, 1], programmed, "(b) programmed", vmin=vmin, vmax=vmax)
-        _show(axs[1, 0], predicted, "(c) predicted", vmin=vmin, vmax=vmax)
+        show_map(axs[0, 0], desired, "(a) desired", vmin=vmin, vmax=vmax)
+        show_map(axs[0, 1], programmed, "(b) programmed", vmin=vmin, vmax=vmax)
+        show_map(axs[1, 0], predicted, "(c) predicted", vmin=vmin, vmax=vmax)
         lim = float(np.nanmax(np.abs(err.values - float(err.mean()))))
         m = float(err.mean())
-        _show(
+        show_map(
             axs[1, 1],
             err,
             f"(d) error (mean {m:.2f} nm)",
@@ -193,7 +186,7 @@ def fig09_programming_rmsd(
 ) -> Figure:
     """RMSD of desired and programmed maps over ``W`` and ``2n``, crossed (dashed) or not.
 
-    ``df`` from :func:`vsibf.figuring2d.programming_rmsd_grid`; ``cases`` are
+    ``df`` from :func:`vsibf.pipeline.case.programming_rmsd_grid`; ``cases`` are
     ``(label, width_mm, layers, crossed)`` points to mark.
     """
     colors = plt.get_cmap("viridis")
@@ -247,7 +240,7 @@ def fig10_centre_and_margin(
     """(a) centre and (b) margin of an error map (piston removed over the whole aperture).
 
     The centre is the square of side ``centre_size_mm`` or, with ``centre_margin_mm``,
-    the clear aperture eroded by that width (see :mod:`vsibf.metrics`).
+    the clear aperture eroded by that width (see :mod:`vsibf.maps.metrics`).
     """
     error = _on_aperture(error)
     e = error - float(error.mean())
@@ -262,7 +255,7 @@ def fig10_centre_and_margin(
     lim = float(np.nanmax(np.abs(e.values)))
     with style_context():
         fig, axs = plt.subplots(1, 2, figsize=(8.2, 3.6), constrained_layout=True)
-        _show(
+        show_map(
             axs[0],
             centre,
             f"(a) {label}: RMS {float(np.sqrt(((centre - centre.mean()) ** 2).mean())):.2f} nm",
@@ -271,7 +264,7 @@ def fig10_centre_and_margin(
             vmax=lim,
         )
         mv = margin.values[np.isfinite(margin.values)]
-        _show(
+        show_map(
             axs[1],
             margin,
             f"(b) margin: RMS {float(np.std(mv)):.2f} nm",

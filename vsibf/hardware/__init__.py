@@ -17,7 +17,7 @@ if "vsibf.hardware" not in serial.protocol_handler_packages:
 
 from .clock import ScaledClock, VirtualClock, WallClock  # noqa: E402
 from .codes import ALARM_CODES, ERROR_CODES, SETTING_CODES  # noqa: E402
-from .grbl import (  # noqa: E402
+from .grbl import (
     GrblAlarm,
     GrblDisconnected,
     GrblError,

@@ -1,6 +1,6 @@
 """Argument checks of the hardware API: a clear ``ValueError`` naming the parameter.
 
-Stricter than :func:`vsibf._validation.check_scalar` in one respect that matters at a
+Stricter than :func:`vsibf.core.validation.check_scalar` in one respect that matters at a
 serial port: text is never taken for a number (``numpy`` would turn ``"5"`` into 5.0, and
 ``np.isfinite("x")`` raises a bare ``TypeError``).
 """

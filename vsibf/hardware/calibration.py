@@ -23,7 +23,7 @@ run; ``resume=True`` continues an interrupted traverse after its last reading
 row (no line ending); a resume drops it, says so (:attr:`TraverseResult.repaired`, a
 logged warning) and takes that reading again, and no row is ever appended to an
 unterminated file.  The other files (``traverse.json``, ``datum.json``, the netCDF of
-:func:`save_dataset`) are written atomically (:mod:`vsibf._atomic`).  Before anything
+:func:`save_dataset`) are written atomically (:mod:`vsibf.core.atomic`).  Before anything
 moves, every argument and every commanded position (targets, overruns, dynamics moves)
 is checked; on any error or Ctrl-C motion is stopped (feed hold and jog cancel) before
 the exception propagates.
@@ -45,10 +45,11 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from .._atomic import write_netcdf, write_text
-from .._validation import as_float_array
-from ..motion import trapezoid_distance
+from ..core.atomic import write_netcdf, write_text
+from ..core.motion import trapezoid_distance
+from ..core.validation import as_float_array
 from . import _checks
+from .emulator import URL_PARAMS, parse_url
 from .grbl import (
     GrblAlarm,
     GrblDisconnected,
@@ -326,7 +327,7 @@ def trapezoid_position(
     """Travelled distance (mm) at times ``t_s`` (s) of a rest-to-rest trapezoid from ``t0_s``.
 
     Peak speed ``v_mm_s`` (lowered to ``sqrt(a D)`` for a triangular move), acceleration
-    and deceleration ``a_mm_s2``: :func:`vsibf.motion.trapezoid_distance`.
+    and deceleration ``a_mm_s2``: :func:`vsibf.core.motion.trapezoid_distance`.
     """
     u = np.asarray(t_s, dtype=float) - t0_s
     return trapezoid_distance(u, distance_mm, v_mm_s, a_mm_s2)
@@ -912,13 +913,11 @@ def port_identity(port: str) -> str:
         return port
     from urllib.parse import parse_qsl, urlencode, urlsplit
 
-    from .emulator import _URL_PARAMS
-
     parts = urlsplit(port)
     keep = [
         (k, v)
         for k, v in parse_qsl(parts.query, keep_blank_values=True)
-        if _URL_PARAMS.get(k, ("plant",))[0] in ("plant", "device") and k != "speedup"
+        if URL_PARAMS.get(k, ("plant",))[0] in ("plant", "device") and k != "speedup"
     ]
     return f"emulator://{parts.netloc}{parts.path}" + (f"?{urlencode(keep)}" if keep else "")
 
@@ -932,7 +931,6 @@ def _planted(port: str, steps_per_mm: float) -> dict[str, float]:
     """
     if not port.startswith("emulator://"):
         return {}
-    from .emulator import parse_url
 
     u = parse_url(port)
     per_step = u.plant.k_nominal_mm_per_step * steps_per_mm

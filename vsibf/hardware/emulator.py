@@ -1437,7 +1437,7 @@ class EmulatedDevice:
 _DEVICES: dict[str, EmulatedDevice] = {}
 
 #: URL parameter -> (target, attribute, type).
-_URL_PARAMS: dict[str, tuple[str, str, type]] = {
+URL_PARAMS: dict[str, tuple[str, str, type]] = {
     "gear": ("plant", "gear", float),
     "backlash": ("plant", "backlash_mm", float),
     "lost": ("plant", "lost_step_prob", float),
@@ -1521,11 +1521,11 @@ def parse_url(url: str) -> EmulatorURL:
     name = parts.netloc + parts.path.strip("/")
     kw: dict[str, dict] = {"plant": {}, "session": {}, "fault": {}, "device": {}, "firmware": {}}
     for key, raw in parse_qsl(parts.query, keep_blank_values=True):
-        if key not in _URL_PARAMS:
+        if key not in URL_PARAMS:
             raise ValueError(
-                f"unknown emulator URL parameter {key!r} in {url!r}; known: {sorted(_URL_PARAMS)}"
+                f"unknown emulator URL parameter {key!r} in {url!r}; known: {sorted(URL_PARAMS)}"
             )
-        target, attr, typ = _URL_PARAMS[key]
+        target, attr, typ = URL_PARAMS[key]
         if typ is str:
             if raw not in _URL_CHOICES[key]:
                 raise ValueError(

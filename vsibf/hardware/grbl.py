@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import serial
 
-from ..motion import (
+from ..core.motion import (
     MotorProgram,
     block_duration_s,
     block_speed_for_duration,
@@ -331,7 +331,7 @@ def grbl_block_times(
     (junction speed ``min`` of the two nominal speeds); otherwise the junction speed is 0
     (reversal, dwell, start).  The chain starts and ends at rest.  The junction speeds
     come from GRBL's backward and forward passes; each block's profile from
-    :func:`vsibf.motion.block_duration_s`.
+    :func:`vsibf.core.motion.block_duration_s`.
     """
     L = np.asarray(length_mm, dtype=float)
     c = np.asarray(nominal_mm_s, dtype=float)
@@ -355,7 +355,7 @@ def _ramp_speed(L: float, dt: float, c_prev: float, a: float, vmax: float) -> fl
     Inside a ramp the neighbour on the far side is faster, so GRBL's junction rule makes
     the block leave (or enter) at its own nominal speed ``c``, which must be reachable
     within the block: ``c <= c_reach = sqrt(c_prev^2 + 2 a L)``.  Handing
-    :func:`vsibf.motion.block_speed_for_duration` the exit speed ``c_reach`` and the
+    :func:`vsibf.core.motion.block_speed_for_duration` the exit speed ``c_reach`` and the
     limit ``min(vmax, c_reach)`` gives exactly that profile (``min(c_reach, c) = c``).
     """
     c_reach = math.sqrt(c_prev * c_prev + 2.0 * a * L)
@@ -371,7 +371,7 @@ def _move_speeds(
     Acceleration blocks are solved forward from rest, deceleration blocks backward from
     rest (each enters/leaves at its neighbour's nominal speed, GRBL's junction
     ``min`` rule), the cruise block last; every per-block root comes from
-    :func:`vsibf.motion.block_speed_for_duration`.  Exact when the move ramps at ``a``
+    :func:`vsibf.core.motion.block_speed_for_duration`.  Exact when the move ramps at ``a``
     (then every nominal speed is the program's peak speed in its segment).
     """
     n = L.size

@@ -1,0 +1,176 @@
+"""Command line of the compendium.
+
+``python -m vsibf reproduce [--quick] [--only NAME]... [-p NAME=VALUE]... [--out DIR]
+[--cell-timeout S] [--list]`` runs the notebooks (:mod:`vsibf.compendium.reproduce`);
+``python -m vsibf report [--build DIR] [--out DIR]`` builds the static report
+(:mod:`vsibf.compendium.report`).
+
+Exit codes: 0 done; 1 a notebook failed or the report could not be built; 2 bad input
+(arguments, parameters, output folder, input files), found before anything ran;
+130 interrupted (Ctrl-C).  Every error is one line on stderr, never a traceback (set
+``VSIBF_TRACEBACK=1`` to see one for an unexpected error).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+
+from . import report, reproduce
+from .manifest import MANIFEST
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (and exit code 2)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a positive number of seconds")
+    return value
+
+
+def _parser() -> _Parser:
+    parser = _Parser(
+        prog="python -m vsibf",
+        description="Run the compendium's notebooks; build the report.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    rep = sub.add_parser(
+        "reproduce",
+        help="run the notebooks and regenerate figures/ and paper_tables/",
+        description="Run the notebooks (manifest order) with papermill. A full run uses the "
+        "defaults of each notebook's parameters cell; -p overrides them.",
+    )
+    rep.add_argument(
+        "--quick",
+        action="store_true",
+        help="small, fast parameters (as in the tests); writes to build/quick/ unless --out",
+    )
+    rep.add_argument(
+        "--only", action="append", metavar="NAME", help="run only this notebook (repeatable)"
+    )
+    rep.add_argument(
+        "-p",
+        "--parameter",
+        action="append",
+        metavar="NAME=VALUE",
+        dest="parameters",
+        help="set a notebook parameter (repeatable); VALUE is a Python literal or a bare "
+        "string, e.g. -p port=/dev/ttyUSB0 -p repetitions=3; it must be a parameter of every "
+        "selected notebook",
+    )
+    rep.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output root (default: the repository; build/quick/ with --quick)",
+    )
+    rep.add_argument(
+        "--list", action="store_true", help="list the notebooks and their outputs, then exit"
+    )
+    rep.add_argument(
+        "--cell-timeout",
+        type=_positive_seconds,
+        default=1800.0,
+        metavar="S",
+        help="per-cell timeout, s (default 1800)",
+    )
+    rpt = sub.add_parser(
+        "report",
+        help="build the static HTML report from the last run",
+        description="Build a static site (index.html + executed notebook pages) from the "
+        "executed notebooks of the last run.",
+    )
+    rpt.add_argument(
+        "--build",
+        metavar="DIR",
+        help="output root of the run to report on (what reproduce --out was; default: the "
+        "repository)",
+    )
+    rpt.add_argument("--out", metavar="DIR", help="report folder (default: DIR/build/report)")
+    return parser
+
+
+def _list() -> int:
+    for e in MANIFEST:
+        hw = "  [hardware; emulator by default]" if e.optional else ""
+        print(f"{e.name}  (~{e.est_minutes:g} min){hw}")
+        print(f"    {e.description}")
+        for i in e.inputs:
+            print(f"    <- {i}")
+        for o in e.outputs:
+            print(f"    -> {o}")
+        if e.quick:
+            quick = ", ".join(f"{k}={v!r}" for k, v in e.quick.items())
+            print(f"    --quick: {quick}")
+    return EXIT_OK
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code (see the module docstring)."""
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # --help, or a usage error already printed
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
+
+    try:
+        if args.command == "reproduce":
+            if args.list:
+                return _list()
+
+            reproduce.reproduce(
+                quick=args.quick,
+                only=args.only,
+                out=args.out,
+                parameters=reproduce.parse_assignments(args.parameters),
+                cell_timeout_s=args.cell_timeout,
+            )
+        else:
+            try:
+                path = report.build_report(build=args.build, out=args.out)
+            except report.ReportError as exc:
+                print(f"error: {_one_line(exc)}", file=sys.stderr)
+                return EXIT_FAILED
+            print(f"report: {path / 'index.html'}")
+    except reproduce.RunInterrupted as exc:
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:
+        what = (
+            "before any notebook ran; no output was written"
+            if args.command == "reproduce"
+            else "while building the report; the previous report is kept"
+        )
+        print(f"error: interrupted (Ctrl-C) {what}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except reproduce.RunnerInputError as exc:
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except reproduce.ReproduceError as exc:
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as exc:
+        if os.environ.get("VSIBF_TRACEBACK"):
+            raise
+        print(
+            f"error: unexpected {type(exc).__name__}: {_one_line(exc)} "
+            "(set VSIBF_TRACEBACK=1 to see the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+    return EXIT_OK

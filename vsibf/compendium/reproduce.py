@@ -1,0 +1,830 @@
+"""Run the compendium's notebooks through papermill (``python -m vsibf reproduce``).
+
+Before anything runs, the runner checks everything it can (:func:`preflight`):
+
+- the per-cell timeout is a positive number of seconds;
+- the output root is a folder it can create and write in (``figures/``, ``paper_tables/``,
+  ``build/notebooks/`` under it);
+- every parameter it will pass exists in the notebook's cell tagged ``parameters``
+  (papermill itself only warns on an unknown name): the manifest's quick overrides and the
+  user's ``-p NAME=VALUE`` (:func:`parse_assignments`), whose value must also have the
+  type of the notebook's default;
+- every declared input that no earlier selected notebook writes exists, opens (netCDF
+  files are read in full with xarray/scipy, so a truncated file is caught here) and, when
+  the run log says which run wrote it, is the file that run wrote (not stale).
+
+Then, for each manifest entry in order, it executes the notebook with papermill (kernel
+``python3``, the output root as working directory, the relative ``figures_dir`` and
+``tables_dir`` as the only runner parameters, a per-cell timeout), normalises the
+executed copy so two runs give the same bytes (:func:`normalise_executed`), writes it
+atomically to ``<out>/build/notebooks/NAME.ipynb`` (``NAME.quick.ipynb`` for ``--quick``),
+checks that every declared output was rewritten by this run, and records the run in
+``<out>/build/run-log.json`` (parameters, output checksums; written atomically, no
+timestamps).  The kernel's own stderr goes to ``build/notebooks/NAME.log``.
+
+A full run passes no parameter but ``figures_dir``/``tables_dir`` and the user's ``-p``:
+the defaults are those of the notebook's parameters cell, so an edit there is what runs.
+
+Failures raise :class:`ReproduceError` (a notebook failed, its kernel died, a cell timed
+out, an output is missing), :class:`RunnerInputError` (bad input, found before running;
+also a ``ValueError``) or :class:`RunInterrupted` (Ctrl-C).  Each message is one line
+naming the notebook, what was kept and where the partially executed notebook is.
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import functools
+import hashlib
+import json
+import math
+import os
+import re
+import sys
+import tempfile
+import time
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from ..core import atomic as _atomic
+from .manifest import MANIFEST, REPO_ROOT, NotebookEntry
+
+#: Parameters every notebook takes; set by the runner from ``--out``, never by ``-p``.
+RUNNER_PARAMETERS = ("figures_dir", "tables_dir")
+#: Output-root-relative values of the runner parameters (the kernel runs in the output root).
+RUNNER_VALUES = {"figures_dir": "figures", "tables_dir": "paper_tables"}
+#: Where ``--quick`` writes unless ``--out`` is given (never over the committed results).
+QUICK_OUT = REPO_ROOT / "build" / "quick"
+#: The run log, relative to the output root.
+RUN_LOG = Path("build") / "run-log.json"
+#: Executed notebooks, relative to the output root.
+EXECUTED_DIR = Path("build") / "notebooks"
+#: Default per-cell timeout, s.
+DEFAULT_CELL_TIMEOUT_S = 1800.0
+#: Types a ``-p`` value may have (what papermill writes as a Python literal and JSON keeps).
+_LITERAL_TYPES = (type(None), bool, int, float, str, list, dict)
+
+
+class ReproduceError(RuntimeError):
+    """A notebook failed, or did not write what the manifest promises."""
+
+
+class RunnerInputError(ReproduceError, ValueError):
+    """Bad input to the runner (arguments, parameters, output folder, input files)."""
+
+
+class RunInterrupted(ReproduceError):
+    """The run was interrupted (Ctrl-C); the message says what was kept."""
+
+
+@dataclass
+class RunResult:
+    """One executed notebook: name, wall time (s), outputs, executed copy, parameters."""
+
+    name: str
+    seconds: float
+    outputs: list[Path]
+    executed_notebook: Path
+    parameters: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- parameters
+
+
+def parse_value(text: str) -> Any:
+    """A ``-p`` value: a Python literal (``ast.literal_eval``), else the bare string.
+
+    Tuples become lists (papermill and JSON know lists).  Raises :class:`RunnerInputError`
+    for a literal papermill cannot pass (a set, bytes, a complex number).
+    """
+    try:
+        value = ast.literal_eval(text)
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        return text
+    if isinstance(value, tuple):
+        value = list(value)
+    if not _is_plain(value):
+        raise RunnerInputError(
+            f"-p value {text!r} is {_kind(value)}; allowed: numbers, strings, "
+            "True/False/None, lists and dicts of those"
+        )
+    return value
+
+
+def _is_plain(value: Any) -> bool:
+    if isinstance(value, list | tuple):
+        return all(_is_plain(v) for v in value)
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _is_plain(v) for k, v in value.items())
+    return isinstance(value, _LITERAL_TYPES)
+
+
+def parse_assignments(assignments: Iterable[str] | None) -> dict[str, Any]:
+    """``["NAME=VALUE", ...]`` (the ``-p`` options) to a dict; values via :func:`parse_value`.
+
+    Raises :class:`RunnerInputError` for a missing ``=``, a name that is not a Python
+    identifier, a name given twice, or a runner parameter (``figures_dir``/``tables_dir``:
+    use ``--out``).
+    """
+    out: dict[str, Any] = {}
+    for item in assignments or ():
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise RunnerInputError(f"-p {item!r}: expected NAME=VALUE (e.g. -p seed=3)")
+        if not name.isidentifier():
+            raise RunnerInputError(
+                f"-p {item!r}: {name!r} is not a parameter name (a Python identifier)"
+            )
+        if name in RUNNER_PARAMETERS:
+            raise RunnerInputError(
+                f"-p {item!r}: {name} is set by the runner from --out; use --out DIR"
+            )
+        if name in out:
+            raise RunnerInputError(f"-p {name}=... given twice ({out[name]!r} and {text!r})")
+        out[name] = parse_value(text)
+    return out
+
+
+def notebook_parameters(path: Path) -> dict:
+    """The notebook's ``parameters`` cell as papermill reads it: ``{name: {default: src}}``.
+
+    Raises :class:`RunnerInputError` if the file is missing or unreadable.
+    """
+    path = Path(path)
+    try:
+        st = path.stat()
+    except OSError:
+        raise RunnerInputError(f"notebook file {path} does not exist") from None
+    return dict(_inspect(str(path.resolve()), st.st_mtime_ns, st.st_size))
+
+
+@functools.lru_cache(maxsize=64)
+def _inspect(path: str, _mtime_ns: int, _size: int) -> dict:
+    import papermill
+
+    try:
+        return dict(papermill.inspect_notebook(path))
+    except Exception as exc:  # nbformat/papermill raise many types on a broken file
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        raise RunnerInputError(
+            f"cannot read the parameters cell of {path}: {type(exc).__name__}: {first}"
+        ) from None
+
+
+def _default_value(spec: Mapping) -> Any:
+    """The default of one parameter as a Python value, or ``...`` if it is not a literal."""
+    try:
+        return ast.literal_eval(str(spec.get("default", "")))
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        return ...
+
+
+def _type_ok(value: Any, default: Any) -> bool:
+    """Whether ``value`` may replace ``default`` (numbers for numbers, str for str ...)."""
+    if default is ... or default is None:
+        return True
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if isinstance(default, list | tuple):
+        return isinstance(value, list | tuple)
+    return isinstance(value, type(default))
+
+
+def _kind(value: Any) -> str:
+    kinds = {bool: "True/False", int: "an integer", float: "a number", str: "a string"}
+    kinds |= {list: "a list", tuple: "a list", dict: "a dict", type(None): "None"}
+    return kinds.get(type(value), f"a {type(value).__name__}")
+
+
+def validate(e: NotebookEntry, params: Mapping[str, Any], *, option: str = "parameter") -> dict:
+    """Check ``params`` against the notebook's parameters cell; return that cell's specs.
+
+    Raises :class:`RunnerInputError` naming the notebook and the parameter if a name is
+    unknown, a value's type differs from the default's, or the cell lacks the runner
+    parameters.
+    """
+    known = notebook_parameters(e.path)
+    unknown = sorted(set(params) - set(known))
+    if unknown:
+        raise RunnerInputError(
+            f"notebook {e.name!r}: unknown {option}(s) {unknown}; its parameters cell defines "
+            f"{sorted(known)}"
+        )
+    missing = [p for p in RUNNER_PARAMETERS if p not in known]
+    if missing:
+        raise RunnerInputError(f"notebook {e.name!r}: parameters cell must define {missing}")
+    for name, value in params.items():
+        default = _default_value(known[name])
+        if not _type_ok(value, default):
+            raise RunnerInputError(
+                f"notebook {e.name!r}: {option} {name}={value!r} is {_kind(value)}, "
+                f"but its default {known[name]['default']} is {_kind(default)}"
+            )
+    return known
+
+
+def run_parameters(
+    e: NotebookEntry, *, quick: bool = False, user: Mapping[str, Any] | None = None
+) -> dict:
+    """The parameters the runner injects: quick overrides, then ``user``, then the runner's.
+
+    A full run without ``user`` passes only ``figures_dir`` and ``tables_dir``.
+    """
+    params: dict[str, Any] = dict(e.quick) if quick else {}
+    params.update(user or {})
+    params.update(RUNNER_VALUES)
+    return params
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def check_output_root(out_root: Path) -> None:
+    """Create the output folders and check that files can be written in them.
+
+    Raises :class:`RunnerInputError` with the OS's reason otherwise (a file given as the
+    folder, a parent that is a file, no permission, a read-only file system).
+    """
+    if out_root.exists() and not out_root.is_dir():
+        raise RunnerInputError(f"--out {out_root}: is a file, not a folder")
+    for sub in (out_root, out_root / "figures", out_root / "paper_tables", out_root / EXECUTED_DIR):
+        try:
+            if sub.exists() and not sub.is_dir():
+                raise RunnerInputError(f"--out {out_root}: {sub} is a file, not a folder")
+            sub.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=sub, prefix=".vsibf-write-check-"):
+                pass
+        except OSError as exc:
+            reason = exc.strerror or type(exc).__name__
+            raise RunnerInputError(
+                f"--out {out_root}: cannot create or write {sub}: {reason}"
+            ) from None
+
+
+def sha256(path: Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def check_netcdf(path: Path) -> None:
+    """Open ``path`` with xarray (scipy engine) and read every variable.
+
+    Raises :class:`RunnerInputError` if it is not a readable netCDF file (truncated,
+    another format, empty).
+    """
+    import xarray as xr
+
+    try:
+        with xr.open_dataset(path, engine="scipy") as ds:
+            ds.load()
+    except Exception as exc:  # scipy/xarray raise TypeError, ValueError, OSError, ...
+        reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+        raise RunnerInputError(
+            f"{path} is not a readable netCDF file ({path.stat().st_size} bytes; {reason})"
+        ) from exc
+
+
+def read_run_log(out_root: Path) -> dict:
+    """The run log (``build/run-log.json``) of an output root, ``{}`` if absent or unreadable."""
+    path = out_root / RUN_LOG
+    try:
+        log = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return log if isinstance(log, dict) and isinstance(log.get("notebooks"), dict) else {}
+
+
+def _producer(rel: str, manifest: Sequence[NotebookEntry]) -> NotebookEntry | None:
+    return next((x for x in manifest if rel in x.outputs), None)
+
+
+def check_inputs(
+    e: NotebookEntry,
+    out_root: Path,
+    *,
+    quick: bool,
+    manifest: Sequence[NotebookEntry] = MANIFEST,
+    skip: Iterable[str] = (),
+) -> None:
+    """Check ``e``'s declared inputs under ``out_root`` before it runs.
+
+    Each must exist and be non-empty; a ``.nc`` must open and load (:func:`check_netcdf`);
+    if the run log records the run of the notebook that writes it, the file must have the
+    checksum that run recorded (else it is stale or was replaced), and a full run refuses
+    an input made by a quick run.  Inputs in ``skip`` (written by an earlier notebook of
+    the same run, checked again just before ``e`` runs) are not checked.  Raises
+    :class:`RunnerInputError` naming the file and the notebook to rerun.
+    """
+    log = read_run_log(out_root).get("notebooks", {})
+    skip = set(skip)
+    for rel in (r for r in e.inputs if r not in skip):
+        path = out_root / rel
+        producer = _producer(rel, manifest)
+        rerun = (
+            f"; run {producer.name} first (python -m vsibf reproduce --only {producer.name}"
+            f"{' --quick' if quick else ''}{'' if out_root == REPO_ROOT else f' --out {out_root}'})"
+            if producer
+            else ""
+        )
+        if not path.is_file():
+            raise RunnerInputError(
+                f"notebook {e.name!r} reads {rel}, which does not exist under {out_root}{rerun}"
+            )
+        if path.stat().st_size == 0:
+            raise RunnerInputError(f"notebook {e.name!r} reads {rel}, which is empty{rerun}")
+        if path.suffix == ".nc":
+            try:
+                check_netcdf(path)
+            except RunnerInputError as exc:
+                raise RunnerInputError(f"notebook {e.name!r} reads {exc}{rerun}") from None
+        record = log.get(producer.name) if producer else None
+        if record and rel in record.get("outputs", {}):
+            if record["outputs"][rel] != sha256(path):
+                raise RunnerInputError(
+                    f"notebook {e.name!r} reads {rel}, which changed after {producer.name} "
+                    f"wrote it (its checksum differs from {RUN_LOG}): stale or replaced{rerun}"
+                )
+            if not quick and record.get("mode") == "quick":
+                raise RunnerInputError(
+                    f"notebook {e.name!r} (full run) reads {rel}, which a quick run of "
+                    f"{producer.name} wrote{rerun}"
+                )
+
+
+def check_cell_timeout(cell_timeout_s: float) -> float:
+    """The per-cell timeout as a float; :class:`RunnerInputError` unless finite and > 0."""
+    try:
+        t = float(cell_timeout_s)
+    except (TypeError, ValueError):
+        t = math.nan
+    if isinstance(cell_timeout_s, bool) or not (math.isfinite(t) and t > 0):
+        raise RunnerInputError(
+            f"--cell-timeout {cell_timeout_s!r}: must be a positive number of seconds"
+        )
+    return t
+
+
+# ----------------------------------------------------------------------------- normalising
+
+_KERNEL_TMP = re.compile(r"[^\s'\"()]*ipykernel_\d+[/\\]")
+
+
+def _relative_to(path: Path, root: Path) -> str:
+    try:
+        return path.resolve().relative_to(root.resolve()).as_posix()
+    except ValueError:
+        return path.name
+
+
+def normalise_executed(nb, *, source: Path, executed: Path, out_root: Path):
+    """Make an executed notebook byte-stable across runs and machines; returns ``nb``.
+
+    - ``metadata.papermill``: input/output paths relative (to the repository and the
+      output root), no start/end time or duration;
+    - cells: ids from the source notebook, the injected cell ``injected-parameters``,
+      missing or repeated ids ``cell-<index>``; no per-cell timing;
+    - text outputs: the output root and repository prefixes removed, ipykernel's per-PID
+      cell file names (``/tmp/ipykernel_1234/``) replaced by ``ipykernel/``.
+    """
+    pm = nb.metadata.setdefault("papermill", {})
+    for k in ("start_time", "end_time", "duration"):
+        pm.pop(k, None)
+    pm["input_path"] = _relative_to(source, REPO_ROOT)
+    pm["output_path"] = _relative_to(executed, out_root)
+    prefixes = sorted({str(out_root.resolve()), str(REPO_ROOT)}, key=len, reverse=True)
+
+    def clean(text: str) -> str:
+        for p in prefixes:
+            text = text.replace(p + os.sep, "").replace(p, ".")
+        return _KERNEL_TMP.sub("ipykernel/", text)
+
+    seen: set[str] = set()
+    for i, cell in enumerate(nb.cells):
+        meta = cell.setdefault("metadata", {})
+        meta.pop("execution", None)
+        cpm = meta.get("papermill", {})
+        for k in ("start_time", "end_time", "duration"):
+            cpm.pop(k, None)
+        if "injected-parameters" in meta.get("tags", []):
+            cid = "injected-parameters"
+        else:
+            cid = cell.get("id")
+            if not cid or cid in seen:
+                cid = f"cell-{i}"
+        seen.add(cid)
+        cell["id"] = cid
+        if cell.get("cell_type") == "code":
+            for out in cell.get("outputs", []):
+                if "text" in out:
+                    out["text"] = clean(out["text"])
+                if "traceback" in out:
+                    out["traceback"] = [clean(t) for t in out["traceback"]]
+                if "evalue" in out:
+                    out["evalue"] = clean(out["evalue"])
+                data = out.get("data", {})
+                for mime in ("text/plain", "text/html", "text/markdown"):
+                    if mime in data:
+                        v = data[mime]
+                        data[mime] = clean(v) if isinstance(v, str) else [clean(t) for t in v]
+    nb.nbformat_minor = max(nb.get("nbformat_minor", 5), 5)
+    return nb
+
+
+def _write_normalised(
+    tmp: Path, dest: Path, *, source: Path, out_root: Path, partial: bool = False
+) -> bool:
+    """Normalise papermill's working copy ``tmp`` and write it atomically to ``dest``.
+
+    Returns False if there is no working copy.  A ``partial`` copy (of a failed run) that
+    cannot be read is kept as it is; after a successful run that is an error.
+    """
+    import nbformat
+
+    if not tmp.exists():
+        return False
+    try:
+        nb = nbformat.read(tmp, as_version=4)
+    except Exception as exc:
+        if partial:  # a kill mid-autosave can leave it unreadable: keep it as it is
+            os.replace(tmp, dest)
+            return True
+        raise ReproduceError(
+            f"papermill's executed notebook {tmp} is unreadable ({type(exc).__name__})"
+        ) from None
+    normalise_executed(nb, source=source, executed=dest, out_root=out_root)
+    _atomic.write_text(dest, nbformat.writes(nb) + "\n")
+    tmp.unlink()
+    return True
+
+
+@contextlib.contextmanager
+def _stderr_to(path: Path) -> Iterator[None]:
+    """Send file descriptor 2 (the kernel's stderr, papermill's log) to ``path``.
+
+    The kernel inherits it: its warnings and the tracebacks it prints when it is shut down
+    mid-cell land in the log, not on the user's terminal.  Written to a temporary file and
+    renamed into place at the end (also when the run fails).
+    """
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr at all: nothing to redirect
+        yield
+        return
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    sys.stderr.flush()
+    try:
+        with open(tmp, "wb") as fh:
+            os.dup2(fh.fileno(), 2)
+            try:
+                yield
+            finally:
+                with contextlib.suppress(Exception):
+                    sys.stderr.flush()
+                os.dup2(saved, 2)
+    finally:
+        os.close(saved)
+        with contextlib.suppress(FileNotFoundError):  # kept on failure too: it says why
+            os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------- running
+
+
+def executed_path(e: NotebookEntry, out_root: Path, *, quick: bool = False) -> Path:
+    """Where the executed copy of ``e`` goes: ``build/notebooks/NAME[.quick].ipynb``."""
+    return out_root / EXECUTED_DIR / f"{e.name}{'.quick' if quick else ''}.ipynb"
+
+
+def _snapshot(paths: Iterable[Path]) -> dict[Path, tuple | None]:
+    """``(inode, mtime_ns, size)`` of each path (``None`` if absent), to see what a run rewrote."""
+    snap: dict[Path, tuple | None] = {}
+    for p in paths:
+        try:
+            st = p.stat()
+            snap[p] = (st.st_ino, st.st_mtime_ns, st.st_size)
+        except FileNotFoundError:
+            snap[p] = None
+    return snap
+
+
+def _rewritten(before: dict[Path, tuple | None]) -> list[Path]:
+    return [p for p, s in before.items() if _snapshot([p])[p] not in (None, s)]
+
+
+def _shown(paths: Iterable[Path], root: Path) -> str:
+    shown = [_relative_to(p, root) for p in paths]
+    return ", ".join(shown) if shown else "none"
+
+
+#: Set for the kernels the runner starts (no frontend will display widgets).
+HEADLESS_ENV = "VSIBF_HEADLESS"
+
+
+@contextlib.contextmanager
+def _headless_kernel() -> Iterator[None]:
+    """Start kernels with :data:`HEADLESS_ENV` set (they inherit the environment).
+
+    Notebooks that offer widgets (00_explore) then draw their static figures only: no
+    frontend will display the widgets.  The runner's own environment is restored after.
+    """
+    old = os.environ.get(HEADLESS_ENV)
+    os.environ[HEADLESS_ENV] = "1"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(HEADLESS_ENV, None)
+        else:
+            os.environ[HEADLESS_ENV] = old
+
+
+def run_notebook(
+    e: NotebookEntry,
+    out_root: Path,
+    *,
+    quick: bool = False,
+    parameters: Mapping[str, Any] | None = None,
+    cell_timeout_s: float = DEFAULT_CELL_TIMEOUT_S,
+    manifest: Sequence[NotebookEntry] = MANIFEST,
+    stream: TextIO | None = None,
+) -> RunResult:
+    """Execute one manifest entry into ``out_root``; see the module docstring.
+
+    ``parameters`` are the user's (``-p``); the quick overrides are added when ``quick``.
+    """
+    import papermill
+    from papermill.exceptions import PapermillExecutionError
+
+    out_root = Path(out_root).resolve()
+    timeout = check_cell_timeout(cell_timeout_s)
+    params = run_parameters(e, quick=quick, user=parameters)
+    validate(e, {k: v for k, v in params.items() if k not in RUNNER_PARAMETERS})
+    check_output_root(out_root)
+    check_inputs(e, out_root, quick=quick, manifest=manifest)
+
+    executed = executed_path(e, out_root, quick=quick)
+    failed = executed.with_name(executed.stem + ".failed.ipynb")
+    work = executed.with_name(f".{executed.stem}.running{os.getpid()}.ipynb")
+    log = executed.with_suffix(".log")
+    outputs = [out_root / p for p in e.outputs]
+    before = _snapshot(outputs)
+
+    def kept() -> str:
+        return _shown(_rewritten(before), out_root)
+
+    def save_partial() -> str:
+        if _write_normalised(work, failed, source=e.path, out_root=out_root, partial=True):
+            return f"partially executed notebook: {failed}"
+        return "no executed notebook was saved"
+
+    t0 = time.monotonic()
+    try:
+        with _stderr_to(log), _headless_kernel():
+            papermill.execute_notebook(
+                str(e.path),
+                str(work),
+                parameters=params,
+                kernel_name="python3",
+                cwd=str(out_root),
+                progress_bar=False,
+                log_output=False,
+                start_timeout=180,
+                execution_timeout=max(1, math.ceil(timeout)),
+                record_timing=False,
+            )
+    except KeyboardInterrupt:
+        raise RunInterrupted(
+            f"interrupted (Ctrl-C) while running notebook {e.name!r}; outputs it had "
+            f"already written are kept: {kept()}; {save_partial()}"
+        ) from None
+    except PapermillExecutionError as exc:
+        where = save_partial()
+        if exc.ename == "KeyboardInterrupt":
+            raise RunInterrupted(
+                f"notebook {e.name!r} was interrupted in cell {exc.cell_index}; outputs it "
+                f"had already written are kept: {kept()}; {where}"
+            ) from None
+        evalue = str(exc.evalue).splitlines()[0] if str(exc.evalue) else ""
+        raise ReproduceError(
+            f"notebook {e.name!r} failed in cell {exc.cell_index} (execution count "
+            f"{exc.exec_count}): {exc.ename}: {evalue}; {where}; outputs written before "
+            f"the failure: {kept()}"
+        ) from None
+    except Exception as exc:
+        from nbclient.exceptions import CellTimeoutError, DeadKernelError
+
+        where = save_partial()
+        if isinstance(exc, DeadKernelError):
+            what = "its kernel died (killed, e.g. out of memory?)"
+        elif isinstance(exc, CellTimeoutError):
+            what = f"a cell ran longer than --cell-timeout {timeout:g} s"
+        else:
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            what = f"{type(exc).__name__}: {first}"
+        raise ReproduceError(
+            f"notebook {e.name!r} stopped: {what}; {where}; kernel log: {log}; outputs "
+            f"written before it stopped: {kept()}"
+        ) from None
+    seconds = time.monotonic() - t0
+    _write_normalised(work, executed, source=e.path, out_root=out_root)
+    with contextlib.suppress(FileNotFoundError):
+        failed.unlink()
+
+    rewritten = set(_rewritten(before))
+    stale = [p for p in outputs if p not in rewritten or p.stat().st_size == 0]
+    if stale:
+        raise ReproduceError(
+            f"notebook {e.name!r} ran but did not write {_shown(stale, out_root)}; executed "
+            f"notebook at {executed}"
+        )
+    for p in outputs:
+        if p.suffix == ".nc":
+            try:
+                check_netcdf(p)
+            except RunnerInputError as exc:
+                raise ReproduceError(f"notebook {e.name!r} wrote {exc}") from None
+    _record_run(out_root, e, quick=quick, params=params, executed=executed, outputs=outputs)
+    return RunResult(e.name, seconds, outputs, executed, params)
+
+
+def _record_run(
+    out_root: Path,
+    e: NotebookEntry,
+    *,
+    quick: bool,
+    params: Mapping[str, Any],
+    executed: Path,
+    outputs: Sequence[Path],
+) -> None:
+    """Add ``e``'s run to ``build/run-log.json`` (atomically; sorted keys, no timestamps)."""
+    log = read_run_log(out_root) or {"notebooks": {}}
+    log["notebooks"][e.name] = {
+        "mode": "quick" if quick else "full",
+        "notebook": _relative_to(e.path, REPO_ROOT),
+        "notebook_sha256": sha256(e.path),
+        "executed": _relative_to(executed, out_root),
+        "parameters": dict(params),
+        "outputs": {_relative_to(p, out_root): sha256(p) for p in outputs},
+    }
+    _atomic.write_text(out_root / RUN_LOG, json.dumps(log, indent=1, sort_keys=True) + "\n")
+
+
+def select(
+    only: Iterable[str] | None, manifest: Sequence[NotebookEntry] = MANIFEST
+) -> list[NotebookEntry]:
+    """Manifest entries in order, restricted to ``only`` names (validated)."""
+    if not only:
+        return list(manifest)
+    names = [e.name for e in manifest]
+    bad = [n for n in only if n not in names]
+    if bad:
+        raise RunnerInputError(f"--only {bad[0]!r}: no such notebook; known: {names}")
+    wanted = set(only)
+    return [e for e in manifest if e.name in wanted]
+
+
+def preflight(
+    entries: Sequence[NotebookEntry],
+    out_root: Path,
+    *,
+    quick: bool = False,
+    parameters: Mapping[str, Any] | None = None,
+    cell_timeout_s: float = DEFAULT_CELL_TIMEOUT_S,
+    manifest: Sequence[NotebookEntry] = MANIFEST,
+) -> None:
+    """Every check that can be made before the first notebook runs (module docstring).
+
+    Raises :class:`RunnerInputError`.  A ``-p`` name must be a parameter of every selected
+    notebook.
+    """
+    check_cell_timeout(cell_timeout_s)
+    user = dict(parameters or {})
+    if user:
+        lacking = {
+            name: [e.name for e in entries if name not in notebook_parameters(e.path)]
+            for name in user
+        }
+        lacking = {k: v for k, v in lacking.items() if v}
+        if lacking:
+            name, where = next(iter(lacking.items()))
+            having = [e.name for e in manifest if name in notebook_parameters(e.path)]
+            hint = (
+                f"; it is a parameter of {having}: select them with --only"
+                if having
+                else "; no notebook has it"
+            )
+            raise RunnerInputError(f"-p {name}: not a parameter of notebook(s) {where}{hint}")
+    for e in entries:
+        validate(e, dict(e.quick) if quick else {}, option="quick override")
+        validate(e, user, option="-p parameter")
+    check_output_root(out_root)
+    made_here: set[str] = set()
+    for e in entries:
+        check_inputs(e, out_root, quick=quick, manifest=manifest, skip=made_here)
+        made_here.update(e.outputs)
+
+
+def reproduce(
+    *,
+    quick: bool = False,
+    only: Iterable[str] | None = None,
+    out: str | Path | None = None,
+    parameters: Mapping[str, Any] | None = None,
+    cell_timeout_s: float = DEFAULT_CELL_TIMEOUT_S,
+    manifest: Sequence[NotebookEntry] | None = None,
+    stream: TextIO = sys.stdout,
+) -> list[RunResult]:
+    """Run the selected notebooks in manifest order; print progress and a summary.
+
+    Parameters
+    ----------
+    quick : bool
+        Apply each entry's ``quick`` overrides (small, fast runs).
+    only : iterable of str, optional
+        Notebook names to run (default: all, in manifest order).
+    out : path, optional
+        Output root; default the repository (full run) or ``build/quick/`` (quick run).
+    parameters : mapping, optional
+        User parameters (``-p``), passed to every selected notebook; each must be one of
+        its parameters.
+    cell_timeout_s : float
+        Per-cell timeout, s (> 0).
+    manifest : sequence of NotebookEntry, optional
+        The entries to choose from (default :data:`vsibf.compendium.manifest.MANIFEST`).
+    """
+    manifest = MANIFEST if manifest is None else tuple(manifest)
+    out_root = Path(out) if out is not None else (QUICK_OUT if quick else REPO_ROOT)
+    out_root = out_root.expanduser().absolute()
+    entries = select(only, manifest)
+    preflight(
+        entries,
+        out_root,
+        quick=quick,
+        parameters=parameters,
+        cell_timeout_s=cell_timeout_s,
+        manifest=manifest,
+    )
+    out_root = out_root.resolve()
+    mode = "quick" if quick else "full"
+    est = "" if quick else f" (about {sum(e.est_minutes for e in entries):.0f} min on 2 cores)"
+    print(
+        f"vsibf reproduce ({mode}): {len(entries)} notebook(s) into {out_root}{est}",
+        file=stream,
+        flush=True,
+    )
+    results: list[RunResult] = []
+    t_start = time.monotonic()
+    for i, e in enumerate(entries, 1):
+        print(f"[{i}/{len(entries)}] {e.name}: {e.description} ...", file=stream, flush=True)
+        done = ", ".join(x.name for x in results) or "none"
+        try:
+            r = run_notebook(
+                e,
+                out_root,
+                quick=quick,
+                parameters=parameters,
+                cell_timeout_s=cell_timeout_s,
+                manifest=manifest,
+            )
+        except ReproduceError as exc:
+            raise type(exc)(
+                f"{exc}; notebooks completed before it: {done} (their outputs are kept)"
+            ) from None
+        except KeyboardInterrupt:
+            raise RunInterrupted(
+                f"interrupted (Ctrl-C) at notebook {e.name!r}; notebooks completed before it: "
+                f"{done} (their outputs are kept)"
+            ) from None
+        results.append(r)
+        print(
+            f"      done in {r.seconds:.1f} s (elapsed {time.monotonic() - t_start:.1f} s); "
+            f"wrote {len(r.outputs)} file(s)",
+            file=stream,
+            flush=True,
+        )
+    print("\nSummary of files written:", file=stream)
+    for r in results:
+        for p in r.outputs:
+            print(
+                f"  {_relative_to(p, out_root)}  ({p.stat().st_size} bytes)  [{r.name}]",
+                file=stream,
+            )
+    print(
+        f"Total: {len(results)} notebook(s) in {time.monotonic() - t_start:.1f} s; "
+        f"executed notebooks in {out_root / EXECUTED_DIR}",
+        file=stream,
+        flush=True,
+    )
+    return results

@@ -1,0 +1,30 @@
+"""Judging the paper: the ensemble over surfaces, the claims ledger and the 2-D
+head-to-head. Imports everything above, nothing of figures, hardware or compendium.
+"""
+
+from .claims import build_claims, verdict_counts
+from .ensemble import (
+    best_matching,
+    ensemble_surface,
+    error_budget_table,
+    paper_consistency,
+    run_ensemble,
+    same_surface_ratio,
+    summarise,
+)
+from .headtohead import COLUMNS, variable_spot_rows, verdicts
+
+__all__ = [
+    "COLUMNS",
+    "best_matching",
+    "build_claims",
+    "ensemble_surface",
+    "error_budget_table",
+    "paper_consistency",
+    "run_ensemble",
+    "same_surface_ratio",
+    "summarise",
+    "variable_spot_rows",
+    "verdict_counts",
+    "verdicts",
+]

@@ -1,0 +1,27 @@
+"""One line's diaphragm trajectory: S-curve targets and division points, the line problem,
+the paper's pattern search and the solvers (:func:`optimize_line`). Imports core only.
+"""
+
+from .handset import HandSetLine, hand_set_line, headless
+from .patternsearch import PatternSearchResult, pattern_search
+from .scurve import division_points, target_spline
+from .solve import LineTrajectory, UnreachableTargetWarning, aperture_guess_mm, optimize_line
+from .targets import demo_quality_table, demo_targets, fig5_demo_target, planted_target
+
+__all__ = [
+    "HandSetLine",
+    "LineTrajectory",
+    "PatternSearchResult",
+    "UnreachableTargetWarning",
+    "aperture_guess_mm",
+    "demo_quality_table",
+    "demo_targets",
+    "division_points",
+    "fig5_demo_target",
+    "hand_set_line",
+    "headless",
+    "optimize_line",
+    "pattern_search",
+    "planted_target",
+    "target_spline",
+]

@@ -1,0 +1,55 @@
+"""A case end to end: spec, run, Table 2, line jobs on any executor, case files, the
+paper's cases, process time, measured parts. Imports core, maps, programming, line,
+prediction.
+"""
+
+from .case import (
+    PAPER_ETCH_RATE_OPTIMUM,
+    PAPER_TABLE2,
+    TABLE2_COLUMNS,
+    CaseResult,
+    CaseSpec,
+    FiguringSettings,
+    desired_depth,
+    etch_rate_closed_form,
+    programming_rmsd_grid,
+    run_cases,
+)
+from .casefiles import load_unit_maps, save_dataset
+from .cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
+from .measured import (
+    measured_maps,
+    measured_table,
+    moves_table,
+    programs_table,
+    synthetic_measured_map,
+)
+from .process import DEFAULT_STEP_ACCEL_MM_S2, add_time_columns, process_time, time_columns
+
+__all__ = [
+    "CaseResult",
+    "CaseSpec",
+    "DEFAULT_STEP_ACCEL_MM_S2",
+    "FiguringSettings",
+    "PAPER_ETCH_RATE_OPTIMUM",
+    "PAPER_SURFACE",
+    "PAPER_TABLE2",
+    "TABLE2_COLUMNS",
+    "add_time_columns",
+    "case_by_name",
+    "desired_depth",
+    "etch_rate_closed_form",
+    "improved_cases",
+    "load_unit_maps",
+    "measured_maps",
+    "measured_table",
+    "moves_table",
+    "paper_cases",
+    "process_time",
+    "programming_rmsd_grid",
+    "programs_table",
+    "run_cases",
+    "save_dataset",
+    "synthetic_measured_map",
+    "time_columns",
+]
