@@ -104,6 +104,7 @@ from scipy.special import erf
 
 from ..core.motion import trapezoid_distance, trapezoid_duration_s, trapezoid_phases
 from ..core.removal import FOUR_LN2, GAUSS_AREA_PER_FWHM
+from ..core.units import is_millimetres
 from ..core.validation import check_choice, check_int, check_scalar
 from ..maps.metrics import pv, rms
 from ..maps.surface import random_rough_surface
@@ -204,7 +205,7 @@ def _kernel_matrix(x: np.ndarray, s: np.ndarray, fwhm: float, pixel: float, cut:
 def _check_axis(name: str, da: xr.DataArray, dim: str) -> np.ndarray:
     x = np.asarray(da[dim].values, dtype=float)
     units = da[dim].attrs.get("units")
-    if units is not None and str(units).strip().lower() not in ("mm", "millimeter", "millimetre"):
+    if units is not None and not is_millimetres(units, f"{name} coordinate {dim} units"):
         raise ValueError(
             f"{name} coordinate {dim} must be in mm, got units={units!r} (convert it, e.g. "
             f"{name}.assign_coords({dim}={name}.{dim} * factor))"

@@ -27,6 +27,7 @@ from .paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
 from .parameters import TABLE1
 from .removal import FOUR_LN2, GAUSS_AREA_PER_FWHM, normalized_removal_1d, normalized_removal_2d
 from .tables import write_table
+from .units import is_millimetres, length_scale_mm, length_scale_nm
 from .validation import (
     as_float_array,
     check_choice,
@@ -37,6 +38,9 @@ from .validation import (
 )
 
 __all__ = [
+    "is_millimetres",
+    "length_scale_mm",
+    "length_scale_nm",
     "FOUR_LN2",
     "GAUSS_AREA_PER_FWHM",
     "MachineLimits",

@@ -10,10 +10,27 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from ..core.units import is_millimetres
+
 #: Name of the boolean ``(x1, x2)`` coordinate that marks the clear aperture.
 APERTURE_COORD = "aperture"
-#: Spellings of millimetres accepted on map coordinates; others are refused (see map_coords).
-MM_NAMES = ("mm", "millimetre", "millimetres", "millimeter", "millimeters")
+
+
+def check_mm_units(da: xr.DataArray, dim: str, name: str = "map") -> None:
+    """Refuse a coordinate ``dim`` whose ``units`` attribute is not mm (none is taken as mm).
+
+    Spellings are those of :mod:`vsibf.core.units` (the one unit parser): a known unit other
+    than mm gets a ``ValueError`` saying how to convert it, an unknown one a ``ValueError``
+    naming it and the units allowed.
+    """
+    unit = da[dim].attrs.get("units")
+    if unit is None:
+        return
+    if not is_millimetres(unit, f"{name} coordinate {dim} units"):
+        raise ValueError(
+            f"{name} coordinate {dim} has units {unit!r}; maps are in mm: convert with "
+            "vsibf.maps.io.coords_to_mm(map) (it scales nm, um, mm, m, inch)"
+        )
 
 
 def map_coords(da: xr.DataArray, name: str = "map") -> tuple[np.ndarray, np.ndarray]:
@@ -29,12 +46,7 @@ def map_coords(da: xr.DataArray, name: str = "map") -> tuple[np.ndarray, np.ndar
         raise ValueError(f"{name} must have dims ('x1', 'x2'), got {da.dims}")
     out = []
     for dim in ("x1", "x2"):
-        unit = da[dim].attrs.get("units")
-        if unit is not None and str(unit).strip().lower() not in MM_NAMES:
-            raise ValueError(
-                f"{name} coordinate {dim} has units {unit!r}; maps are in mm: convert with "
-                "vsibf.maps.io.coords_to_mm(map) (it scales nm, um, mm, m, inch)"
-            )
+        check_mm_units(da, dim, name)
         x = np.asarray(da[dim].values, dtype=float)
         if x.size < 2:
             raise ValueError(f"{name} needs at least 2 cells along {dim}, got {x.size}")

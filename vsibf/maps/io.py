@@ -68,56 +68,14 @@ import numpy as np
 import xarray as xr
 
 from ..core.atomic import atomic_path
+from ..core.units import length_scale_nm as unit_scale_nm
 from ..core.validation import check_scalar
 from .grid import map_coords
 
-#: Length of a unit in nm.
-_UNIT_NM = {
-    "nm": 1.0,
-    "nanometer": 1.0,
-    "nanometers": 1.0,
-    "nanometre": 1.0,
-    "nanometres": 1.0,
-    "um": 1e3,
-    "µm": 1e3,
-    "μm": 1e3,
-    "micron": 1e3,
-    "microns": 1e3,
-    "micrometer": 1e3,
-    "micrometers": 1e3,
-    "micrometre": 1e3,
-    "micrometres": 1e3,
-    "mm": 1e6,
-    "millimeter": 1e6,
-    "millimeters": 1e6,
-    "millimetre": 1e6,
-    "millimetres": 1e6,
-    "m": 1e9,
-    "meter": 1e9,
-    "meters": 1e9,
-    "metre": 1e9,
-    "metres": 1e9,
-    "in": 25.4e6,
-    "inch": 25.4e6,
-    "inches": 25.4e6,
-}
 _FORMATS = (".dat", ".datx", ".mat", ".nc", ".txt", ".csv", ".asc")
 #: MetroPro header magic numbers (header formats 1, 2 and 3).
 _METROPRO_MAGIC = (0x881B036F, 0x881B0370, 0x881B0371)
 _METROPRO_HEADER_MIN = 834
-
-
-def unit_scale_nm(unit: Any, name: str = "units") -> float:
-    """Length of ``unit`` in nm (``ValueError`` naming ``name`` for an unknown unit)."""
-    if isinstance(unit, bytes):
-        unit = unit.decode("utf-8", "replace")
-    key = str(unit).strip().lower().replace(" ", "")
-    if key not in _UNIT_NM:
-        raise ValueError(
-            f"{name}={unit!r} is not a length unit this reader knows; use one of "
-            "'nm', 'um', 'mm', 'm', 'inch'"
-        )
-    return _UNIT_NM[key]
 
 
 def _need(module: str, fmt: str):

@@ -34,7 +34,7 @@ from scipy import ndimage
 
 from ..core.validation import check_scalar
 from .aperture import aperture_bounds, aperture_mask
-from .grid import MM_NAMES, map_coords
+from .grid import check_mm_units, map_coords
 
 #: The paper's centre square, mm (240 of the 300 mm part).
 DEFAULT_CENTRE_SIZE_MM = 240.0
@@ -70,12 +70,7 @@ def _check_mm(da: xr.DataArray) -> None:
     for dim in ("x1", "x2"):
         if dim not in da.coords:
             raise ValueError(f"map must have a coordinate {dim!r} (mm), has {list(da.coords)}")
-        unit = da[dim].attrs.get("units")
-        if unit is not None and str(unit).strip().lower() not in MM_NAMES:
-            raise ValueError(
-                f"map coordinate {dim} has units {unit!r}; metrics need mm: convert with "
-                "vsibf.maps.io.coords_to_mm(map)"
-            )
+        check_mm_units(da, dim, "map")
 
 
 def _aperture_da(da: xr.DataArray) -> xr.DataArray:
