@@ -61,6 +61,7 @@ long spellings (``NanoMeters``, ``metres``...).
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +74,17 @@ from ..core.validation import check_scalar
 from .grid import map_coords
 
 _FORMATS = (".dat", ".datx", ".mat", ".nc", ".txt", ".csv", ".asc")
+#: Largest map read, cells (a 7,000 x 7,000 image; 400 MB as float64).  Checked from the
+#: header before anything is allocated.
+MAX_CELLS = 50_000_000
+#: Allowed pixel pitch, mm (1 nm to 10 m): ``pixel_mm=`` and a file's lateral calibration.
+PIXEL_MM_RANGE = (1e-6, 1e4)
+#: An x y z text file must fill at least this fraction of the grid its coordinates span.
+MIN_XYZ_FILL = 0.25
+#: Largest text file read, bytes.
+MAX_TEXT_BYTES = 1 << 30
+#: HDF5 files start with this signature (at offset 0, or after a user block of 512 * 2**k).
+_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 #: MetroPro header magic numbers (header formats 1, 2 and 3).
 _METROPRO_MAGIC = (0x881B036F, 0x881B0370, 0x881B0371)
 _METROPRO_HEADER_MIN = 834
@@ -90,6 +102,107 @@ def _need(module: str, fmt: str):
 
 def _bad(path: Path, what: str) -> ValueError:
     return ValueError(f"{path.name}: {what}")
+
+
+def _check_cells(path: Path, shape: tuple[int, ...], what: str) -> None:
+    """Refuse a map of more than :data:`MAX_CELLS` cells before it is allocated."""
+    n = math.prod(int(s) for s in shape)
+    if n > MAX_CELLS:
+        raise _bad(
+            path,
+            f"{what} has {' x '.join(str(int(s)) for s in shape)} = {n} cells, more than the "
+            f"reader's limit of {MAX_CELLS} cells (vsibf.maps.io.MAX_CELLS); crop or bin it first",
+        )
+
+
+def _check_pixel(pixel_mm: Any, path: Path | None = None, what: str = "pixel_mm") -> float:
+    """A pixel pitch in mm within :data:`PIXEL_MM_RANGE` (``ValueError`` naming ``what``)."""
+    lo, hi = PIXEL_MM_RANGE
+    try:
+        p = float(check_scalar(what, pixel_mm, lo=0, lo_open=True))
+    except ValueError as exc:
+        if path is None:
+            raise
+        raise _bad(path, str(exc)) from None
+    if not lo <= p <= hi:
+        msg = f"{what}={pixel_mm!r} mm is outside the allowed pixel pitch {lo:g} to {hi:g} mm"
+        raise ValueError(msg) if path is None else _bad(path, msg)
+    return p
+
+
+def check_hdf5_safe(f: Any, path: Path) -> None:
+    """Refuse an HDF5 file that reaches outside itself (before any data is read).
+
+    Every link of the open file ``f`` (an ``h5py.File``) is visited without being
+    followed: an external link, or a soft link whose target is not an object of this file
+    (a dangling link, or one through an external link), is refused; so is a dataset with
+    external raw storage (``H5Pset_external``: its bytes live in another file, e.g.
+    ``/etc/passwd``) and a virtual dataset (its bytes come from other files).
+
+    Raises
+    ------
+    ValueError
+        Naming the file, the object and what it points at.
+    """
+    import h5py
+
+    problems: list[str] = []
+
+    def visit(name: str, link: Any) -> None:
+        if isinstance(link, h5py.ExternalLink):
+            problems.append(f"{name!r} is an external link to {link.filename}:{link.path}")
+        elif isinstance(link, h5py.SoftLink):
+            target = link.path
+            ok = False
+            try:
+                obj = f.get(target, getlink=True)
+                ok = obj is not None and not isinstance(obj, h5py.ExternalLink)
+            except (KeyError, RuntimeError, OSError, ValueError):
+                ok = False
+            if not ok:
+                problems.append(f"{name!r} is a soft link to {target!r}, not an object of the file")
+        elif not isinstance(link, h5py.HardLink):
+            problems.append(f"{name!r} is a {type(link).__name__}, not a hard link")
+        if problems:
+            return
+        obj = f.get(name)
+        if isinstance(obj, h5py.Dataset):
+            plist = obj.id.get_create_plist()
+            if plist.get_layout() == h5py.h5d.VIRTUAL:
+                problems.append(
+                    f"dataset {name!r} is a virtual dataset (its data is in other files)"
+                )
+            elif plist.get_external_count() > 0:
+                ext = plist.get_external(0)[0]
+                ext = ext.decode("utf-8", "replace") if isinstance(ext, bytes) else str(ext)
+                problems.append(f"dataset {name!r} has external raw storage in {ext!r}")
+
+    try:
+        f.visititems_links(lambda name, link: visit(name, link) if not problems else True)
+    except (KeyError, RuntimeError, OSError) as exc:
+        raise _bad(
+            path, f"cannot walk the HDF5 file's links ({type(exc).__name__}: {exc})"
+        ) from None
+    if problems:
+        raise _bad(
+            path,
+            f"refused: {problems[0]}; the readers only read data stored inside the file itself",
+        )
+
+
+def _open_hdf5(path: Path, fmt: str):
+    """``h5py.File`` opened read-only and checked with :func:`check_hdf5_safe`."""
+    h5py = _need("h5py", fmt)
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise _bad(path, f"not an HDF5 ({fmt}) file: not a readable HDF5 file ({exc})") from exc
+    try:
+        check_hdf5_safe(f, path)
+    except BaseException:
+        f.close()
+        raise
+    return f
 
 
 # --------------------------------------------------------------------------- assembling
@@ -188,6 +301,13 @@ def _pitch(value: Any, path: Path, what: str) -> float:
             f"{what} is {p!r} (the file has no lateral calibration); give pixel_mm= "
             "(the pixel pitch in mm)",
         )
+    lo, hi = (v * 1e-3 for v in PIXEL_MM_RANGE)  # the files give metres
+    if not lo <= p <= hi:
+        raise _bad(
+            path,
+            f"{what} is {p!r} m, outside the allowed pixel pitch {lo:g} to {hi:g} m; "
+            "give pixel_mm= (the pixel pitch in mm)",
+        )
     return p
 
 
@@ -220,11 +340,21 @@ def _read_dat(path: Path, pixel_mm: float | None) -> xr.DataArray:
     if magic not in _METROPRO_MAGIC:
         raise _bad(path, f"not a Zygo MetroPro .dat file (magic number {magic:#x})")
     header = struct.unpack(">I", raw[6:10])[0]
+    want = 4096 if magic == _METROPRO_MAGIC[2] else _METROPRO_HEADER_MIN
+    if header != want:
+        raise _bad(
+            path,
+            f"the header size field is {header} bytes; a MetroPro header of this format "
+            f"(magic {magic:#x}) is {want} bytes",
+        )
     ac_bytes = struct.unpack(">I", raw[60:64])[0]
     cw, ch = struct.unpack(">HH", raw[68:72])
     need = header + ac_bytes + 4 * cw * ch
     if cw * ch == 0:
         raise _bad(path, "the header says the phase map is empty (0 x 0 pixels)")
+    if min(cw, ch) < 2:
+        raise _bad(path, f"the phase map is {cw} x {ch} pixels; a map needs at least 2 x 2")
+    _check_cells(path, (ch, cw), "the phase map")
     if len(raw) < need:
         raise _bad(
             path,
@@ -236,9 +366,23 @@ def _read_dat(path: Path, pixel_mm: float | None) -> xr.DataArray:
     except (struct.error, ValueError, KeyError, IndexError, UnicodeDecodeError) as exc:
         raise _bad(path, f"malformed MetroPro file ({type(exc).__name__}: {exc})") from exc
     meta = d["meta"]
+    for key, label in (
+        ("wavelength", "wavelength (m)"),
+        ("scale_factor", "interferometric scale factor"),
+        ("obliquity_factor", "obliquity factor"),
+    ):
+        value = float(meta.get(key, math.nan))
+        if not (math.isfinite(value) and value > 0):
+            raise _bad(
+                path,
+                f"the header's {label} is {value!r}; it must be a positive number (heights "
+                "are phase x scale factor x obliquity x wavelength / resolution)",
+            )
     phase = np.asarray(d["phase"], dtype=float)  # nm, NaN where invalid
+    if phase.shape != (ch, cw):
+        raise _bad(path, f"the phase map read is {phase.shape}, the header says {(ch, cw)}")
     px = (
-        check_scalar("pixel_mm", pixel_mm, lo=0, lo_open=True)
+        _check_pixel(pixel_mm)
         if pixel_mm is not None
         else _pitch(meta.get("lateral_resolution"), path, "the lateral resolution") * 1e3
     )
@@ -259,31 +403,51 @@ def _attr(obj, key: str, path: Path, default: Any = None) -> Any:
         if default is not None:
             return default
         raise _bad(path, f"the surface dataset has no {key!r} attribute")
-    v = obj.attrs[key]
-    if isinstance(v, np.ndarray) and v.dtype.names is None and v.size >= 1:
+    try:
+        v = obj.attrs[key]
+    except (OSError, TypeError, ValueError) as exc:
+        raise _bad(path, f"the surface attribute {key!r} cannot be read ({exc})") from None
+    if isinstance(v, np.ndarray) and v.dtype.names is None:
+        if v.size < 1:
+            raise _bad(path, f"the surface attribute {key!r} is empty")
         v = v.ravel()[0]
     if isinstance(v, bytes):
         v = v.decode("utf-8", "replace")
     return v
 
 
+def _attr_float(obj, key: str, path: Path, default: float | None = None) -> float:
+    """A numeric attribute of the surface dataset (``ValueError`` naming it otherwise)."""
+    v = _attr(obj, key, path, default)
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise _bad(path, f"the surface attribute {key!r} is not a number ({v!r})") from None
+
+
 def _converter_pitch_m(obj, key: str, path: Path) -> float:
     """Lateral pitch (m) from a ``X/Y Converter`` compound attribute (parameter 1)."""
     if key not in obj.attrs:
         raise _bad(path, f"the surface dataset has no {key!r} attribute (lateral pitch)")
-    c = np.asarray(obj.attrs[key]).ravel()
-    rec = c[0]
-    names = c.dtype.names or ()
-    if "Parameters" in names:
-        params = rec["Parameters"]
-    else:  # unnamed compound: the parameter array is its last array-like field
-        params = [f for f in (rec if names else [rec]) if np.ndim(f) >= 1][-1:]
-        params = params[0] if params else None
     try:
+        c = np.asarray(obj.attrs[key]).ravel()
+        rec = c[0]
+        names = c.dtype.names or ()
+        if "Parameters" in names:
+            params = rec["Parameters"]
+        else:  # unnamed compound: the parameter array is its last array-like field
+            params = [f for f in (rec if names else [rec]) if np.ndim(f) >= 1][-1:]
+            params = params[0] if params else None
         value = np.asarray(params, dtype=float).ravel()[1]
-    except (TypeError, ValueError, IndexError) as exc:
-        raise _bad(path, f"{key} has no lateral pitch parameter ({c!r})") from exc
+    except (TypeError, ValueError, IndexError, KeyError, OSError) as exc:
+        raise _bad(
+            path, f"{key} has no lateral pitch parameter ({type(exc).__name__}: {exc})"
+        ) from None
     return _pitch(value, path, f"{key} parameter 1")
+
+
+def _texts(table, field: str) -> list[str]:
+    return [str(s.decode("utf-8", "replace") if isinstance(s, bytes) else s) for s in table[field]]
 
 
 def _datx_surface(f, path: Path):
@@ -291,21 +455,28 @@ def _datx_surface(f, path: Path):
 
     try:
         group = f["Data"]["Surface"]
-    except KeyError as exc:
+    except (KeyError, TypeError, ValueError) as exc:
         raise _bad(path, "no Data/Surface group: not a Zygo Mx .datx surface file") from exc
     if isinstance(group, h5py.Dataset):
         return group
-    keys = [k for k in group if isinstance(group[k], h5py.Dataset)]
+    if not isinstance(group, h5py.Group):
+        raise _bad(path, "Data/Surface is neither a group nor a dataset")
+    keys = [k for k in group if isinstance(group.get(k), h5py.Dataset)]
     if not keys:
         raise _bad(path, "Data/Surface holds no dataset")
     if len(keys) == 1:
         return group[keys[0]]
     # Several surfaces: follow the MetaData links Root -> Measurement -> Surface.
-    if "MetaData" in f:
-        meta = f["MetaData"][()]
-        src = [str(s.decode() if isinstance(s, bytes) else s) for s in meta["Source"]]
-        link = [str(s.decode() if isinstance(s, bytes) else s) for s in meta["Link"]]
-        dst = [str(s.decode() if isinstance(s, bytes) else s) for s in meta["Destination"]]
+    if isinstance(f.get("MetaData"), h5py.Dataset):
+        try:
+            meta = f["MetaData"][()]
+            src, link, dst = (_texts(meta, k) for k in ("Source", "Link", "Destination"))
+        except (KeyError, ValueError, TypeError, IndexError, OSError) as exc:
+            raise _bad(
+                path,
+                f"malformed MetaData table ({type(exc).__name__}: {exc}); it must have the "
+                "fields Source, Link and Destination",
+            ) from None
         meas = [d for s, k, d in zip(src, link, dst) if s == "Root" and k == "Measurement"]
         if meas:
             surf = [d for s, k, d in zip(src, link, dst) if s == meas[0] and k == "Surface"]
@@ -315,27 +486,26 @@ def _datx_surface(f, path: Path):
 
 
 def _read_datx(path: Path, pixel_mm: float | None) -> xr.DataArray:
-    h5py = _need("h5py", ".datx")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise _bad(path, f"not an HDF5 (.datx) file ({exc})") from exc
-    with f:
+    with _open_hdf5(path, ".datx") as f:
         ds = _datx_surface(f, path)
+        _check_cells(path, ds.shape, "the surface dataset")
+        if ds.dtype.kind not in "biuf":
+            raise _bad(path, f"the surface dataset is not numeric (dtype {ds.dtype})")
         z = _grid_2d(ds[()], path, "the surface dataset")
         unit = str(_attr(ds, "Unit", path))
-        no_data = float(_attr(ds, "No Data", path, default=np.inf))
+        no_data = _attr_float(ds, "No Data", path, default=np.inf)
         z[z >= no_data] = np.nan
         extra: dict = {"datx_surface": ds.name}
         if unit.lower() in ("fringes", "waves"):
-            wl = float(_attr(ds, "Wavelength", path))
-            sf = float(_attr(ds, "Interferometric Scale Factor", path))
-            ob = float(_attr(ds, "Obliquity Factor", path, default=1.0))
-            if not (math.isfinite(wl) and wl > 0 and math.isfinite(sf) and math.isfinite(ob)):
+            wl = _attr_float(ds, "Wavelength", path)
+            sf = _attr_float(ds, "Interferometric Scale Factor", path)
+            ob = _attr_float(ds, "Obliquity Factor", path, default=1.0)
+            if not all(math.isfinite(v) and v > 0 for v in (wl, sf, ob)):
                 raise _bad(
                     path,
                     f"bad interferometer attributes: Wavelength={wl!r} m, Interferometric "
-                    f"Scale Factor={sf!r}, Obliquity Factor={ob!r}",
+                    f"Scale Factor={sf!r}, Obliquity Factor={ob!r}; each must be a positive "
+                    "number (heights = fringes x wavelength x scale factor x obliquity)",
                 )
             z = z * wl * sf * ob * 1e9
             extra.update(
@@ -351,7 +521,7 @@ def _read_datx(path: Path, pixel_mm: float | None) -> xr.DataArray:
             except ValueError as exc:
                 raise _bad(path, f"surface Unit {unit!r} is neither Fringes nor a length") from exc
         if pixel_mm is not None:
-            px = py = check_scalar("pixel_mm", pixel_mm, lo=0, lo_open=True)
+            px = py = _check_pixel(pixel_mm)
         else:
             px = _converter_pitch_m(ds, "X Converter", path) * 1e3
             py = _converter_pitch_m(ds, "Y Converter", path) * 1e3
@@ -365,20 +535,25 @@ def _mat_variables(path: Path) -> tuple[dict, str]:
     with open(path, "rb") as fh:
         head = fh.read(128)
     if head[:10] == b"MATLAB 7.3":
-        h5py = _need("h5py", "MATLAB v7.3 .mat")
         out = {}
-        try:
-            with h5py.File(path, "r") as f:
-                for k, obj in f.items():
-                    if isinstance(obj, h5py.Dataset) and obj.dtype.kind in "biuf":
+        with _open_hdf5(path, "MATLAB v7.3 .mat") as f:
+            import h5py
+
+            for k in f:
+                obj = f.get(k)
+                if isinstance(obj, h5py.Dataset) and obj.dtype.kind in "biuf":
+                    _check_cells(path, obj.shape, f"variable {k!r}")
+                    try:
                         # HDF5 holds MATLAB's column-major arrays transposed.
                         out[k] = np.asarray(obj[()]).T
-        except OSError as exc:
-            raise _bad(path, f"MATLAB 7.3 header but not a readable HDF5 file ({exc})") from exc
+                    except OSError as exc:
+                        raise _bad(path, f"variable {k!r} cannot be read ({exc})") from None
         return out, "matlab-v7.3"
     import scipy.io
 
     try:
+        for k, shape, _cls in scipy.io.whosmat(path):  # headers only: sizes before loading
+            _check_cells(path, shape, f"variable {k!r}")
         raw = scipy.io.loadmat(path)
     except NotImplementedError as exc:  # v7.3 without the usual header text
         raise _bad(path, f"unsupported MATLAB file ({exc})") from exc
@@ -436,7 +611,7 @@ def _read_mat(path, z, x, y, units, lateral_units, pixel_mm) -> xr.DataArray:
             raise ValueError(
                 f"{path.name}: give x= and y= (coordinate variables) or pixel_mm= (the pitch)"
             )
-        p = check_scalar("pixel_mm", pixel_mm, lo=0, lo_open=True)
+        p = _check_pixel(pixel_mm)
         return _image(Z, p, p, path, fmt, units, "mm", {"z_variable": z})
     ls = unit_scale_nm(lu, "lateral_units") * 1e-6  # -> mm
     X = np.squeeze(np.asarray(vars_[x], dtype=float))
@@ -474,7 +649,36 @@ def _read_mat(path, z, x, y, units, lateral_units, pixel_mm) -> xr.DataArray:
 # --------------------------------------------------------------------------- netCDF
 
 
+def _is_hdf5(path: Path) -> bool:
+    """Whether ``path`` is an HDF5 file (netCDF-4 is), signature at 0 or after a user block."""
+    with open(path, "rb") as fh:
+        offset, size = 0, path.stat().st_size
+        while offset + 8 <= size:
+            fh.seek(offset)
+            if fh.read(8) == _HDF5_MAGIC:
+                return True
+            offset = 512 if offset == 0 else offset * 2
+    return False
+
+
+def _check_aperture(a: xr.DataArray, path: Path) -> np.ndarray:
+    """The ``aperture`` coordinate as a boolean mask: booleans, or integers 0/1 only."""
+    v = np.asarray(a.values)
+    if v.dtype.kind == "b":
+        return v
+    if v.dtype.kind in "iu" or (v.dtype.kind == "f" and np.all(np.isfinite(v))):
+        if np.all((v == 0) | (v == 1)):
+            return v.astype(bool)
+    raise _bad(
+        path,
+        f"the 'aperture' coordinate must be a boolean mask (or 0/1), got dtype {v.dtype} "
+        f"(e.g. {v.ravel()[:3].tolist()!r})",
+    )
+
+
 def _read_nc(path, z, x, y, units, lateral_units, pixel_mm) -> xr.DataArray:
+    if _is_hdf5(path):  # netCDF-4: refuse links and storage outside the file first
+        _open_hdf5(path, "netCDF-4 .nc").close()
     try:
         ds = xr.open_dataset(path)
     except ValueError as exc:
@@ -493,6 +697,9 @@ def _read_nc(path, z, x, y, units, lateral_units, pixel_mm) -> xr.DataArray:
             z = cands[0]
         if z not in ds.data_vars:
             raise _bad(path, f"z={z!r} is not a variable of the file {sorted(ds.data_vars)}")
+        _check_cells(path, ds[z].shape, f"variable {z!r}")
+        if ds[z].dtype.kind not in "biuf":
+            raise _bad(path, f"variable {z!r} is not numeric (dtype {ds[z].dtype})")
         da = ds[z].load()
     if da.ndim != 2:
         raise _bad(path, f"{z!r} must be 2-D, has dims {da.dims}")
@@ -513,7 +720,7 @@ def _read_nc(path, z, x, y, units, lateral_units, pixel_mm) -> xr.DataArray:
     zu = zu if zu is not None else units
     v = np.asarray(da.transpose(y, x).values, dtype=float) * unit_scale_nm(zu)
     if "aperture" in da.coords:  # an extended map saved by the compendium
-        v[~np.asarray(da.coords["aperture"].transpose(y, x).values, bool)] = np.nan
+        v[~_check_aperture(da.coords["aperture"].transpose(y, x), path)] = np.nan
     axes, lus = [], []
     for dim in (x, y):
         if dim in da.coords:
@@ -529,7 +736,7 @@ def _read_nc(path, z, x, y, units, lateral_units, pixel_mm) -> xr.DataArray:
         else:
             if pixel_mm is None:
                 raise _bad(path, f"dim {dim!r} has no coordinate; give pixel_mm=")
-            p = check_scalar("pixel_mm", pixel_mm, lo=0, lo_open=True)
+            p = _check_pixel(pixel_mm)
             c, flip = (np.arange(da.sizes[dim]) + 0.5) * p, False
             lus.append("mm")
         axes.append((c, flip))
@@ -546,7 +753,15 @@ def _read_nc(path, z, x, y, units, lateral_units, pixel_mm) -> xr.DataArray:
 
 def _read_text(path, units, lateral_units, pixel_mm) -> xr.DataArray:
     try:
-        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+        size = path.stat().st_size
+        if size > MAX_TEXT_BYTES:
+            raise _bad(
+                path,
+                f"{size} bytes is more than the text reader's limit of {MAX_TEXT_BYTES} bytes "
+                "(vsibf.maps.io.MAX_TEXT_BYTES)",
+            )
+        # utf-8-sig: a spreadsheet export's byte-order mark is not part of the first line.
+        lines = path.read_text(encoding="utf-8-sig", errors="replace").splitlines()
     except OSError as exc:
         raise _bad(path, f"cannot read ({exc})") from exc
     if lines and lines[0].startswith("Zygo ASCII"):
@@ -578,6 +793,7 @@ def _read_text(path, units, lateral_units, pixel_mm) -> xr.DataArray:
             raise _bad(path, f"line {lineno} is not numeric ({s[:60]!r})") from exc
     if not rows:
         raise _bad(path, "no data lines")
+    _check_cells(path, (len(rows), max(len(r) for r in rows)), "the text table")
     widths = {len(r) for r in rows}
     if len(widths) != 1:
         bad = next(i for (i, _), r in zip(body, rows) if len(r) != len(rows[0]))
@@ -588,11 +804,16 @@ def _read_text(path, units, lateral_units, pixel_mm) -> xr.DataArray:
     if units is None:
         raise ValueError(f"{path.name}: units is required for text files (the heights' unit)")
     zs = unit_scale_nm(units)
-    if a.shape[1] == 3:
+    if a.shape[1] == 3 and pixel_mm is None:
         return _xyz(a, path, units, lateral_units if lateral_units is not None else units)
     if pixel_mm is None:
         raise ValueError(f"{path.name}: a text grid needs pixel_mm= (the pitch in mm)")
-    p = check_scalar("pixel_mm", pixel_mm, lo=0, lo_open=True)
+    if lateral_units is not None:
+        raise ValueError(
+            f"{path.name}: lateral_units= applies to x y z text only; a text grid's pitch is "
+            "pixel_mm= (mm)"
+        )
+    p = _check_pixel(pixel_mm)
     return _image(_grid_2d(a, path, "the grid") * zs, p, p, path, "text-grid", units, "mm")
 
 
@@ -613,6 +834,15 @@ def _xyz(a: np.ndarray, path: Path, units: str, lu: str) -> xr.DataArray:
             raise _bad(path, f"x y z text: {label} is not on a uniform grid (pitch {pitch:g} mm)")
         axes.append((u[0] + pitch * np.arange(k.max() + 1), k))
     (xs, kx), (ys, ky) = axes
+    cells = xs.size * ys.size
+    if cells > MAX_CELLS or a.shape[0] < MIN_XYZ_FILL * cells:
+        raise _bad(
+            path,
+            f"x y z text: {a.shape[0]} points span a {xs.size} x {ys.size} grid at the "
+            f"smallest steps ({xs[1] - xs[0]:g} x {ys[1] - ys[0]:g} mm), which they fill to "
+            f"{a.shape[0] / cells:.2g} (at least {MIN_XYZ_FILL:g} needed, at most "
+            f"{MAX_CELLS} cells): the points are not on one uniform grid",
+        )
     grid = np.full((ys.size, xs.size), np.nan)
     if np.any(np.bincount(ky * xs.size + kx) > 1):
         raise _bad(path, "x y z text: some (x, y) point appears twice")
@@ -668,6 +898,8 @@ def read_surface(
     ImportError
         The optional extra ``metrology`` (prysm, h5py) is needed and missing.
     """
+    if not isinstance(path, str | os.PathLike) or (isinstance(path, str) and not path.strip()):
+        raise ValueError(f"path={path!r} is not a file path (give a str or pathlib.Path)")
     p = Path(path)
     ext = p.suffix.lower()
     if ext not in _FORMATS:
@@ -675,10 +907,15 @@ def read_surface(
             f"{p.name}: unknown surface format {ext or '(no extension)'!r}; supported: "
             f"{', '.join(_FORMATS)}"
         )
+    if p.is_symlink():
+        raise ValueError(
+            f"{p.name}: refused: the path is a symbolic link (to {os.readlink(p)!r}); give the "
+            "file itself"
+        )
     if not p.is_file():
         raise FileNotFoundError(f"no surface file {p}")
     if pixel_mm is not None:
-        check_scalar("pixel_mm", pixel_mm, lo=0, lo_open=True)
+        _check_pixel(pixel_mm)
     if ext in (".dat", ".datx"):
         for k, v in (
             ("z", z),
