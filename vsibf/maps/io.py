@@ -361,23 +361,25 @@ def _read_dat(path: Path, pixel_mm: float | None) -> xr.DataArray:
             f"truncated: the header announces {need} bytes ({cw} x {ch} phase pixels), the "
             f"file has {len(raw)}",
         )
-    try:
-        d = pio.io.read_zygo_dat(str(path))
-    except (struct.error, ValueError, KeyError, IndexError, UnicodeDecodeError) as exc:
-        raise _bad(path, f"malformed MetroPro file ({type(exc).__name__}: {exc})") from exc
-    meta = d["meta"]
-    for key, label in (
-        ("wavelength", "wavelength (m)"),
-        ("scale_factor", "interferometric scale factor"),
-        ("obliquity_factor", "obliquity factor"),
+    # The factors of heights = phase x S x O x wavelength / R, from the header (big-endian
+    # float32 at the format's offsets), checked before prysm multiplies with them.
+    for offset, label in (
+        (164, "interferometric scale factor"),
+        (168, "wavelength (m)"),
+        (176, "obliquity factor"),
     ):
-        value = float(meta.get(key, math.nan))
+        value = float(struct.unpack(">f", raw[offset : offset + 4])[0])
         if not (math.isfinite(value) and value > 0):
             raise _bad(
                 path,
                 f"the header's {label} is {value!r}; it must be a positive number (heights "
                 "are phase x scale factor x obliquity x wavelength / resolution)",
             )
+    try:
+        d = pio.io.read_zygo_dat(str(path))
+    except (struct.error, ValueError, KeyError, IndexError, UnicodeDecodeError) as exc:
+        raise _bad(path, f"malformed MetroPro file ({type(exc).__name__}: {exc})") from exc
+    meta = d["meta"]
     phase = np.asarray(d["phase"], dtype=float)  # nm, NaN where invalid
     if phase.shape != (ch, cw):
         raise _bad(path, f"the phase map read is {phase.shape}, the header says {(ch, cw)}")
