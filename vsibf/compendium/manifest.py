@@ -25,16 +25,143 @@ Rules:
 - ``quick`` holds only the overrides of the quick run; each name must be a parameter of
   the notebook (the runner and ``tests/test_notebooks.py`` check it).
 - Every notebook's parameters cell defines ``figures_dir`` and ``tables_dir``.
+- ``ranges`` holds the allowed values of the notebook's numeric parameters
+  (:class:`Range`, one per name; a list parameter is checked element by element).  The
+  runner checks every value it passes (quick overrides and ``-p``) against them before the
+  kernel starts, so ``-p phi1_mm=1e300`` exits at once with a message naming the range;
+  ``tests/test_hostile_runner.py`` checks that each name is a parameter of its notebook and
+  that the defaults and quick overrides are inside.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from ..core.parameters import TABLE1
 
 #: Repository root (the package is installed in editable mode from it).
 REPO_ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
+
+
+@dataclass(frozen=True)
+class Range:
+    """Allowed values of one numeric notebook parameter: ``lo <= value <= hi`` (mm, s, ...).
+
+    Attributes
+    ----------
+    lo, hi : float, optional
+        Bounds (None: unbounded on that side).
+    lo_open, hi_open : bool
+        Exclude the bound itself (``lo_open=True`` with ``lo=0``: strictly positive).
+    integer : bool
+        The value must be an integer.
+    unit : str
+        Unit shown in the message (``mm``, ``s``, ``nm/s``, ...).
+    why : str
+        Where the range comes from, shown in the message.
+
+    ``None`` (a notebook's "use the built-in default") is always allowed; a list is checked
+    element by element.
+    """
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    integer: bool = False
+    unit: str = ""
+    why: str = ""
+
+    def describe(self) -> str:
+        """The range as text, e.g. ``3 <= value <= 36 mm`` or ``integer >= 1``."""
+        what = "integer" if self.integer else "value"
+        parts = []
+        if self.lo is not None:
+            parts.append(f"{self.lo:g} {'<' if self.lo_open else '<='} ")
+        parts.append(what)
+        if self.hi is not None:
+            parts.append(f" {'<' if self.hi_open else '<='} {self.hi:g}")
+        text = "".join(parts) + (f" {self.unit}" if self.unit else "")
+        return text + (f" ({self.why})" if self.why else "")
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is not allowed (None if it is)."""
+        if value is None:
+            return None
+        if isinstance(value, list | tuple):
+            for i, v in enumerate(value):
+                bad = self.problem(v)
+                if bad:
+                    return f"element [{i}]: {bad}"
+            return None
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return f"{value!r} is not a number"
+        if not math.isfinite(value):
+            return f"{value!r} is not finite"
+        if self.integer and float(value) != int(value):
+            return f"{value!r} is not an integer"
+        lo_bad = self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo)
+        hi_bad = self.hi is not None and (value >= self.hi if self.hi_open else value > self.hi)
+        if lo_bad or hi_bad:
+            return f"{value!r} is outside {self.describe()}"
+        return None
+
+
+def _r(lo=None, hi=None, unit="", *, lo_open=False, integer=False, why="") -> Range:
+    return Range(lo=lo, hi=hi, lo_open=lo_open, integer=integer, unit=unit, why=why)
+
+
+_LIM = TABLE1.limits
+#: An aperture of the paper's machine (Table 1: phi_min to phi0), mm.
+APERTURE_MM = _r(_LIM.phi_min_mm, _LIM.phi_max_mm, "mm", why="the Table 1 machine's aperture range")
+#: A length on the part (a positive number of mm up to 10 m).
+LENGTH_MM = _r(0, 1e4, "mm", lo_open=True)
+#: A margin, pad or other length that may be zero, mm.
+MARGIN_MM = _r(0, 1e4, "mm")
+#: A height, nm.
+HEIGHT_NM = _r(0, 1e5, "nm", lo_open=True)
+#: A random seed (numpy's SeedSequence takes 0 to 2**32 - 1 here).
+SEED = _r(0, 2**32 - 1, integer=True)
+#: An iteration limit.
+ITERATIONS = _r(1, 100_000, integer=True)
+#: Worker processes (0: serial).
+WORKERS = _r(0, 256, integer=True)
+#: Cells per side of a square map (8 to 2,000: 4 million cells).
+N_CELLS = _r(8, 2000, integer=True)
+#: Empirical factor r of eq. 6 (0 < r <= 1).
+R_FACTOR = _r(0, 1, lo_open=True)
+#: A speed, mm/s.
+SPEED_MM_S = _r(0, 1e5, "mm/s", lo_open=True)
+#: An acceleration, mm/s^2.
+ACCEL_MM_S2 = _r(0, 1e6, "mm/s^2", lo_open=True)
+#: A peak etch rate, nm/s.
+ETCH_NM_S = _r(0, 1e4, "nm/s", lo_open=True)
+#: A map or line sampling step, mm (10 um to 10 mm: keeps grids and figures finite).
+STEP_MM = _r(0.01, 10, "mm")
+#: A pixel pitch of a measured map, mm (the readers' range, vsibf.maps.io.PIXEL_MM_RANGE).
+PIXEL_MM = _r(1e-6, 1e4, "mm")
+#: Layers (2n) of a programming.
+LAYERS = _r(1, 64, integer=True)
+
+_CASE_MAP = {
+    "n_cells": N_CELLS,
+    "length_mm": LENGTH_MM,
+    "rms_nm": HEIGHT_NM,
+    "pv_nm": HEIGHT_NM,
+    "corr_length_mm": LENGTH_MM,
+    "seed": SEED,
+    "margin_mm": MARGIN_MM,
+}
+
+
+def _ranges(**kw: Range) -> Mapping[str, Range]:
+    return MappingProxyType(dict(kw))
 
 
 @dataclass(frozen=True)
@@ -57,6 +184,8 @@ class NotebookEntry:
         Typical full-run time on the reference machine (2 cores), minutes.
     optional : bool
         Hardware notebook: runs on the emulator unless its ``port`` is changed.
+    ranges : mapping of str to Range
+        Allowed values of numeric parameters, checked by the runner before the kernel starts.
     """
 
     name: str
@@ -66,6 +195,17 @@ class NotebookEntry:
     inputs: tuple[str, ...] = ()
     est_minutes: float = 0.2
     optional: bool = False
+    ranges: Mapping[str, Range] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for kind, paths in (("outputs", self.outputs), ("inputs", self.inputs)):
+            for rel in paths:
+                parts = Path(rel).parts
+                if Path(rel).is_absolute() or ".." in parts or not parts:
+                    raise ValueError(
+                        f"notebook {self.name!r}: {kind} entry {rel!r} must be a path inside the "
+                        "output root (relative, without '..')"
+                    )
 
     @property
     def path(self) -> Path:
@@ -79,12 +219,20 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         description="Teaching: a hand-set aperture profile, its removal, track and motor limits "
         "(sliders in JupyterLab; the static figure here)",
         outputs=("figures/fig00_explore.png",),
+        ranges=_ranges(
+            n_controls=_r(2, 50, integer=True),
+            v_scan_mm_s=SPEED_MM_S,
+            phi2_mm=APERTURE_MM,
+            r_etch_nm_s=ETCH_NM_S,
+            control_phi1_mm=APERTURE_MM,
+        ),
         est_minutes=0.1,
     ),
     NotebookEntry(
         name="01_ibf_schematic",
         description="Fig. 1: IBF with the variable diaphragm (schematic)",
         outputs=("figures/fig01_ibf_diaphragm.png",),
+        ranges=_ranges(phi1_mm=APERTURE_MM, phi2_mm=APERTURE_MM, phi0_mm=APERTURE_MM),
         est_minutes=0.1,
     ),
     NotebookEntry(
@@ -92,6 +240,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         description="Fig. 2: normalized Gaussian removal function, Phi1 = 18 mm, Phi2 = 36 mm",
         outputs=("figures/fig02_removal_function.png",),
         quick={"grid_step_mm": 2.0},
+        ranges=_ranges(phi1_mm=APERTURE_MM, phi2_mm=APERTURE_MM, grid_step_mm=STEP_MM),
         est_minutes=0.1,
     ),
     NotebookEntry(
@@ -123,6 +272,26 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "sweep_n_accel": 4,
             "sweep_n_periods": 3,
         },
+        ranges=_ranges(
+            line_length_mm=LENGTH_MM,
+            pitch_mm=STEP_MM,
+            mean_removal_nm=HEIGHT_NM,
+            amplitude_nm=_r(0, 1e5, "nm"),
+            period_mm=LENGTH_MM,
+            spot_fwhm_mm=LENGTH_MM,
+            phi2_mm=APERTURE_MM,
+            v_scan_mm_s=SPEED_MM_S,
+            rl_iterations=ITERATIONS,
+            vs_max_iter=ITERATIONS,
+            stage_v_max_mm_s=SPEED_MM_S,
+            stage_a_max_mm_s2=ACCEL_MM_S2,
+            sweep_a_min_mm_s2=ACCEL_MM_S2,
+            sweep_a_max_mm_s2=ACCEL_MM_S2,
+            sweep_n_accel=_r(1, 200, integer=True),
+            sweep_period_min_mm=LENGTH_MM,
+            sweep_period_max_mm=LENGTH_MM,
+            sweep_n_periods=_r(1, 200, integer=True),
+        ),
         est_minutes=0.1,
     ),
     NotebookEntry(
@@ -145,6 +314,14 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/line_optimisation_quality_gps.tex",
         ),
         quick={"ds_mm": 2.0, "max_iter": 15},
+        ranges=_ranges(
+            length_mm=LENGTH_MM,
+            ds_mm=STEP_MM,
+            phi2_mm=APERTURE_MM,
+            r=R_FACTOR,
+            max_iter=ITERATIONS,
+            shoulder_slope_ratio=_r(0, 100, lo_open=True),
+        ),
         est_minutes=0.25,
     ),
     NotebookEntry(
@@ -165,6 +342,13 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "widths_mm": [12.0, 24.0],
             "layers_list": [2, 4],
         },
+        ranges=_ranges(
+            **_CASE_MAP,
+            fig4_width_mm=APERTURE_MM,
+            fig4_layers=LAYERS,
+            widths_mm=APERTURE_MM,
+            layers_list=LAYERS,
+        ),
         est_minutes=0.1,
     ),
     NotebookEntry(
@@ -196,6 +380,16 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "centre_size_mm": 72.0,
             "max_iter": 4,
         },
+        ranges=_ranges(
+            **_CASE_MAP,
+            centre_size_mm=LENGTH_MM,
+            max_iter=ITERATIONS,
+            r=R_FACTOR,
+            r_etch_nm_s=ETCH_NM_S,
+            floor_safety=_r(0, 100, lo_open=True),
+            regularization=_r(0, 1e3),
+            workers=WORKERS,
+        ),
         est_minutes=0.3,
     ),
     NotebookEntry(
@@ -212,6 +406,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         ),
         inputs=("paper_tables/maps_case1.nc",),
         quick={"n_rates": 21},
+        ranges=_ranges(pad_nm_s=_r(0, 100, "nm/s"), n_rates=_r(2, 10_001, integer=True)),
         est_minutes=0.2,
     ),
     NotebookEntry(
@@ -244,6 +439,18 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "centre_size_mm": 72.0,
             "max_iter": 4,
         },
+        ranges=_ranges(
+            seeds=SEED,
+            corr_lengths_mm=LENGTH_MM,
+            reference_seed=SEED,
+            reference_corr_length_mm=LENGTH_MM,
+            n_cells=N_CELLS,
+            length_mm=LENGTH_MM,
+            margin_mm=MARGIN_MM,
+            centre_size_mm=LENGTH_MM,
+            max_iter=ITERATIONS,
+            workers=WORKERS,
+        ),
         est_minutes=7.0,
     ),
     NotebookEntry(
@@ -270,6 +477,28 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "corr_length_mm": 8.0,
             "max_iter": 4,
         },
+        ranges=_ranges(
+            pixel_mm=PIXEL_MM,
+            seeds=SEED,
+            diameter_mm=LENGTH_MM,
+            field_mm=LENGTH_MM,
+            synthetic_pixel_mm=STEP_MM,
+            rms_nm=HEIGHT_NM,
+            corr_length_mm=LENGTH_MM,
+            phi_min_mm=_r(0, 1e3, "mm", lo_open=True),
+            phi_max_mm=_r(0, 1e3, "mm", lo_open=True),
+            full_range_s=_r(0, 1e4, "s", lo_open=True),
+            phi0_mm=_r(0, 1e3, "mm", lo_open=True),
+            r_etch_nm_s=ETCH_NM_S,
+            width_mm=_r(0, 1e3, "mm", lo_open=True),
+            layers=LAYERS,
+            margin_mm=MARGIN_MM,
+            pad_mm=MARGIN_MM,
+            centre_margin_mm=MARGIN_MM,
+            r=R_FACTOR,
+            max_iter=ITERATIONS,
+            workers=WORKERS,
+        ),
         est_minutes=0.1,
     ),
     NotebookEntry(
@@ -296,6 +525,22 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "dwell_floors_s": [0.0],
             "seeds": [3],
         },
+        ranges=_ranges(
+            stages_v_max_mm_s=SPEED_MM_S,
+            stages_a_max_mm_s2=ACCEL_MM_S2,
+            dwell_floors_s=_r(0, 1e3, "s"),
+            seeds=SEED,
+            n_cells=N_CELLS,
+            length_mm=LENGTH_MM,
+            corr_length_mm=LENGTH_MM,
+            margin_mm=MARGIN_MM,
+            centre_size_mm=LENGTH_MM,
+            max_iter=ITERATIONS,
+            round_seed=SEED,
+            round_width_mm=_r(0, 1e3, "mm", lo_open=True),
+            round_phi0_mm=_r(0, 1e3, "mm", lo_open=True),
+            workers=WORKERS,
+        ),
         est_minutes=0.8,
     ),
     NotebookEntry(
@@ -334,6 +579,18 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "dwell_s": 0.5,
             "dynamics_distance_mm": 13.0,
         },
+        ranges=_ranges(
+            seed=SEED,
+            planted_gear=_r(0.5, 2.0),
+            planted_backlash_mm=_r(0, 1, "mm"),
+            gauge_noise_mm=_r(0, 1, "mm"),
+            targets_mm=_r(0, 1e3, "mm"),
+            repetitions=_r(1, 100, integer=True),
+            overrun_mm=_r(0, 100, "mm"),
+            dwell_s=_r(0, 3600, "s"),
+            dynamics_distance_mm=_r(0, 1e3, "mm", lo_open=True),
+            travel_mm=_r(0, 1e3, "mm"),
+        ),
         est_minutes=0.2,
         optional=True,
     ),

@@ -228,7 +228,24 @@ def validate(e: NotebookEntry, params: Mapping[str, Any], *, option: str = "para
                 f"notebook {e.name!r}: {option} {name}={value!r} is {_kind(value)}, "
                 f"but its default {known[name]['default']} is {_kind(default)}"
             )
+    check_ranges(e, params, option=option)
     return known
+
+
+def check_ranges(e: NotebookEntry, params: Mapping[str, Any], *, option: str = "parameter") -> None:
+    """Check each value against the manifest's :attr:`NotebookEntry.ranges` (one place).
+
+    Raises :class:`RunnerInputError` naming the notebook, the parameter, its value and the
+    allowed range (e.g. ``phi1_mm=-18 is outside 3 <= value <= 36 mm``).
+    """
+    for name, value in params.items():
+        rule = e.ranges.get(name)
+        bad = rule.problem(value) if rule is not None else None
+        if bad:
+            shown = repr(value) if len(repr(value)) <= 80 else repr(value)[:80] + "..."
+            raise RunnerInputError(
+                f"notebook {e.name!r}: {option} {name}={shown}: {bad}; allowed: {rule.describe()}"
+            )
 
 
 def run_parameters(
@@ -255,10 +272,16 @@ def check_output_root(out_root: Path) -> None:
     """
     if out_root.exists() and not out_root.is_dir():
         raise RunnerInputError(f"--out {out_root}: is a file, not a folder")
-    for sub in (out_root, out_root / "figures", out_root / "paper_tables", out_root / EXECUTED_DIR):
+    subs = ("figures", "paper_tables", "build", EXECUTED_DIR)
+    for sub in (out_root, *(out_root / d for d in subs)):
         try:
             if sub.exists() and not sub.is_dir():
                 raise RunnerInputError(f"--out {out_root}: {sub} is a file, not a folder")
+            if sub != out_root and sub.is_symlink():
+                raise RunnerInputError(
+                    f"--out {out_root}: {sub} is a symbolic link; the runner writes only "
+                    "into real folders inside its output root"
+                )
             sub.mkdir(parents=True, exist_ok=True)
             with tempfile.NamedTemporaryFile(dir=sub, prefix=".vsibf-write-check-"):
                 pass
@@ -267,6 +290,32 @@ def check_output_root(out_root: Path) -> None:
             raise RunnerInputError(
                 f"--out {out_root}: cannot create or write {sub}: {reason}"
             ) from None
+
+
+def confined(out_root: Path, rel: str | Path, *, what: str = "file") -> Path:
+    """``out_root / rel``, refused unless it stays inside ``out_root`` and is no symlink.
+
+    Every path the runner reads or writes under the output root goes through here: an
+    absolute ``rel``, one with ``..``, or one whose existing part (the file or a folder
+    on the way) is a symbolic link, or that resolves outside the root, raises
+    :class:`RunnerInputError` naming it.
+    """
+    root = Path(out_root).resolve()
+    rel = Path(rel)
+    if rel.is_absolute() or ".." in rel.parts:
+        raise RunnerInputError(f"{what} {rel.as_posix()!r} is not a path inside {root}")
+    path = root / rel
+    part = root
+    for name in rel.parts:
+        part = part / name
+        if part.is_symlink():
+            raise RunnerInputError(
+                f"{what} {rel.as_posix()} under {root}: {part.relative_to(root).as_posix()} is a "
+                "symbolic link; the runner reads and writes only real files inside its root"
+            )
+    if not path.resolve().is_relative_to(root):
+        raise RunnerInputError(f"{what} {rel.as_posix()} resolves outside {root}")
+    return path
 
 
 def sha256(path: Path) -> str:
@@ -298,7 +347,9 @@ def check_netcdf(path: Path) -> None:
 
 def read_run_log(out_root: Path) -> dict:
     """The run log (``build/run-log.json``) of an output root, ``{}`` if absent or unreadable."""
-    path = out_root / RUN_LOG
+    path = Path(out_root) / RUN_LOG
+    if path.is_symlink():
+        return {}
     try:
         log = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -330,7 +381,7 @@ def check_inputs(
     log = read_run_log(out_root).get("notebooks", {})
     skip = set(skip)
     for rel in (r for r in e.inputs if r not in skip):
-        path = out_root / rel
+        path = confined(out_root, rel, what=f"notebook {e.name!r} input")
         producer = _producer(rel, manifest)
         rerun = (
             f"; run {producer.name} first (python -m vsibf reproduce --only {producer.name}"
@@ -578,7 +629,8 @@ def run_notebook(
     failed = executed.with_name(executed.stem + ".failed.ipynb")
     work = executed.with_name(f".{executed.stem}.running{os.getpid()}.ipynb")
     log = executed.with_suffix(".log")
-    outputs = [out_root / p for p in e.outputs]
+    outputs = [confined(out_root, p, what=f"notebook {e.name!r} output") for p in e.outputs]
+    clean_stale_files(out_root, manifest)
     before = _snapshot(outputs)
 
     def kept() -> str:
@@ -659,6 +711,124 @@ def run_notebook(
     return RunResult(e.name, seconds, outputs, executed, params)
 
 
+#: Lock file of the run log (``filelock``), next to it.
+RUN_LOG_LOCK = Path("build") / ".run-log.json.lock"
+#: Seconds a process waits for the run log's lock before giving up.
+RUN_LOG_LOCK_TIMEOUT_S = 120.0
+
+
+def record_in_run_log(out_root: Path, name: str, record: Mapping[str, Any]) -> Path:
+    """Set ``notebooks[name] = record`` in ``build/run-log.json`` under a lock; returns the log.
+
+    The read-modify-write is done holding a ``filelock.FileLock`` on
+    ``build/.run-log.json.lock``, so runs in parallel processes (two ``--only`` runs into
+    one ``--out``) keep each other's entries; the file is replaced atomically (a reader
+    never sees half of it).  A log that exists but is not a run log (corrupt JSON, another
+    shape) is not overwritten: it is renamed aside to ``run-log.corrupt-N.json`` (N the
+    first free counter) and a new log is started.
+    """
+    from filelock import FileLock, Timeout
+
+    root = Path(out_root)
+    path = confined(root, RUN_LOG, what="run log")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(str(confined(root, RUN_LOG_LOCK, what="run log lock")))
+    try:
+        with lock.acquire(timeout=RUN_LOG_LOCK_TIMEOUT_S):
+            log = read_run_log(root)
+            if not log and path.exists() and path.stat().st_size > 0:
+                aside = _free_name(path, "corrupt")
+                os.replace(path, aside)
+                print(
+                    f"vsibf reproduce: {path} was not a readable run log; kept as {aside.name}",
+                    file=sys.stderr,
+                )
+            log = log or {"notebooks": {}}
+            log["notebooks"][name] = dict(record)
+            _atomic.write_text(path, json.dumps(log, indent=1, sort_keys=True) + "\n")
+    except Timeout:
+        raise ReproduceError(
+            f"could not lock {path} within {RUN_LOG_LOCK_TIMEOUT_S:g} s (another run holds "
+            f"{lock.lock_file}); notebook {name!r} ran but is not recorded"
+        ) from None
+    return path
+
+
+def _free_name(path: Path, tag: str) -> Path:
+    """``stem.TAG-N.suffix`` next to ``path`` for the first N (1, 2, ...) not taken."""
+    n = 1
+    while True:
+        cand = path.with_name(f"{path.stem}.{tag}-{n}{path.suffix}")
+        if not cand.exists() and not cand.is_symlink():
+            return cand
+        n += 1
+
+
+#: Working files the runner makes in ``build/notebooks/`` (``pid`` = the process that made it).
+_RUNNER_TEMP = (
+    re.compile(r"^\.(?P<stem>[\w.-]+)\.running(?P<pid>\d+)\.ipynb$"),
+    re.compile(r"^\.(?P<stem>[\w.-]+\.log)\.tmp(?P<pid>\d+)$"),
+)
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return pid < 2**22  # someone else's process (or an impossible pid: dead)
+    return True
+
+
+def clean_stale_files(out_root: Path, manifest: Sequence[NotebookEntry] = MANIFEST) -> list[Path]:
+    """Remove the runner's working files left by processes that died (SIGKILL); return them.
+
+    Only names the runner makes are touched, and only when the process id in the name is
+    no longer running: ``build/notebooks/.NAME[.quick].runningPID.ipynb`` (papermill's
+    working copy), ``build/notebooks/.NAME[.quick].log.tmpPID`` (the kernel log being
+    written) and the atomic writers' ``.STEM.tmpPID.SUFFIX`` of a manifest output
+    (``vsibf.core.atomic``), for the notebooks of ``manifest``.
+    """
+    root = Path(out_root)
+    names = {e.name for e in manifest} | {f"{e.name}.quick" for e in manifest}
+    removed: list[Path] = []
+
+    def drop(p: Path, pid: int) -> None:
+        if _pid_alive(pid) or not (p.is_file() or p.is_symlink()):
+            return
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+            removed.append(p)
+
+    executed_dir = root / EXECUTED_DIR
+    if executed_dir.is_dir() and not executed_dir.is_symlink():
+        for p in executed_dir.iterdir():
+            for pattern in _RUNNER_TEMP:
+                m = pattern.match(p.name)
+                if m and m["stem"].removesuffix(".log") in names:
+                    drop(p, int(m["pid"]))
+    for e in manifest:
+        for rel in e.outputs:
+            out = root / rel
+            folder = out.parent
+            if not folder.is_dir() or folder.is_symlink():
+                continue
+            pat = re.compile(rf"^\.{re.escape(out.stem)}\.tmp(?P<pid>\d+){re.escape(out.suffix)}$")
+            for p in folder.glob(f".{glob_escape(out.stem)}.tmp*"):
+                m = pat.match(p.name)
+                if m:
+                    drop(p, int(m["pid"]))
+    return removed
+
+
+def glob_escape(text: str) -> str:
+    """``text`` with glob's special characters escaped (``[``, ``*``, ``?``)."""
+    return re.sub(r"([\[\]*?])", r"[\1]", text)
+
+
 def _record_run(
     out_root: Path,
     e: NotebookEntry,
@@ -668,9 +838,8 @@ def _record_run(
     executed: Path,
     outputs: Sequence[Path],
 ) -> None:
-    """Add ``e``'s run to ``build/run-log.json`` (atomically; sorted keys, no timestamps)."""
-    log = read_run_log(out_root) or {"notebooks": {}}
-    log["notebooks"][e.name] = {
+    """Add ``e``'s run to ``build/run-log.json`` (:func:`record_in_run_log`; no timestamps)."""
+    record = {
         "mode": "quick" if quick else "full",
         "notebook": _relative_to(e.path, REPO_ROOT),
         "notebook_sha256": sha256(e.path),
@@ -678,7 +847,7 @@ def _record_run(
         "parameters": dict(params),
         "outputs": {_relative_to(p, out_root): sha256(p) for p in outputs},
     }
-    _atomic.write_text(out_root / RUN_LOG, json.dumps(log, indent=1, sort_keys=True) + "\n")
+    record_in_run_log(out_root, e.name, record)
 
 
 def select(
@@ -730,6 +899,9 @@ def preflight(
         validate(e, dict(e.quick) if quick else {}, option="quick override")
         validate(e, user, option="-p parameter")
     check_output_root(out_root)
+    for e in entries:
+        for rel in e.outputs:
+            confined(out_root, rel, what=f"notebook {e.name!r} output")
     made_here: set[str] = set()
     for e in entries:
         check_inputs(e, out_root, quick=quick, manifest=manifest, skip=made_here)
