@@ -4,6 +4,7 @@ head-to-head. Imports everything above, nothing of figures, hardware or compendi
 
 from .claims import build_claims, verdict_counts
 from .ensemble import (
+    EnsembleLogError,
     best_matching,
     ensemble_surface,
     error_budget_table,
@@ -16,6 +17,7 @@ from .headtohead import COLUMNS, variable_spot_rows, verdicts
 
 __all__ = [
     "COLUMNS",
+    "EnsembleLogError",
     "best_matching",
     "build_claims",
     "ensemble_surface",

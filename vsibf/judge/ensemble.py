@@ -23,7 +23,9 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
+from io import StringIO
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -156,17 +158,104 @@ def member_rows(
 # --------------------------------------------------------------------------- the ensemble
 
 
-def _read_log(path: Path) -> pd.DataFrame | None:
-    """Rows logged so far (a torn last line, from a kill mid-write, is dropped)."""
+#: Columns that identify one row of the ensemble log (a member's case).
+ROW_KEYS = (*MEMBER_KEYS, "case")
+
+
+class EnsembleLogError(ValueError):
+    """An ensemble log (CSV rows or its JSON parameters) that cannot be read; nothing is lost."""
+
+
+def _corrupt(path: Path, meta_path: Path, what: str) -> EnsembleLogError:
+    kept = [str(p) for p in (path, meta_path) if p.exists()]
+    return EnsembleLogError(
+        f"ensemble log {path.name}: {what}; nothing was changed or deleted: kept as they are: "
+        f"{', '.join(kept) or 'none'}; move them aside (or delete them) to start a new log, or "
+        "repair them to resume"
+    )
+
+
+def _read_log(path: Path, meta_path: Path | None = None) -> pd.DataFrame | None:
+    """Rows logged so far, one per (member, case): a torn last line (a kill mid-write) is
+    dropped, a row logged twice is kept once (the last).
+
+    Raises :class:`EnsembleLogError` (saying what was kept and where) for a log that is not
+    the ensemble's CSV: unreadable bytes, ragged rows, missing key columns, non-numeric keys.
+    """
+    meta_path = path.with_suffix(".json") if meta_path is None else meta_path
     if not path.exists() or path.stat().st_size == 0:
         return None
-    text = path.read_text()
-    if not text.endswith("\n"):
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise _corrupt(
+            path, meta_path, f"not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from None
+    torn = not text.endswith("\n")
+    if torn:
         text = text[: text.rfind("\n") + 1]
+    if text.count("\n") <= 1:
+        if torn:
+            write_text(path, text)
+        return None
+    try:
+        df = pd.read_csv(StringIO(text))
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise _corrupt(path, meta_path, f"not a readable CSV log ({first})") from None
+    missing = [k for k in ROW_KEYS if k not in df.columns]
+    if missing:
+        raise _corrupt(path, meta_path, f"has no column(s) {missing} (columns {list(df.columns)})")
+    for k in MEMBER_KEYS:
+        v = pd.to_numeric(df[k], errors="coerce")
+        if v.isna().any() or not np.isfinite(v.to_numpy(float)).all():
+            line = int(np.flatnonzero(v.isna() | ~np.isfinite(v.to_numpy(float)))[0]) + 2
+            raise _corrupt(path, meta_path, f"column {k!r} is not numeric at line {line}")
+        df[k] = v
+    if not (df["seed"] == df["seed"].round()).all():
+        raise _corrupt(path, meta_path, "column 'seed' holds non-integer values")
+    df["seed"] = df["seed"].astype(int)
+    df["corr_length_mm"] = df["corr_length_mm"].astype(float)
+    if torn:  # only a log that reads as the ensemble's is rewritten (without the torn line)
         write_text(path, text)
-    from io import StringIO
+    return df.drop_duplicates(subset=list(ROW_KEYS), keep="last").reset_index(drop=True)
 
-    return pd.read_csv(StringIO(text)) if text.count("\n") > 1 else None
+
+def _read_meta(meta_path: Path, log: Path) -> Any:
+    """The parameters a log was written with (None if absent); clear error if corrupt."""
+    if not meta_path.exists():
+        return None
+    try:
+        return json.loads(meta_path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise _corrupt(
+            log, meta_path, f"its parameters {meta_path.name} are not JSON ({first})"
+        ) from None
+
+
+def _keep_aside(log: Path, meta_path: Path) -> Path:
+    """Rename a stale log (and its parameters) to the first free ``NAME.stale[-N].csv``."""
+    n = 1
+    while True:
+        tag = "stale" if n == 1 else f"stale-{n}"
+        csv, js = log.with_suffix(f".{tag}.csv"), log.with_suffix(f".{tag}.json")
+        if not (csv.exists() or js.exists() or csv.is_symlink() or js.is_symlink()):
+            break
+        n += 1
+    log.replace(csv)
+    if meta_path.exists():
+        meta_path.replace(js)
+    return csv
+
+
+def complete_members(rows: pd.DataFrame | None, cases: Sequence[str]) -> set[tuple[float, int]]:
+    """``(corr_length_mm, seed)`` of the members whose every case in ``cases`` is logged."""
+    if rows is None or rows.empty:
+        return set()
+    want = set(cases)
+    got = rows.groupby(list(MEMBER_KEYS))["case"].agg(set)
+    return {(float(c), int(s)) for (c, s), v in got.items() if want <= v}
 
 
 def run_ensemble(
@@ -182,9 +271,12 @@ def run_ensemble(
 ) -> pd.DataFrame:
     """Run every ``(corr_length, seed)`` member; rows are appended to ``log_path`` as they finish.
 
-    A log written with the same parameters (``<log_path>.json``) is resumed: members already
-    in it are not rerun.  A log from other parameters is renamed ``*.stale.csv`` and a new
-    one started.  Returns all rows (``member_rows`` columns), sorted by case order, then
+    A log written with the same parameters (``<log_path>.json``) is resumed: members whose
+    every case row is in it are not rerun; a member with only some of its rows (killed
+    between rows) is run again, and a row logged twice counts once.  A log from other
+    parameters is kept: renamed ``*.stale.csv`` (``*.stale-2.csv``, ... when taken, with its
+    ``.json``) and a new one started.  A corrupt log raises :class:`EnsembleLogError` and is
+    left as it is.  Returns all rows (``member_rows`` columns), sorted by case order, then
     correlation length and seed.
     """
     seeds = [check_int("seeds[i]", s, lo=0) for s in seeds]
@@ -204,16 +296,21 @@ def run_ensemble(
     }
     done = None
     if log.exists():
-        old = json.loads(meta_path.read_text()) if meta_path.exists() else None
+        old = _read_meta(meta_path, log)
         if old == meta:
-            done = _read_log(log)
+            done = _read_log(log, meta_path)
         else:
-            log.replace(log.with_suffix(".stale.csv"))
+            aside = _keep_aside(log, meta_path)
+            if progress:
+                progress(f"{log} was written with other parameters: kept as {aside.name}")
     write_text(meta_path, json.dumps(meta, indent=1, sort_keys=True) + "\n")
-    have = set() if done is None else set(zip(done["corr_length_mm"], done["seed"]))
-    todo = [(c, s) for c in cls for s in seeds if (c, s) not in have]
-    if progress and have:
-        progress(f"resuming {log}: {len(have)} member(s) done, {len(todo)} to go")
+    have = complete_members(done, [sp.name for sp in specs])
+    todo = [(c, s) for c in cls for s in seeds if (float(c), int(s)) not in have]
+    if progress and done is not None:
+        partial = {(float(c), int(s)) for c, s in zip(done["corr_length_mm"], done["seed"])}
+        partial -= have
+        again = f" ({len(partial)} partial member(s) run again)" if partial else ""
+        progress(f"resuming {log}: {len(have)} member(s) done, {len(todo)} to go{again}")
     for k, (c, s) in enumerate(todo, 1):
         z = ensemble_surface(s, c, **surface_kwargs)
         results = run_cases(z, list(specs), settings, executor=executor, progress=False)
@@ -227,7 +324,7 @@ def run_ensemble(
             c2 = {r["case"]: r["rms_centre_nm"] for r in rows}
             shown = ", ".join(f"{k2} {v:.3f}" for k2, v in c2.items())
             progress(f"[{k}/{len(todo)}] cl {c:g} mm seed {s}: centre RMS {shown} nm")
-    out = _read_log(log)
+    out = _read_log(log, meta_path)
     keep = out[out["corr_length_mm"].isin(cls) & out["seed"].isin(seeds)].copy()
     order = {s.name: i for i, s in enumerate(specs)}
     keep["_o"] = keep["case"].map(order)
@@ -241,7 +338,13 @@ SUMMARY_QUANTITIES = (*METRICS, "scan_time_min", "process_time_min", *BUDGET)
 
 
 def summarise(rows: pd.DataFrame) -> pd.DataFrame:
-    """Per case and correlation length: n, mean, sd, p10, p50, p90 of every quantity."""
+    """Per case and correlation length: n, mean, sd, p10, p50, p90 of every quantity.
+
+    A row given twice (same case, correlation length and seed) counts once: ``n`` is the
+    number of members.
+    """
+    if all(k in rows.columns for k in ROW_KEYS):
+        rows = rows.drop_duplicates(subset=list(ROW_KEYS), keep="last")
     out = []
     cases = list(dict.fromkeys(rows["case"]))
     for case in cases:
