@@ -101,11 +101,11 @@ class Range:
                     return f"element [{i}]: {bad}"
             return None
         if isinstance(value, bool) or not isinstance(value, int | float):
-            return f"{value!r} is not a number"
+            return f"{value!r} is not a number (allowed: {self.describe()})"
         if not math.isfinite(value):
-            return f"{value!r} is not finite"
+            return f"{value!r} is not finite (allowed: {self.describe()})"
         if self.integer and float(value) != int(value):
-            return f"{value!r} is not an integer"
+            return f"{value!r} is not an integer (allowed: {self.describe()})"
         lo_bad = self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo)
         hi_bad = self.hi is not None and (value >= self.hi if self.hi_open else value > self.hi)
         if lo_bad or hi_bad:

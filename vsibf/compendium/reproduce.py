@@ -243,9 +243,7 @@ def check_ranges(e: NotebookEntry, params: Mapping[str, Any], *, option: str = "
         bad = rule.problem(value) if rule is not None else None
         if bad:
             shown = repr(value) if len(repr(value)) <= 80 else repr(value)[:80] + "..."
-            raise RunnerInputError(
-                f"notebook {e.name!r}: {option} {name}={shown}: {bad}; allowed: {rule.describe()}"
-            )
+            raise RunnerInputError(f"notebook {e.name!r}: {option} {name}={shown}: {bad}")
 
 
 def run_parameters(
