@@ -23,6 +23,12 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     On an exception (including ``KeyboardInterrupt``) the temporary file is removed and
     ``path`` is left as it was.  The parent folder is created if missing.
 
+    Nothing is written through a symbolic link: a file or link already at the temporary
+    name (planted there, or left by a killed process with the same id) is removed before
+    the caller writes, the temporary file must be a regular file when it is renamed, and
+    the rename replaces a link at ``path`` itself, never the file it points at.  The
+    temporary name is ``.STEM.tmpPID.SUFFIX`` (the runner cleans those of dead processes).
+
     Examples
     --------
     >>> with atomic_path("table.csv") as tmp:  # doctest: +SKIP
@@ -31,11 +37,18 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     dest = Path(path)
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_name(f".{dest.stem}.tmp{os.getpid()}{dest.suffix}")
+    if tmp.is_symlink() or tmp.exists():
+        tmp.unlink()
     try:
         yield tmp
+        if tmp.is_symlink() or not tmp.is_file():
+            raise OSError(f"{tmp} is not a regular file after writing; {dest} is left as it was")
         # Flush the data to disk before the rename, so the rename cannot outlive it.
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
+        fd = os.open(tmp, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, dest)
     finally:
         with contextlib.suppress(FileNotFoundError):
