@@ -347,3 +347,30 @@ def test_symlinked_output_file_is_refused(tmp_path, capsys, no_execution):
     assert code == USAGE
     assert "fig01_ibf_diaphragm.png is a symbolic link" in err
     assert victim.read_bytes() == b"my thesis"
+
+
+@pytest.mark.parametrize("name", ["echo.log", "echo.failed.ipynb"])
+def test_symlinked_working_file_is_refused(tiny_notebook, tmp_path, name):
+    e = tiny_notebook("echo", "", "print('hi')")
+    out = tmp_path / "out"
+    (out / "build" / "notebooks").mkdir(parents=True)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    os.symlink(victim, out / "build" / "notebooks" / name)
+    with pytest.raises(rp.RunnerInputError, match=rf"{re.escape(name)} is a symbolic link"):
+        rp.run_notebook(e, out, manifest=(e,))
+    assert victim.read_text() == "precious"
+
+
+def test_planted_links_at_our_temporary_names_are_not_followed(tiny_notebook, tmp_path):
+    e = tiny_notebook("echo", "", "import sys\nprint('to stderr', file=sys.stderr)")
+    out = tmp_path / "out"
+    nbdir = out / "build" / "notebooks"
+    nbdir.mkdir(parents=True)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    for planted in (f".echo.log.tmp{os.getpid()}", f".echo.running{os.getpid()}.ipynb"):
+        os.symlink(victim, nbdir / planted)
+    rp.run_notebook(e, out, manifest=(e,))
+    assert victim.read_text() == "precious"
+    assert (nbdir / "echo.ipynb").is_file() and not (nbdir / "echo.log").is_symlink()

@@ -533,8 +533,10 @@ def _stderr_to(path: Path) -> Iterator[None]:
         return
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     sys.stderr.flush()
+    if tmp.is_symlink() or tmp.exists():  # never write through a planted link
+        tmp.unlink()
     try:
-        with open(tmp, "wb") as fh:
+        with open(tmp, "xb") as fh:
             os.dup2(fh.fileno(), 2)
             try:
                 yield
@@ -629,6 +631,10 @@ def run_notebook(
     log = executed.with_suffix(".log")
     outputs = [confined(out_root, p, what=f"notebook {e.name!r} output") for p in e.outputs]
     clean_stale_files(out_root, manifest)
+    for p in (failed, log):  # the runner's own files: never written through a link
+        confined(out_root, p.relative_to(out_root), what=f"notebook {e.name!r} working file")
+    if work.is_symlink() or work.exists():
+        work.unlink()
     before = _snapshot(outputs)
 
     def kept() -> str:
