@@ -374,3 +374,21 @@ def test_planted_links_at_our_temporary_names_are_not_followed(tiny_notebook, tm
     rp.run_notebook(e, out, manifest=(e,))
     assert victim.read_text() == "precious"
     assert (nbdir / "echo.ipynb").is_file() and not (nbdir / "echo.log").is_symlink()
+
+
+@pytest.mark.parametrize(
+    "record", ["a string", 3, ["outputs"], {"outputs": ["paper_tables/maps_case1.nc"]}]
+)
+def test_mistyped_run_log_record_is_a_clear_error(tmp_path, capsys, no_execution, record):
+    out = tmp_path / "out"
+    (out / "paper_tables").mkdir(parents=True)
+    (out / "paper_tables" / "maps_case1.nc").write_bytes(
+        (mf.REPO_ROOT / "paper_tables" / "maps_case1.nc").read_bytes()
+    )
+    (out / "build").mkdir()
+    log = json.dumps({"notebooks": {"07_figuring_2d": record}})
+    (out / rp.RUN_LOG).write_text(log)
+    code, err = _run(["--only", "08_etch_rate_tuning"], tmp_path, capsys)
+    assert code == USAGE
+    assert "malformed record for 07_figuring_2d" in err
+    assert (out / rp.RUN_LOG).read_text() == log

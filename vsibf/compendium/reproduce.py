@@ -399,6 +399,14 @@ def check_inputs(
             except RunnerInputError as exc:
                 raise RunnerInputError(f"notebook {e.name!r} reads {exc}{rerun}") from None
         record = log.get(producer.name) if producer else None
+        if record is not None and not (
+            isinstance(record, dict) and isinstance(record.get("outputs", {}), dict)
+        ):
+            raise RunnerInputError(
+                f"notebook {e.name!r} reads {rel}, but the run log {RUN_LOG} holds a malformed "
+                f"record for {producer.name} (not a dict of outputs); it is kept as it is: "
+                f"rerun {producer.name}{rerun}"
+            )
         if record and rel in record.get("outputs", {}):
             if record["outputs"][rel] != sha256(path):
                 raise RunnerInputError(
