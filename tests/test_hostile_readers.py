@@ -406,7 +406,7 @@ def test_bom_text_grid_keeps_its_first_row(tmp_path):
 def test_xyz_with_a_tiny_step_is_refused_not_a_huge_grid(tmp_path):
     """4 points whose smallest x step is 1e-6 mm would be a 3,000,001 x 2 grid."""
     p = _text(tmp_path, "0 0 1\n0.000001 0 2\n1 1 3\n3 1 4\n")
-    with pytest.raises(ValueError, match=r"4 points span a 3000001 x 2 grid"):
+    with pytest.raises(ValueError, match=r"4 points whose smallest x step is 1e-06 mm span 3e\+06"):
         read_surface(p, units="nm", lateral_units="mm")
 
 
@@ -550,3 +550,15 @@ def test_mat73_huge_variable_is_refused_before_loading(tmp_path, monkeypatch):
 def test_read_surface_of_a_non_path(path):
     with pytest.raises(ValueError, match=r"path=.* is not a file path"):
         read_surface(path)
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        "0 0 1\n1e-300 0 2\n1e300 1 3\n1 1 4\n",  # a span of 1e600 steps: overflow
+        "0 0 1\n1e-9 0 2\n1e9 1 3\n",
+    ],
+)
+def test_xyz_with_an_absurd_span_is_refused_before_any_grid(tmp_path, body):
+    with pytest.raises(ValueError, match="not on one uniform grid"):
+        read_surface(_text(tmp_path, body), units="nm")

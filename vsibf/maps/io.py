@@ -831,6 +831,15 @@ def _xyz(a: np.ndarray, path: Path, units: str, lu: str) -> xr.DataArray:
             raise _bad(path, f"x y z text: {label} takes a single value")
         d = np.diff(u)
         pitch = float(d.min())
+        with np.errstate(over="ignore"):
+            span = (float(u[-1]) - float(u[0])) / pitch + 1
+        if not math.isfinite(span) or span > MAX_CELLS or span > a.shape[0] / MIN_XYZ_FILL:
+            raise _bad(
+                path,
+                f"x y z text: {a.shape[0]} points whose smallest {label} step is {pitch:g} mm "
+                f"span {span:.3g} grid columns along {label}: the points are not on one "
+                f"uniform grid (they must fill at least {MIN_XYZ_FILL:g} of it)",
+            )
         k = np.rint((c - u[0]) / pitch).astype(int)
         if np.max(np.abs(u[0] + k * pitch - c)) > 1e-3 * pitch:
             raise _bad(path, f"x y z text: {label} is not on a uniform grid (pitch {pitch:g} mm)")
