@@ -15,7 +15,7 @@ STAMP  := $(VENV)/.vsibf-installed
 LABSTAMP := $(VENV)/.vsibf-lab-installed
 REPORTSTAMP := $(VENV)/.vsibf-report-installed
 
-.PHONY: reproduce report test lab venv benchmark clean
+.PHONY: reproduce report verify test lab venv benchmark clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,10 @@ venv: $(STAMP)
 
 reproduce: $(STAMP)
 	$(PY) -m vsibf reproduce $(ARGS)
+
+# Compare the last run's tables (or ARGS='--build DIR') with the committed ones.
+verify: $(STAMP)
+	$(PY) -m vsibf verify $(ARGS)
 
 $(REPORTSTAMP): $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check -c $(CONSTRAINTS) -e ".[report]"

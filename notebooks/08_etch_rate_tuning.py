@@ -43,10 +43,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vsibf.core import PAPER_ETCH_RATE_OPTIMUM, write_table
+from vsibf.core import PAPER_ETCH_RATE_OPTIMUM, write_netcdf, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig11_etch_rate_tuning
-from vsibf.pipeline import load_unit_maps, save_dataset
+from vsibf.pipeline import load_unit_maps
 from vsibf.prediction import (
     etch_rate_axes,
     etch_rate_closed_form,
@@ -76,7 +76,7 @@ print(f"at the programmed rates (1, 1) nm/s: RMSD {rmsd_11:.4f} nm")
 # %%
 tab = grid.to_dataframe().reset_index()[["rate1_nm_s", "rate2_nm_s", "rmsd_nm"]]
 write_table(tab, "etch_rate_tuning", tables_dir, float_decimals=5, formats=("csv",))
-save_dataset(grid.to_dataset(), Path(tables_dir) / "etch_rate_tuning.nc")
+write_netcdf(grid.to_dataset(), Path(tables_dir) / "etch_rate_tuning.nc")
 opt = pd.DataFrame(
     [
         {

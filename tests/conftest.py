@@ -1,3 +1,9 @@
+# Pin what makes floating point differ between machines before numpy is imported
+# (vsibf.platform_pins; the runner pins the kernels it starts the same way).
+from vsibf.platform_pins import pin_environment
+
+pin_environment()
+
 import matplotlib
 
 matplotlib.use("Agg")

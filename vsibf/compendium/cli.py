@@ -18,7 +18,7 @@ import math
 import os
 import sys
 
-from . import report, reproduce
+from . import report, reproduce, verify
 from .manifest import MANIFEST
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -99,6 +99,19 @@ def _parser() -> _Parser:
         "repository)",
     )
     rpt.add_argument("--out", metavar="DIR", help="report folder (default: DIR/build/report)")
+    ver = sub.add_parser(
+        "verify",
+        help="compare a run's tables with the committed ones, within measured tolerances",
+        description="Compare every committed paper_tables/*.csv with the same table of a run, "
+        "cell by cell (tolerances per quantity: vsibf.compendium.verify). Exit 0: all agree; "
+        "1: cells outside tolerance (listed); 2: cannot compare.",
+    )
+    ver.add_argument(
+        "--build",
+        metavar="DIR",
+        help="output root of the run (what reproduce --out was); default: the working tree "
+        "against git HEAD",
+    )
     return parser
 
 
@@ -129,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
 
     try:
+        if args.command == "verify":
+            return verify.main(args.build)
         if args.command == "reproduce":
             if args.list:
                 return _list()

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from .. import platform_pins
 from ..core import atomic as _atomic
 from .manifest import MANIFEST, REPO_ROOT, NotebookEntry
 
@@ -559,6 +560,7 @@ def run_notebook(
     cell_timeout_s: float = DEFAULT_CELL_TIMEOUT_S,
     manifest: Sequence[NotebookEntry] = MANIFEST,
     stream: TextIO | None = None,
+    platform: Mapping[str, Any] | None = None,
 ) -> RunResult:
     """Execute one manifest entry into ``out_root``; see the module docstring.
 
@@ -655,7 +657,15 @@ def run_notebook(
                 check_netcdf(p)
             except RunnerInputError as exc:
                 raise ReproduceError(f"notebook {e.name!r} wrote {exc}") from None
-    _record_run(out_root, e, quick=quick, params=params, executed=executed, outputs=outputs)
+    _record_run(
+        out_root,
+        e,
+        quick=quick,
+        params=params,
+        executed=executed,
+        outputs=outputs,
+        platform=platform,
+    )
     return RunResult(e.name, seconds, outputs, executed, params)
 
 
@@ -667,10 +677,21 @@ def _record_run(
     params: Mapping[str, Any],
     executed: Path,
     outputs: Sequence[Path],
+    platform: Mapping[str, Any] | None = None,
 ) -> None:
-    """Add ``e``'s run to ``build/run-log.json`` (atomically; sorted keys, no timestamps)."""
+    """Add ``e``'s run to ``build/run-log.json`` (atomically; sorted keys, no timestamps).
+
+    ``platform`` (:func:`vsibf.platform_pins.platform_record`) is stored once under its
+    digest in ``platforms``; the notebook's entry names the digest.
+    """
     log = read_run_log(out_root) or {"notebooks": {}}
+    platform_id = None
+    if platform is not None:
+        text = json.dumps(platform, sort_keys=True)
+        platform_id = hashlib.sha256(text.encode()).hexdigest()[:12]
+        log.setdefault("platforms", {})[platform_id] = json.loads(text)
     log["notebooks"][e.name] = {
+        "platform": platform_id,
         "mode": "quick" if quick else "full",
         "notebook": _relative_to(e.path, REPO_ROOT),
         "notebook_sha256": sha256(e.path),
@@ -679,6 +700,34 @@ def _record_run(
         "outputs": {_relative_to(p, out_root): sha256(p) for p in outputs},
     }
     _atomic.write_text(out_root / RUN_LOG, json.dumps(log, indent=1, sort_keys=True) + "\n")
+
+
+#: The platform page of a full run's tables (``paper_tables/PLATFORM.md``).
+PLATFORM_PAGE = Path("paper_tables") / "PLATFORM.md"
+
+
+def write_platform_page(out_root: Path) -> Path | None:
+    """Write ``paper_tables/PLATFORM.md``: the platform(s) the full runs in the log used.
+
+    One section per platform with the notebooks it ran (a notebook's last full run
+    counts); nothing is written when the log has no full run with a platform.
+    """
+    log = read_run_log(out_root)
+    by_platform: dict[str, list[str]] = {}
+    for name, entry in sorted(log.get("notebooks", {}).items()):
+        if entry.get("mode") == "full" and entry.get("platform") in log.get("platforms", {}):
+            by_platform.setdefault(entry["platform"], []).append(name)
+    if not by_platform:
+        return None
+    parts = []
+    for pid, names in sorted(by_platform.items(), key=lambda kv: (-len(kv[1]), kv[0])):
+        page = platform_pins.platform_markdown(log["platforms"][pid])
+        if len(by_platform) > 1:
+            page += f"\nNotebooks run on it: {', '.join(names)}.\n"
+        parts.append(page)
+    path = out_root / PLATFORM_PAGE
+    _atomic.write_text(path, "\n".join(parts))
+    return path
 
 
 def select(
@@ -764,6 +813,8 @@ def reproduce(
     manifest : sequence of NotebookEntry, optional
         The entries to choose from (default :data:`vsibf.compendium.manifest.MANIFEST`).
     """
+    # Kernels and their pool workers inherit the pins (what the user set is kept).
+    platform_pins.pin_environment()
     manifest = MANIFEST if manifest is None else tuple(manifest)
     out_root = Path(out) if out is not None else (QUICK_OUT if quick else REPO_ROOT)
     out_root = out_root.expanduser().absolute()
@@ -777,6 +828,8 @@ def reproduce(
         manifest=manifest,
     )
     out_root = out_root.resolve()
+    # What the kernels will use (versions, SIMD, BLAS kernel, threads): with every run.
+    platform = platform_pins.platform_record()
     mode = "quick" if quick else "full"
     est = "" if quick else f" (about {sum(e.est_minutes for e in entries):.0f} min on 2 cores)"
     print(
@@ -797,6 +850,7 @@ def reproduce(
                 parameters=parameters,
                 cell_timeout_s=cell_timeout_s,
                 manifest=manifest,
+                platform=platform,
             )
         except ReproduceError as exc:
             raise type(exc)(
@@ -814,6 +868,8 @@ def reproduce(
             file=stream,
             flush=True,
         )
+    if not quick:
+        write_platform_page(out_root)
     print("\nSummary of files written:", file=stream)
     for r in results:
         for p in r.outputs:

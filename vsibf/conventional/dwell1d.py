@@ -37,7 +37,7 @@ from scipy.optimize import minimize_scalar
 
 from ..core.etching import etching_time
 from ..core.motion import trapezoid_distance, trapezoid_phases, trapezoid_time_s
-from ..core.removal import normalized_removal_1d
+from ..core.removal import SIGMA_PER_FWHM, normalized_removal_1d
 from ..core.validation import (
     as_float_array,
     check_choice,
@@ -48,8 +48,6 @@ from ..core.validation import (
 )
 from ..maps.metrics import rms
 
-#: Standard deviation of a Gaussian per unit FWHM, ``1/sqrt(8 ln 2)``.
-SIGMA_PER_FWHM = 1.0 / math.sqrt(8.0 * math.log(2.0))
 #: Knot intervals shorter than this fraction of the pitch are round-off (zero length).
 _TINY_REL = 1e-9
 #: Default removal-function radius (dwell-grid extension), in FWHM: ``3 sigma``.

@@ -103,8 +103,9 @@ from scipy.spatial import cKDTree
 from scipy.special import erf
 
 from ..core.motion import trapezoid_distance, trapezoid_duration_s, trapezoid_phases
-from ..core.removal import FOUR_LN2, GAUSS_AREA_PER_FWHM
+from ..core.removal import FOUR_LN2, GAUSS_AREA_PER_FWHM, SIGMA_PER_FWHM
 from ..core.validation import check_choice, check_int, check_scalar
+from ..maps.grid import make_map
 from ..maps.metrics import pv, rms
 from ..maps.surface import random_rough_surface
 from .dwell1d import StageLimits, plan_motion
@@ -132,7 +133,6 @@ MAX_DWELL_POINTS = 250_000
 PEAK_RTOL = 1e-6
 #: Stand-in for an infinite acceleration in rest-to-rest moves (ramps of ~1e-150 s).
 _HUGE_ACCEL = 1e150
-SIGMA_PER_FWHM = 1.0 / math.sqrt(8.0 * math.log(2.0))
 
 
 class DwellClippedWarning(UserWarning):
@@ -377,21 +377,6 @@ def _fill_outside(z: np.ndarray, ca: np.ndarray) -> np.ndarray:
     return z[idx[0], idx[1]]
 
 
-def _da(values, x1, x2, name, units, attrs=None) -> xr.DataArray:
-    a = {"units": units}
-    a.update(attrs or {})
-    return xr.DataArray(
-        np.asarray(values, dtype=float),
-        dims=("x1", "x2"),
-        coords={
-            "x1": ("x1", np.asarray(x1, float), {"units": "mm"}),
-            "x2": ("x2", np.asarray(x2, float), {"units": "mm"}),
-        },
-        name=name,
-        attrs=a,
-    )
-
-
 # --------------------------------------------------------------------------- the result
 
 
@@ -486,7 +471,7 @@ class DwellMap2D:
         a1 = _kernel_matrix(x1, s1, self.fwhm_mm, pix, cut) * self.peak_rate_nm_s
         a2 = _kernel_matrix(x2, s2, self.fwhm_mm, 0.0, cut)
         r = np.asarray(a1 @ (a2 @ self.dwell_s.values.T).T)
-        return _da(r, x1, x2, "removal_nm", "nm")
+        return make_map(r, x1, x2, "removal_nm", "nm")
 
 
 # --------------------------------------------------------------------------- solvers
@@ -872,12 +857,12 @@ def dwell_time_2d(
     resid = np.where(ca, z_map + p - pred, np.nan)
     attrs = {"method": method, "spot_model": spot_model, "fwhm_mm": f, "peak_rate_nm_s": q}
     return DwellMap2D(
-        dwell_s=_da(T, s1, s2, "dwell_s", "s", attrs),
+        dwell_s=make_map(T, s1, s2, "dwell_s", "s", attrs),
         desired_nm=desired_nm,
-        predicted_nm=_da(pred_map, x1, x2, "predicted_nm", "nm", attrs),
-        residual_nm=_da(resid, x1, x2, "residual_nm", "nm", attrs),
+        predicted_nm=make_map(pred_map, x1, x2, "predicted_nm", "nm", attrs),
+        residual_nm=make_map(resid, x1, x2, "residual_nm", "nm", attrs),
         piston_nm=float(p),
-        edge=_da(_edge_mask(ca, h1, h2, ew), x1, x2, "edge", "1").astype(bool),
+        edge=make_map(_edge_mask(ca, h1, h2, ew), x1, x2, "edge", "1").astype(bool),
         method=method,
         spot_model=spot_model,
         fwhm_mm=f,
@@ -1156,8 +1141,8 @@ def realise_raster(
     realised = np.where(ca, removal, np.nan)
     resid = np.where(ca, z + solution.piston_nm - removal, np.nan)
     return RasterRealisation(
-        realised_nm=_da(realised, x1, x2, "realised_nm", "nm"),
-        residual_nm=_da(resid, x1, x2, "residual_nm", "nm"),
+        realised_nm=make_map(realised, x1, x2, "realised_nm", "nm"),
+        residual_nm=make_map(resid, x1, x2, "residual_nm", "nm"),
         edge=solution.edge,
         piston_nm=solution.piston_nm,
         process_time_s=line_time + turn_time,
@@ -1352,4 +1337,6 @@ def rough_strip(
         "seed": int(seed),
         "construction": f"centre crop of a {nb}x{nb} RSG field (vsibf.maps.surface)",
     }
-    return _da(v, (np.arange(n1) + 0.5) * h, (np.arange(n2) + 0.5) * h, "height_nm", "nm", attrs)
+    return make_map(
+        v, (np.arange(n1) + 0.5) * h, (np.arange(n2) + 0.5) * h, "height_nm", "nm", attrs
+    )

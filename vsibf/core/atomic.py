@@ -15,6 +15,8 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+import xarray as xr
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
@@ -57,7 +59,14 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
 
 
 def write_netcdf(ds, path: str | Path, **kwargs) -> Path:
-    """``ds.to_netcdf`` (``engine="scipy"`` unless given) to ``path`` atomically."""
+    """The one netCDF writer: ``ds.to_netcdf`` to ``path`` atomically; returns the path.
+
+    ``engine="scipy"`` (netCDF3, byte-stable, no extra dependency) unless given.  A crash
+    mid-write leaves the previous file (or none), never a truncated one.  ``ds`` must be
+    an ``xarray.Dataset`` or ``DataArray`` (else ``ValueError``).
+    """
+    if not isinstance(ds, (xr.Dataset, xr.DataArray)):
+        raise ValueError(f"ds must be an xarray.Dataset, got {type(ds).__name__}")
     kwargs.setdefault("engine", "scipy")
     with atomic_path(path) as tmp:
         ds.to_netcdf(tmp, **kwargs)

@@ -19,6 +19,8 @@ from .validation import as_float_array, check_positive
 FOUR_LN2 = 4.0 * math.log(2.0)
 #: Area of ``exp(-4 ln2 (x/w)^2)`` per unit FWHM: ``sqrt(pi/(4 ln 2)) = 1.0645``.
 GAUSS_AREA_PER_FWHM = math.sqrt(math.pi / FOUR_LN2)
+#: ``sigma / FWHM`` of a Gaussian: ``1 / sqrt(8 ln 2) = 0.4247``.
+SIGMA_PER_FWHM = 1.0 / math.sqrt(8.0 * math.log(2.0))
 
 
 def check_apertures(phi1: ArrayLike, phi2: ArrayLike, phi0: ArrayLike) -> tuple:

@@ -15,7 +15,7 @@ from .case import (
     programming_rmsd_grid,
     run_cases,
 )
-from .casefiles import load_unit_maps, save_dataset
+from .casefiles import load_unit_maps
 from .cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
 from .measured import (
     measured_maps,
@@ -49,7 +49,6 @@ __all__ = [
     "programming_rmsd_grid",
     "programs_table",
     "run_cases",
-    "save_dataset",
     "synthetic_measured_map",
     "time_columns",
 ]

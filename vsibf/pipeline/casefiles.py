@@ -20,11 +20,6 @@ class _HasDataset(Protocol):
     def to_dataset(self) -> xr.Dataset: ...
 
 
-def save_dataset(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write any dataset to netCDF (``engine="scipy"``) atomically."""
-    return write_netcdf(ds, path)
-
-
 def save_case_maps(result: _HasDataset, path: str | Path) -> Path:
     """Write a case's maps (float32, nm over ``x1, x2`` in mm) to netCDF atomically."""
     return write_netcdf(result.to_dataset(), path)
@@ -82,7 +77,6 @@ def save_trajectories(jobs: Sequence[Any], results: Mapping, path: str | Path) -
 __all__ = [
     "load_unit_maps",
     "save_case_maps",
-    "save_dataset",
     "save_trajectories",
     "trajectories_dataset",
 ]
