@@ -3,14 +3,11 @@
 - the 1-D quality table of notebook 05 (``paper_tables/line_optimisation_quality.csv``);
 - case 2 of Table 2 from notebook 07 (``paper_tables/table2_three_cases.csv``).
 
-Tolerances.  The optimiser is deterministic, but it finds a local optimum: a different
-BLAS, CPU or numpy can change the last bits of a step and move the search to a
-neighbouring optimum.  Over many starts of the 1-D targets the neighbouring optima
-differ by up to 1.5 % in RMSD, so line RMSDs must agree to 3 % (relative) or 0.002 s.
-Case 2 averages 61 such lines over 90,000 cells, so its RMS and PV must agree to 3 %
-and 5 % (PV is one cell's extreme); the scan time is fixed by the speed and the path
-and must agree to 1e-4.  Quantities that do not depend on the search (S-curves,
-speeds, target ranges) must agree to the printed precision.
+Tolerances are those of ``python -m vsibf verify`` (:mod:`vsibf.compendium.verify`, one
+home): the optimiser is deterministic but finds a local optimum, and a different BLAS,
+CPU or numpy can move it to a neighbouring one; the bands per quantity come from the
+measured noise (``benchmarks/measure_noise.py``).  Quantities that do not depend on the
+search (S-curves, speeds, target ranges, scan time) must agree to the printed precision.
 
 The committed tables are read from ``paper_tables/`` (set ``VSIBF_HEADLINE_TABLES`` to
 check a scratch run's tables instead).
@@ -26,6 +23,7 @@ import pytest
 
 from vsibf.compendium.manifest import REPO_ROOT, entry
 from vsibf.compendium.reproduce import notebook_parameters
+from vsibf.compendium.verify import compare_table, round_like
 
 pytestmark = [pytest.mark.slow, pytest.mark.headline]
 
@@ -61,10 +59,11 @@ def test_line_quality_table_matches_the_committed_one():
     ).set_index("target")
     ref = pd.read_csv(TABLES / "line_optimisation_quality.csv").set_index("target")
     assert list(got.index) == list(ref.index)
-    assert (got["s_curves"] == ref["s_curves"]).all()
-    np.testing.assert_allclose(got["v_scan_mm_s"], ref["v_scan_mm_s"], atol=1e-4)
-    np.testing.assert_allclose(got["target_range_s"], ref["target_range_s"], atol=1e-4)
-    np.testing.assert_allclose(got["rmsd_s"], ref["rmsd_s"], rtol=0.03, atol=0.002)
+    cols = ["s_curves", "v_scan_mm_s", "target_range_s", "rmsd_s", "rmsd_pct_of_range"]
+    # the committed table is rounded as written: compare what would be written
+    got = round_like(got[cols].reset_index(drop=True), TABLES / "line_optimisation_quality.csv")
+    bad = compare_table("line_optimisation_quality.csv", ref[cols].reset_index(drop=True), got)
+    assert not bad, bad
 
 
 @pytest.mark.deadline(240)
@@ -87,9 +86,8 @@ def test_case_2_of_table_2_matches_the_committed_row(deadline):
     )
     spec = f2.CaseSpec("case 2", 4, 24.0, margin_mm=p["margin_mm"])
     row = f2.run_case(surface, spec, settings, progress=False).row()
-    ref = pd.read_csv(TABLES / "table2_three_cases.csv").set_index("case").loc["case 2"]
-    for q in ("rms_whole_nm", "rms_centre_nm", "rms_margin_nm"):
-        assert row[q] == pytest.approx(ref[q], rel=0.03), q
-    for q in ("pv_whole_nm", "pv_centre_nm", "pv_margin_nm"):
-        assert row[q] == pytest.approx(ref[q], rel=0.05), q
-    assert row["total_time_min"] == pytest.approx(ref["total_time_min"], rel=1e-4)
+    ref = pd.read_csv(TABLES / "table2_three_cases.csv").set_index("case").loc[["case 2"]]
+    cols = [c for c in ref.columns if c in row and c not in ("scan_time_min", "process_time_min")]
+    got = round_like(pd.DataFrame([{c: row[c] for c in cols}]), TABLES / "table2_three_cases.csv")
+    bad = compare_table("table2_three_cases.csv", ref[cols].reset_index(drop=True), got)
+    assert not bad, bad

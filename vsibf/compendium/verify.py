@@ -148,6 +148,21 @@ def _read(text: str, name: str) -> pd.DataFrame:
         raise VerifyError(f"cannot read {name}: {exc}") from None
 
 
+def round_like(df: pd.DataFrame, committed_csv: str | Path) -> pd.DataFrame:
+    """``df`` with each float column rounded to the decimals its committed CSV shows.
+
+    The tables are written with fixed decimals (:func:`vsibf.core.tables.write_table`), so a
+    freshly computed value is compared with the committed one as it would be written.
+    """
+    text = pd.read_csv(committed_csv, dtype=str, keep_default_na=False)
+    out = df.copy()
+    for col in out.columns:
+        if col in text.columns and pd.api.types.is_float_dtype(out[col]):
+            decimals = max((len(v.split(".")[1]) for v in text[col] if "." in v), default=0)
+            out[col] = out[col].round(decimals)
+    return out
+
+
 def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
