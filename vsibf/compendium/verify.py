@@ -11,11 +11,10 @@ Tolerances
 Each column of each table has a kind (:data:`COLUMN_KINDS`, first match wins); each
 kind a relative and an absolute band (:data:`TOLERANCES`): a cell agrees when
 ``|run - committed| <= abs + rel * |committed|``.  Strings, integers and booleans agree
-only when equal.  The bands come from the optimiser's measured noise: notebooks 05-08 run
-on this machine under the kernels other machines would use (``OPENBLAS_CORETYPE=
-Sandybridge``, numpy without AVX2 loops, two BLAS threads; ``benchmarks/measure_noise.py``
-repeats it and prints the figures).  Inputs (widths, layers, seeds, Table 1) and what no
-optimiser touches (scan times = path / eq.-6 speed, programmed maps) do not move at all:
+only when equal.  The bands come from the optimiser's measured noise (:data:`TOLERANCES`
+says each figure): notebooks 05-08 run on one machine under the kernels other machines
+would use (``benchmarks/measure_noise.py`` repeats it and prints the figures).
+Inputs (widths, layers, seeds, Table 1) and what no optimiser touches (scan times = path / eq.-6 speed, programmed maps) do not move at all:
 their band is 1e-9 relative, the text format's rounding.
 """
 
@@ -45,33 +44,47 @@ class Tolerance:
     why: str
 
 
-#: The bands per kind of quantity (see the module docstring for how they were measured).
+#: The bands per kind of quantity.  Measured by ``benchmarks/measure_noise.py`` on an AMD
+#: EPYC host (notebooks 05-08 pinned, against OpenBLAS Sandybridge kernels, numpy without
+#: its AVX2 loops, two BLAS threads) and against the tables committed from an Intel
+#: AVX-512 host before the pins (issue 16).  Each band is about twice the largest change.
 TOLERANCES: dict[str, Tolerance] = {
-    "exact": Tolerance(1e-9, 0.0, "inputs and deterministic results (text rounding only)"),
+    "exact": Tolerance(1e-9, 0.0, "inputs and deterministic results: no change measured"),
     "residual": Tolerance(
-        0.05,
-        1e-3,
-        "residual RMS/PV and what derives from them: 2.5x the largest change measured "
-        "under other kernels (2.0 %; the AMD/Intel difference reported in issue 16: 0.9 %)",
+        0.08,
+        0.002,
+        "residual RMS/PV, line RMSDs and their ratios: largest change measured 4.4 % "
+        "(PV in the margin, numpy without AVX2), RMS 1.8 %; Intel vs AMD 1.3 %",
     ),
     "time": Tolerance(
-        0.005,
+        0.002,
         0.0,
-        "process times and durations that follow the optimised trajectories: 5x the "
-        "largest change measured (0.1 %)",
+        "process times (line changes follow the trajectories): largest change 0.055 %",
     ),
     "trajectory": Tolerance(
-        0.25,
-        2.0,
-        "an optimised motor program's moves (steps, speeds): a neighbouring local "
-        "optimum moves single moves by up to 20 % of their size",
+        0.01,
+        0.5,
+        "an optimised motor program (steps, speeds): largest change 5e-7 relative; the "
+        "band is half a motor step plus 1 %",
     ),
     "fraction": Tolerance(
         0.0,
-        0.08,
-        "fractions over the 50 ensemble members: up to 4 members flipping (8 %)",
+        0.1,
+        "fractions of the 50 ensemble members: 5 members flipping (a member's residuals "
+        "move by the residual band)",
     ),
-    "rate": Tolerance(0.05, 0.01, "fine-tuned etch rates (nm/s): as residuals"),
+    "rate": Tolerance(
+        0.10,
+        0.3,
+        "fine-tuned etch rates (nm/s): the optimum slides along its valley by up to "
+        "0.13 nm/s (r1 + r2 moves 0.06 %), r1 by 7.4 %",
+    ),
+    "grid": Tolerance(
+        0.15,
+        0.0,
+        "RMSD on the fine-tuning grid (centred on the optimum, so its nodes move with "
+        "it): largest change 6.9 %",
+    ),
 }
 
 #: ``(table glob, column regex, kind)``; the first match wins; unmatched numeric columns
@@ -95,8 +108,9 @@ COLUMN_KINDS: tuple[tuple[str, str, str], ...] = (
     ),
     ("fig09_programming_rmsd.csv", r".*", "exact"),
     ("table1_parameters.csv", r".*", "exact"),
-    ("etch_rate_tuning.csv", r"^rate[12]_nm_s$", "exact"),
+    ("etch_rate_tuning.csv", r"^rmsd_nm$", "grid"),
     ("*", r"fraction", "fraction"),
+    ("*", r"^(iterations|evaluations)$", "trajectory"),
     ("*", r"^rate[12]_nm_s$|_rate_sum_nm_s$", "rate"),
     ("*", r"^(process_time_min|process_time_s|duration_s|time_ratio|time_ratio_p\d+)$", "time"),
     ("fig05_motor_program.csv", r".*", "trajectory"),
