@@ -14,8 +14,8 @@ kind a relative and an absolute band (:data:`TOLERANCES`): a cell agrees when
 only when equal.  The bands come from the optimiser's measured noise (:data:`TOLERANCES`
 says each figure): notebooks 05-08 run on one machine under the kernels other machines
 would use (``benchmarks/measure_noise.py`` repeats it and prints the figures).
-Inputs (widths, layers, seeds, Table 1) and what no optimiser touches (scan times = path / eq.-6 speed, programmed maps) do not move at all:
-their band is 1e-9 relative, the text format's rounding.
+Inputs (widths, layers, seeds, Table 1) and what no optimiser touches (scan times =
+path / eq.-6 speed, programmed maps) do not move at all: their band is 1e-9 relative.
 """
 
 from __future__ import annotations
