@@ -392,3 +392,11 @@ def test_mistyped_run_log_record_is_a_clear_error(tmp_path, capsys, no_execution
     assert code == USAGE
     assert "malformed record for 07_figuring_2d" in err
     assert (out / rp.RUN_LOG).read_text() == log
+
+
+def test_platforms_are_kept_across_records(tmp_path):
+    rp.record_in_run_log(tmp_path, "a", {"platform": "p1"}, platforms={"p1": {"cpu": "x"}})
+    rp.record_in_run_log(tmp_path, "b", {"platform": "p2"}, platforms={"p2": {"cpu": "y"}})
+    log = rp.read_run_log(tmp_path)
+    assert log["platforms"] == {"p1": {"cpu": "x"}, "p2": {"cpu": "y"}}
+    assert set(log["notebooks"]) == {"a", "b"}
