@@ -246,3 +246,13 @@ def test_values_survive_the_round_trip(tmp_path, fake):
     for (cl, seed, case), v in got.items():
         assert v == pytest.approx(_value(case, seed, cl), abs=1e-12)
     assert np.isfinite(rows["rms_centre_nm"]).all()
+
+
+@pytest.mark.parametrize("which", ["rows.csv", "rows.json"])
+def test_symlinked_log_is_refused_and_its_target_untouched(tmp_path, fake, which):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (tmp_path / which).symlink_to(victim)
+    with pytest.raises(en.EnsembleLogError, match="is a symbolic link"):
+        _run(tmp_path / "rows.csv")
+    assert victim.read_text() == "precious" and fake == []

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Callable, Sequence
 from io import StringIO
 from pathlib import Path
@@ -289,6 +290,12 @@ def run_ensemble(
             raise ValueError(f"corr_lengths_mm holds {c!r}, below the cell size")
     log = Path(log_path)
     meta_path = log.with_suffix(".json")
+    for p in (log, meta_path):
+        if p.is_symlink():
+            raise EnsembleLogError(
+                f"ensemble log {p}: is a symbolic link (to {os.readlink(p)!r}); the log is "
+                "appended to and replaced, so it must be a real file: nothing was changed"
+            )
     meta = {
         "specs": [repr(s) for s in specs],
         "settings": repr(settings),
