@@ -55,7 +55,29 @@ Formats (by extension)
     (``nan`` for no data) whose pitch is ``pixel_mm``.  ``units`` is required.
 
 Unit names: ``nm``, ``um`` (``µm``, ``micron``), ``mm``, ``m``, ``inch``, with the usual
-long spellings (``NanoMeters``, ``metres``...).
+long spellings (``NanoMeters``, ``metres``...), parsed by :mod:`vsibf.core.units` (the one
+unit parser).
+
+Hostile files
+-------------
+Each reader checks the file against itself before it uses a value, and refuses with a
+``ValueError`` naming the file and the fault:
+
+- a symbolic link (any format): the file itself must be given;
+- HDF5 (``.datx``, MATLAB v7.3, netCDF-4): an external link, a soft link that does not
+  end at an object of the file, external raw storage or a virtual dataset anywhere in
+  the file (:func:`check_hdf5_safe`, before any data is read);
+- more than :data:`MAX_CELLS` cells (from the header or the dataset's shape, before
+  anything is allocated), a text file above :data:`MAX_TEXT_BYTES`;
+- MetroPro: a header size other than the format's, a wavelength, scale factor or
+  obliquity that is not a positive number, fewer than 2 x 2 pixels;
+- ``.datx``: such factors, malformed ``MetaData`` or converter attributes, a text surface;
+- a pixel pitch outside :data:`PIXEL_MM_RANGE` (``pixel_mm=`` or the file's own);
+- x y z text whose points fill less than :data:`MIN_XYZ_FILL` of the grid their smallest
+  steps span (not one uniform grid); with ``pixel_mm=`` three columns are a grid;
+- a netCDF ``aperture`` that is not a boolean (or 0/1) mask.
+
+A UTF-8 byte-order mark (spreadsheet exports) is not part of the first line.
 """
 
 from __future__ import annotations
