@@ -1028,4 +1028,4 @@ def write_mat_surface(
     return {"z": z, "x": x, "y": y, "units": units}
 
 
-__all__ = ["write_mat_surface", "coords_to_mm", "read_surface", "unit_scale_nm"]
+__all__ = ["check_hdf5_safe", "coords_to_mm", "read_surface", "unit_scale_nm", "write_mat_surface"]
