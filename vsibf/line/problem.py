@@ -88,6 +88,48 @@ _REACH_FRACTION = 1.0 - 1e-9
 #: Interior division times may move by up to this fraction of their shorter neighbour.
 SHIFT_ROOM = 0.4
 
+# Lengths of the line problem, each a fraction of the beam's largest aperture ``phi0`` (mm),
+# so that a line scaled in every length (positions, apertures, motor gear) with its times
+# unchanged is the same problem.  The fractions are the paper's values at its phi0 = 36 mm:
+# 15 mm shortest S-curve, 1 mm and 2 mm the optimiser's units of aperture and path.
+#: Shortest S-curve (division-point spacing) over ``phi0``: 15 mm at 36 mm (5/12).
+MIN_SEGMENT_PER_PHI0 = (5.0, 12.0)
+#: The optimiser's unit of aperture over the largest aperture: 1 mm at 36 mm.
+APERTURE_UNIT_PER_PHI_MAX = (1.0, 36.0)
+#: The optimiser's unit of division-time shift, as path over the largest aperture: 2 mm at 36 mm.
+SHIFT_UNIT_PER_PHI_MAX = (2.0, 36.0)
+#: Relative tolerance (of the path length) under which two division centres coincide.
+COINCIDE_RTOL = 1e-12
+
+
+def _fraction(length_mm: float, ratio: tuple[float, float]) -> float:
+    """``length_mm * num / den`` in that order (exact for the paper's lengths)."""
+    return float(length_mm) * ratio[0] / ratio[1]
+
+
+def default_min_segment_mm(phi0_mm: float) -> float:
+    """Shortest S-curve of a line, mm: ``5/12 phi0`` (the paper's 15 mm at ``phi0 = 36`` mm).
+
+    The beam cannot etch a feature much narrower than its own size, so the shortest
+    division of a line's target is a fixed fraction of the beam's largest aperture.
+    """
+    phi0 = check_scalar("phi0_mm", phi0_mm, lo=0, lo_open=True)
+    return _fraction(phi0, MIN_SEGMENT_PER_PHI0)
+
+
+def smoothing_lambda(h_mm: float, min_segment_mm: float) -> float:
+    """Smoothing ``lam`` (scipy's, mm^3) that damps wavelengths below half the shortest S-curve.
+
+    ``sum (y - f)^2 + lam * int f''^2`` over samples ``h_mm`` apart is ``(1/h) int (y - f)^2
+    + lam int f''^2``: the cutoff wavelength ``lc`` is where ``lam h (2 pi / lc)^4 = 1``, so
+    ``lam = (lc / 2 pi)^4 / h`` with ``lc = min_segment_mm / 2``.  It does not depend on the
+    sampling, and scales as length^3 (so a line scaled in every length keeps its cutoff at the
+    same fraction of it).  On the paper's 1 mm grid it equals the former ``h (lc / 2 pi)^4``.
+    """
+    h = check_scalar("h_mm", h_mm, lo=0, lo_open=True)
+    seg = check_scalar("min_segment_mm", min_segment_mm, lo=0)
+    return (0.5 * seg / (2 * np.pi)) ** 4 / h
+
 
 class UnreachableTargetWarning(UserWarning):
     """The target cannot be met closely (shape or level out of the machine's reach)."""
@@ -211,9 +253,12 @@ class LinePattern:
         return lo, hi
 
     def scale(self) -> np.ndarray:
-        """Natural unit of every coordinate: 1 mm of aperture, 0.1 of shape, 2 mm of path."""
+        """Natural unit of every coordinate: ``phi_max/36`` of aperture, 0.1 of shape, and the
+        time to scan ``phi_max/18`` of path (1 mm and 2 mm on the paper's 36 mm machine)."""
         v = self.v_scan_mm_s
-        return self.pack(1.0, 0.1, 0.1, np.full(self.n_moves - 1, 2.0 / v) if self.shifts else None)
+        a = _fraction(self.phi_max_mm, APERTURE_UNIT_PER_PHI_MAX)
+        sh = _fraction(self.phi_max_mm, SHIFT_UNIT_PER_PHI_MAX) / v
+        return self.pack(a, 0.1, 0.1, np.full(self.n_moves - 1, sh) if self.shifts else None)
 
 
 # --------------------------------------------------------------------------- problem
@@ -228,9 +273,12 @@ class DivisionOptions:
     smoothing : float, "gcv" or None
         Smoothing ``lam`` of the target spline (mm^3); ``"gcv"``: generalized
         cross-validation (slower); None: damp wavelengths below half of
-        ``min_segment_mm``.
-    min_segment_mm, min_prominence : float
-        Division-point simplification (see :func:`vsibf.line.scurve.division_points`).
+        ``min_segment_mm`` (:func:`smoothing_lambda`).
+    min_segment_mm : float or None
+        Shortest S-curve, mm (see :func:`vsibf.line.scurve.division_points`); None: from the
+        beam, :func:`default_min_segment_mm` (``5/12 phi0``, the paper's 15 mm at 36 mm).
+    min_prominence : float
+        Division-point simplification (fraction of the target's range).
     shoulder_slope_ratio : float
         If > 0, monotone stretches are also divided at shoulders (beyond the paper;
         0 = extrema only).
@@ -243,14 +291,15 @@ class DivisionOptions:
     """
 
     smoothing: float | str | None = None
-    min_segment_mm: float = 15.0
+    min_segment_mm: float | None = None
     min_prominence: float = 0.01
     shoulder_slope_ratio: float = 1.0
     end_rest: bool | str = "auto"
     shift_divisions: bool = True
 
     def __post_init__(self) -> None:
-        check_scalar("min_segment_mm", self.min_segment_mm, lo=0)
+        if self.min_segment_mm is not None:
+            check_scalar("min_segment_mm", self.min_segment_mm, lo=0)
         check_scalar("min_prominence", self.min_prominence, lo=0, hi=1)
         check_scalar("shoulder_slope_ratio", self.shoulder_slope_ratio, lo=0)
         check_choice("end_rest", self.end_rest, (True, False, "auto"))
@@ -549,7 +598,7 @@ def _check_reach(T, lim, phi2, phi0, v, stacklevel) -> None:
         )
 
 
-def _divisions(s, T, div, direction, start, end):
+def _divisions(s, T, div, direction, start, end, phi0):
     """Target spline, its division points, and the division points along the path.
 
     Along the path: beam start, [target end], extrema (and shoulders), [other target
@@ -558,11 +607,10 @@ def _divisions(s, T, div, direction, start, end):
     ``(spline, division_points, centres_mm, target_there_s)``.
     """
     # Division points: the target spline's extrema (and shoulders) plus both path ends.
+    seg = default_min_segment_mm(phi0) if div.min_segment_mm is None else div.min_segment_mm
     if div.smoothing is None:
-        # A smoothing spline damps wavelengths below ~2 pi (lam/h)^(1/4); put that
-        # cutoff at half the shortest S-curve (cheap, unlike cross-validation).
-        h_s = float(np.median(np.diff(s)))
-        lam = h_s * (0.5 * div.min_segment_mm / (2 * np.pi)) ** 4
+        # Damp wavelengths below half the shortest S-curve (cheap, unlike cross-validation).
+        lam = smoothing_lambda(float(np.median(np.diff(s))), seg)
     elif div.smoothing == "gcv":
         lam = None
     else:
@@ -572,7 +620,7 @@ def _divisions(s, T, div, direction, start, end):
         spline,
         s[0],
         s[-1],
-        min_segment_mm=div.min_segment_mm,
+        min_segment_mm=seg,
         min_prominence=div.min_prominence,
         shoulder_slope_ratio=div.shoulder_slope_ratio,
     )
@@ -587,12 +635,13 @@ def _divisions(s, T, div, direction, start, end):
     if direction == -1:
         inner, inner_T = inner[::-1], inner_T[::-1]
     end_T = (T[0], T[-1]) if direction == 1 else (T[-1], T[0])
+    tol = COINCIDE_RTOL * abs(end - start)
     div_c, T_at = [start], [end_T[0]]
     for c, tv in zip(inner, inner_T):
-        if abs(c - div_c[-1]) > 1e-9:
+        if abs(c - div_c[-1]) > tol:
             div_c.append(c)
             T_at.append(tv)
-    if abs(end - div_c[-1]) > 1e-9:
+    if abs(end - div_c[-1]) > tol:
         div_c.append(end)
         T_at.append(end_T[1])
     return spline, dp, np.asarray(div_c), np.asarray(T_at)
@@ -727,7 +776,7 @@ def line_problem(
             "node_spacing_mm"
         )
 
-    spline, dp, div_c, T_at = _divisions(s, T, div, direction, start, end)
+    spline, dp, div_c, T_at = _divisions(s, T, div, direction, start, end, phi0)
     m = div_c.size - 1
     tau = np.diff(np.abs(div_c - start) / v)
     room = SHIFT_ROOM * np.minimum(tau[:-1], tau[1:]) if div.shift_divisions and m > 1 else None
@@ -959,14 +1008,20 @@ class LineModel:
 
 
 __all__ = [
+    "APERTURE_UNIT_PER_PHI_MAX",
+    "COINCIDE_RTOL",
     "DivisionOptions",
     "LineModel",
     "LineMoves",
     "LinePattern",
     "LineProblem",
     "MAX_LINE_SAMPLES",
+    "MIN_SEGMENT_PER_PHI0",
     "PatternParts",
+    "SHIFT_UNIT_PER_PHI_MAX",
     "UnreachableTargetWarning",
     "aperture_guess_mm",
+    "default_min_segment_mm",
     "line_problem",
+    "smoothing_lambda",
 ]

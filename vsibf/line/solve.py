@@ -722,7 +722,7 @@ def optimize_line(
     direction: int = 1,
     margin_mm: float | None = None,
     smoothing: float | str | None = None,
-    min_segment_mm: float = 15.0,
+    min_segment_mm: float | None = None,
     min_prominence: float = 0.01,
     shoulder_slope_ratio: float = 1.0,
     search: str | None = "sweep",
