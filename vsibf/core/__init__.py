@@ -5,7 +5,14 @@ numbers, input validation, atomic outputs and tables. Imports nothing else of vs
 
 from .atomic import atomic_path, write_netcdf, write_text
 from .etching import beam_scanning_velocity, etching_time, plateau_etching_time
-from .machines import NUDT_2025, full_range_time_s, limits_full_range_in
+from .machines import (
+    NUDT_2025,
+    NUDT_2025_MACHINE,
+    PAPER_MACHINE,
+    Machine,
+    full_range_time_s,
+    limits_full_range_in,
+)
 from .motion import (
     MachineLimits,
     MotorProgram,
@@ -41,7 +48,10 @@ __all__ = [
     "GAUSS_AREA_PER_FWHM",
     "MachineLimits",
     "MotorProgram",
+    "Machine",
     "NUDT_2025",
+    "NUDT_2025_MACHINE",
+    "PAPER_MACHINE",
     "PAPER_ETCH_RATE_OPTIMUM",
     "PAPER_TABLE2",
     "TABLE1",

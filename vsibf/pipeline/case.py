@@ -70,6 +70,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from ..core.machines import Machine
 from ..core.motion import MachineLimits
 from ..core.paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
 from ..core.parameters import TABLE1
@@ -163,8 +164,10 @@ class CaseSpec:
     fine_tune : bool
         Use the closed-form etch rates (sec. 5.2.2) of its programmings for the
         prediction (otherwise the programmed rate).
-    margin_mm : float
-        Preallocated margin, mm.
+    margin_mm : float or None
+        Preallocated margin, mm; None: from the beam, :func:`default_margin_mm`
+        (``5/6 phi0``: the paper's 30 mm at ``phi0 = 36`` mm), resolved against the
+        settings by :func:`resolve_spec` before any work.
     regularization : float
         Ridge weight of the deconvolution (see :func:`vsibf.programming.scan.deconvolve_lines`).
     r : float or None
@@ -184,7 +187,7 @@ class CaseSpec:
     method: str = "belt"
     speed: str = "global"
     fine_tune: bool = False
-    margin_mm: float = DEFAULT_MARGIN_MM
+    margin_mm: float | None = None
     regularization: float = 1e-4
     r: float | None = None
     extra_piston_nm: float = 0.0
@@ -202,7 +205,8 @@ class CaseSpec:
         check_scalar("width_mm", self.width_mm, lo=0, lo_open=True)
         check_choice("method", self.method, ("belt", "deconvolution"))
         check_choice("speed", self.speed, ("global", "per_line"))
-        check_scalar("margin_mm", self.margin_mm, lo=0)
+        if self.margin_mm is not None:
+            check_scalar("margin_mm", self.margin_mm, lo=0)
 
 
 @dataclass(frozen=True)
@@ -306,6 +310,24 @@ class FiguringSettings:
         if self.pad_mm is not None:
             check_scalar("pad_mm", self.pad_mm, lo=0)
 
+    @classmethod
+    def for_machine(cls, machine: Machine, **kwargs: Any) -> FiguringSettings:
+        """Settings for a :class:`vsibf.core.machines.Machine` (its diaphragm, beam and rate).
+
+        ``kwargs`` set the other fields (``r``, ``max_iter``, ``pad_mm`` ...).
+        """
+        if not isinstance(machine, Machine):
+            raise ValueError(f"machine must be a Machine, got {type(machine).__name__}")
+        for k in ("limits", "phi0_mm", "r_etch_nm_s"):
+            if k in kwargs:
+                raise ValueError(f"{k} comes from the machine; do not pass it (got {kwargs[k]!r})")
+        return cls(
+            limits=machine.diaphragm,
+            phi0_mm=machine.phi0_mm,
+            r_etch_nm_s=machine.peak_rate_nm_s,
+            **kwargs,
+        )
+
     @property
     def phi0_eff_mm(self) -> float:
         """The removal model's ``phi0`` in use, mm (``phi0_mm`` or ``limits.phi_max_mm``)."""
@@ -332,6 +354,29 @@ class FiguringSettings:
     def floor_ratio(self) -> float:
         """Smallest reachable target over the line's largest: ``safety (phi_min/phi0)^2 / r``."""
         return self.floor_safety * (self.limits.phi_min_mm / self.phi0_eff_mm) ** 2 / self.r
+
+
+#: Default margin over the beam's ``phi0``: the paper's 30 mm at 36 mm (5/6).
+MARGIN_PER_PHI0 = (5.0, 6.0)
+
+
+def default_margin_mm(phi0_mm: float) -> float:
+    """Preallocated margin of a case, mm: ``5/6 phi0`` (the paper's 30 mm at ``phi0 = 36`` mm).
+
+    The lines run this far past the part so the beam (of size up to ``phi0``) enters and
+    leaves it at the programmed speed.
+    """
+    phi0 = check_scalar("phi0_mm", phi0_mm, lo=0, lo_open=True)
+    return phi0 * MARGIN_PER_PHI0[0] / MARGIN_PER_PHI0[1]
+
+
+def resolve_spec(spec: CaseSpec, settings: FiguringSettings) -> CaseSpec:
+    """The spec with every length it leaves to the machine filled in (``margin_mm``)."""
+    if not isinstance(spec, CaseSpec):
+        raise ValueError(f"spec must be a CaseSpec, got {type(spec).__name__}")
+    if spec.margin_mm is not None:
+        return spec
+    return replace(spec, margin_mm=default_margin_mm(settings.phi0_eff_mm))
 
 
 def check_machine(spec: CaseSpec, settings: FiguringSettings) -> None:
@@ -403,6 +448,7 @@ def check_case(surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings
     region of the metrics, the removal width against the machine
     (:func:`check_machine`) and ``pad_mm <= margin_mm``.  Returns the geometry dict.
     """
+    spec = resolve_spec(spec, settings)
     if spec.r is not None:
         settings = replace(settings, r=spec.r)
     if settings.floor_ratio >= 1:
@@ -465,6 +511,7 @@ def auto_piston_nm(depth: xr.DataArray, spec: CaseSpec, settings: FiguringSettin
     own for per-line speeds (profiles of the belt programming of ``depth``; a masked
     map is extended first, :func:`figuring_depth`).
     """
+    spec = resolve_spec(spec, settings)
     c = settings.floor_ratio
     if c >= 1:
         raise ValueError(f"floor ratio {c!r} >= 1: phi_min too close to phi0 for r={settings.r!r}")
@@ -491,7 +538,9 @@ class CaseResult:
     """Everything one case produced (maps in nm on the part, workpiece frame).
 
     For a masked part the maps are on the programmed (extended) grid and carry the
-    ``aperture`` coordinate; every metric is over the clear aperture.  ``centre_size_mm``
+    ``aperture`` coordinate; :attr:`predicted` and :attr:`error` are NaN outside the
+    clear aperture (the unit maps keep the whole grid); every metric is over the clear
+    aperture.  ``centre_size_mm``
     or ``centre_margin_mm`` (mm, one of them set) define the centre region of the
     metrics (:func:`vsibf.maps.metrics.region_masks`); ``piston_tilt`` is what
     :func:`vsibf.maps.aperture.remove_piston_tilt` removed (None when it was not asked for).
@@ -530,6 +579,7 @@ class CaseResult:
             )
         if APERTURE_COORD in d.coords:
             e = e.assign_coords({APERTURE_COORD: d.coords[APERTURE_COORD]})
+            e = e.where(d.coords[APERTURE_COORD])  # a measured part: NaN off its CA
         e.name, e.attrs = "error_nm", {"units": "nm"}
         return e
 
@@ -628,6 +678,22 @@ class CaseResult:
         return ds
 
 
+def clip_to_aperture(pred: xr.DataArray, desired: xr.DataArray) -> xr.DataArray:
+    """``pred`` on ``desired``'s grid, NaN outside a measured part's clear aperture.
+
+    A full map (no ``aperture`` coordinate) is returned as it is.  The unit maps keep the
+    whole programmed grid (the etch-rate fit uses them on the aperture only).
+    """
+    p = pred.transpose("x1", "x2")
+    d = desired.transpose("x1", "x2")
+    if APERTURE_COORD not in d.coords:
+        return p
+    out = p.assign_coords({APERTURE_COORD: d.coords[APERTURE_COORD]})
+    out = out.where(d.coords[APERTURE_COORD])
+    out.name, out.attrs = pred.name, dict(pred.attrs)
+    return out
+
+
 def _speeds(
     progs: Sequence[Programming], spec: CaseSpec, settings: FiguringSettings
 ) -> list[np.ndarray]:
@@ -657,6 +723,7 @@ def build_programmings(
 def _build(
     surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings
 ) -> tuple[xr.DataArray, list[Programming], float, dict | None]:
+    spec = resolve_spec(spec, settings)
     check_case(surface, spec, settings)
     base, tilt = figuring_depth(surface, spec, settings)
     piston = (
@@ -767,6 +834,7 @@ def run_case(
         (``partial_<case>.lines/``) and gathered into ``partial_<case>.nc`` if a line fails
         or the run is interrupted (see :mod:`vsibf.pipeline.linejobs`).
     """
+    spec = resolve_spec(spec, settings)
     if spec.r is not None:
         settings = replace(settings, r=spec.r)
     desired, progs, piston, tilt = _build(surface, spec, settings)
@@ -791,7 +859,7 @@ def run_case(
         rates, _ = etch_rate_closed_form(desired, unit, nonnegative=True)
     else:
         rates = np.full(len(unit), settings.r_etch_nm_s)
-    pred = predicted_map(unit, rates)
+    pred = clip_to_aperture(predicted_map(unit, rates), desired)
     size, margin = centre_region(surface, settings)
     return CaseResult(
         spec,
@@ -853,7 +921,7 @@ def fine_tuned(
     changes), so the total time is unchanged; the rates are kept non-negative.
     """
     rates, _ = etch_rate_closed_form(result.desired, result.unit_maps, nonnegative=nonnegative)
-    pred = predicted_map(result.unit_maps, rates)
+    pred = clip_to_aperture(predicted_map(result.unit_maps, rates), result.desired)
     spec = replace(result.spec, name=name or f"{result.spec.name} fine-tuned", fine_tune=True)
     return replace(result, spec=spec, predicted=pred, rates_nm_s=np.asarray(rates, float))
 
@@ -967,7 +1035,10 @@ __all__ = [
     "TABLE2_COLUMNS",
     "auto_piston_nm",
     "build_programmings",
+    "MARGIN_PER_PHI0",
     "case_details",
+    "clip_to_aperture",
+    "default_margin_mm",
     "compare_with_paper",
     "default_executor",
     "default_optimizer",
@@ -984,6 +1055,7 @@ __all__ = [
     "predict_programming",
     "predicted_map",
     "programming_rmsd_grid",
+    "resolve_spec",
     "run_case",
     "run_cases",
     "run_line_job",
