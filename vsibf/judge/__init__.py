@@ -13,14 +13,20 @@ from .ensemble import (
     summarise,
 )
 from .headtohead import COLUMNS, variable_spot_rows, verdicts
+from .planner import PLAN_COLUMNS, PartPlan, candidate_specs, pareto_mask, plan_part
 
 __all__ = [
     "COLUMNS",
+    "PLAN_COLUMNS",
+    "PartPlan",
     "best_matching",
     "build_claims",
+    "candidate_specs",
     "ensemble_surface",
     "error_budget_table",
     "paper_consistency",
+    "pareto_mask",
+    "plan_part",
     "run_ensemble",
     "same_surface_ratio",
     "summarise",
