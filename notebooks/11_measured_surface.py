@@ -10,83 +10,80 @@
 # ---
 
 # %% [markdown]
-# # Figuring a measured part: a round mirror, an 8 mm beam, a fast diaphragm (fig. 15)
+# # The engineer's notebook: plan a measured part on one's machine (figs 15, 15b)
 #
-# An interferometer map (Zygo `.dat`/`.datx`, MATLAB `.mat`, netCDF or text, read by
-# `vsibf.maps.io.read_surface`: heights in nm, NaN outside the clear aperture) is figured end
-# to end: optional piston/tilt removal (a shop aligns tilt away), the desired depth
-# (the map less its minimum on the clear aperture, CA), its Gerchberg extension past the
-# CA so the beam's tail past the edge is planned, the scan path programming, one 1-D
-# diaphragm trajectory per line and the 2-D prediction. Every number is on the CA only:
-# RMS (about the mean) and PV of the map as measured, of the map to figure and of the
-# predicted residual, over the whole CA, its centre (the CA eroded by `centre_margin_mm`)
-# and its margin, with the scan time and the process time (scan plus line changes,
-# `vsibf.pipeline.process`).
+# Point it at an interferometer map (Zygo `.dat`/`.datx`, MATLAB `.mat`, netCDF or text,
+# read by `vsibf.maps.io.read_surface`: heights in nm, NaN outside the clear aperture, CA)
+# and a machine (the diaphragm's range and speed, the beam's `phi0_mm` and peak rate, the
+# stage). The part planner (`vsibf.judge.plan_part`) searches the variable-spot cases
+# (removal width `W` from the beam's size down, `2n`, crossing, belt or deconvolution
+# programming), prunes what cannot win, runs the rest and adds the conventional raster with
+# the same beam and the machine's stage. Every residual is on the CA after piston/tilt
+# removal; every length of the pipeline derives from the machine, the case and the part
+# (issue 18). Outputs: the plan table `measured_surface_plan.csv` (both processes, every
+# candidate, the Pareto front), fig. 15b (CA RMS vs process time), and for each part's
+# best variable-spot plan the before/after table, fig. 15 (maps) and the diaphragm programs
+# (the first part's).
 #
-# The machine is a parameter: the aperture range, the time the diaphragm takes over its
-# full range (`vsibf.core.machines.limits_full_range_in`: a symmetric trapezoid, a third of
-# the move in each phase) and the peak etch rate at the beam's largest aperture
-# `phi0_mm`. Default: the NUDT 2025 device (1-20 mm, full range in 0.45 s) with an
-# 8 mm beam (`phi0_mm = 8`, `W = 8 mm`) on a 50 mm round mirror.
-#
-# Without `surface_file` the notebook writes its own stand-in maps (a 5 nm RMS random
-# surface with a 12 mm correlation length on the disc, plus an alignment tilt) as
-# MATLAB files under `build/` and reads them back through `read_surface`, one per seed
-# of `seeds` (the table has one row per map; the figure, maps and programs are the
-# first map's). On one's own file: `python -m vsibf reproduce --only 11_measured_surface
-# -p surface_file=part.datx` (or `-p surface_file=map.mat -p z_name=Zca -p x_name=Xca
-# -p y_name=Yca -p units=m`).
+# Default parts: the real Zygo map in `../shared/data/zygo_strip.datx` (a 259 x 33 mm
+# strip at 1 mm; a relative default resolves against the repository root) and a 50 mm
+# round stand-in (a random surface on a disc with an alignment tilt, written as a MATLAB
+# file under `build/` and read back like a user's file). Default machine: the NUDT 2025
+# device (1-20 mm, full range in 0.45 s) with an 8 mm beam. On one's own file:
+# `python -m vsibf reproduce --only 11_measured_surface -p surface_file=part.datx` (a
+# relative path is taken from where the command runs; `-p pixel_mm=...` or
+# `-p lateral_units=...` when the file carries no lateral calibration: the lateral unit is
+# never guessed from the height unit).
 
 # %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
-# The measured map: None = stand-in maps written to build/ (see below); else a file
-# read by vsibf.maps.io.read_surface with these names and units (None: not passed).
-surface_file = None
+# The measured map: None = the stand-in only; else a file read by read_surface with these
+# names and units (None: not passed).
+surface_file = "../shared/data/zygo_strip.datx"
 z_name = None
 x_name = None
 y_name = None
 units = None
 lateral_units = None
 pixel_mm = None
-remove_piston_tilt = True
-# Stand-in maps (surface_file = None): one per seed, a disc in a square field.
-seeds = [3, 5, 7]
+# The 50 mm round stand-in (False: none).
+standin = True
+seed = 3
 diameter_mm = 50.0
 field_mm = 56.0
-synthetic_pixel_mm = 0.5
+synthetic_pixel_mm = 1.0
 rms_nm = 5.0
 corr_length_mm = 12.0
 synthetic_piston_nm = 20.0
 synthetic_tilt_x1_urad = 0.3
 synthetic_tilt_x2_urad = -0.1
-# The machine: aperture range (mm), full-range time (s), the beam's phi0 (mm), peak rate.
+# The machine: aperture range (mm), full-range time (s), the beam's phi0 (mm), peak rate
+# (nm/s at phi0), the stage's limits (mm/s, mm/s^2).
 phi_min_mm = 1.0
 phi_max_mm = 20.0
 full_range_s = 0.45
 phi0_mm = 8.0
 r_etch_nm_s = 1.0
-# The case: W = phi2 (mm), 2n, crossing, scan margin and grid pad past the CA (mm),
-# centre of the metrics = CA eroded by centre_margin_mm (None: 0.1 x the CA's extent).
-width_mm = 8.0
-layers = 2
-crossed = True
-margin_mm = 8.0
-pad_mm = 8.0
-centre_margin_mm = None
-extension = "gerchberg"
-r = 0.9
+stage_v_max_mm_s = 20.0
+stage_a_max_mm_s2 = 2.0
+# The planner: longest acceptable process time (min; None: no cap), the 2n searched.
+max_process_time_min = None
+plan_layers = [2, 4]
 max_iter = 240
 workers = 0
 
 # %%
 from pathlib import Path
 
+import pandas as pd
 from IPython.display import display
 
-from vsibf.core import full_range_time_s, limits_full_range_in, write_netcdf, write_table
+import vsibf
+from vsibf.core import Machine, full_range_time_s, limits_full_range_in, write_netcdf, write_table
 from vsibf.figures import save_figure
-from vsibf.figures.measured import fig15_measured_surface
+from vsibf.figures.measured import fig15_measured_surface, fig15b_plan_pareto
+from vsibf.judge import plan_part
 from vsibf.maps import read_surface, write_mat_surface
 from vsibf.pipeline import case as f2
 from vsibf.pipeline import (
@@ -97,106 +94,128 @@ from vsibf.pipeline import (
     synthetic_measured_map,
 )
 
-limits = limits_full_range_in(full_range_s, phi_min_mm, phi_max_mm)
-settings = f2.FiguringSettings(
-    limits=limits,
+machine = Machine(
+    diaphragm=limits_full_range_in(full_range_s, phi_min_mm, phi_max_mm),
     phi0_mm=phi0_mm,
-    r=r,
-    max_iter=max_iter,
-    r_etch_nm_s=r_etch_nm_s,
-    remove_piston_tilt=remove_piston_tilt,
-    extension=extension,
-    pad_mm=pad_mm,
-    centre_margin_mm=centre_margin_mm,
+    peak_rate_nm_s=r_etch_nm_s,
+    stage_v_max_mm_s=stage_v_max_mm_s,
+    stage_a_max_mm_s2=stage_a_max_mm_s2,
 )
 build_dir = Path(tables_dir).parent / "build"
-if surface_file is None:
-    # Stand-in measurements: written as MATLAB files, read back like any user's file.
-    files, read_kw = [], []
-    for seed in seeds:
-        part = synthetic_measured_map(
-            seed,
-            diameter_mm=diameter_mm,
-            field_mm=field_mm,
-            pixel_mm=synthetic_pixel_mm,
-            rms_nm=rms_nm,
-            corr_length_mm=corr_length_mm,
-            piston_nm=synthetic_piston_nm,
-            tilt_x1_urad=synthetic_tilt_x1_urad,
-            tilt_x2_urad=synthetic_tilt_x2_urad,
-        )
-        path = build_dir / f"measured_surface_seed{seed}.mat"
-        read_kw.append(write_mat_surface(path, part))
-        files.append(path)
-    labels = [f"synthetic seed {s}" for s in seeds]
-else:
-    files = [Path(surface_file)]
-    read_kw = [
-        {
-            k: v
-            for k, v in dict(
-                z=z_name,
-                x=x_name,
-                y=y_name,
-                units=units,
-                lateral_units=lateral_units,
-                pixel_mm=pixel_mm,
-            ).items()
-            if v is not None
-        }
-    ]
-    labels = [Path(surface_file).name]
-surfaces = [read_surface(p, **kw) for p, kw in zip(files, read_kw)]
-specs = [
-    f2.CaseSpec(label, layers, width_mm, crossed=crossed, margin_mm=margin_mm) for label in labels
-]
-for s, sp in zip(surfaces, specs):
-    f2.check_case(s, sp, settings)  # every map checked before any line is optimised
+parts = []
+if surface_file is not None:
+    path = Path(surface_file)
+    if not path.is_absolute():  # the default: against the repository root
+        path = Path(vsibf.__file__).resolve().parents[1] / path
+    kw = dict(z=z_name, x=x_name, y=y_name, units=units)
+    kw.update(lateral_units=lateral_units, pixel_mm=pixel_mm)
+    parts.append((path.name, read_surface(path, **{k: v for k, v in kw.items() if v is not None})))
+if standin:
+    z = synthetic_measured_map(
+        seed,
+        diameter_mm=diameter_mm,
+        field_mm=field_mm,
+        pixel_mm=synthetic_pixel_mm,
+        rms_nm=rms_nm,
+        corr_length_mm=corr_length_mm,
+        piston_nm=synthetic_piston_nm,
+        tilt_x1_urad=synthetic_tilt_x1_urad,
+        tilt_x2_urad=synthetic_tilt_x2_urad,
+    )
+    mat = build_dir / f"measured_surface_seed{seed}.mat"
+    parts.append(
+        (f"stand-in {diameter_mm:g} mm disc", read_surface(mat, **write_mat_surface(mat, z)))
+    )
+if not parts:
+    raise ValueError("nothing to plan: give surface_file or set standin = True")
 print(
     f"machine: {phi_min_mm:g}-{phi_max_mm:g} mm, full range in "
-    f"{full_range_time_s(limits):.3f} s, phi0 = {phi0_mm:g} mm, peak rate {r_etch_nm_s:g} nm/s"
+    f"{full_range_time_s(machine.diaphragm):.3f} s, phi0 = {phi0_mm:g} mm, peak rate "
+    f"{r_etch_nm_s:g} nm/s, stage {stage_v_max_mm_s:g} mm/s, {stage_a_max_mm_s2:g} mm/s^2"
 )
 executor = f2.default_executor(workers or None)
 try:
-    results = [
-        f2.run_case(s, sp, settings, executor=executor, partial_dir=build_dir)
-        for s, sp in zip(surfaces, specs)
+    plans = [
+        plan_part(
+            z,
+            machine,
+            max_process_time_min=max_process_time_min,
+            executor=executor,
+            layers=plan_layers,
+            max_iter=max_iter,
+        )
+        for _, z in parts
     ]
 finally:
     executor.shutdown()
 
 # %% [markdown]
-# ## Before and after on the clear aperture (RMS/PV in nm, times in min)
+# ## The plan: every candidate of both processes (CA RMS/PV, centre RMS in nm, time in min)
 
 # %%
-table = measured_table(results, surfaces)
+rows = []
+for (label, _), plan in zip(parts, plans):
+    t = plan.table.copy()
+    t.insert(0, "surface", label)
+    t.insert(1, "initial_rms_ca_nm", plan.initial["rms_ca_nm"])
+    t.insert(2, "initial_rms_centre_nm", plan.initial["rms_centre_nm"])
+    rows.append(t)
+plan_table = pd.concat(rows, ignore_index=True)
+write_table(
+    plan_table,
+    "measured_surface_plan",
+    tables_dir,
+    float_decimals=3,
+    caption="Part planner: every candidate of both processes on each part (CA RMS/PV and "
+    "centre RMS after figuring, nm; process time, min; pruned rows have no residual)",
+)
+display(plan_table)
+for (label, _), plan in zip(parts, plans):
+    b = plan.best.metrics() if plan.best is not None else None
+    if b is not None:
+        print(
+            f"{label}: best variable spot {plan.best.spec.name}: CA RMS "
+            f"{b['rms_whole_nm'] / plan.initial['rms_ca_nm']:.3f} x initial, centre "
+            f"{b['rms_centre_nm'] / plan.initial['rms_centre_nm']:.3f} x initial"
+        )
+fig = fig15b_plan_pareto(plans[0].table, plans[0].initial, parts[0][0])
+save_figure(fig, "fig15b_plan_pareto", figures_dir)
+
+# %% [markdown]
+# ## Each part's best variable-spot plan, before and after (RMS/PV in nm, times in min)
+
+# %%
+best = [(label, z, plan.best) for (label, z), plan in zip(parts, plans) if plan.best is not None]
+table = measured_table(
+    [b for _, _, b in best],
+    [z for _, z, _ in best],
+    step_speed_mm_s=stage_v_max_mm_s,
+    step_accel_mm_s2=stage_a_max_mm_s2,
+)
+table["case"] = [f"{label}: {b.spec.name}" for label, _, b in best]
 write_table(
     table,
     "measured_surface",
     tables_dir,
     float_decimals=3,
-    caption="Measured part: CA RMS/PV (nm) as measured, to figure (after piston/tilt "
-    "removal) and predicted residual; piston (nm) and tilt (urad) removed; scan and "
-    "process time (min)",
+    caption="Measured parts, best variable-spot plan: CA RMS/PV (nm) as measured, to figure "
+    "(after piston/tilt removal) and predicted residual; piston (nm) and tilt (urad) "
+    "removed; scan and process time (min)",
 )
 display(table)
 
 # %% [markdown]
-# ## Fig. 15: initial, predicted removal and residual on the clear aperture (first map)
+# ## Fig. 15: initial, predicted removal and residual on the clear aperture (first part)
 
 # %%
-first = results[0]
+label, _, first = best[0]
 maps = measured_maps(first)
 write_netcdf(maps, Path(tables_dir) / "measured_surface_maps.nc")
-fig = fig15_measured_surface(
-    maps,
-    f"{labels[0]}: W = {width_mm:g} mm, 2n = {layers}, "
-    f"{'crossed' if crossed else 'one direction'}, phi {phi_min_mm:g}-{phi0_mm:g} mm",
-)
+fig = fig15_measured_surface(maps, f"{label}: {first.spec.name}, phi {phi_min_mm:g}-{phi0_mm:g} mm")
 save_figure(fig, "fig15_measured_surface", figures_dir)
 
 # %% [markdown]
-# ## The diaphragm programs (first map): one row per line, and every motor move
+# ## The diaphragm programs of the first part's best plan: one row per line, every move
 
 # %%
 programs = programs_table(first)

@@ -69,6 +69,11 @@ def test_masked_round_part_metrics_on_the_aperture_only(round_part, round_result
     assert np.isfinite(pred[ap]).all() and np.isfinite(res.desired.values).all()
     err = res.error
     assert APERTURE_COORD in err.coords
+    # A measured part's predicted and error maps are NaN off the clear aperture (issue 18).
+    assert (~ap).sum() > 0
+    assert np.isnan(pred[~ap]).all() and np.isnan(err.transpose("x1", "x2").values[~ap]).all()
+    # The unit maps keep the whole programmed grid (the etch-rate fit needs them).
+    assert np.isfinite(res.unit_maps[0].values).all()
     m = res.metrics()
     e = err.values[ap]
     assert m["rms_whole_nm"] == pytest.approx(np.std(e), rel=1e-12)

@@ -248,14 +248,19 @@ MANIFEST: tuple[NotebookEntry, ...] = (
     ),
     NotebookEntry(
         name="11_measured_surface",
-        description="Fig. 15 + tables: a measured (or stand-in) round part figured end to end "
-        "on its clear aperture: piston/tilt, machine scaled to the part (NUDT 2025 device, "
-        "8 mm beam), CA RMS/PV before and after, process time, diaphragm programs",
+        description="The engineer's notebook: the part planner on a real map and a round "
+        "stand-in (NUDT 2025 device, 8 mm beam): every variable-spot candidate and the "
+        "conventional raster (table, Pareto fig. 15b), the best plan's maps (fig. 15), "
+        "before/after table, diaphragm programs",
         outputs=(
             "figures/fig15_measured_surface.png",
+            "figures/fig15b_plan_pareto.png",
             "paper_tables/measured_surface.csv",
             "paper_tables/measured_surface.md",
             "paper_tables/measured_surface.tex",
+            "paper_tables/measured_surface_plan.csv",
+            "paper_tables/measured_surface_plan.md",
+            "paper_tables/measured_surface_plan.tex",
             "paper_tables/measured_surface_maps.nc",
             "paper_tables/measured_surface_programs.csv",
             "paper_tables/measured_surface_programs.md",
@@ -263,14 +268,14 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/measured_surface_moves.csv",
         ),
         quick={
-            "seeds": [3],
+            "surface_file": None,
             "diameter_mm": 24.0,
             "field_mm": 28.0,
-            "synthetic_pixel_mm": 1.0,
             "corr_length_mm": 8.0,
+            "plan_layers": [2],
             "max_iter": 4,
         },
-        est_minutes=0.1,
+        est_minutes=10.0,
     ),
     NotebookEntry(
         name="12_variable_vs_conventional",

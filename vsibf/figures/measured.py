@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
+import pandas as pd
 import xarray as xr
 from matplotlib.figure import Figure
 
@@ -64,4 +65,47 @@ def fig15_measured_surface(maps: xr.Dataset, title: str = "") -> Figure:
     return fig
 
 
-__all__ = ["fig15_measured_surface"]
+def fig15b_plan_pareto(table: pd.DataFrame, initial: dict, title: str = "") -> Figure:
+    """The part planner's candidates: CA RMS (nm) against process time (min), both processes.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        :attr:`vsibf.judge.planner.PartPlan.table` (rows not run have NaN and are left out).
+    initial : dict
+        :attr:`vsibf.judge.planner.PartPlan.initial` (its ``rms_ca_nm`` is drawn as a line).
+    title : str
+        Figure title.
+    """
+    for c in ("process", "rms_ca_nm", "process_time_min", "pareto", "width_mm"):
+        if c not in table.columns:
+            raise ValueError(f"table must have a column {c!r}, got {list(table.columns)}")
+    t = table[np.isfinite(table["rms_ca_nm"]) & np.isfinite(table["process_time_min"])]
+    with style_context():
+        fig, ax = plt.subplots(figsize=(6.4, 4.2))
+        styles = {"variable spot": ("o", "C0"), "conventional": ("s", "C3")}
+        for proc, (marker, colour) in styles.items():
+            d = t[t["process"] == proc]
+            if d.empty:
+                continue
+            ax.scatter(
+                d["process_time_min"], d["rms_ca_nm"], marker=marker, color=colour, label=proc
+            )
+            for _, r in d.iterrows():
+                ax.annotate(f"W={r['width_mm']:g}", (r["process_time_min"], r["rms_ca_nm"]),
+                            fontsize=7, xytext=(3, 3), textcoords="offset points")  # fmt: skip
+        front = t[t["pareto"]].sort_values("process_time_min")
+        if len(front):
+            ax.plot(front["process_time_min"], front["rms_ca_nm"], "k--", lw=0.8, label="Pareto")
+        ax.axhline(float(initial["rms_ca_nm"]), color="0.5", lw=0.8, label="initial")
+        ax.set_xscale("log")
+        ax.set_xlabel("process time (min)")
+        ax.set_ylabel("CA RMS after figuring (nm)")
+        ax.legend(fontsize=8)
+        if title:
+            ax.set_title(title)
+        fig.tight_layout()
+    return fig
+
+
+__all__ = ["fig15_measured_surface", "fig15b_plan_pareto"]

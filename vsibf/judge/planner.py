@@ -33,7 +33,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -124,11 +124,13 @@ def candidate_widths_mm(machine: Machine, pixel_mm: float = 0.0) -> list[float]:
     return out
 
 
-def candidate_specs(machine: Machine, pixel_mm: float = 0.0) -> list[CaseSpec]:
+def candidate_specs(
+    machine: Machine, pixel_mm: float = 0.0, layers: Sequence[int] = LAYERS
+) -> list[CaseSpec]:
     """Every variable-spot case searched (W from the beam's size down, 2n, crossed, method)."""
     specs = []
     for w in candidate_widths_mm(machine, pixel_mm):
-        for n in LAYERS:
+        for n in layers:
             for crossed in (False, True):
                 for method in METHODS:
                     name = f"{method}, W={w:g}, 2n={n}" + (", crossed" if crossed else "")
@@ -174,6 +176,7 @@ def plan_part(
     max_process_time_min: float | None = None,
     executor: cf.Executor | None = None,
     specs: list[CaseSpec] | None = None,
+    layers: Sequence[int] = LAYERS,
     max_iter: int | None = None,
     optimizer: Callable | None = None,
     progress: bool = False,
@@ -192,7 +195,9 @@ def plan_part(
     executor : concurrent.futures.Executor, optional
         Where lines run (default: a process pool on the available cores).
     specs : list of CaseSpec, optional
-        Candidates (default :func:`candidate_specs`).
+        Candidates (default :func:`candidate_specs` with ``layers``).
+    layers : sequence of int
+        The ``2n`` searched when ``specs`` is not given.
     max_iter : int, optional
         Iteration limit of the line optimiser (default Table 1's).
     optimizer : callable, optional
@@ -219,7 +224,7 @@ def plan_part(
         settings = replace(settings, max_iter=max_iter)
     x1, x2 = map_coords(surface, "surface")
     pixel = float(max(np.median(np.diff(x1)), np.median(np.diff(x2))))
-    cands = candidate_specs(machine, pixel) if specs is None else list(specs)
+    cands = candidate_specs(machine, pixel, layers) if specs is None else list(specs)
     if not cands or not all(isinstance(s, CaseSpec) for s in cands):
         raise ValueError(f"specs must be a non-empty list of CaseSpec, got {specs!r:.120}")
     # Everything that can be wrong, before any work.
