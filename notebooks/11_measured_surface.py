@@ -38,7 +38,7 @@
 # %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
-# The measured map: None = the stand-in only; else a file read by read_surface with these
+# The measured map: "" = the stand-in only; else a file read by read_surface with these
 # names and units (None: not passed).
 surface_file = "../shared/data/zygo_strip.datx"
 z_name = None
@@ -103,7 +103,7 @@ machine = Machine(
 )
 build_dir = Path(tables_dir).parent / "build"
 parts = []
-if surface_file is not None:
+if surface_file:
     path = Path(surface_file)
     if not path.is_absolute():  # the default: against the repository root
         path = Path(vsibf.__file__).resolve().parents[1] / path

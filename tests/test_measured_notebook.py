@@ -13,7 +13,7 @@ pytestmark = pytest.mark.notebooks
 def test_measured_surface_table(quick_outputs):
     df = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface.csv")
     assert list(df.columns) == list(MEASURED_COLUMNS)
-    assert len(df) >= 1 and df["case"].str.startswith("synthetic seed").all()
+    assert len(df) >= 1 and df["case"].str.startswith("stand-in").all()
     assert (df["rms_residual_nm"] < df["rms_initial_nm"]).all()
     assert (df["rms_initial_nm"] > 0).all() and (df["pv_initial_nm"] >= df["rms_initial_nm"]).all()
     assert (df["process_time_min"] >= df["scan_time_min"]).all() and (df["scan_time_min"] > 0).all()
@@ -45,6 +45,19 @@ def test_measured_surface_maps_and_programs(quick_outputs):
     assert (quick_outputs / "build" / "measured_surface_seed3.mat").is_file()
 
 
+def test_measured_surface_plan(quick_outputs):
+    plan = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface_plan.csv")
+    assert set(plan["process"]) == {"variable spot", "conventional"}
+    run = plan[plan["status"] == "run"]
+    assert (run["rms_ca_nm"] > 0).all() and (run["process_time_min"] > 0).all()
+    assert plan["pareto"].any() and not plan.loc[plan["status"] != "run", "pareto"].any()
+    table = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface.csv")
+    vs = run[run["process"] == "variable spot"]
+    # measured_surface.csv holds the best variable-spot plan: the lowest CA RMS of the plan.
+    assert float(table["rms_residual_nm"].iloc[0]) == pytest.approx(vs["rms_ca_nm"].min(), rel=1e-3)
+    assert (quick_outputs / "figures" / "fig15b_plan_pareto.png").stat().st_size > 0
+
+
 def test_own_zygo_dat_file_runs_in_one_command(tmp_path):
     # A user's Zygo MetroPro .dat of a round mirror (written with the format's header),
     # figured by the notebook with -p surface_file=... and nothing else.
@@ -61,10 +74,13 @@ def test_own_zygo_dat_file_runs_in_one_command(tmp_path):
     write_metropro_dat(dat, z.values.T[::-1], 1e-3)  # image rows top-down
     out = tmp_path / "out"
     run_notebook(
-        entry("11_measured_surface"), out, quick=True, parameters={"surface_file": str(dat)}
+        entry("11_measured_surface"),
+        out,
+        quick=True,
+        parameters={"surface_file": str(dat), "standin": False},
     )
     df = pd.read_csv(out / "paper_tables" / "measured_surface.csv")
-    assert list(df["case"]) == ["mirror.dat"]
+    assert len(df) == 1 and df["case"].iloc[0].startswith("mirror.dat: ")
     assert int(df["aperture_cells"].iloc[0]) == int(np.isfinite(z.values).sum())
     assert (df["rms_residual_nm"] < df["rms_initial_nm"]).all()
     assert (out / "figures" / "fig15_measured_surface.png").stat().st_size > 0

@@ -268,7 +268,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/measured_surface_moves.csv",
         ),
         quick={
-            "surface_file": None,
+            "surface_file": "",
             "diameter_mm": 24.0,
             "field_mm": 28.0,
             "corr_length_mm": 8.0,
