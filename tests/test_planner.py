@@ -112,3 +112,43 @@ def test_bad_input_raises_before_work(part):
         plan_part(part, NUDT_2025)
     with pytest.raises(ValueError, match="max_process_time_min"):
         plan_part(part, MACHINE, max_process_time_min=-1.0)
+
+
+# --------------------------------------------------------------------------- notebook 11's file
+
+
+def test_surface_file_checked_before_any_kernel(tmp_path, monkeypatch):
+    from vsibf.compendium import reproduce
+    from vsibf.compendium.manifest import entry
+    from vsibf.compendium.reproduce import RunnerInputError, resolve_file_parameters
+
+    e = [entry("11_measured_surface")]
+    # The default (the real map in ../shared/data) resolves against the repository root.
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    monkeypatch.setattr(reproduce, "REPO_ROOT", repo)
+    with pytest.raises(RunnerInputError, match=r"looked at .*repo/\.\./shared/data/zygo_strip"):
+        resolve_file_parameters(e, {})
+    (tmp_path / "shared" / "data").mkdir(parents=True)
+    (tmp_path / "shared" / "data" / "zygo_strip.datx").write_bytes(b"x")
+    assert resolve_file_parameters(e, {}) == {}
+    # A relative -p path resolves against the caller's directory and is passed on absolute.
+    (tmp_path / "part.datx").write_bytes(b"x")
+    monkeypatch.chdir(tmp_path)
+    got = resolve_file_parameters(e, {"surface_file": "part.datx"})
+    assert got["surface_file"] == str(tmp_path / "part.datx")
+    with pytest.raises(RunnerInputError, match=r"no such file \(looked at .*nothere.dat\)"):
+        resolve_file_parameters(e, {"surface_file": "nothere.dat"})
+    (tmp_path / "part.xyz").write_bytes(b"x")
+    with pytest.raises(RunnerInputError, match="unknown format '.xyz'"):
+        resolve_file_parameters(e, {"surface_file": "part.xyz"})
+    # A MATLAB file carries no units: both the heights' and the lateral unit are asked for.
+    (tmp_path / "map.mat").write_bytes(b"x")
+    with pytest.raises(RunnerInputError, match="-p units="):
+        resolve_file_parameters(e, {"surface_file": "map.mat"})
+    with pytest.raises(RunnerInputError, match="-p lateral_units=... or -p pixel_mm="):
+        resolve_file_parameters(e, {"surface_file": "map.mat", "units": "m"})
+    ok = resolve_file_parameters(e, {"surface_file": "map.mat", "units": "m", "pixel_mm": 0.5})
+    assert ok["surface_file"] == str(tmp_path / "map.mat")
+    # The empty string: no file (the stand-in only).
+    assert resolve_file_parameters(e, {"surface_file": ""}) == {"surface_file": ""}

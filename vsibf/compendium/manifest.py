@@ -38,6 +38,37 @@ NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 
 
 @dataclass(frozen=True)
+class FileParameter:
+    """A notebook parameter that names an input file, checked before any kernel starts.
+
+    A path given with ``-p`` that is relative is taken from the caller's current directory
+    (the runner passes it on absolute); the notebook's own default is relative to the
+    repository.  An empty string means no file.
+
+    Attributes
+    ----------
+    suffixes : tuple of str
+        File name endings accepted (lower case, with the dot).
+    needs : dict
+        Per suffix, groups of parameter names; of each group at least one must be set (not
+        None), e.g. the height unit and the lateral unit of a format that carries neither.
+    """
+
+    suffixes: tuple[str, ...]
+    needs: dict = field(default_factory=dict)
+
+
+#: Formats of :func:`vsibf.maps.io.read_surface`; MATLAB and text carry no units: the heights'
+#: unit and the lateral unit (or pixel) must be given, never guessed one from the other.
+SURFACE_FILE = FileParameter(
+    suffixes=(".dat", ".datx", ".mat", ".nc", ".txt", ".csv", ".asc"),
+    needs={
+        sfx: (("units",), ("lateral_units", "pixel_mm")) for sfx in (".mat", ".txt", ".csv", ".asc")
+    },
+)
+
+
+@dataclass(frozen=True)
 class NotebookEntry:
     """One notebook of the compendium (see the module docstring for the rules).
 
@@ -57,6 +88,8 @@ class NotebookEntry:
         Typical full-run time on the reference machine (2 cores), minutes.
     optional : bool
         Hardware notebook: runs on the emulator unless its ``port`` is changed.
+    file_parameters : dict
+        Parameters that name input files (:class:`FileParameter`), checked up front.
     """
 
     name: str
@@ -66,6 +99,7 @@ class NotebookEntry:
     inputs: tuple[str, ...] = ()
     est_minutes: float = 0.2
     optional: bool = False
+    file_parameters: dict = field(default_factory=dict)
 
     @property
     def path(self) -> Path:
@@ -276,6 +310,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "max_iter": 4,
         },
         est_minutes=10.0,
+        file_parameters={"surface_file": SURFACE_FILE},
     ),
     NotebookEntry(
         name="12_variable_vs_conventional",

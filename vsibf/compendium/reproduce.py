@@ -695,6 +695,66 @@ def select(
     return [e for e in manifest if e.name in wanted]
 
 
+def resolve_file_parameters(
+    entries: Sequence[NotebookEntry],
+    parameters: Mapping[str, Any] | None,
+    *,
+    quick: bool = False,
+    cwd: Path | None = None,
+) -> dict:
+    """``parameters`` with every relative file parameter made absolute; the files checked.
+
+    For each selected notebook's file parameters (``NotebookEntry.file_parameters``): a
+    ``-p`` value that is relative resolves against ``cwd`` (default: the current
+    directory), the notebook's own default against the repository; the file must exist,
+    have an accepted suffix, and the parameters its format needs must be set.  Raises
+    :class:`RunnerInputError` saying where it looked and the ``-p`` that fixes it.
+    """
+    user = dict(parameters or {})
+    here = Path.cwd() if cwd is None else Path(cwd)
+    for e in entries:
+        if not e.file_parameters:
+            continue
+        known = notebook_parameters(e.path)
+        effective = {k: _default_value(v) for k, v in known.items()}
+        effective.update(e.quick if quick else {})
+        effective.update(user)
+        for name, fp in e.file_parameters.items():
+            value = effective.get(name)
+            if value in (None, ""):
+                continue
+            if not isinstance(value, str):
+                raise RunnerInputError(
+                    f"notebook {e.name!r}: {name}={value!r} must be a path (a string)"
+                )
+            given = name in user
+            path = Path(value).expanduser()
+            if not path.is_absolute():
+                path = (here if given else REPO_ROOT) / path
+            path = path.absolute()
+            if not path.is_file():
+                raise RunnerInputError(
+                    f"notebook {e.name!r}: {name}={value!r}: no such file (looked at {path}); "
+                    f"give -p {name}=PATH (a relative PATH is taken from the current directory)"
+                )
+            sfx = path.suffix.lower()
+            if sfx not in fp.suffixes:
+                raise RunnerInputError(
+                    f"notebook {e.name!r}: {name}={value!r}: unknown format {sfx or '(none)'!r}; "
+                    f"accepted: {', '.join(fp.suffixes)}"
+                )
+            for group in fp.needs.get(sfx, ()):
+                if all(effective.get(g) is None for g in group):
+                    alts = " or ".join(f"-p {g}=..." for g in group)
+                    raise RunnerInputError(
+                        f"notebook {e.name!r}: {name}={path.name!r}: a {sfx} file carries no "
+                        f"{' / '.join(group)}; give {alts} (never guessed)"
+                    )
+            if given:
+                user[name] = str(path)
+    return user
+
+
 def preflight(
     entries: Sequence[NotebookEntry],
     out_root: Path,
@@ -768,6 +828,7 @@ def reproduce(
     out_root = Path(out) if out is not None else (QUICK_OUT if quick else REPO_ROOT)
     out_root = out_root.expanduser().absolute()
     entries = select(only, manifest)
+    parameters = resolve_file_parameters(entries, parameters, quick=quick)
     preflight(
         entries,
         out_root,
