@@ -103,10 +103,14 @@ machine = Machine(
 )
 build_dir = Path(tables_dir).parent / "build"
 parts = []
-if surface_file:
-    path = Path(surface_file)
-    if not path.is_absolute():  # the default: against the repository root
-        path = Path(vsibf.__file__).resolve().parents[1] / path
+path = Path(surface_file) if surface_file else None
+if path is not None and not path.is_absolute():
+    # The default (the runner passes a user's path absolute): against the repository root.
+    path = Path(vsibf.__file__).resolve().parents[1] / path
+    if not path.is_file():
+        print(f"{surface_file} is not in this checkout (looked at {path}): stand-in only")
+        path = None
+if path is not None:
     kw = dict(z=z_name, x=x_name, y=y_name, units=units)
     kw.update(lateral_units=lateral_units, pixel_mm=pixel_mm)
     parts.append((path.name, read_surface(path, **{k: v for k, v in kw.items() if v is not None})))

@@ -127,8 +127,7 @@ def test_surface_file_checked_before_any_kernel(tmp_path, monkeypatch):
     repo = tmp_path / "repo"
     repo.mkdir()
     monkeypatch.setattr(reproduce, "REPO_ROOT", repo)
-    with pytest.raises(RunnerInputError, match=r"looked at .*repo/\.\./shared/data/zygo_strip"):
-        resolve_file_parameters(e, {})
+    assert resolve_file_parameters(e, {}) == {}  # absent: the notebook skips it, says so
     (tmp_path / "shared" / "data").mkdir(parents=True)
     (tmp_path / "shared" / "data" / "zygo_strip.datx").write_bytes(b"x")
     assert resolve_file_parameters(e, {}) == {}

@@ -706,8 +706,9 @@ def resolve_file_parameters(
 
     For each selected notebook's file parameters (``NotebookEntry.file_parameters``): a
     ``-p`` value that is relative resolves against ``cwd`` (default: the current
-    directory), the notebook's own default against the repository; the file must exist,
-    have an accepted suffix, and the parameters its format needs must be set.  Raises
+    directory), the notebook's own default against the repository (absent there, the
+    notebook skips it and says so); a file must exist, have an accepted suffix, and the
+    parameters its format needs must be set.  Raises
     :class:`RunnerInputError` saying where it looked and the ``-p`` that fixes it.
     """
     user = dict(parameters or {})
@@ -732,6 +733,8 @@ def resolve_file_parameters(
             if not path.is_absolute():
                 path = (here if given else REPO_ROOT) / path
             path = path.absolute()
+            if not given and not path.exists():
+                continue  # the notebook's own default, absent here: it says so and skips it
             if not path.is_file():
                 raise RunnerInputError(
                     f"notebook {e.name!r}: {name}={value!r}: no such file (looked at {path}); "
@@ -828,7 +831,6 @@ def reproduce(
     out_root = Path(out) if out is not None else (QUICK_OUT if quick else REPO_ROOT)
     out_root = out_root.expanduser().absolute()
     entries = select(only, manifest)
-    parameters = resolve_file_parameters(entries, parameters, quick=quick)
     preflight(
         entries,
         out_root,
@@ -837,6 +839,7 @@ def reproduce(
         cell_timeout_s=cell_timeout_s,
         manifest=manifest,
     )
+    parameters = resolve_file_parameters(entries, parameters, quick=quick)
     out_root = out_root.resolve()
     mode = "quick" if quick else "full"
     est = "" if quick else f" (about {sum(e.est_minutes for e in entries):.0f} min on 2 cores)"
