@@ -180,6 +180,7 @@ def plan_part(
     max_iter: int | None = None,
     optimizer: Callable | None = None,
     progress: bool = False,
+    log: Callable[[str], None] | None = None,
 ) -> PartPlan:
     """Search the variable-spot cases for a part, add the conventional raster, pick the best.
 
@@ -205,6 +206,8 @@ def plan_part(
         :func:`vsibf.pipeline.case.run_case`).
     progress : bool
         Show a progress bar per candidate.
+    log : callable, optional
+        Called with one line per candidate as it finishes (e.g. ``print``).
 
     Returns
     -------
@@ -296,6 +299,11 @@ def plan_part(
             )
             m = _metrics(res.error, size, margin)
             rows[i].update(m, process_time_min=t.process_min, status="run")
+            if log is not None:
+                log(
+                    f"{ok_specs[i].name}: CA RMS {m['rms_ca_nm']:.3f} nm, centre "
+                    f"{m['rms_centre_nm']:.3f} nm, {t.process_min:.1f} min"
+                )
             results[i] = res
             if t.process_min <= cap:
                 best_rms = min(best_rms, m["rms_ca_nm"])
