@@ -164,6 +164,36 @@ def _ranges(**kw: Range) -> Mapping[str, Range]:
     return MappingProxyType(dict(kw))
 
 
+class FileParameter:
+    """A notebook parameter that names an input file, checked before any kernel starts.
+
+    A path given with ``-p`` that is relative is taken from the caller's current directory
+    (the runner passes it on absolute); the notebook's own default is relative to the
+    repository.  An empty string means no file.
+
+    Attributes
+    ----------
+    suffixes : tuple of str
+        File name endings accepted (lower case, with the dot).
+    needs : dict
+        Per suffix, groups of parameter names; of each group at least one must be set (not
+        None), e.g. the height unit and the lateral unit of a format that carries neither.
+    """
+
+    suffixes: tuple[str, ...]
+    needs: dict = field(default_factory=dict)
+
+
+#: Formats of :func:`vsibf.maps.io.read_surface`; MATLAB and text carry no units: the heights'
+#: unit and the lateral unit (or pixel) must be given, never guessed one from the other.
+SURFACE_FILE = FileParameter(
+    suffixes=(".dat", ".datx", ".mat", ".nc", ".txt", ".csv", ".asc"),
+    needs={
+        sfx: (("units",), ("lateral_units", "pixel_mm")) for sfx in (".mat", ".txt", ".csv", ".asc")
+    },
+)
+
+
 @dataclass(frozen=True)
 class NotebookEntry:
     """One notebook of the compendium (see the module docstring for the rules).
@@ -186,6 +216,8 @@ class NotebookEntry:
         Hardware notebook: runs on the emulator unless its ``port`` is changed.
     ranges : mapping of str to Range
         Allowed values of numeric parameters, checked by the runner before the kernel starts.
+    file_parameters : dict
+        Parameters that name input files (:class:`FileParameter`), checked up front.
     """
 
     name: str
@@ -196,6 +228,8 @@ class NotebookEntry:
     est_minutes: float = 0.2
     optional: bool = False
     ranges: Mapping[str, Range] = field(default_factory=dict)
+
+    file_parameters: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for kind, paths in (("outputs", self.outputs), ("inputs", self.inputs)):
@@ -455,14 +489,19 @@ MANIFEST: tuple[NotebookEntry, ...] = (
     ),
     NotebookEntry(
         name="11_measured_surface",
-        description="Fig. 15 + tables: a measured (or stand-in) round part figured end to end "
-        "on its clear aperture: piston/tilt, machine scaled to the part (NUDT 2025 device, "
-        "8 mm beam), CA RMS/PV before and after, process time, diaphragm programs",
+        description="The engineer's notebook: the part planner on a real map and a round "
+        "stand-in (NUDT 2025 device, 8 mm beam): every variable-spot candidate and the "
+        "conventional raster (table, Pareto fig. 15b), the best plan's maps (fig. 15), "
+        "before/after table, diaphragm programs",
         outputs=(
             "figures/fig15_measured_surface.png",
+            "figures/fig15b_plan_pareto.png",
             "paper_tables/measured_surface.csv",
             "paper_tables/measured_surface.md",
             "paper_tables/measured_surface.tex",
+            "paper_tables/measured_surface_plan.csv",
+            "paper_tables/measured_surface_plan.md",
+            "paper_tables/measured_surface_plan.tex",
             "paper_tables/measured_surface_maps.nc",
             "paper_tables/measured_surface_programs.csv",
             "paper_tables/measured_surface_programs.md",
@@ -470,11 +509,11 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/measured_surface_moves.csv",
         ),
         quick={
-            "seeds": [3],
+            "surface_file": "",
             "diameter_mm": 24.0,
             "field_mm": 28.0,
-            "synthetic_pixel_mm": 1.0,
             "corr_length_mm": 8.0,
+            "plan_layers": [2],
             "max_iter": 4,
         },
         ranges=_ranges(
@@ -499,7 +538,8 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
-        est_minutes=0.1,
+        est_minutes=10.0,
+        file_parameters={"surface_file": SURFACE_FILE},
     ),
     NotebookEntry(
         name="12_variable_vs_conventional",
