@@ -98,7 +98,9 @@ print(json.dumps({
     "blas": [
         {"library": l.get("prefix"), "api": l.get("internal_api"), "version": l.get("version"),
          "kernel": l.get("architecture"), "threads": l.get("num_threads")}
-        for l in sorted(libs, key=lambda l: str(l.get("prefix")))
+        # numpy and scipy each load an OpenBLAS of the same prefix: order by file name too
+        for l in sorted(libs, key=lambda l: (str(l.get("prefix")), str(l.get("version")),
+                                             str(l.get("filepath")).rsplit("/", 1)[-1]))
     ],
 }, sort_keys=True))
 """

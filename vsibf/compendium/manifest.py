@@ -164,6 +164,7 @@ def _ranges(**kw: Range) -> Mapping[str, Range]:
     return MappingProxyType(dict(kw))
 
 
+@dataclass(frozen=True)
 class FileParameter:
     """A notebook parameter that names an input file, checked before any kernel starts.
 
@@ -518,7 +519,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         },
         ranges=_ranges(
             pixel_mm=PIXEL_MM,
-            seeds=SEED,
+            seed=SEED,
             diameter_mm=LENGTH_MM,
             field_mm=LENGTH_MM,
             synthetic_pixel_mm=STEP_MM,
@@ -529,12 +530,10 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             full_range_s=_r(0, 1e4, "s", lo_open=True),
             phi0_mm=_r(0, 1e3, "mm", lo_open=True),
             r_etch_nm_s=ETCH_NM_S,
-            width_mm=_r(0, 1e3, "mm", lo_open=True),
-            layers=LAYERS,
-            margin_mm=MARGIN_MM,
-            pad_mm=MARGIN_MM,
-            centre_margin_mm=MARGIN_MM,
-            r=R_FACTOR,
+            stage_v_max_mm_s=_r(0, 1e4, "mm/s", lo_open=True),
+            stage_a_max_mm_s2=_r(0, 1e5, "mm/s^2", lo_open=True),
+            max_process_time_min=_r(0, 1e6, "min", lo_open=True),
+            plan_layers=LAYERS,
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
