@@ -15,9 +15,15 @@
 # # The claims ledger: the paper's results and conclusions, and what holds
 #
 # Every quantitative result and conclusion of the paper's sections 4-6, next to what the
-# compendium measured and a verdict (`reproduced`, `partly`, `not reproduced`,
-# `not testable`) decided by the rules in `vsibf.judge.claims` from the robustness ensemble
-# (notebook 10), not from one seed. `evidence` names the table that backs each number.
+# compendium measured, a bootstrap 95 % interval over the seeds (`ci_low`, `ci_high`, `n`)
+# and a verdict (`reproduced`, `partly`, `not reproduced`, `undecided` when the interval
+# straddles a threshold, `not testable`), decided by the rule in the `rule` column
+# (`vsibf.judge.claims`). Every rule is applied the same way on every surface of the
+# robustness ensemble (notebook 10: every surface family and correlation length); all of
+# them are in `claims_by_surface.csv`. The headline verdict of an ensemble claim is its
+# verdict on the surface most consistent with Table 2 (column `surface` says which and why);
+# `elsewhere` lists the others. `robust_to_noise` says whether the verdict survives a 1 %
+# change of the numbers behind it. `evidence` names the table that backs each number.
 # The README's "Results next to the paper" is this table.
 
 # %% tags=["parameters"]
@@ -28,7 +34,8 @@ tables_dir = "../paper_tables"
 from vsibf.core import write_table
 from vsibf.judge import build_claims, verdict_counts
 
-claims = build_claims(tables_dir)
+claims, by_surface = build_claims(tables_dir)
 write_table(claims, "claims", tables_dir, float_decimals=3, caption="Claims ledger")
+write_table(by_surface, "claims_by_surface", tables_dir, float_decimals=4, formats=("csv",))
 print(verdict_counts(claims))
 claims

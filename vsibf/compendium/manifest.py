@@ -306,6 +306,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/claims.csv",
             "paper_tables/claims.md",
             "paper_tables/claims.tex",
+            "paper_tables/claims_by_surface.csv",
         ),
         inputs=(
             "paper_tables/table2_ensemble.csv",

@@ -1,0 +1,219 @@
+"""The claims ledger's rules can fail, carry their uncertainty and keep their ids."""
+
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vsibf.judge import claims as cl
+from vsibf.pipeline.case import PAPER_TABLE2
+
+CASES = ("case 1", "case 2", "case 3", "improved")
+
+
+# ----------------------------------------------------------------------------- rules
+
+
+def _failing_value(rule: cl.Rule) -> float:
+    if rule.kind == "relative":
+        return rule.paper * (1 + 2 * rule.fair)
+    if rule.kind == "fraction":
+        return rule.fair / 2
+    return rule.fair * 10
+
+
+@pytest.mark.parametrize("claim", cl.CLAIMS, ids=lambda c: c.claim_id)
+def test_every_rule_has_a_failing_branch(claim):
+    rule = claim.rule
+    assert rule.verdict(_failing_value(rule)) == "not reproduced"
+    assert "not reproduced" in rule.describe()
+
+
+def test_rule_branches():
+    rel = cl.residual_rule(2.0)
+    assert rel.verdict(2.4) == "reproduced"  # 20 % off
+    assert rel.verdict(1.2) == "partly"  # 40 % off
+    assert rel.verdict(0.5) == "not reproduced"  # 75 % off
+    assert rel.verdict(3.5) == "not reproduced"
+    # The interval [1.9, 2.1] holds the paper's number: the best end is 0 % off.
+    assert rel.verdict_interval(1.9, 2.1) == "reproduced"
+    assert rel.verdict_interval(1.1, 1.4) == "partly"  # 45 % and 30 % off: partly at both ends
+    assert rel.verdict_interval(1.0, 2.2) == "undecided"  # holds 2.0 (0 %) and 1.0 (50 %)
+    assert cl.FRACTION.verdict(0.85) == "reproduced"
+    assert cl.FRACTION.verdict(0.6) == "partly"
+    assert cl.FRACTION.verdict(0.0) == "not reproduced"
+    bound = cl.Rule("at_most", 1.0, 2.0)
+    # C33's old rule said "partly" at 12.8x; this one cannot.
+    assert bound.verdict(12.8) == "not reproduced"
+    assert bound.verdict(0.9) == "reproduced"
+    assert bound.verdict(1.5) == "partly"
+
+
+def test_interval_straddling_a_threshold_is_undecided():
+    assert cl.FRACTION.verdict_interval(0.7, 0.9) == "undecided"
+    assert cl.FRACTION.verdict_interval(0.4, 0.6) == "undecided"
+    assert cl.FRACTION.verdict_interval(0.81, 0.95) == "reproduced"
+    assert cl.residual_rule(1.0).verdict_interval(0.6, 0.8) == "undecided"  # 40 % and 20 %
+    assert cl.Rule("at_most", 1.0, 2.0).verdict_interval(1.9, 4.1) == "undecided"
+    assert cl.FRACTION.verdict_interval(float("nan"), float("nan")) == "undecided"
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"kind": "ratio", "good": 1, "fair": 2}, "kind"),
+        ({"kind": "fraction", "good": 0.5, "fair": 0.8}, "fair <= good"),
+        ({"kind": "at_most", "good": 2, "fair": 1}, "good <= fair"),
+        ({"kind": "relative", "good": 0.1, "fair": 0.2}, "paper"),
+    ],
+)
+def test_bad_rules_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        cl.Rule(**kwargs)
+
+
+# ----------------------------------------------------------------------------- bootstrap
+
+
+def test_bootstrap_ci_is_seeded_and_covers_the_median():
+    v = np.random.default_rng(1).normal(10.0, 1.0, 16)
+    lo, hi = cl.bootstrap_ci(v)
+    assert (lo, hi) == cl.bootstrap_ci(v)  # same seed, same interval (a pure function)
+    assert lo < np.median(v) < hi
+    assert hi - lo < 2.0  # ~ 2 x 1.25 sd / sqrt(16) for a normal sample
+    lo2, hi2 = cl.bootstrap_ci(np.tile(v, 16))
+    assert hi2 - lo2 < (hi - lo) / 2  # 16x the members: about 4x narrower
+    assert all(np.isnan(cl.bootstrap_ci([1.0])))
+    with pytest.raises(ValueError, match="statistic"):
+        cl.bootstrap_ci(v, "mode")
+
+
+def test_knife_edge_fraction_is_undecided_and_not_robust():
+    # 10 members, 5 hold: 0.5 sits on the partly threshold; the interval straddles it.
+    m = np.r_[np.full(5, 0.3), np.full(5, -0.3)][:, None]
+    r = cl.judge_sample(cl.FRACTION, cl.Sample("g", 50.0, margins=m))
+    assert r["ours"] == pytest.approx(0.5, abs=1e-12) and r["verdict"] == "undecided"
+    # Clear-cut: every member holds by a 30 % gap.
+    r = cl.judge_sample(cl.FRACTION, cl.Sample("g", 50.0, margins=np.full((10, 1), 0.3)))
+    assert r["verdict"] == "reproduced" and r["robust_to_noise"]
+    # Deterministic 0.81 with gaps of 0.5 %: a 1 % noise can flip a fifth of them.
+    m = np.r_[np.full(81, 0.005), np.full(19, -0.5)][:, None]
+    r = cl.judge_sample(cl.FRACTION, cl.Sample("g", 50.0, margins=m, sampled=False))
+    assert r["verdict"] == "reproduced" and not r["robust_to_noise"]
+    # A value 0.5 % inside a bound is not robust to 1 %, robust to 0.1 %.
+    s = cl.Sample("1-D", float("nan"), values=np.array([0.995]), sampled=False)
+    assert not cl.judge_sample(cl.Rule("at_most", 1.0, 2.0), s)["robust_to_noise"]
+    assert cl.judge_sample(cl.Rule("at_most", 1.0, 2.0), s, rel_tol=0.001)["robust_to_noise"]
+
+
+# ----------------------------------------------------------------------------- ids
+
+
+def test_claim_ids_are_stable_and_unique():
+    ids = [c.claim_id for c in cl.CLAIMS]
+    assert len(ids) == len(set(ids))
+    assert all(re.fullmatch(r"C\d\d", i) for i in ids)
+    assert "C22" not in ids and "C24" not in ids  # dropped duplicates keep their numbers free
+    assert cl.TABLE2_IDS[("case 2", "rms_centre_nm")] == "C09"
+    assert cl.TIME_IDS["case 3"] == "C21"
+    by_id = {c.claim_id: c for c in cl.CLAIMS}
+    assert "ordering" in by_id["C25"].claim and "fine-tuning" in by_id["C28"].claim
+    assert "conventional" in by_id["C33"].claim
+
+
+# ----------------------------------------------------------------------------- the ledger
+
+
+def _rows(family: str, corr: float, scale: float, n_seeds: int, rng) -> list[dict]:
+    """Members whose Table 2 numbers are ``scale`` x the paper's (2 % scatter)."""
+    out = []
+    for seed in range(n_seeds):
+        for k, case in enumerate(CASES):
+            ref = PAPER_TABLE2.get(case, PAPER_TABLE2["case 2"])
+            row = {"seed": seed, "corr_length_mm": corr, "case": case, "surface_family": family}
+            for q in cl.METRICS:
+                row[q] = ref[q] * scale * (1 + 0.02 * rng.standard_normal())
+            row["scan_time_min"] = ref["total_time_min"] * (1 + 0.001 * k)
+            row["tuned_rate_sum_nm_s"] = 2.9 if case == "case 1" else np.nan
+            row["tuned_rmsd_nm"] = 0.9 if case == "case 1" else np.nan
+            out.append(row)
+    return out
+
+
+@pytest.fixture()
+def tables(tmp_path):
+    rng = np.random.default_rng(0)
+    rows = (
+        _rows("gaussian", 50.0, 1.0, 8, rng)
+        + _rows("gaussian", 100.0, 3.0, 8, rng)
+        + _rows("power-law", 50.0, 0.2, 8, rng)
+    )
+    pd.DataFrame(rows).to_csv(tmp_path / "table2_ensemble.csv", index=False)
+    fig9 = [
+        {"width_mm": w, "layers": n, "crossed": c, "rmsd_programmed_nm": w * 0.1 / n}
+        for w in (6.0, 12.0, 24.0)
+        for n in (2, 4)
+        for c in (False, True)
+    ]
+    pd.DataFrame(fig9).to_csv(tmp_path / "fig09_programming_rmsd.csv", index=False)
+    pd.DataFrame({"target": ["fig5_demo"], "rmsd_pct_of_range": [1.7]}).to_csv(
+        tmp_path / "line_optimisation_quality_gps.csv", index=False
+    )
+    pd.DataFrame(
+        {
+            "process": ["dwell -> motion within stage limits (realised)", "variable spot (x)"],
+            "residual_rms_nm": [0.01, 0.128],
+        }
+    ).to_csv(tmp_path / "conventional_vs_variable_spot.csv", index=False)
+    return tmp_path
+
+
+def test_ledger_judges_every_surface_with_one_rule(tables):
+    ledger, by = cl.build_claims(tables)
+    assert tuple(ledger.columns) == cl.CLAIM_COLUMNS
+    assert tuple(by.columns) == cl.BY_SURFACE_COLUMNS
+    assert set(ledger["verdict"]) | set(by["verdict"]) <= set(cl.VERDICTS)
+    c09 = by[by["claim_id"] == "C09"].set_index(["surface_family", "corr_length_mm"])
+    assert len(c09) == 3  # every surface reported
+    # Members at the paper's numbers: reproduced; at 3x or 0.2x them: not reproduced.
+    assert c09.loc[("gaussian", 50.0), "verdict"] == "reproduced"
+    assert c09.loc[("gaussian", 100.0), "verdict"] == "not reproduced"
+    assert c09.loc[("power-law", 50.0), "verdict"] == "not reproduced"
+    assert c09.loc[("gaussian", 50.0), "n"] == 8
+    lo, hi = c09.loc[("gaussian", 50.0), ["ci_low", "ci_high"]]
+    assert lo <= c09.loc[("gaussian", 50.0), "ours"] <= hi
+    assert hi / lo - 1 < 0.05  # 2 % scatter, 8 members
+    # The headline is the surface most consistent with Table 2, the others listed.
+    head = ledger.set_index("claim_id")
+    assert head.loc["C09", "surface"].startswith("gaussian 50 mm")
+    assert "gaussian 100 mm: not reproduced" in head.loc["C09", "elsewhere"]
+    assert "power-law 50 mm: not reproduced" in head.loc["C09", "elsewhere"]
+    assert head.loc["C33", "verdict"] == "not reproduced"  # 12.8x
+    assert head.loc["C33", "ours"] == pytest.approx(12.8, rel=1e-12)
+    assert head.loc["C27", "verdict"] == "reproduced"  # the fig9 grid falls everywhere
+    assert head.loc["C28", "verdict"] == "reproduced"
+    # Members at the paper's own numbers obey its ordering (0.40 < 0.66 < 1.24 nm).
+    assert head.loc["C25", "verdict"] == "reproduced" and head.loc["C23", "ours"] == pytest.approx(
+        1.0, abs=1e-12
+    )
+    assert "C32" in set(head.index) and head.loc["C32", "verdict"] == "not testable"
+
+
+def test_verdict_flips_takes_a_tolerance_per_claim(tables):
+    base = cl.verdict_flips(tables)
+    assert not base.set_index(["claim_id", "surface_family", "corr_length_mm"]).loc[
+        ("C19", "gaussian", 50.0), "flips"
+    ]
+    # C19's time sits on the paper's: a 30 % tolerance crosses both bands.
+    wide = cl.verdict_flips(tables, {"C19": 0.3, "default": 0.0})
+    w = wide.set_index(["claim_id", "surface_family", "corr_length_mm"])
+    assert w.loc[("C19", "gaussian", 50.0), "flips"]
+    assert not w.loc[("C20", "gaussian", 50.0), "flips"]
+    with pytest.raises(ValueError, match="rel_tol"):
+        cl.verdict_flips(tables, 1.5)
+
+
+def test_missing_tables_are_named(tmp_path):
+    with pytest.raises(FileNotFoundError, match="table2_ensemble.csv"):
+        cl.build_claims(tmp_path)
