@@ -234,3 +234,75 @@ def test_readme_results_are_the_committed_ledger():
     md = (REPO / "paper_tables" / "claims.md").read_text().rstrip()
     i, j = readme.index(README_START), readme.index(README_END)
     assert readme[i + len(README_START) : j].strip() == md.strip()
+
+
+# ----------------------------------------------------------- the power-law family
+
+
+def _psd_over_model_slope(z, corr_mm, alpha, f_lo=0.02, f_hi=0.45):
+    """Log-log slope of (radially averaged 2-D PSD) / (the ABC model's shape): 0 if it fits."""
+    v = np.asarray(z.values, float)
+    dx = float(np.diff(z.x1.values[:2])[0])
+    p = (np.abs(np.fft.fft2(v)) ** 2).ravel()
+    f = np.fft.fftfreq(v.shape[0], d=dx)
+    fr = np.hypot(f[:, None], f[None, :]).ravel()
+    edges = np.geomspace(f_lo, f_hi, 14)
+    idx = np.digitize(fr, edges)
+    mid = np.sqrt(edges[:-1] * edges[1:])
+    avg = np.array([p[idx == i].mean() for i in range(1, edges.size)])
+    model = (1 + (corr_mm * mid) ** 2) ** (-(1 + alpha) / 2)
+    return np.polyfit(np.log(mid), np.log(avg / model), 1)[0]
+
+
+def test_power_law_surface_has_the_slope_and_the_recipe():
+    from vsibf.maps.surface import POWER_LAW_ALPHA, power_law_surface
+
+    z = power_law_surface(256, 256.0, 12.9, 16.0, 3)
+    assert rms(z) == pytest.approx(12.9, rel=1e-9) and abs(float(z.mean())) < 1e-9
+    # The PSD is the ABC model with alpha = 1.55 (2-D slope -2.55 above 1/16 per mm) ...
+    assert _psd_over_model_slope(z, 16.0, POWER_LAW_ALPHA) == pytest.approx(0.0, abs=0.1)
+    # ... and not a Gaussian-autocorrelation or a steeper one.
+    assert abs(_psd_over_model_slope(z, 16.0, 3.0)) > 0.8
+    g = en.random_rough_surface(256, 256.0, 12.9, 16.0, 3)
+    assert abs(_psd_over_model_slope(g, 16.0, POWER_LAW_ALPHA, f_hi=0.15)) > 1.0
+    # Seeded: same seed, same map; another seed, another map.
+    np.testing.assert_array_equal(z.values, power_law_surface(256, 256.0, 12.9, 8.0, 3).values)
+    assert not np.allclose(z.values, power_law_surface(256, 256.0, 12.9, 8.0, 4).values)
+    with pytest.raises(ValueError, match="alpha"):
+        power_law_surface(64, 64.0, 12.9, 8.0, 3, alpha=0.0)
+    # The ensemble's recipe: exact RMS and PV on the power-law family too.
+    e = en.ensemble_surface(3, 30.0, family="power-law")
+    assert rms(e) == pytest.approx(12.9, rel=1e-9) and pv(e) == pytest.approx(60.0, rel=1e-9)
+    assert e.attrs["surface_family"] == "power-law"
+    with pytest.raises(ValueError, match="family"):
+        en.ensemble_surface(3, 30.0, family="fractal")
+
+
+def test_run_ensemble_adds_a_family_to_an_old_log(tmp_path, monkeypatch):
+    calls = []
+    real = en.run_cases
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(en, "run_cases", counting)
+    specs = paper_cases(15.0)[1:2]
+    log = tmp_path / "rows.csv"
+    kw = {"log_path": log, "surface_kwargs": SMALL, "executor": SerialExecutor(), "progress": None}
+    first = en.run_ensemble([3], [16.0], specs, SETTINGS, **kw)
+    # A log written before the families had no surface_family column: it is Gaussian.
+    pd.read_csv(log).drop(columns="surface_family").to_csv(log, index=False)
+    both = en.run_ensemble(
+        [3], [16.0], specs, SETTINGS, surface_families=("gaussian", "power-law"), **kw
+    )
+    assert len(calls) == 2  # only the power-law member ran
+    assert list(both["surface_family"]) == ["gaussian", "power-law"]
+    np.testing.assert_allclose(
+        both["rms_centre_nm"].iloc[0], first["rms_centre_nm"].iloc[0], rtol=1e-6
+    )
+    assert both["rms_centre_nm"].iloc[1] != pytest.approx(both["rms_centre_nm"].iloc[0])
+    s = en.summarise(both)
+    assert set(s["surface_family"]) == {"gaussian", "power-law"}
+    with pytest.raises(ValueError, match="surface_families"):
+        en.run_ensemble([3], [16.0], specs, SETTINGS, surface_families=("fractal",), **kw)

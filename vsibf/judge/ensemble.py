@@ -34,7 +34,7 @@ from ..core.atomic import write_text
 from ..core.validation import check_int, check_scalar
 from ..maps.grid import map_coords
 from ..maps.metrics import pv, rms, surface_metrics
-from ..maps.surface import random_rough_surface
+from ..maps.surface import SURFACE_FAMILIES, power_law_surface, random_rough_surface
 from ..pipeline.case import (
     PAPER_TABLE2,
     TABLE2_COLUMNS,
@@ -52,7 +52,7 @@ METRICS = TABLE2_COLUMNS[4:10]
 #: Error-budget columns (centre RMS, nm).
 BUDGET = ("programming_rms_centre_nm", "dynamics_rms_centre_nm", "total_rms_centre_nm")
 #: Columns that identify a member.
-MEMBER_KEYS = ("corr_length_mm", "seed")
+MEMBER_KEYS = ("surface_family", "corr_length_mm", "seed")
 
 
 # --------------------------------------------------------------------------- surfaces
@@ -78,23 +78,33 @@ def ensemble_surface(
     length_mm: float = 300.0,
     rms_nm: float = 12.9,
     pv_nm: float = 60.0,
+    family: str = "gaussian",
 ) -> xr.DataArray:
     """The notebook-07 surface for one seed and correlation length (nm over mm), exact RMS/PV.
 
-    See the module docstring for how the PV is met; ``attrs["pv_method"]`` records it.
+    ``family``: ``"gaussian"`` (the paper's RSG recipe,
+    :func:`vsibf.maps.surface.random_rough_surface`) or ``"power-law"``
+    (:func:`vsibf.maps.surface.power_law_surface`, ``corr_length_mm`` its roll-off length).
+    See the module docstring for how the PV is met; ``attrs["pv_method"]`` records it and
+    ``attrs["surface_family"]`` the family.
     """
+    if family not in SURFACE_FAMILIES:
+        raise ValueError(f"family must be one of {SURFACE_FAMILIES}, got {family!r}")
+    make = random_rough_surface if family == "gaussian" else power_law_surface
     try:
-        z = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
-        z.attrs["pv_method"] = "cubic stretch"
+        z = make(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
+        z.attrs.update({"pv_method": "cubic stretch", "surface_family": family})
         return z
     except ValueError as exc:
         if "monotone stretch" not in str(exc):
             raise
-    z = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed)
+    z = make(n_cells, length_mm, rms_nm, corr_length_mm, seed)
     u = np.asarray(z.values) / rms_nm
     w, g = _asinh_to_ratio(u, pv_nm / rms_nm)
     out = z.copy(data=w * rms_nm)
-    out.attrs.update({"pv_nm": pv_nm, "pv_method": "asinh compression", "asinh_g": g})
+    out.attrs.update(
+        {"pv_nm": pv_nm, "pv_method": "asinh compression", "asinh_g": g, "surface_family": family}
+    )
     return out
 
 
@@ -135,11 +145,17 @@ def member_rows(
     corr_length_mm: float,
     pv_method: str = "",
     step_accel_mm_s2: float = DEFAULT_STEP_ACCEL_MM_S2,
+    surface_family: str = "gaussian",
 ) -> list[dict]:
     """One Table 2 row per case of a member, with times and the error budget."""
     rows = []
     for res in results:
-        row = {"seed": int(seed), "corr_length_mm": float(corr_length_mm), **res.row()}
+        row = {
+            "surface_family": surface_family,
+            "seed": int(seed),
+            "corr_length_mm": float(corr_length_mm),
+            **res.row(),
+        }
         row.update(time_columns(res, step_accel_mm_s2=step_accel_mm_s2))
         row.update(error_budget_row(res))
         # Sec. 5.2.2's fine tuning, for crossed cases: the closed-form rates and their RMSD.
@@ -179,8 +195,11 @@ def run_ensemble(
     surface_kwargs: dict | None = None,
     executor=None,
     progress: Callable[[str], None] | None = print,
+    surface_families: Sequence[str] = ("gaussian",),
 ) -> pd.DataFrame:
-    """Run every ``(corr_length, seed)`` member; rows are appended to ``log_path`` as they finish.
+    """Run every ``(family, corr_length, seed)`` member; rows are appended to ``log_path``.
+
+    ``surface_families``: any of :data:`vsibf.maps.surface.SURFACE_FAMILIES`.
 
     A log written with the same parameters (``<log_path>.json``) is resumed: members already
     in it are not rerun.  A log from other parameters is renamed ``*.stale.csv`` and a new
@@ -191,6 +210,12 @@ def run_ensemble(
     cls = [check_scalar("corr_lengths_mm[i]", c, lo=0, lo_open=True) for c in corr_lengths_mm]
     if not seeds or not cls or not specs:
         raise ValueError("seeds, corr_lengths_mm and specs must each hold at least one value")
+    fams = list(dict.fromkeys(surface_families))
+    bad = [f for f in fams if f not in SURFACE_FAMILIES]
+    if bad or not fams:
+        raise ValueError(
+            f"surface_families must hold values of {SURFACE_FAMILIES}, got {surface_families!r}"
+        )
     surface_kwargs = dict(surface_kwargs or {})
     for c in cls:  # every surface must be constructible before any work
         if c < surface_kwargs.get("length_mm", 300.0) / surface_kwargs.get("n_cells", 300):
@@ -210,14 +235,23 @@ def run_ensemble(
         else:
             log.replace(log.with_suffix(".stale.csv"))
     write_text(meta_path, json.dumps(meta, indent=1, sort_keys=True) + "\n")
-    have = set() if done is None else set(zip(done["corr_length_mm"], done["seed"]))
-    todo = [(c, s) for c in cls for s in seeds if (c, s) not in have]
+    if done is not None and "surface_family" not in done:  # a log from before the families
+        done.insert(0, "surface_family", "gaussian")
+        write_text(log, done.to_csv(index=False, lineterminator="\n"))
+    have = (
+        set()
+        if done is None
+        else set(zip(done["surface_family"], done["corr_length_mm"], done["seed"]))
+    )
+    todo = [(f, c, s) for f in fams for c in cls for s in seeds if (f, c, s) not in have]
     if progress and have:
         progress(f"resuming {log}: {len(have)} member(s) done, {len(todo)} to go")
-    for k, (c, s) in enumerate(todo, 1):
-        z = ensemble_surface(s, c, **surface_kwargs)
+    for k, (f, c, s) in enumerate(todo, 1):
+        z = ensemble_surface(s, c, family=f, **surface_kwargs)
         results = run_cases(z, list(specs), settings, executor=executor, progress=False)
-        rows = member_rows(results, seed=s, corr_length_mm=c, pv_method=z.attrs["pv_method"])
+        rows = member_rows(
+            results, seed=s, corr_length_mm=c, pv_method=z.attrs["pv_method"], surface_family=f
+        )
         frame = pd.DataFrame(rows)
         header = not log.exists() or log.stat().st_size == 0
         with open(log, "a", encoding="utf-8") as fh:  # the write-as-you-go log
@@ -226,12 +260,19 @@ def run_ensemble(
         if progress:
             c2 = {r["case"]: r["rms_centre_nm"] for r in rows}
             shown = ", ".join(f"{k2} {v:.3f}" for k2, v in c2.items())
-            progress(f"[{k}/{len(todo)}] cl {c:g} mm seed {s}: centre RMS {shown} nm")
+            progress(f"[{k}/{len(todo)}] {f} cl {c:g} mm seed {s}: centre RMS {shown} nm")
     out = _read_log(log)
-    keep = out[out["corr_length_mm"].isin(cls) & out["seed"].isin(seeds)].copy()
+    if "surface_family" not in out:
+        out.insert(0, "surface_family", "gaussian")
+    out["surface_family"] = out["surface_family"].fillna("gaussian")
+    keep = out[
+        out["surface_family"].isin(fams) & out["corr_length_mm"].isin(cls) & out["seed"].isin(seeds)
+    ].copy()
     order = {s.name: i for i, s in enumerate(specs)}
     keep["_o"] = keep["case"].map(order)
-    keep = keep.sort_values(["_o", "corr_length_mm", "seed"], kind="stable").drop(columns="_o")
+    keep["_f"] = keep["surface_family"].map({f: i for i, f in enumerate(fams)})
+    keep = keep.sort_values(["_f", "_o", "corr_length_mm", "seed"], kind="stable")
+    keep = keep.drop(columns=["_o", "_f"])
     return keep.reset_index(drop=True)
 
 
@@ -240,19 +281,30 @@ def run_ensemble(
 SUMMARY_QUANTITIES = (*METRICS, "scan_time_min", "process_time_min", *BUDGET)
 
 
+def _with_family(rows: pd.DataFrame) -> pd.DataFrame:
+    """``rows`` with a ``surface_family`` column (tables from before the families: gaussian)."""
+    return rows if "surface_family" in rows else rows.assign(surface_family="gaussian")
+
+
 def summarise(rows: pd.DataFrame) -> pd.DataFrame:
-    """Per case and correlation length: n, mean, sd, p10, p50, p90 of every quantity."""
+    """Per surface family, case and correlation length: n, mean, sd, p10, p50, p90."""
     out = []
+    rows = _with_family(rows)
     cases = list(dict.fromkeys(rows["case"]))
-    for case in cases:
+    for fam, case in ((f, c) for f in dict.fromkeys(rows["surface_family"]) for c in cases):
         for cl in sorted(rows["corr_length_mm"].unique()):
-            g = rows[(rows["case"] == case) & (rows["corr_length_mm"] == cl)]
+            g = rows[
+                (rows["surface_family"] == fam)
+                & (rows["case"] == case)
+                & (rows["corr_length_mm"] == cl)
+            ]
             if g.empty:
                 continue
             for q in SUMMARY_QUANTITIES:
                 v = g[q].to_numpy(float)
                 out.append(
                     {
+                        "surface_family": fam,
                         "case": case,
                         "corr_length_mm": float(cl),
                         "quantity": q,
@@ -278,8 +330,13 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
     """
     check_scalar("tolerance", tolerance, lo=0, lo_open=True)
     out = []
-    for cl in sorted(rows["corr_length_mm"].unique()):
-        g = rows[rows["corr_length_mm"] == cl]
+    rows = _with_family(rows)
+    keys = rows[["surface_family", "corr_length_mm"]].drop_duplicates()
+    fam_order = {f: i for i, f in enumerate(dict.fromkeys(rows["surface_family"]))}
+    keys = keys.assign(_f=keys["surface_family"].map(fam_order))
+    keys = keys.sort_values(["_f", "corr_length_mm"])
+    for fam, cl in zip(keys["surface_family"], keys["corr_length_mm"]):
+        g = rows[(rows["surface_family"] == fam) & (rows["corr_length_mm"] == cl)]
         fracs = []
         for case, ref in PAPER_TABLE2.items():
             gc = g[g["case"] == case]
@@ -291,6 +348,7 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
                 fracs.append(f)
                 out.append(
                     {
+                        "surface_family": fam,
                         "corr_length_mm": float(cl),
                         "quantity": f"{case} {q}",
                         "paper": float(ref[q]),
@@ -303,6 +361,7 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
             holds = (wide["case 2"] < wide["case 1"]) & (wide["case 1"] < wide["case 3"])
             out.append(
                 {
+                    "surface_family": fam,
                     "corr_length_mm": float(cl),
                     "quantity": "ordering case 2 < case 1 < case 3 (centre RMS)",
                     "paper": float("nan"),
@@ -312,6 +371,7 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
             )
         out.append(
             {
+                "surface_family": fam,
                 "corr_length_mm": float(cl),
                 "quantity": "score (mean fraction within)",
                 "paper": float("nan"),
@@ -322,12 +382,19 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
     return pd.DataFrame(out)
 
 
-def best_matching(consistency: pd.DataFrame) -> tuple[float, float, str, float]:
+def best_matching(
+    consistency: pd.DataFrame, family: str | None = None
+) -> tuple[float, float, str, float]:
     """``(corr_length_mm, score, resisting_quantity, its_best_fraction)`` of a consistency table.
 
     The best matching correlation length has the highest score; the resisting number is the
     paper's number whose best fraction over all correlation lengths is the lowest.
+    ``family``: only that surface family's rows (``None``: all rows).
     """
+    if family is not None:
+        if "surface_family" not in consistency or family not in set(consistency["surface_family"]):
+            raise ValueError(f"family={family!r} is not in the consistency table")
+        consistency = consistency[consistency["surface_family"] == family]
     sc = consistency[consistency["quantity"].str.startswith("score")]
     i = int(np.argmax(sc["fraction_within"].to_numpy()))
     best_cl, score = float(sc["corr_length_mm"].iloc[i]), float(sc["fraction_within"].iloc[i])
@@ -337,9 +404,16 @@ def best_matching(consistency: pd.DataFrame) -> tuple[float, float, str, float]:
     return best_cl, score, worst, float(per_q.min())
 
 
-def error_budget_table(rows: pd.DataFrame, *, seed: int, corr_length_mm: float) -> pd.DataFrame:
-    """Per case: the error budget (centre RMS, nm) of one member and the ensemble mean."""
+def error_budget_table(
+    rows: pd.DataFrame, *, seed: int, corr_length_mm: float, family: str = "gaussian"
+) -> pd.DataFrame:
+    """Per case: the error budget (centre RMS, nm) of one member and the ensemble mean.
+
+    Only the members of surface family ``family``.
+    """
     out = []
+    rows = _with_family(rows)
+    rows = rows[rows["surface_family"] == family]
     for case in dict.fromkeys(rows["case"]):
         g = rows[rows["case"] == case]
         one = g[(g["seed"] == seed) & (g["corr_length_mm"] == corr_length_mm)]
@@ -365,6 +439,7 @@ def same_surface_ratio(rows: pd.DataFrame, improved: str, reference: str = "case
     and of the scan-time ratio over all members, and the fraction of members where the
     improved row's centre RMS is below the paper's reported 0.40 nm.
     """
+    rows = _with_family(rows)
     a = rows[rows["case"] == improved].set_index(list(MEMBER_KEYS))
     b = rows[rows["case"] == reference].set_index(list(MEMBER_KEYS))
     common = a.index.intersection(b.index)

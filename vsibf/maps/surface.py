@@ -1,4 +1,4 @@
-"""Random rough surfaces with Gaussian statistics (the paper's desired surface map).
+"""Random rough surfaces: the paper's Gaussian-autocorrelation family and a power-law family.
 
 The construction follows D. Bergstrom's RSG code (``rsgeng2D``), which the paper
 uses: white Gaussian noise convolved (periodically, by FFT) with the filter
@@ -9,6 +9,22 @@ set the RMS exactly; when a PV is also requested, a monotone cubic stretch
 ``u + beta*u**3`` of the standardized heights adjusts the tails so that PV/RMS is
 exact too (``beta`` is small when the seed's natural PV/RMS is close; its value is
 stored in the attributes).
+
+Power-law family (:func:`power_law_surface`): real polished optics do not have a Gaussian
+(band-limited) spectrum but a power-law ("fractal") one over the mid spatial frequencies.  We
+use Church's ABC (K-correlation) model, the form used to fit measured optics PSDs, with a
+roll-off at ``1/corr_length_mm`` so that the map's size does not set the RMS::
+
+    PSD_2D(f) = A / (1 + (corr_length_mm * f)**2) ** ((1 + alpha) / 2)
+
+which falls as ``f**-(1 + alpha)`` in 2-D, i.e. ``f**-alpha`` for a 1-D profile PSD, above
+the roll-off.  Default ``alpha = 1.55``: the 1-D PSD slope of the NIF large-optics
+specification, ``PSD_1D(f) = 1.0 nm^2 mm * f**-1.55`` (f in 1/mm), fitted to measured
+polished optics (D. M. Aikens, C. R. Wolfe, J. K. Lawson, "The use of power spectral
+density (PSD) functions in specifying optics for the National Ignition Facility", Proc.
+SPIE 2576, 281-292, 1995; the model: E. L. Church, "Fractal surface finish", Appl. Opt. 27,
+1518-1526, 1988).  Heights are Gaussian; RMS and PV are then met exactly as for the RSG
+family (same monotone stretch).
 """
 
 from __future__ import annotations
@@ -71,6 +87,119 @@ def _stretch_to_ratio(u: np.ndarray, ratio: float) -> tuple[np.ndarray, float]:
         )
     beta = brentq(f, beta_lo, beta_hi, xtol=1e-14, rtol=1e-13, maxiter=200)
     return u + beta * u**3, float(beta)
+
+
+#: 1-D PSD slope of polished optics (NIF specification; see the module docstring).
+POWER_LAW_ALPHA = 1.55
+#: The surface families (``surface_family`` in the ensemble CSVs).
+SURFACE_FAMILIES = ("gaussian", "power-law")
+
+
+def _power_law_field(
+    n: int, length_mm: float, corr_length_mm: float, alpha: float, rng: np.random.Generator
+) -> np.ndarray:
+    """White noise filtered to the ABC power-law PSD (periodic, zero mean, unit-free)."""
+    f = np.fft.fftfreq(n, d=length_mm / n)  # 1/mm
+    f2 = f[:, None] ** 2 + f[None, :] ** 2
+    amp = (1.0 + corr_length_mm**2 * f2) ** (-(1.0 + alpha) / 4.0)  # sqrt of the PSD
+    amp[0, 0] = 0.0  # no piston
+    z = rng.standard_normal((n, n))
+    return np.real(np.fft.ifft2(np.fft.fft2(z) * amp))
+
+
+def _finish(z: np.ndarray, rms_nm: float, pv_nm: float | None) -> tuple[np.ndarray, float, float]:
+    """Standardize, meet PV/RMS by the monotone stretch (if asked), scale to ``rms_nm``."""
+    u = (z - z.mean()) / z.std()
+    natural_ratio = pv(u) / rms(u)
+    beta = 0.0
+    if pv_nm is not None:
+        u, beta = _stretch_to_ratio(u, pv_nm / rms_nm)
+        u = (u - u.mean()) / u.std()
+    return u * rms_nm, natural_ratio, beta
+
+
+def _check_recipe(n, length_mm, rms_nm, corr_length_mm, seed, pv_nm):
+    n = check_int("n", n, lo=8)
+    length_mm = check_scalar("length_mm", length_mm, lo=0, lo_open=True)
+    rms_nm = check_scalar("rms_nm", rms_nm, lo=0, lo_open=True)
+    corr_length_mm = check_scalar("corr_length_mm", corr_length_mm, lo=0, lo_open=True)
+    seed = check_int("seed", seed, lo=0)
+    if pv_nm is not None:
+        pv_nm = check_scalar("pv_nm", pv_nm, lo=0, lo_open=True)
+        if pv_nm <= 2 * rms_nm:
+            raise ValueError(
+                f"pv_nm must exceed 2*rms_nm={2 * rms_nm!r} for a surface, got {pv_nm!r}"
+            )
+    dx = length_mm / n
+    if corr_length_mm < dx:
+        raise ValueError(
+            f"corr_length_mm must be >= the cell size {dx!r} mm, got {corr_length_mm!r}"
+        )
+    return n, length_mm, rms_nm, corr_length_mm, seed, pv_nm
+
+
+def _map(h: np.ndarray, n: int, length_mm: float, attrs: dict) -> xr.DataArray:
+    x = grid_coords(n, length_mm)
+    return xr.DataArray(
+        h,
+        dims=("x1", "x2"),
+        coords={
+            "x1": ("x1", x, {"units": "mm", "long_name": "x1"}),
+            "x2": ("x2", x, {"units": "mm", "long_name": "x2"}),
+        },
+        name="height_nm",
+        attrs=attrs,
+    )
+
+
+def power_law_surface(
+    n: int,
+    length_mm: float,
+    rms_nm: float,
+    corr_length_mm: float,
+    seed: int,
+    pv_nm: float | None = None,
+    *,
+    alpha: float = POWER_LAW_ALPHA,
+) -> xr.DataArray:
+    """Random rough surface map (nm) with a power-law (fractal) PSD, Gaussian heights.
+
+    Parameters
+    ----------
+    n, length_mm, rms_nm, seed, pv_nm
+        As :func:`random_rough_surface` (RMS met exactly; PV too when given).
+    corr_length_mm : float
+        Roll-off length of the ABC PSD, mm: the spectrum is flat below ``1/corr_length_mm``
+        and falls as ``f**-(1 + alpha)`` (2-D) above it.
+    alpha : float
+        1-D PSD slope (> 0); default the NIF specification's 1.55 (module docstring).
+
+    Returns
+    -------
+    xarray.DataArray
+        ``height_nm`` over ``(x1, x2)`` cell-centred coordinates in mm, zero mean.
+    """
+    n, length_mm, rms_nm, corr_length_mm, seed, pv_nm = _check_recipe(
+        n, length_mm, rms_nm, corr_length_mm, seed, pv_nm
+    )
+    alpha = check_scalar("alpha", alpha, lo=0, lo_open=True)
+    z = _power_law_field(n, length_mm, corr_length_mm, alpha, np.random.default_rng(seed))
+    h, natural_ratio, beta = _finish(z, rms_nm, pv_nm)
+    attrs = {
+        "long_name": "surface height",
+        "units": "nm",
+        "rms_nm": rms_nm,
+        "corr_length_mm": corr_length_mm,
+        "seed": seed,
+        "surface_family": "power-law",
+        "psd_alpha_1d": alpha,
+        "natural_pv_over_rms": natural_ratio,
+        "tail_stretch_beta": beta,
+        "construction": "white noise * sqrt(ABC PSD (1 + (cl f)^2)^-((1+alpha)/2)), FFT-periodic",
+    }
+    if pv_nm is not None:
+        attrs["pv_nm"] = pv_nm
+    return _map(h, n, length_mm, attrs)
 
 
 def random_rough_surface(
