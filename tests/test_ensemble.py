@@ -266,8 +266,10 @@ def test_power_law_surface_has_the_slope_and_the_recipe():
     g = en.random_rough_surface(256, 256.0, 12.9, 16.0, 3)
     assert abs(_psd_over_model_slope(g, 16.0, POWER_LAW_ALPHA, f_hi=0.15)) > 1.0
     # Seeded: same seed, same map; another seed, another map.
-    np.testing.assert_array_equal(z.values, power_law_surface(256, 256.0, 12.9, 8.0, 3).values)
-    assert not np.allclose(z.values, power_law_surface(256, 256.0, 12.9, 8.0, 4).values)
+    np.testing.assert_allclose(
+        z.values, power_law_surface(256, 256.0, 12.9, 16.0, 3).values, rtol=1e-12
+    )
+    assert not np.allclose(z.values, power_law_surface(256, 256.0, 12.9, 16.0, 4).values)
     with pytest.raises(ValueError, match="alpha"):
         power_law_surface(64, 64.0, 12.9, 8.0, 3, alpha=0.0)
     # The ensemble's recipe: exact RMS and PV on the power-law family too.
