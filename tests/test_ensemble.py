@@ -90,6 +90,36 @@ def test_process_time_adds_line_changes(small_results):
     assert fast.process_s < process_time(c2).process_s
 
 
+def test_line_changes_etch_at_the_edges_only(small_results):
+    from vsibf.pipeline.process import beam_on_metrics, line_change_removal
+
+    c2 = small_results[1]  # case 2: one programming, lines along x1
+    rem = line_change_removal(c2)
+    v = rem.transpose("x1", "x2").values
+    assert rem.shape == c2.error.shape and (v >= 0).all() and v.max() > 1e-3
+    x1 = rem.x1.values
+    # The beam waits margin_mm (15 mm) outside the part's x1 ends: the edges get the most,
+    # the middle along x1 (63 mm from the beam, 1.75 FWHM of the largest aperture, 36 mm:
+    # a Gaussian factor of 2e-4) next to nothing.
+    mid = np.abs(x1 - x1.mean()) < 2.0
+    assert v[mid].max() < 5e-4 * v.max()
+    assert v[0].max() > 0.5 * v.max() or v[-1].max() > 0.5 * v.max()
+    # Converged in the time step; a slower stage dwells longer and removes more.
+    fine = line_change_removal(c2, dt_s=0.01).transpose("x1", "x2").values
+    np.testing.assert_allclose(v, fine, rtol=2e-3, atol=1e-6 * v.max())
+    slow = line_change_removal(c2, step_speed_mm_s=0.05, step_accel_mm_s2=0.01)
+    assert float(slow.sum()) > 1.5 * float(rem.sum())
+    # The metrics are the error minus that removal.
+    m = beam_on_metrics(c2, rem)
+    from vsibf.maps import surface_metrics
+
+    ref = surface_metrics(c2.error - rem.transpose(*c2.error.dims), c2.centre_size_mm)
+    assert m["rms_whole_beam_on_nm"] == pytest.approx(ref["rms_whole_nm"], rel=1e-12)
+    assert m["line_change_peak_nm"] == pytest.approx(v[c2.aperture].max(), rel=1e-12)
+    with pytest.raises(ValueError, match="dt_s"):
+        line_change_removal(c2, dt_s=0.0)
+
+
 def test_error_budget_parts_add_up_to_the_error(small_results):
     for res in small_results:
         b = en.error_budget_row(res)

@@ -3,14 +3,17 @@
 import math
 import warnings
 
+import numpy as np
 import pandas as pd
 import pytest
 from test_ensemble import SMALL, SerialExecutor
 
 from vsibf.conventional import StageLimits
-from vsibf.judge import COLUMNS, ensemble_surface, variable_spot_rows, verdicts
+from vsibf.judge import COLUMNS, ensemble_surface, median_verdicts, variable_spot_rows, verdicts
+from vsibf.maps import rms
 from vsibf.pipeline import case as f2
 from vsibf.pipeline import paper_cases
+from vsibf.pipeline.process import line_change_removal
 
 
 @pytest.fixture(scope="module")
@@ -21,14 +24,42 @@ def case2():
     return f2.run_case(z, paper_cases(15.0)[1], st, executor=SerialExecutor(), progress=False)
 
 
-def test_variable_spot_residual_does_not_depend_on_the_stage(case2):
+def test_variable_spot_residual_carries_the_line_changes_at_each_stage(case2):
     stages = [StageLimits(2.0, 0.2), StageLimits(20.0, 2.0), StageLimits(200.0, 20.0)]
     rows = pd.DataFrame(variable_spot_rows(case2, stages, surface="s"))
     assert tuple(rows.columns) == COLUMNS
-    assert rows["rms_ca_nm"].nunique() == 1
-    assert rows["rms_ca_nm"].iloc[0] == pytest.approx(case2.metrics()["rms_whole_nm"])
+    off = pd.DataFrame(variable_spot_rows(case2, stages, surface="s", beam_on=False))
+    # Without the line changes' removal the residual is the case's and the stage's business
+    # is time only; with it, each stage leaves its own residual.
+    assert off["rms_ca_nm"].to_numpy() == pytest.approx(
+        np.full(3, case2.metrics()["rms_whole_nm"]), rel=1e-12
+    )
+    assert not np.allclose(rows["rms_ca_nm"], off["rms_ca_nm"], rtol=1e-6)
+    fast = line_change_removal(case2, step_speed_mm_s=200.0, step_accel_mm_s2=20.0)
+    err = case2.error.transpose("x1", "x2") - fast.transpose("x1", "x2")
+    assert rows["rms_ca_nm"].iloc[2] == pytest.approx(rms(err.values[case2.aperture]), rel=1e-12)
     t = rows["process_time_min"].to_numpy()
     assert t[0] > t[1] >= t[2] > case2.total_time_s / 60  # faster steps, never below the scan
+
+
+def test_median_verdicts_have_intervals():
+    v = pd.DataFrame(
+        {
+            "surface": [f"paper surface (seed {i})" for i in range(6)] + ["round mirror"],
+            "stage_v_max_mm_s": 2.0,
+            "stage_a_max_mm_s2": 0.2,
+            "rms_ratio": [1.9, 2.4, 3.3, 3.5, 4.1, 3.0, 9.0],
+            "time_ratio": [0.36, 0.37, 0.38, 0.43, 0.40, 0.41, 0.35],
+        }
+    )
+    m = median_verdicts(v).iloc[0]
+    assert m["n"] == 6  # the round mirror is not a paper surface
+    assert m["rms_ratio_median"] == pytest.approx(3.15, rel=1e-12)
+    assert m["rms_ratio_ci_low"] <= 3.15 <= m["rms_ratio_ci_high"]
+    assert m["rms_ratio_ci_low"] >= 1.9 and m["rms_ratio_ci_high"] <= 4.1
+    assert m["wins"] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="prefix"):
+        median_verdicts(v, prefix="nothing")
 
 
 def test_verdicts_pick_the_best_of_each_side():

@@ -2,7 +2,7 @@
 head-to-head. Imports everything above, nothing of figures, hardware or compendium.
 """
 
-from .claims import build_claims, verdict_counts
+from .claims import build_claims, claims_by_surface, verdict_counts, verdict_flips
 from .ensemble import (
     best_matching,
     ensemble_surface,
@@ -12,19 +12,22 @@ from .ensemble import (
     same_surface_ratio,
     summarise,
 )
-from .headtohead import COLUMNS, variable_spot_rows, verdicts
+from .headtohead import COLUMNS, median_verdicts, variable_spot_rows, verdicts
 
 __all__ = [
     "COLUMNS",
     "best_matching",
     "build_claims",
+    "claims_by_surface",
     "ensemble_surface",
     "error_budget_table",
+    "median_verdicts",
     "paper_consistency",
     "run_ensemble",
     "same_surface_ratio",
     "summarise",
     "variable_spot_rows",
     "verdict_counts",
+    "verdict_flips",
     "verdicts",
 ]

@@ -16,6 +16,12 @@ remove if every 1-D target were met exactly (the Gaussian superposition of the p
 line times), ``dynamics`` = that superposition minus the prediction from the optimised
 trajectories, ``total`` = desired minus predicted (= programming + dynamics as maps; their
 RMS do not add).
+
+Line changes with the beam on: ``*_beam_on_nm`` are the Table 2 metrics of the residual that
+also carries the removal during the line changes (the paper's machine has no shutter;
+:func:`vsibf.pipeline.process.line_change_removal`), ``line_change_peak_nm`` that removal's
+largest value on the part.  The plain metrics are the paper's model (no such removal), the
+ones Table 2 is judged on.
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ from ..pipeline.case import (
     etch_rate_closed_form,
     run_cases,
 )
-from ..pipeline.process import DEFAULT_STEP_ACCEL_MM_S2, time_columns
+from ..pipeline.process import DEFAULT_STEP_ACCEL_MM_S2, beam_on_metrics, time_columns
 from ..programming.scan import superpose_lines
 
 #: Metric columns of Table 2 (nm): RMS and PV over the whole area, the centre, the margin.
@@ -158,6 +164,7 @@ def member_rows(
         }
         row.update(time_columns(res, step_accel_mm_s2=step_accel_mm_s2))
         row.update(error_budget_row(res))
+        row.update(beam_on_metrics(res, step_accel_mm_s2=step_accel_mm_s2))
         # Sec. 5.2.2's fine tuning, for crossed cases: the closed-form rates and their RMSD.
         if len(res.unit_maps) == 2:
             rates, rmsd = etch_rate_closed_form(res.desired, res.unit_maps)

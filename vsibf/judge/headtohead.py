@@ -6,10 +6,17 @@ method, stage_v_max_mm_s, stage_a_max_mm_s2, rms_ca_nm, pv_ca_nm, process_time_m
 The stage enters the two processes differently.  Conventional figuring *is* stage motion:
 the dwell map becomes feed rates along a raster, and a stage with lower limits follows it
 worse and more slowly (:func:`vsibf.conventional.dwell1d.realise_raster`).  Variable-spot figuring
-scans at one constant, slow speed (eq. 6) and shapes the removal with the diaphragm, so its
-residual does not depend on the stage; the stage only makes the steps between lines
-(:func:`vsibf.pipeline.process.process_time` with the stage's limits).  Residuals are over the clear
-aperture, piston removed (RMS) and PV.
+scans at one constant, slow speed (eq. 6) and shapes the removal with the diaphragm; the stage
+makes the steps between lines (:func:`vsibf.pipeline.process.process_time` with the stage's
+limits).  Both keep the beam on between lines: conventional's turnarounds etch
+(``shutter=False``), and so do variable spot's line changes
+(:func:`vsibf.pipeline.process.line_change_removal`, with the stage's limits and the
+diaphragm's actual moves), so a slower stage also leaves variable spot a little more
+residual.  Residuals are over the clear aperture, piston removed (RMS) and PV.
+
+:func:`median_verdicts` gives, per stage and surface family, the median over surfaces of both
+ratios with a bootstrap interval (the C32 claim); the residual-time trade-off of both
+processes at every stage is the figure :func:`vsibf.figures.judge.fig16_vs_conventional`.
 """
 
 from __future__ import annotations
@@ -17,12 +24,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import pandas as pd
 
 from ..conventional.dwell2d import ROW_COLUMNS
 from ..maps.metrics import pv, rms
 from ..pipeline.case import CaseResult
-from ..pipeline.process import process_time
+from ..pipeline.process import line_change_removal, process_time
+from .claims import bootstrap_ci
 
 #: Columns of a head-to-head row (the conventional side's,
 #: :data:`vsibf.conventional.dwell2d.ROW_COLUMNS`).
@@ -30,20 +39,30 @@ COLUMNS = ROW_COLUMNS
 
 
 def variable_spot_rows(
-    result: CaseResult, stages: Sequence, *, surface: str, process: str | None = None
+    result: CaseResult,
+    stages: Sequence,
+    *,
+    surface: str,
+    process: str | None = None,
+    beam_on: bool = True,
 ) -> list[dict]:
-    """One row per stage for a finished variable-spot case (residual independent of the stage).
+    """One row per stage for a finished variable-spot case.
 
     ``stages`` are :class:`vsibf.conventional.dwell1d.StageLimits`; each one's limits time the steps
-    between lines (its ``v_max``, ``a_max``; an infinite limit is capped at 1e6).
+    between lines (its ``v_max``, ``a_max``; an infinite limit is capped at 1e6).  The residual
+    includes the removal of the beam during the line changes at that stage
+    (:func:`vsibf.pipeline.process.line_change_removal`; ``beam_on=False`` leaves it out).
     """
-    err = result.error.values
     ok = result.aperture
-    r, p = rms(err[ok]), pv(err[ok])
     rows = []
     for st in stages:
         v = min(float(st.v_max_mm_s), 1e6)
         a = min(float(st.a_max_mm_s2), 1e6)
+        err = result.error.transpose("x1", "x2").values
+        if beam_on:
+            rem = line_change_removal(result, step_speed_mm_s=v, step_accel_mm_s2=a)
+            err = err - rem.transpose("x1", "x2").values
+        r, p = rms(err[ok]), pv(err[ok])
         t = process_time(result, step_speed_mm_s=v, step_accel_mm_s2=a)
         rows.append(
             {
@@ -79,6 +98,7 @@ def verdicts(rows: pd.DataFrame) -> pd.DataFrame:
         out.append(
             {
                 "surface": surf,
+                "surface_family": "power-law" if "power-law" in str(surf) else "gaussian",
                 "stage_v_max_mm_s": v,
                 "stage_a_max_mm_s2": a,
                 "variable_spot": b_vs["process"],
@@ -87,6 +107,44 @@ def verdicts(rows: pd.DataFrame) -> pd.DataFrame:
                 "rms_ratio": ratio,
                 "time_ratio": float(b_vs["process_time_min"] / b_cv["process_time_min"]),
                 "winner": "variable spot" if ratio < 1 else "conventional",
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def median_verdicts(v: pd.DataFrame, *, prefix: str = "paper surface") -> pd.DataFrame:
+    """Per stage (and ``surface_family`` if present): medians over surfaces, with intervals.
+
+    ``v`` is :func:`verdicts` output; only surfaces whose name starts with ``prefix`` count.
+    Columns: ``surface_family, stage_v_max_mm_s, stage_a_max_mm_s2, n``, the median of
+    ``rms_ratio`` and of ``time_ratio`` with their bootstrap 95 % intervals
+    (:func:`vsibf.judge.claims.bootstrap_ci`), and ``wins``, the fraction of surfaces where
+    variable spot leaves the smaller residual.
+    """
+    sel = v[v["surface"].str.startswith(prefix)]
+    if sel.empty:
+        raise ValueError(f"no surface in v starts with prefix={prefix!r}")
+    fam = sel["surface_family"] if "surface_family" in sel else "gaussian"
+    sel = sel.assign(surface_family=fam)
+    out = []
+    keys = ["surface_family", "stage_v_max_mm_s", "stage_a_max_mm_s2"]
+    for (f, vm, am), g in sel.groupby(keys, sort=True):
+        r, t = g["rms_ratio"].to_numpy(float), g["time_ratio"].to_numpy(float)
+        r_lo, r_hi = bootstrap_ci(r)
+        t_lo, t_hi = bootstrap_ci(t)
+        out.append(
+            {
+                "surface_family": f,
+                "stage_v_max_mm_s": float(vm),
+                "stage_a_max_mm_s2": float(am),
+                "n": int(r.size),
+                "rms_ratio_median": float(np.median(r)),
+                "rms_ratio_ci_low": r_lo,
+                "rms_ratio_ci_high": r_hi,
+                "time_ratio_median": float(np.median(t)),
+                "time_ratio_ci_low": t_lo,
+                "time_ratio_ci_high": t_hi,
+                "wins": float(np.mean(r < 1.0)),
             }
         )
     return pd.DataFrame(out)

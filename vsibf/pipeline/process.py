@@ -19,6 +19,22 @@ The stage the paper's machine steps with is not given.  Default: the stage steps
 scan speed of the next line (the only speed the paper's machine is known to run at) and
 accelerates at ``DEFAULT_STEP_ACCEL_MM_S2``; both are parameters.  Setting up the first
 line (aperture and position before the beam is switched on) is not counted.
+
+The beam stays on during a line change
+--------------------------------------
+The paper's machine has no shutter: while the stage steps to the next line and the
+diaphragm moves to that line's first aperture (10-13 s per change at Table 1's limits), the
+beam keeps etching, ``margin_mm`` outside the part's edge along ``x1`` at the apertures the
+lines end and start with.  :func:`line_change_removal` integrates eq. 2 over every change
+with the actual histories: the stage's trapezoid from the end of line ``i`` to the start of
+line ``i+1`` (then at rest there until the diaphragm arrives) and the diaphragm's trapezoid
+from line ``i``'s last aperture to line ``i+1``'s first (then at rest), ``phi2 = W``, at the
+programming's etch rate.  This removal is *modelled, not compensated* (the paper's planning
+ignores it; so does ours): :func:`beam_on_metrics` gives the residual it leaves.  It adds no
+time (it happens during the line changes, which :func:`process_time` already counts).  The
+move between the two programmings of a crossed case (the quarter turn) is taken with the
+beam off.  Conventional figuring is treated alike: its raster's turnarounds etch too
+(:func:`vsibf.conventional.dwell2d.realise_raster`, ``shutter=False``).
 """
 
 from __future__ import annotations
@@ -26,10 +42,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import xarray as xr
 
-from ..core.motion import fastest_move, trapezoid_duration_s
+from ..core.motion import fastest_move, trapezoid_distance, trapezoid_duration_s
+from ..core.removal import FOUR_LN2
 from ..core.validation import check_scalar
 from ..maps.grid import map_coords, part_extent
+from ..maps.metrics import surface_metrics
 
 #: Stage acceleration for line changes, mm/s^2 (a modest stage; see the module docstring).
 DEFAULT_STEP_ACCEL_MM_S2 = 2.0
@@ -135,4 +154,103 @@ def add_time_columns(table, results, **kwargs):
     cols = [time_columns(r, **kwargs) for r in results]
     for key in ("scan_time_min", "process_time_min"):
         out[key] = [c[key] for c in cols]
+    return out
+
+
+#: Time step (s) of the line-change integration (the beam moves < 0.1 mm per step).
+CHANGE_DT_S = 0.05
+#: Half-width of the window the line-change removal is computed on, in FWHMs (exp(-36 ln 2)).
+_CUT_FWHM = 3.0
+
+
+def _gaussian_rows(x: np.ndarray, centre: np.ndarray, fwhm: np.ndarray) -> np.ndarray:
+    return np.exp(-FOUR_LN2 * ((x[None, :] - centre[:, None]) / fwhm[:, None]) ** 2)
+
+
+def line_change_removal(
+    result,
+    *,
+    step_speed_mm_s: float | None = None,
+    step_accel_mm_s2: float = DEFAULT_STEP_ACCEL_MM_S2,
+    dt_s: float = CHANGE_DT_S,
+) -> xr.DataArray:
+    """Removal (nm, workpiece frame) of the beam during the line changes (beam on).
+
+    See the module docstring.  ``step_speed_mm_s`` and ``step_accel_mm_s2`` are the stage's
+    (as :func:`process_time`); ``dt_s`` (s, > 0) the integration step.
+    """
+    if step_speed_mm_s is not None:
+        check_scalar("step_speed_mm_s", step_speed_mm_s, lo=0, lo_open=True)
+    check_scalar("step_accel_mm_s2", step_accel_mm_s2, lo=0, lo_open=True)
+    check_scalar("dt_s", dt_s, lo=0, lo_open=True, hi=1.0)
+    limits = result.limits or getattr(result.trajectories[0][0], "limits", None)
+    if limits is None:
+        raise ValueError(
+            "result carries no MachineLimits (result.limits): cannot time the diaphragm"
+        )
+    phi0 = float(limits.phi_max_mm)
+    total = None
+    for prog, trajs, speeds, rate in zip(
+        result.programmings, result.trajectories, result.v_scan_mm_s, result.rates_nm_s
+    ):
+        x1, x2 = map_coords(prog.depth)
+        w = float(prog.path.width_mm)
+        out = np.zeros((x1.size, x2.size))
+        lines = prog.path.lines
+        for i in range(len(lines) - 1):
+            a, b = lines[i], lines[i + 1]
+            p_end, p_start = float(trajs[i].phi1_mm[-1]), float(trajs[i + 1].phi1_mm[0])
+            d1, d2 = b.start_mm - a.end_mm, b.center_mm - a.center_mm
+            dist = float(np.hypot(d1, d2))
+            v = float(speeds[i + 1]) if step_speed_mm_s is None else float(step_speed_mm_s)
+            t_step = float(trapezoid_duration_s(dist, v, step_accel_mm_s2))
+            move = fastest_move(0.0, 0.0, (p_start - p_end) / limits.mm_per_step, limits)
+            t_end = max(t_step, move.move_time_s)
+            if t_end <= 0:
+                continue
+            n = max(2, int(np.ceil(t_end / dt_s)))
+            t = (np.arange(n) + 0.5) * (t_end / n)
+            frac = trapezoid_distance(t, dist, v, step_accel_mm_s2) / dist if dist else 0 * t
+            s1, s2 = a.end_mm + frac * d1, a.center_mm + frac * d2
+            pos = np.sign(move.distance_steps) * move.travelled_steps(t)
+            phi = np.clip(p_end + pos * limits.mm_per_step, limits.phi_min_mm, phi0)
+            # Only cells within a few FWHM of the beam get anything (outside: < 1e-10).
+            r1 = _CUT_FWHM * float(phi.max())
+            r2 = _CUT_FWHM * w
+            j1 = np.flatnonzero((x1 >= s1.min() - r1) & (x1 <= s1.max() + r1))
+            j2 = np.flatnonzero((x2 >= s2.min() - r2) & (x2 <= s2.max() + r2))
+            if j1.size == 0 or j2.size == 0:
+                continue
+            weight = (t_end / n) * phi * w / phi0**2  # s, times the eq.-2 peak factor
+            g1 = _gaussian_rows(x1[j1], s1, phi) * weight[:, None]
+            g2 = _gaussian_rows(x2[j2], s2, np.full(n, w))
+            out[np.ix_(j1, j2)] += g1.T @ g2
+        m = prog.to_workpiece(out * float(rate), "line_change_removal_nm")
+        total = m if total is None else total + m.transpose(*total.dims)
+    total = total.transpose("x1", "x2")
+    total.attrs.update({"units": "nm", "long_name": "removal during line changes (beam on)"})
+    return total
+
+
+def beam_on_metrics(result, removal: xr.DataArray | None = None, **kwargs) -> dict[str, float]:
+    """RMS/PV (nm) of the residual with the line changes' removal (beam on).
+
+    Keys: ``rms_whole_beam_on_nm`` ... ``pv_margin_beam_on_nm`` (the regions of
+    :meth:`CaseResult.metrics`) and ``line_change_peak_nm``, the largest line-change removal
+    on the clear aperture.  ``removal``: :func:`line_change_removal` output (computed from
+    ``kwargs`` when None).
+    """
+    rem = line_change_removal(result, **kwargs) if removal is None else removal
+    err = result.error.transpose("x1", "x2")
+    rem = rem.transpose("x1", "x2")
+    if rem.shape != err.shape:
+        raise ValueError(f"removal shape {rem.shape} does not match the error map {err.shape}")
+    e = err.copy(data=err.values - rem.values)
+    if result.centre_margin_mm is not None:
+        m = surface_metrics(e, centre_margin_mm=result.centre_margin_mm)
+    else:
+        m = surface_metrics(e, result.centre_size_mm)
+    out = {k.replace("_nm", "_beam_on_nm"): v for k, v in m.items()}
+    ok = result.aperture
+    out["line_change_peak_nm"] = float(np.max(rem.values[ok])) if ok.any() else float("nan")
     return out
