@@ -1,5 +1,6 @@
 """Robustness ensemble, process time, error budget and the claims ledger."""
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -118,6 +119,18 @@ def test_line_changes_etch_at_the_edges_only(small_results):
     assert m["line_change_peak_nm"] == pytest.approx(v[c2.aperture].max(), rel=1e-12)
     with pytest.raises(ValueError, match="dt_s"):
         line_change_removal(c2, dt_s=0.0)
+
+
+def test_planned_scan_time_is_the_run_cases_time(small_results):
+    from vsibf.pipeline.process import planned_scan_time_s
+
+    z = en.ensemble_surface(3, 16.0, **SMALL)
+    for res in small_results:
+        t = planned_scan_time_s(z, res.spec, SETTINGS)
+        assert t == pytest.approx(res.total_time_s, rel=1e-9)
+    # A narrower margin shortens every line by 2 x 5 mm: less time.
+    narrow = dataclasses.replace(small_results[2].spec, margin_mm=10.0)
+    assert planned_scan_time_s(z, narrow, SETTINGS) < small_results[2].total_time_s
 
 
 def test_error_budget_parts_add_up_to_the_error(small_results):
@@ -338,3 +351,21 @@ def test_run_ensemble_adds_a_family_to_an_old_log(tmp_path, monkeypatch):
     assert set(s["surface_family"]) == {"gaussian", "power-law"}
     with pytest.raises(ValueError, match="surface_families"):
         en.run_ensemble([3], [16.0], specs, SETTINGS, surface_families=("fractal",), **kw)
+
+
+def test_margin_time_table_over_the_surfaces():
+    from vsibf.pipeline.process import planned_scan_time_s
+
+    c1, c2, c3 = paper_cases(15.0)
+    t = en.margin_time_table(
+        [3, 7], [16.0], c3, c2, SETTINGS, [10.0, 15.0], surface_kwargs=SMALL
+    ).set_index("margin_mm")
+    assert list(t["n"]) == [2, 2]
+    assert t.loc[10.0, "scan_time_min"] < t.loc[15.0, "scan_time_min"]
+    z = [en.ensemble_surface(s, 16.0, **SMALL) for s in (3, 7)]
+    want = np.median([planned_scan_time_s(x, c3, SETTINGS) for x in z]) / 60
+    assert t.loc[15.0, "scan_time_min"] == pytest.approx(want, rel=1e-12)
+    assert t.loc[15.0, "scan_time_ci_low"] <= want <= t.loc[15.0, "scan_time_ci_high"]
+    assert t.loc[15.0, "ratio_to_reference"] > 1.0  # case 3 (W = 12 mm) is slower than case 2
+    with pytest.raises(ValueError, match="margins_mm"):
+        en.margin_time_table([3], [16.0], c3, c2, SETTINGS, [-1.0], surface_kwargs=SMALL)

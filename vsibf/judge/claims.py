@@ -53,12 +53,11 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.stats import bootstrap
 
 from ..core.atomic import write_text
-from ..core.validation import check_int, check_scalar
+from ..core.validation import check_scalar
 from ..pipeline.case import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
-from .ensemble import METRICS
+from .ensemble import METRICS, bootstrap_ci
 
 #: Ledger columns (in order).
 CLAIM_COLUMNS = (
@@ -95,11 +94,6 @@ VERDICTS = ("reproduced", "partly", "not reproduced", "undecided", "not testable
 #: Default relative tolerance for ``robust_to_noise``: issue 16 measured Table 2 moving by up to
 #: 0.9 % between two x86-64 machines (the optimiser's noise); 1 % covers it.
 NOISE_REL_TOL = 0.01
-#: Confidence level of the bootstrap intervals.
-CONFIDENCE = 0.95
-#: Bootstrap resamples (seeded: ``BOOTSTRAP_SEED``).
-N_RESAMPLES = 4000
-BOOTSTRAP_SEED = 20260101
 #: Surface family of tables written before the family column existed.
 DEFAULT_FAMILY = "gaussian"
 
@@ -201,37 +195,6 @@ def time_rule(paper: float) -> Rule:
 
 
 FRACTION = Rule("fraction", 0.8, 0.5)
-
-
-# --------------------------------------------------------------------------- bootstrap
-
-
-def bootstrap_ci(
-    values, statistic: str = "median", *, confidence: float = CONFIDENCE, seed: int = BOOTSTRAP_SEED
-) -> tuple[float, float]:
-    """Percentile bootstrap interval of the median or mean of per-seed values (seeded).
-
-    Returns ``(nan, nan)`` for fewer than two values.
-    """
-    if statistic not in ("median", "mean"):
-        raise ValueError(f"statistic must be 'median' or 'mean', got {statistic!r}")
-    check_scalar("confidence", confidence, lo=0, hi=1, lo_open=True, hi_open=True)
-    check_int("seed", seed, lo=0)
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    if v.size < 2:
-        return float("nan"), float("nan")
-    fn = np.median if statistic == "median" else np.mean
-    res = bootstrap(
-        (v,),
-        lambda x, axis=-1: fn(x, axis=axis),
-        vectorized=True,
-        n_resamples=N_RESAMPLES,
-        confidence_level=confidence,
-        method="percentile",
-        random_state=np.random.default_rng(seed),
-    )
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 # --------------------------------------------------------------------------- one claim's data

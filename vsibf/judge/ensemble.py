@@ -29,12 +29,14 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import xarray as xr
 from scipy.optimize import brentq
+from scipy.stats import bootstrap
 
 from ..core.atomic import write_text
 from ..core.validation import check_int, check_scalar
@@ -50,7 +52,12 @@ from ..pipeline.case import (
     etch_rate_closed_form,
     run_cases,
 )
-from ..pipeline.process import DEFAULT_STEP_ACCEL_MM_S2, beam_on_metrics, time_columns
+from ..pipeline.process import (
+    DEFAULT_STEP_ACCEL_MM_S2,
+    beam_on_metrics,
+    planned_scan_time_s,
+    time_columns,
+)
 from ..programming.scan import superpose_lines
 
 #: Metric columns of Table 2 (nm): RMS and PV over the whole area, the centre, the margin.
@@ -285,6 +292,41 @@ def run_ensemble(
 
 # --------------------------------------------------------------------------- summaries
 
+#: Confidence level of the bootstrap intervals.
+CONFIDENCE = 0.95
+#: Bootstrap resamples (seeded: ``BOOTSTRAP_SEED``).
+N_RESAMPLES = 4000
+BOOTSTRAP_SEED = 20260101
+
+
+def bootstrap_ci(
+    values, statistic: str = "median", *, confidence: float = CONFIDENCE, seed: int = BOOTSTRAP_SEED
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the median or mean of per-seed values (seeded).
+
+    Returns ``(nan, nan)`` for fewer than two values.
+    """
+    if statistic not in ("median", "mean"):
+        raise ValueError(f"statistic must be 'median' or 'mean', got {statistic!r}")
+    check_scalar("confidence", confidence, lo=0, hi=1, lo_open=True, hi_open=True)
+    check_int("seed", seed, lo=0)
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size < 2:
+        return float("nan"), float("nan")
+    fn = np.median if statistic == "median" else np.mean
+    res = bootstrap(
+        (v,),
+        lambda x, axis=-1: fn(x, axis=axis),
+        vectorized=True,
+        n_resamples=N_RESAMPLES,
+        confidence_level=confidence,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
 SUMMARY_QUANTITIES = (*METRICS, "scan_time_min", "process_time_min", *BUDGET)
 
 
@@ -463,3 +505,52 @@ def same_surface_ratio(rows: pd.DataFrame, improved: str, reference: str = "case
         "time_ratio_p50": float(np.median(t)),
         "below_paper_fraction": float(np.mean(a.loc[common, "rms_centre_nm"] < paper)),
     }
+
+
+def margin_time_table(
+    seeds: Sequence[int],
+    corr_lengths_mm: Sequence[float],
+    spec: CaseSpec,
+    reference: CaseSpec,
+    settings: FiguringSettings,
+    margins_mm: Sequence[float],
+    *,
+    surface_kwargs: dict | None = None,
+    family: str = "gaussian",
+) -> pd.DataFrame:
+    """The margin's effect on a case's scan time, over the ensemble's surfaces.
+
+    For every margin (mm) in ``margins_mm``: ``spec`` with that margin is programmed on every
+    ``(seed, corr_length_mm)`` surface of ``family`` and timed without optimising
+    (:func:`vsibf.pipeline.process.planned_scan_time_s`); ``reference`` (its own margin) too.
+    Columns: ``case, margin_mm, n``, the median scan time (min) and the median ratio to the
+    reference's, each with a bootstrap 95 % interval over the surfaces.
+    """
+    margins = [check_scalar("margins_mm[i]", m, lo=0) for m in margins_mm]
+    if not margins:
+        raise ValueError("margins_mm must hold at least one margin")
+    seeds = [check_int("seeds[i]", s, lo=0) for s in seeds]
+    kw = dict(surface_kwargs or {})
+    surfaces = [ensemble_surface(s, c, family=family, **kw) for c in corr_lengths_mm for s in seeds]
+    ref_t = np.array([planned_scan_time_s(z, reference, settings) for z in surfaces])
+    out = []
+    for m in margins:
+        sp = replace(spec, margin_mm=float(m))
+        t = np.array([planned_scan_time_s(z, sp, settings) for z in surfaces])
+        lo, hi = bootstrap_ci(t / 60.0)
+        rlo, rhi = bootstrap_ci(t / ref_t)
+        out.append(
+            {
+                "case": spec.name,
+                "margin_mm": float(m),
+                "reference": reference.name,
+                "n": int(t.size),
+                "scan_time_min": float(np.median(t) / 60.0),
+                "scan_time_ci_low": lo,
+                "scan_time_ci_high": hi,
+                "ratio_to_reference": float(np.median(t / ref_t)),
+                "ratio_ci_low": rlo,
+                "ratio_ci_high": rhi,
+            }
+        )
+    return pd.DataFrame(out)

@@ -31,7 +31,7 @@ from ..conventional.dwell2d import ROW_COLUMNS
 from ..maps.metrics import pv, rms
 from ..pipeline.case import CaseResult
 from ..pipeline.process import line_change_removal, process_time
-from .claims import bootstrap_ci
+from .ensemble import bootstrap_ci
 
 #: Columns of a head-to-head row (the conventional side's,
 #: :data:`vsibf.conventional.dwell2d.ROW_COLUMNS`).
@@ -118,7 +118,7 @@ def median_verdicts(v: pd.DataFrame, *, prefix: str = "paper surface") -> pd.Dat
     ``v`` is :func:`verdicts` output; only surfaces whose name starts with ``prefix`` count.
     Columns: ``surface_family, stage_v_max_mm_s, stage_a_max_mm_s2, n``, the median of
     ``rms_ratio`` and of ``time_ratio`` with their bootstrap 95 % intervals
-    (:func:`vsibf.judge.claims.bootstrap_ci`), and ``wins``, the fraction of surfaces where
+    (:func:`vsibf.judge.ensemble.bootstrap_ci`), and ``wins``, the fraction of surfaces where
     variable spot leaves the smaller residual.
     """
     sel = v[v["surface"].str.startswith(prefix)]

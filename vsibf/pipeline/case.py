@@ -642,6 +642,13 @@ def _speeds(
     return [k / t for t in tmax]
 
 
+def scan_speeds(
+    progs: Sequence[Programming], spec: CaseSpec, settings: FiguringSettings
+) -> list[np.ndarray]:
+    """Eq.-6 scanning speed of every line of ``progs``, mm/s (as :func:`run_case` uses)."""
+    return _speeds(progs, spec, settings)
+
+
 def build_programmings(
     surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings
 ) -> tuple[xr.DataArray, list[Programming], float]:

@@ -49,6 +49,7 @@ from ..core.removal import FOUR_LN2
 from ..core.validation import check_scalar
 from ..maps.grid import map_coords, part_extent
 from ..maps.metrics import surface_metrics
+from .case import build_programmings, scan_speeds
 
 #: Stage acceleration for line changes, mm/s^2 (a modest stage; see the module docstring).
 DEFAULT_STEP_ACCEL_MM_S2 = 2.0
@@ -254,3 +255,15 @@ def beam_on_metrics(result, removal: xr.DataArray | None = None, **kwargs) -> di
     ok = result.aperture
     out["line_change_peak_nm"] = float(np.max(rem.values[ok])) if ok.any() else float("nan")
     return out
+
+
+def planned_scan_time_s(surface: xr.DataArray, spec, settings) -> float:
+    """The scan time (s, ``sum(path_length / v_scan)``) a case would take, without optimising.
+
+    The programming and the eq.-6 speeds only (:func:`vsibf.pipeline.case.build_programmings`,
+    :func:`vsibf.pipeline.case.scan_speeds`): what :attr:`CaseResult.total_time_s` gives after
+    a full :func:`vsibf.pipeline.case.run_case`, at a fraction of its cost.
+    """
+    _, progs, _ = build_programmings(surface, spec, settings)
+    speeds = scan_speeds(progs, spec, settings)
+    return float(sum(np.sum(p.path.path_lengths_mm / v) for p, v in zip(progs, speeds)))
