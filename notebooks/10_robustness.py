@@ -29,12 +29,27 @@
 # seeds whose natural PV/RMS is too high for a monotone cubic (short correlation lengths) a
 # monotone `asinh` compression is used instead (column `pv_method`).
 #
-# Size: 10 seeds x 5 correlation lengths keeps `make reproduce` under 15 minutes on 2 cores
-# (the README gives the measured times). A larger ensemble, e.g. 16 seeds:
-# `python -m vsibf reproduce --only 10_robustness --only 13_claims_ledger
-# -p "seeds=[3,0,1,2,4,5,6,7,8,9,10,11,12,13,14,15]"`; the log resumes, so it can run in
-# pieces, and `vsibf.judge.ensemble.run_ensemble` takes any `concurrent.futures` executor (e.g. a
-# dask.distributed client's) to run it on a cluster.
+# Surface families: `gaussian` (the paper's RSG recipe, Gaussian autocorrelation) and
+# `power-law` (a fractal ABC spectrum with the NIF optics' 1-D PSD slope 1.55, the
+# correlation length being its roll-off; `vsibf.maps.surface.power_law_surface`), both with
+# the paper's RMS and PV (column `surface_family`).
+#
+# Size: the first `n_seeds` of `seeds` at every correlation length and family. A member
+# costs ~30 s on a slow 2-core host (95 % of it in the line optimisations, profiled); 4
+# seeds x 5 lengths x 2 families = 40 members (the earlier Gaussian-only ensemble had 50)
+# keep `make reproduce` within its budget there. The issue's 16 seeds (160 members, 4x
+# the time): `python -m vsibf reproduce --only 10_robustness --only 13_claims_ledger
+# -p n_seeds=16`; the log resumes, so it can run in pieces, and
+# `vsibf.judge.ensemble.run_ensemble` takes any `concurrent.futures` executor (e.g. a
+# dask.distributed client's) to run it on a cluster. The ledger's bootstrap intervals show
+# what 4 seeds can and cannot decide (`undecided`).
+#
+# Line changes with the beam on: every member row also carries the residual with the
+# removal of the beam during the line changes (`*_beam_on_nm`, `line_change_peak_nm`;
+# `vsibf.pipeline.process.line_change_removal`). Case 3's margin: its scan time with a
+# 20 mm and a 30 mm margin over the Gaussian surfaces (`case3_margin_time.csv`), and on the
+# reference surface its residual at both margins (the residual gap to the paper stays
+# unexplained by the margin).
 #
 # `None` surface parameters take the paper recipe (`vsibf.pipeline.cases.PAPER_SURFACE`, the values
 # of notebook 07).
@@ -42,8 +57,11 @@
 # %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
-seeds = [3, 0, 1, 2, 4, 5, 6, 7, 8, 9]
+seeds = [3, 0, 1, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]
+n_seeds = 4
+surface_families = ["gaussian", "power-law"]
 corr_lengths_mm = [30.0, 50.0, 75.0, 100.0, 150.0]
+case3_margins_mm = [20.0, 30.0]
 cases = ["case 1", "case 2", "case 3", "improved"]  # "improved": vsibf.pipeline.cases.BEST_IMPROVED
 reference_seed = 3
 reference_corr_length_mm = 50.0
@@ -55,6 +73,7 @@ max_iter = None
 workers = 0
 
 # %%
+import dataclasses
 from pathlib import Path
 
 import pandas as pd
@@ -65,7 +84,9 @@ from vsibf.figures import save_figure
 from vsibf.figures.judge import fig13_robustness, fig14_error_budget
 from vsibf.judge import (
     best_matching,
+    ensemble_surface,
     error_budget_table,
+    margin_time_table,
     paper_consistency,
     run_ensemble,
     same_surface_ratio,
@@ -74,6 +95,7 @@ from vsibf.judge import (
 from vsibf.pipeline import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
 from vsibf.pipeline import case as f2
 
+member_seeds = seeds[:n_seeds]
 surface_kwargs = {
     "n_cells": n_cells or PAPER_SURFACE["n_cells"],
     "length_mm": length_mm or PAPER_SURFACE["length_mm"],
@@ -89,13 +111,14 @@ log_path = Path(tables_dir).parent / "build" / "ensemble" / "ensemble_rows.csv"
 executor = f2.default_executor(workers or None)
 try:
     rows = run_ensemble(
-        seeds,
+        member_seeds,
         corr_lengths_mm,
         specs,
         settings,
         log_path=log_path,
         surface_kwargs=surface_kwargs,
         executor=executor,
+        surface_families=surface_families,
     )
 finally:
     executor.shutdown()
@@ -115,12 +138,13 @@ display(summary[summary["quantity"] == "rms_centre_nm"])
 # %%
 consistency = paper_consistency(rows)
 write_table(consistency, "paper_consistency", tables_dir, float_decimals=3)
-best_cl, score, resisting, resisting_fraction = best_matching(consistency)
-print(
-    f"best matching correlation length: {best_cl:g} mm (mean fraction of members within 25 % of "
-    f"the paper's numbers: {score:.2f}); the number that resists most: {resisting} "
-    f"(at best {resisting_fraction:.2f} of the members within 25 %)"
-)
+for family in surface_families:
+    best_cl, score, resisting, resisting_fraction = best_matching(consistency, family)
+    print(
+        f"{family}: best matching correlation length {best_cl:g} mm (mean fraction of members "
+        f"within 25 % of the paper's numbers: {score:.2f}); the number that resists most: "
+        f"{resisting} (at best {resisting_fraction:.2f} of the members within 25 %)"
+    )
 
 # %% [markdown]
 # ## Error budget and fig. 14; fig. 13
@@ -129,7 +153,8 @@ print(
 budget = error_budget_table(rows, seed=reference_seed, corr_length_mm=reference_corr_length_mm)
 write_table(budget, "error_budget", tables_dir, float_decimals=3)
 save_figure(fig14_error_budget(budget), "fig14_error_budget", figures_dir)
-save_figure(fig13_robustness(summary, f2.PAPER_TABLE2), "fig13_robustness", figures_dir)
+gaussian = summary[summary["surface_family"] == surface_families[0]]
+save_figure(fig13_robustness(gaussian, f2.PAPER_TABLE2), "fig13_robustness", figures_dir)
 
 # %% [markdown]
 # ## The improved programming against the paper's method, on the same surfaces
@@ -144,3 +169,49 @@ same = pd.DataFrame(
 )
 write_table(same, "improved_vs_paper_method", tables_dir, float_decimals=3)
 same
+
+# %% [markdown]
+# ## Case 3: the margin's effect on its time, and on its residual
+#
+# The paper's case 3 takes 791.2 min, 3.58x case 2's 221 min. Its time is set by the line
+# length (the part plus two margins) and the eq.-6 speed; the 30 mm margin of the other
+# cases is a modelling choice. Times over the Gaussian surfaces (programming and speeds
+# only, no optimisation needed); on the reference surface also the residual of a full run.
+
+# %%
+by_name = {s.name: s for s in specs}
+c3, c2 = by_name["case 3"], by_name["case 2"]
+margins = margin_time_table(
+    member_seeds,
+    corr_lengths_mm,
+    c3,
+    c2,
+    settings,
+    case3_margins_mm,
+    surface_kwargs=surface_kwargs,
+)
+ref_rows = rows[
+    (rows["surface_family"] == "gaussian")
+    & (rows["seed"] == reference_seed)
+    & (rows["corr_length_mm"] == reference_corr_length_mm)
+].set_index("case")
+z_ref = ensemble_surface(reference_seed, reference_corr_length_mm, **surface_kwargs)
+ref_rms = []
+executor = f2.default_executor(workers or None)
+try:
+    for m in case3_margins_mm:
+        if m == c3.margin_mm and "case 3" in ref_rows.index:
+            ref_rms.append(float(ref_rows.loc["case 3", "rms_centre_nm"]))
+            continue
+        res = f2.run_case(
+            z_ref, dataclasses.replace(c3, margin_mm=m), settings, executor=executor, progress=False
+        )
+        ref_rms.append(res.metrics()["rms_centre_nm"])
+finally:
+    executor.shutdown()
+margins["reference_surface"] = f"seed {reference_seed}, cl {reference_corr_length_mm:g} mm"
+margins["reference_rms_centre_nm"] = ref_rms
+margins["paper_scan_time_min"] = f2.PAPER_TABLE2["case 3"]["total_time_min"]
+margins["paper_rms_centre_nm"] = f2.PAPER_TABLE2["case 3"]["rms_centre_nm"]
+write_table(margins, "case3_margin_time", tables_dir, float_decimals=3)
+margins

@@ -26,7 +26,15 @@
 # least residual, per stage). The stages run
 # from slow (the paper's premise in its introduction and fig. 3: a stage that cannot follow
 # the dwell map) to modern. Variable spot scans at its constant eq.-6 speed; the stage only
-# steps between its lines, so its residual does not depend on the stage.
+# steps between its lines. Both keep the beam on between lines: conventional's turnarounds
+# etch, and so do variable spot's line changes (at each stage's limits, with the
+# diaphragm's actual moves; `vsibf.pipeline.process.line_change_removal`).
+#
+# Surface families: the paper's Gaussian-autocorrelation recipe for `seeds`, and the
+# power-law (fractal) family of notebook 10 for `power_law_seeds` (same RMS and PV).
+# `vs_conventional_2d_medians.csv`: per stage and family, the median over the paper-recipe
+# surfaces of variable spot's residual and time over conventional's, with bootstrap 95 %
+# intervals (the ledger's C32).
 
 # %% tags=["parameters"]
 figures_dir = "../figures"
@@ -37,6 +45,7 @@ dwell_floors_s = [0.0, 0.1, 0.2, 0.4]
 method = "tikhonov"
 cases = ["case 2", "improved"]
 seeds = [3, 0, 1, 2]
+power_law_seeds = [3, 0]
 n_cells = None
 length_mm = None
 corr_length_mm = None
@@ -57,7 +66,7 @@ from vsibf.conventional import StageLimits, conventional_rows, spot_peak_rate_nm
 from vsibf.core import NUDT_2025, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.judge import fig16_vs_conventional
-from vsibf.judge import COLUMNS, ensemble_surface, variable_spot_rows, verdicts
+from vsibf.judge import COLUMNS, ensemble_surface, median_verdicts, variable_spot_rows, verdicts
 from vsibf.pipeline import (
     PAPER_SURFACE,
     case_by_name,
@@ -72,19 +81,22 @@ opt = {} if max_iter is None else {"max_iter": max_iter}
 paper_settings = f2.FiguringSettings(centre_size_mm=centre_size_mm, **opt)
 known = paper_cases(margin_mm) + improved_cases(margin_mm)
 specs = [case_by_name(c, known) for c in cases]
+families = [("gaussian", "", seeds), ("power-law", ", power-law", power_law_seeds)]
 maps = [
     (
-        f"paper surface (seed {seed})",
+        f"paper surface{tag} (seed {seed})",
         ensemble_surface(
             seed,
             corr_length_mm or PAPER_SURFACE["corr_length_mm"],
             n_cells=n_cells or PAPER_SURFACE["n_cells"],
             length_mm=length_mm or PAPER_SURFACE["length_mm"],
+            family=family,
         ),
         specs,
         paper_settings,
     )
-    for seed in seeds
+    for family, tag, family_seeds in families
+    for seed in family_seeds
 ]
 if round_part:
     round_settings = f2.FiguringSettings(
@@ -136,5 +148,8 @@ table = pd.DataFrame(rows)[list(COLUMNS)]
 write_table(table, "vs_conventional_2d", tables_dir, float_decimals=4)
 v = verdicts(table)
 write_table(v, "vs_conventional_2d_verdicts", tables_dir, float_decimals=4)
+medians = median_verdicts(v)
+write_table(medians, "vs_conventional_2d_medians", tables_dir, float_decimals=4)
+display(medians)
 save_figure(fig16_vs_conventional(table), "fig16_vs_conventional", figures_dir)
 display(v)

@@ -217,3 +217,35 @@ def test_verdict_flips_takes_a_tolerance_per_claim(tables):
 def test_missing_tables_are_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="table2_ensemble.csv"):
         cl.build_claims(tmp_path)
+
+
+def test_case3_notes_say_unexplained_and_judge_the_margin_times():
+    margins = pd.DataFrame(
+        {
+            "case": "case 3",
+            "margin_mm": [20.0, 30.0],
+            "reference": "case 2",
+            "n": 20,
+            "scan_time_min": [795.6, 901.5],
+            "scan_time_ci_low": [790.0, 895.0],
+            "scan_time_ci_high": [800.0, 905.0],
+            "ratio_to_reference": [3.55, 4.02],
+            "reference_surface": "seed 3, cl 50 mm",
+            "reference_rms_centre_nm": [0.47, 0.468],
+            "paper_rms_centre_nm": 1.24,
+        }
+    )
+    ids = list(cl.CASE3_RESIDUAL_IDS)
+    assert len(ids) == 6 and "C15" in ids
+    paper = [cl.CLAIM_RULES[i].paper for i in ids]
+    low = pd.DataFrame({"claim_id": ids, "ours": [0.25 * p for p in paper]})
+    notes = cl._notes({"margins": margins}, low)
+    assert all(notes[i].startswith("unexplained: ours is 4.0x below") for i in ids)
+    assert "20 mm: 0.47 nm" in notes["C15"]
+    # 795.6 min is within 5 % of 791.2 (reproduced), 901.5 min 14 % off (partly).
+    c21 = notes["C21"]
+    assert "20 mm margin: 795.6 min [790.0, 800.0], 3.55x case 2 (reproduced)" in c21
+    assert "30 mm margin: 901.5 min [895.0, 905.0], 4.02x case 2 (partly)" in c21
+    # Residuals at the paper's: no "unexplained" label.
+    near = pd.DataFrame({"claim_id": ids, "ours": paper})
+    assert set(cl._notes({"margins": margins}, near)) == {"C21"}

@@ -238,7 +238,8 @@ def test_quick_ensemble_outputs(quick_outputs):
     assert {"seed", "corr_length_mm", "scan_time_min", "process_time_min"} <= set(rows.columns)
     assert (rows["process_time_min"] >= rows["scan_time_min"]).all()
     np.testing.assert_allclose(rows["scan_time_min"], rows["total_time_min"], atol=1e-3)
-    assert len(rows) == 2 * 2 * 4  # seeds x correlation lengths x cases (quick parameters)
+    assert len(rows) == 2 * 2 * 2 * 4  # families x seeds x lengths x cases (quick parameters)
+    assert set(rows["surface_family"]) == {"gaussian", "power-law"}
     summary = pd.read_csv(t / "table2_ensemble_summary.csv")
     again = en.summarise(rows)
     merged = summary.merge(again, on=["case", "corr_length_mm", "quantity"], suffixes=("", "_r"))

@@ -39,6 +39,10 @@ claim through :func:`verdict_flips`, for ``vsibf.compendium.verify``): values (m
 their interval bounds) are scaled by ``1 +- tol``; for fractions every comparison whose
 relative gap is within ``tol`` may go either way.
 
+``note``: what the numbers leave open, e.g. case 3's time with a 20 mm and a 30 mm margin
+and its residual gap to the paper, labelled ``unexplained`` with the hypotheses tried
+(``case3_margin_time.csv``, notebook 10).
+
 Claim ids are written next to each definition below (:data:`CLAIMS`) and never renumbered.
 Dropped as duplicates: C24 (was C23 computed twice) and C22 (case 3 / case 2 time ratio,
 the same fact as C21 and C20).
@@ -74,6 +78,7 @@ CLAIM_COLUMNS = (
     "surface",
     "elsewhere",
     "robust_to_noise",
+    "note",
     "evidence",
 )
 #: Columns of ``claims_by_surface.csv`` (in order).
@@ -586,7 +591,47 @@ def _load(tables_dir: str | Path) -> dict:
     }
     if (d / "vs_conventional_2d_verdicts.csv").exists():
         t["h2h"] = pd.read_csv(d / "vs_conventional_2d_verdicts.csv")
+    if (d / "case3_margin_time.csv").exists():
+        t["margins"] = pd.read_csv(d / "case3_margin_time.csv")
     return t
+
+
+#: Case 3's residual claims (the gap to the paper the margin does not explain).
+CASE3_RESIDUAL_IDS = tuple(v for (c, _), v in TABLE2_IDS.items() if c == "case 3")
+
+
+def _notes(t: dict, ledger: pd.DataFrame) -> dict[str, str]:
+    """Notes from ``case3_margin_time.csv``: the margin's effect on case 3's time and residual."""
+    m = t.get("margins")
+    if m is None or m.empty:
+        return {}
+    m = m.sort_values("margin_mm")
+    rule = CLAIM_RULES[TIME_IDS["case 3"]]
+    parts = []
+    for r in m.itertuples():
+        v = rule.verdict_interval(r.scan_time_ci_low, r.scan_time_ci_high)
+        parts.append(
+            f"{r.margin_mm:g} mm margin: {r.scan_time_min:.1f} min "
+            f"[{r.scan_time_ci_low:.1f}, {r.scan_time_ci_high:.1f}], {r.ratio_to_reference:.2f}x "
+            f"{r.reference} ({v})"
+        )
+    notes = {TIME_IDS["case 3"]: "the margin sets case 3's time: " + "; ".join(parts) + "."}
+    if "reference_rms_centre_nm" in m:
+        ref = "; ".join(
+            f"{r.margin_mm:g} mm: {r.reference_rms_centre_nm:.3g} nm" for r in m.itertuples()
+        )
+        head = ledger.set_index("claim_id")
+        for cid in CASE3_RESIDUAL_IDS:
+            rule = CLAIM_RULES[cid]
+            ours = float(head.loc[cid, "ours"])
+            if math.isfinite(ours) and ours < rule.paper * (1 - rule.fair):
+                notes[cid] = (
+                    f"unexplained: ours is {rule.paper / ours:.1f}x below the paper's. Hypotheses "
+                    f"tried: the margin (centre RMS on {m['reference_surface'].iloc[0]} at {ref}; "
+                    f"paper {m['paper_rms_centre_nm'].iloc[0]:g} nm), the paper's pattern search "
+                    "(issue 19: four central lines, no change)."
+                )
+    return notes
 
 
 def consistency_scores(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.DataFrame:
@@ -668,8 +713,8 @@ def build_claims(
 
     Reads ``table2_ensemble.csv``, ``fig09_programming_rmsd.csv``,
     ``line_optimisation_quality_gps.csv``, ``conventional_vs_variable_spot.csv`` and, if
-    present, ``vs_conventional_2d_verdicts.csv``.  See the module docstring for the rules
-    and the headline.
+    present, ``vs_conventional_2d_verdicts.csv`` and ``case3_margin_time.csv``.  See the
+    module docstring for the rules and the headline.
     """
     t = _load(tables_dir)
     by = _by_surface(t, rel_tol)
@@ -716,10 +761,13 @@ def build_claims(
                 "surface": surface,
                 "elsewhere": elsewhere,
                 "robust_to_noise": bool(h["robust_to_noise"]),
+                "note": "",
                 "evidence": c.evidence,
             }
         )
     df = pd.DataFrame(out, columns=list(CLAIM_COLUMNS))
+    for cid, text in _notes(t, df).items():
+        df.loc[df["claim_id"] == cid, "note"] = text
     bad = set(df["verdict"]) | set(by["verdict"])
     if bad - set(VERDICTS):  # pragma: no cover - the rules only produce VERDICTS
         raise RuntimeError(f"internal error: unknown verdicts {bad - set(VERDICTS)}")
