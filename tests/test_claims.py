@@ -198,6 +198,28 @@ def test_ledger_judges_every_surface_with_one_rule(tables):
         1.0, abs=1e-12
     )
     assert "C32" in set(head.index) and head.loc["C32", "verdict"] == "not testable"
+    assert head.loc["C34", "verdict"] == "not testable"  # no head-to-head table here
+
+
+def test_head_to_head_claims_on_the_median_over_surfaces(tables):
+    rows = []
+    for v, rr, tr in ((2.0, [1.9, 3.3, 3.5, 4.1], [0.36, 0.37, 0.38, 0.43]),
+                      (200.0, [20.0, 29.0, 29.4, 32.8], [0.99, 1.02, 1.03, 1.04])):  # fmt: skip
+        for i, (r, t) in enumerate(zip(rr, tr)):
+            rows.append({"surface": f"paper surface (seed {i})", "surface_family": "gaussian",
+                         "stage_v_max_mm_s": v, "stage_a_max_mm_s2": v / 10,
+                         "rms_ratio": r, "time_ratio": t})  # fmt: skip
+    pd.DataFrame(rows).to_csv(tables / "vs_conventional_2d_verdicts.csv", index=False)
+    head = cl.build_claims(tables)[0].set_index("claim_id")
+    # The median (3.4x), not the worst row (4.1x); its interval reaches 1.9x, below the
+    # partly bound of 2: undecided. At the fast stage 29x: not reproduced.
+    assert head.loc["C32", "ours"] == pytest.approx(3.4, rel=1e-12)
+    assert head.loc["C32", "verdict"] == "undecided"
+    assert "stage 200 mm/s, 20 mm/s^2" in head.loc["C32", "elsewhere"]
+    assert "not reproduced (29.2)" in head.loc["C32", "elsewhere"]
+    # The time axis: 0.375x at the slow stage (reproduced), ~1x at the fast one.
+    assert head.loc["C34", "ours"] == pytest.approx(0.375, rel=1e-12)
+    assert head.loc["C34", "verdict"] == "reproduced"
 
 
 def test_verdict_flips_takes_a_tolerance_per_claim(tables):

@@ -329,6 +329,24 @@ def _two_d_ratio(t: dict) -> list[Sample]:
     return out
 
 
+def _two_d_time_ratio(t: dict) -> list[Sample]:
+    """Per stage: variable spot's process time / conventional's on the paper-recipe surfaces."""
+    h2h = t.get("h2h")
+    if h2h is None:
+        return []
+    fam = h2h["surface_family"] if "surface_family" in h2h else DEFAULT_FAMILY
+    paper = h2h[h2h["surface"].str.startswith("paper surface")].assign(_fam=fam)
+    out = []
+    stages = paper.sort_values("stage_v_max_mm_s")[["stage_v_max_mm_s", "stage_a_max_mm_s2"]]
+    for v, a in stages.drop_duplicates().itertuples(index=False):
+        st = paper[(paper["stage_v_max_mm_s"] == v) & (paper["stage_a_max_mm_s2"] == a)]
+        for f, g in st.groupby("_fam", sort=True):
+            r = g["rms_ratio"].to_numpy(float)
+            cond = f"stage {v:g} mm/s, {a:g} mm/s^2 (residual ratio median {np.median(r):.3g})"
+            out.append(Sample(str(f), 50.0, cond, values=g["time_ratio"].to_numpy(float)))
+    return out
+
+
 def _one_d_ratio(t: dict) -> list[Sample]:
     v = t["conv"].set_index("process")["residual_rms_nm"]
     vs = float(v[[p for p in v.index if p.startswith("variable spot")][0]])
@@ -514,6 +532,19 @@ CLAIMS: tuple[ClaimDef, ...] = (
         float("nan"),
         _one_d_ratio,
         "conventional_vs_variable_spot.csv (residual_rms_nm); fig03x",
+        ensemble=False,
+    ),
+    ClaimDef(
+        "C34",
+        "3.2, 6",
+        "variable spot's time advantage over conventional IBF on a slow stage (the premise of "
+        "the paper's introduction; 2-D, same maps: process time of the best variable-spot row "
+        "/ the best conventional row, median over the paper-recipe surfaces; headline at the "
+        "slowest stage, residual ratio beside it)",
+        Rule("at_most", 0.5, 1.0),
+        float("nan"),
+        _two_d_time_ratio,
+        "vs_conventional_2d_verdicts.csv (time_ratio, rms_ratio); fig16",
         ensemble=False,
     ),
 )
