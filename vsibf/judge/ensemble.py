@@ -64,6 +64,8 @@ from ..programming.scan import superpose_lines
 METRICS = TABLE2_COLUMNS[4:10]
 #: Error-budget columns (centre RMS, nm).
 BUDGET = ("programming_rms_centre_nm", "dynamics_rms_centre_nm", "total_rms_centre_nm")
+#: Version of the member rows' columns, in the log's metadata (a change starts a new log).
+ROW_SCHEMA = 2
 #: Columns that identify a member.
 MEMBER_KEYS = ("surface_family", "corr_length_mm", "seed")
 
@@ -240,6 +242,8 @@ def run_ensemble(
         "specs": [repr(s) for s in specs],
         "settings": repr(settings),
         "surface": {k: surface_kwargs[k] for k in sorted(surface_kwargs)},
+        # Rows gained the beam-on columns (issue 19): an older log cannot be appended to.
+        "row_columns": ROW_SCHEMA,
     }
     done = None
     if log.exists():
