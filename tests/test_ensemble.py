@@ -242,7 +242,8 @@ def test_quick_ensemble_outputs(quick_outputs):
     assert set(rows["surface_family"]) == {"gaussian", "power-law"}
     summary = pd.read_csv(t / "table2_ensemble_summary.csv")
     again = en.summarise(rows)
-    merged = summary.merge(again, on=["case", "corr_length_mm", "quantity"], suffixes=("", "_r"))
+    keys = ["surface_family", "case", "corr_length_mm", "quantity"]
+    merged = summary.merge(again, on=keys, suffixes=("", "_r"))
     assert len(merged) == len(summary)
     np.testing.assert_allclose(merged["mean"], merged["mean_r"], atol=1e-3)
 
