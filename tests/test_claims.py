@@ -99,11 +99,11 @@ def test_knife_edge_fraction_is_undecided_and_not_robust():
     assert r["verdict"] == "reproduced" and r["robust_to_noise"]
     # Deterministic 0.81 with gaps of 0.5 %: a 1 % noise can flip a fifth of them.
     m = np.r_[np.full(81, 0.005), np.full(19, -0.5)][:, None]
-    r = cl.judge_sample(cl.FRACTION, cl.Sample("g", 50.0, margins=m, sampled=False))
+    r = cl.judge_sample(cl.FRACTION, cl.Sample("g", 50.0, margins=m, sampled=False), rel_tol=0.01)
     assert r["verdict"] == "reproduced" and not r["robust_to_noise"]
     # A value 0.5 % inside a bound is not robust to 1 %, robust to 0.1 %.
     s = cl.Sample("1-D", float("nan"), values=np.array([0.995]), sampled=False)
-    assert not cl.judge_sample(cl.Rule("at_most", 1.0, 2.0), s)["robust_to_noise"]
+    assert not cl.judge_sample(cl.Rule("at_most", 1.0, 2.0), s, rel_tol=0.01)["robust_to_noise"]
     assert cl.judge_sample(cl.Rule("at_most", 1.0, 2.0), s, rel_tol=0.001)["robust_to_noise"]
 
 
@@ -232,6 +232,12 @@ def test_verdict_flips_takes_a_tolerance_per_claim(tables):
     w = wide.set_index(["claim_id", "surface_family", "corr_length_mm"])
     assert w.loc[("C19", "gaussian", 50.0), "flips"]
     assert not w.loc[("C20", "gaussian", 50.0), "flips"]
+    # By quantity kind: scan times are "exact" (verify's kinds); 30 % on them flips C19 too.
+    by_kind = cl.verdict_flips(tables, {"exact": 0.3})
+    k = by_kind.set_index(["claim_id", "surface_family", "corr_length_mm"])
+    assert k.loc[("C19", "gaussian", 50.0), "flips"]
+    assert cl.NOISE_REL_TOL["residual"] == pytest.approx(0.08, abs=1e-12)
+    assert {c.kind for c in cl.CLAIMS} <= set(cl.KINDS)
     with pytest.raises(ValueError, match="rel_tol"):
         cl.verdict_flips(tables, 1.5)
 

@@ -34,10 +34,12 @@ the verdict on every other surface, so a reader sees where the claim holds and w
 Noise
 -----
 ``robust_to_noise`` says whether the headline verdict would stay the same if every number
-behind it moved by a relative tolerance (:data:`NOISE_REL_TOL` by default; any tolerance per
-claim through :func:`verdict_flips`, for ``vsibf.compendium.verify``): values (medians and
-their interval bounds) are scaled by ``1 +- tol``; for fractions every comparison whose
-relative gap is within ``tol`` may go either way.
+behind it moved by a relative tolerance: values (medians and their interval bounds) are
+scaled by ``1 +- tol``; for fractions every comparison whose relative gap is within ``tol``
+may go either way.  Each claim has a quantity kind (``ClaimDef.kind``: ``residual``,
+``time``, ``rate``, ``exact``, the kinds of ``vsibf.compendium.verify``) and the default
+tolerance of its kind is :data:`NOISE_REL_TOL`, the relative bands the verify command
+measured (issue 16).  :func:`verdict_flips` takes any tolerance per claim id or per kind.
 
 ``note``: what the numbers leave open, e.g. case 3's time with a 20 mm and a 30 mm margin
 and its residual gap to the paper, labelled ``unexplained`` with the hypotheses tried
@@ -96,9 +98,13 @@ BY_SURFACE_COLUMNS = (
 )
 #: Allowed verdicts.
 VERDICTS = ("reproduced", "partly", "not reproduced", "undecided", "not testable")
-#: Default relative tolerance for ``robust_to_noise``: issue 16 measured Table 2 moving by up to
-#: 0.9 % between two x86-64 machines (the optimiser's noise); 1 % covers it.
-NOISE_REL_TOL = 0.01
+#: Default relative tolerance of ``robust_to_noise`` per quantity kind: the relative bands of
+#: ``vsibf.compendium.verify.TOLERANCES`` (issue 16: about twice the largest change measured
+#: between machines by ``benchmarks/measure_noise.py``; residuals 8 %, process times 0.2 %,
+#: fine-tuned rates 10 %; inputs and scan times exact).
+NOISE_REL_TOL: dict[str, float] = {"residual": 0.08, "time": 0.002, "rate": 0.10, "exact": 1e-9}
+#: Quantity kinds of the claims.
+KINDS = tuple(NOISE_REL_TOL)
 #: Surface family of tables written before the family column existed.
 DEFAULT_FAMILY = "gaussian"
 
@@ -233,6 +239,11 @@ class ClaimDef:
     measure: Callable[[dict], list[Sample]]
     evidence: str
     ensemble: bool = True
+    kind: str = "residual"
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
 
 
 def _rel_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -421,6 +432,7 @@ def _table2_claims() -> list[ClaimDef]:
                 ref,
                 _values(case, "scan_time_min"),
                 f"{_EV_ROWS} ({case}, scan_time_min; process_time_min adds the line changes)",
+                kind="exact",
             )
         )
     return out
@@ -467,6 +479,7 @@ CLAIMS: tuple[ClaimDef, ...] = (
         _fig9_trend,
         "fig09_programming_rmsd.csv (rmsd_programmed_nm)",
         ensemble=False,
+        kind="exact",
     ),
     ClaimDef(
         "C28",
@@ -477,6 +490,7 @@ CLAIMS: tuple[ClaimDef, ...] = (
         2.9,
         _values("case 1", "tuned_rate_sum_nm_s"),
         f"{_EV_ROWS} (tuned_rate_sum_nm_s, case 1)",
+        kind="rate",
     ),
     ClaimDef(
         "C29",
@@ -546,6 +560,7 @@ CLAIMS: tuple[ClaimDef, ...] = (
         _two_d_time_ratio,
         "vs_conventional_2d_verdicts.csv (time_ratio, rms_ratio); fig16",
         ensemble=False,
+        kind="time",
     ),
 )
 #: Rule of every claim, by id.
@@ -555,15 +570,19 @@ CLAIM_RULES: dict[str, Rule] = {c.claim_id: c.rule for c in CLAIMS}
 # --------------------------------------------------------------------------- judging
 
 
-def _tol_for(rel_tol: float | Mapping[str, float], claim_id: str) -> float:
+def _tol_for(rel_tol: float | Mapping[str, float], claim: ClaimDef) -> float:
+    """A claim's tolerance: by its id, else its kind, else ``"default"``, else its kind's."""
+    claim_id = claim.claim_id
     if isinstance(rel_tol, Mapping):
-        tol = rel_tol.get(claim_id, rel_tol.get("default", NOISE_REL_TOL))
+        tol = rel_tol.get(claim_id, rel_tol.get(claim.kind, rel_tol.get("default")))
+        if tol is None:
+            tol = NOISE_REL_TOL[claim.kind]
     else:
         tol = rel_tol
     return check_scalar(f"rel_tol[{claim_id!r}]", tol, lo=0, hi=1, hi_open=True)
 
 
-def judge_sample(rule: Rule, sample: Sample, *, rel_tol: float = NOISE_REL_TOL) -> dict:
+def judge_sample(rule: Rule, sample: Sample, *, rel_tol: float = 0.08) -> dict:
     """``ours, ci_low, ci_high, n, verdict, robust_to_noise`` of one claim on one surface."""
     if sample.margins is not None:
         m = np.asarray(sample.margins, float)
@@ -708,7 +727,7 @@ def claims_by_surface(
 def _by_surface(t: dict, rel_tol) -> pd.DataFrame:
     out = []
     for c in CLAIMS:
-        tol = _tol_for(rel_tol, c.claim_id)
+        tol = _tol_for(rel_tol, c)
         for s in c.measure(t):
             out.append(
                 {
@@ -727,7 +746,9 @@ def verdict_flips(
 ) -> pd.DataFrame:
     """Would a claim's verdict flip if its numbers moved by a relative tolerance?
 
-    ``rel_tol``: one tolerance for all, or ``{claim_id: tol, "default": tol}``.  Returns
+    ``rel_tol``: one tolerance for all, or a mapping from claim ids and/or quantity kinds
+    (:data:`KINDS`) to tolerances, with an optional ``"default"``; a claim found in none takes
+    its kind's :data:`NOISE_REL_TOL`.  Returns
     ``claim_id, surface_family, corr_length_mm, condition, verdict, flips`` for every claim on
     every surface (``flips`` = not ``robust_to_noise``).
     """
