@@ -22,9 +22,11 @@
 # robustness ensemble (notebook 10: every surface family and correlation length); all of
 # them are in `claims_by_surface.csv`. The headline verdict of an ensemble claim is its
 # verdict on the surface most consistent with Table 2 (column `surface` says which and why);
-# `elsewhere` lists the others. `robust_to_noise` says whether the verdict survives a 1 %
-# change of the numbers behind it. `evidence` names the table that backs each number.
-# The README's "Results next to the paper" is this table.
+# `elsewhere` lists the others. `robust_to_noise` says whether the verdict survives the
+# numbers behind it moving by the verify command's measured noise (residuals 8 %, times
+# 0.2 %, rates 10 %). `note`: case 3's margin and its unexplained residual gap.
+# `evidence` names the table that backs each number. The README's "Results next to the
+# paper" is this table.
 
 # %% tags=["parameters"]
 figures_dir = "../figures"
