@@ -163,7 +163,13 @@ save_figure(fig13_robustness(gaussian, f2.PAPER_TABLE2), "fig13_robustness", fig
 improved = [s.name for s in specs if s.name not in f2.PAPER_TABLE2]
 same = pd.DataFrame(
     [
-        {"improved": name, "reference": "case 2", **same_surface_ratio(rows, name, "case 2")}
+        {
+            "surface_family": family,
+            "improved": name,
+            "reference": "case 2",
+            **same_surface_ratio(rows[rows["surface_family"] == family], name, "case 2"),
+        }
+        for family in surface_families
         for name in improved
     ]
 )

@@ -101,6 +101,15 @@ def test_knife_edge_fraction_is_undecided_and_not_robust():
     m = np.r_[np.full(81, 0.005), np.full(19, -0.5)][:, None]
     r = cl.judge_sample(cl.FRACTION, cl.Sample("g", 50.0, margins=m, sampled=False), rel_tol=0.01)
     assert r["verdict"] == "reproduced" and not r["robust_to_noise"]
+    # Sampled: every member holds, 3 of 10 by 0.5 %: the interval [1, 1] can fall to 0.7.
+    m = np.r_[np.full(7, 0.3), np.full(3, 0.005)][:, None]
+    r = cl.judge_sample(cl.FRACTION, cl.Sample("g", 50.0, margins=m), rel_tol=0.01)
+    assert r["verdict"] == "reproduced" and not r["robust_to_noise"]
+    m = np.r_[np.full(8, 0.3), np.full(2, 0.005)][:, None]  # 0.8 at worst: still reproduced
+    assert cl.judge_sample(cl.FRACTION, cl.Sample("g", 50.0, margins=m))["robust_to_noise"]
+    # No member has the number: not testable (not "undecided").
+    s = cl.Sample("g", 50.0, values=np.array([np.nan, np.nan]))
+    assert cl.judge_sample(cl.residual_rule(1.0), s)["verdict"] == "not testable"
     # A value 0.5 % inside a bound is not robust to 1 %, robust to 0.1 %.
     s = cl.Sample("1-D", float("nan"), values=np.array([0.995]), sampled=False)
     assert not cl.judge_sample(cl.Rule("at_most", 1.0, 2.0), s, rel_tol=0.01)["robust_to_noise"]

@@ -591,6 +591,7 @@ def judge_sample(rule: Rule, sample: Sample, *, rel_tol: float = 0.08) -> dict:
     else:
         m = None
         per_member = np.asarray(sample.values, float)
+        per_member = per_member[np.isfinite(per_member)]  # a member without the number
         stat = "median"
     n = int(per_member.size)
     if n == 0:
@@ -606,9 +607,11 @@ def judge_sample(rule: Rule, sample: Sample, *, rel_tol: float = 0.08) -> dict:
     verdict = rule.verdict_interval(lo, hi)
     # Noise: could a relative change of rel_tol in the numbers behind it flip the verdict?
     if m is not None:
-        nlo, nhi = float(np.mean(m > rel_tol)), float(np.mean(m > -rel_tol))
-        if math.isfinite(lo):
-            nlo, nhi = min(nlo, lo), max(nhi, hi)
+        # Comparisons within rel_tol of a tie may go either way: the fraction, and with it
+        # both ends of its interval, can move down by d_lo and up by d_hi.
+        d_lo = ours - float(np.mean(m > rel_tol))
+        d_hi = float(np.mean(m > -rel_tol)) - ours
+        nlo, nhi = max(0.0, lo - d_lo), min(1.0, hi + d_hi)
     else:
         ends = np.array([lo, hi]) * np.array([[1 - rel_tol], [1 + rel_tol]])
         nlo, nhi = float(np.min(ends)), float(np.max(ends))
