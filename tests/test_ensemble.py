@@ -1,5 +1,6 @@
 """Robustness ensemble, process time, error budget and the claims ledger."""
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -88,6 +89,48 @@ def test_process_time_adds_line_changes(small_results):
     fast = process_time(c2, step_speed_mm_s=50.0, step_accel_mm_s2=500.0)
     np.testing.assert_array_equal(fast.diaphragm_s, process_time(c2).diaphragm_s)
     assert fast.process_s < process_time(c2).process_s
+
+
+def test_line_changes_etch_at_the_edges_only(small_results):
+    from vsibf.pipeline.process import beam_on_metrics, line_change_removal
+
+    c2 = small_results[1]  # case 2: one programming, lines along x1
+    rem = line_change_removal(c2)
+    v = rem.transpose("x1", "x2").values
+    assert rem.shape == c2.error.shape and (v >= 0).all() and v.max() > 1e-3
+    x1 = rem.x1.values
+    # The beam waits margin_mm (15 mm) outside the part's x1 ends: the edges get the most,
+    # the middle along x1 (63 mm from the beam, 1.75 FWHM of the largest aperture, 36 mm:
+    # a Gaussian factor of 2e-4) next to nothing.
+    mid = np.abs(x1 - x1.mean()) < 2.0
+    assert v[mid].max() < 5e-4 * v.max()
+    assert v[0].max() > 0.5 * v.max() or v[-1].max() > 0.5 * v.max()
+    # Converged in the time step; a slower stage dwells longer and removes more.
+    fine = line_change_removal(c2, dt_s=0.01).transpose("x1", "x2").values
+    np.testing.assert_allclose(v, fine, rtol=2e-3, atol=1e-6 * v.max())
+    slow = line_change_removal(c2, step_speed_mm_s=0.05, step_accel_mm_s2=0.01)
+    assert float(slow.sum()) > 1.5 * float(rem.sum())
+    # The metrics are the error minus that removal.
+    m = beam_on_metrics(c2, rem)
+    from vsibf.maps import surface_metrics
+
+    ref = surface_metrics(c2.error - rem.transpose(*c2.error.dims), c2.centre_size_mm)
+    assert m["rms_whole_beam_on_nm"] == pytest.approx(ref["rms_whole_nm"], rel=1e-12)
+    assert m["line_change_peak_nm"] == pytest.approx(v[c2.aperture].max(), rel=1e-12)
+    with pytest.raises(ValueError, match="dt_s"):
+        line_change_removal(c2, dt_s=0.0)
+
+
+def test_planned_scan_time_is_the_run_cases_time(small_results):
+    from vsibf.pipeline.process import planned_scan_time_s
+
+    z = en.ensemble_surface(3, 16.0, **SMALL)
+    for res in small_results:
+        t = planned_scan_time_s(z, res.spec, SETTINGS)
+        assert t == pytest.approx(res.total_time_s, rel=1e-9)
+    # A narrower margin shortens every line by 2 x 5 mm: less time.
+    narrow = dataclasses.replace(small_results[2].spec, margin_mm=10.0)
+    assert planned_scan_time_s(z, narrow, SETTINGS) < small_results[2].total_time_s
 
 
 def test_error_budget_parts_add_up_to_the_error(small_results):
@@ -195,10 +238,12 @@ def test_quick_ensemble_outputs(quick_outputs):
     assert {"seed", "corr_length_mm", "scan_time_min", "process_time_min"} <= set(rows.columns)
     assert (rows["process_time_min"] >= rows["scan_time_min"]).all()
     np.testing.assert_allclose(rows["scan_time_min"], rows["total_time_min"], atol=1e-3)
-    assert len(rows) == 2 * 2 * 4  # seeds x correlation lengths x cases (quick parameters)
+    assert len(rows) == 2 * 2 * 2 * 4  # families x seeds x lengths x cases (quick parameters)
+    assert set(rows["surface_family"]) == {"gaussian", "power-law"}
     summary = pd.read_csv(t / "table2_ensemble_summary.csv")
     again = en.summarise(rows)
-    merged = summary.merge(again, on=["case", "corr_length_mm", "quantity"], suffixes=("", "_r"))
+    keys = ["surface_family", "case", "corr_length_mm", "quantity"]
+    merged = summary.merge(again, on=keys, suffixes=("", "_r"))
     assert len(merged) == len(summary)
     np.testing.assert_allclose(merged["mean"], merged["mean_r"], atol=1e-3)
 
@@ -234,3 +279,95 @@ def test_readme_results_are_the_committed_ledger():
     md = (REPO / "paper_tables" / "claims.md").read_text().rstrip()
     i, j = readme.index(README_START), readme.index(README_END)
     assert readme[i + len(README_START) : j].strip() == md.strip()
+
+
+# ----------------------------------------------------------- the power-law family
+
+
+def _psd_over_model_slope(z, corr_mm, alpha, f_lo=0.02, f_hi=0.45):
+    """Log-log slope of (radially averaged 2-D PSD) / (the ABC model's shape): 0 if it fits."""
+    v = np.asarray(z.values, float)
+    dx = float(np.diff(z.x1.values[:2])[0])
+    p = (np.abs(np.fft.fft2(v)) ** 2).ravel()
+    f = np.fft.fftfreq(v.shape[0], d=dx)
+    fr = np.hypot(f[:, None], f[None, :]).ravel()
+    edges = np.geomspace(f_lo, f_hi, 14)
+    idx = np.digitize(fr, edges)
+    mid = np.sqrt(edges[:-1] * edges[1:])
+    avg = np.array([p[idx == i].mean() for i in range(1, edges.size)])
+    model = (1 + (corr_mm * mid) ** 2) ** (-(1 + alpha) / 2)
+    return np.polyfit(np.log(mid), np.log(avg / model), 1)[0]
+
+
+def test_power_law_surface_has_the_slope_and_the_recipe():
+    from vsibf.maps.surface import POWER_LAW_ALPHA, power_law_surface
+
+    z = power_law_surface(256, 256.0, 12.9, 16.0, 3)
+    assert rms(z) == pytest.approx(12.9, rel=1e-9) and abs(float(z.mean())) < 1e-9
+    # The PSD is the ABC model with alpha = 1.55 (2-D slope -2.55 above 1/16 per mm) ...
+    assert _psd_over_model_slope(z, 16.0, POWER_LAW_ALPHA) == pytest.approx(0.0, abs=0.1)
+    # ... and not a Gaussian-autocorrelation or a steeper one.
+    assert abs(_psd_over_model_slope(z, 16.0, 3.0)) > 0.8
+    g = en.random_rough_surface(256, 256.0, 12.9, 16.0, 3)
+    assert abs(_psd_over_model_slope(g, 16.0, POWER_LAW_ALPHA, f_hi=0.15)) > 1.0
+    # Seeded: same seed, same map; another seed, another map.
+    np.testing.assert_allclose(
+        z.values, power_law_surface(256, 256.0, 12.9, 16.0, 3).values, rtol=1e-12
+    )
+    assert not np.allclose(z.values, power_law_surface(256, 256.0, 12.9, 16.0, 4).values)
+    with pytest.raises(ValueError, match="alpha"):
+        power_law_surface(64, 64.0, 12.9, 8.0, 3, alpha=0.0)
+    # The ensemble's recipe: exact RMS and PV on the power-law family too.
+    e = en.ensemble_surface(3, 30.0, family="power-law")
+    assert rms(e) == pytest.approx(12.9, rel=1e-9) and pv(e) == pytest.approx(60.0, rel=1e-9)
+    assert e.attrs["surface_family"] == "power-law"
+    with pytest.raises(ValueError, match="family"):
+        en.ensemble_surface(3, 30.0, family="fractal")
+
+
+def test_run_ensemble_adds_a_family_to_an_old_log(tmp_path, monkeypatch):
+    calls = []
+    real = en.run_cases
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(en, "run_cases", counting)
+    specs = paper_cases(15.0)[1:2]
+    log = tmp_path / "rows.csv"
+    kw = {"log_path": log, "surface_kwargs": SMALL, "executor": SerialExecutor(), "progress": None}
+    first = en.run_ensemble([3], [16.0], specs, SETTINGS, **kw)
+    # A log written before the families had no surface_family column: it is Gaussian.
+    pd.read_csv(log).drop(columns="surface_family").to_csv(log, index=False)
+    both = en.run_ensemble(
+        [3], [16.0], specs, SETTINGS, surface_families=("gaussian", "power-law"), **kw
+    )
+    assert len(calls) == 2  # only the power-law member ran
+    assert list(both["surface_family"]) == ["gaussian", "power-law"]
+    np.testing.assert_allclose(
+        both["rms_centre_nm"].iloc[0], first["rms_centre_nm"].iloc[0], rtol=1e-6
+    )
+    assert both["rms_centre_nm"].iloc[1] != pytest.approx(both["rms_centre_nm"].iloc[0])
+    s = en.summarise(both)
+    assert set(s["surface_family"]) == {"gaussian", "power-law"}
+    with pytest.raises(ValueError, match="surface_families"):
+        en.run_ensemble([3], [16.0], specs, SETTINGS, surface_families=("fractal",), **kw)
+
+
+def test_margin_time_table_over_the_surfaces():
+    from vsibf.pipeline.process import planned_scan_time_s
+
+    c1, c2, c3 = paper_cases(15.0)
+    t = en.margin_time_table(
+        [3, 7], [16.0], c3, c2, SETTINGS, [10.0, 15.0], surface_kwargs=SMALL
+    ).set_index("margin_mm")
+    assert list(t["n"]) == [2, 2]
+    assert t.loc[10.0, "scan_time_min"] < t.loc[15.0, "scan_time_min"]
+    z = [en.ensemble_surface(s, 16.0, **SMALL) for s in (3, 7)]
+    want = np.median([planned_scan_time_s(x, c3, SETTINGS) for x in z]) / 60
+    assert t.loc[15.0, "scan_time_min"] == pytest.approx(want, rel=1e-12)
+    assert t.loc[15.0, "scan_time_ci_low"] <= want <= t.loc[15.0, "scan_time_ci_high"]
+    assert t.loc[15.0, "ratio_to_reference"] > 1.0  # case 3 (W = 12 mm) is slower than case 2
+    with pytest.raises(ValueError, match="margins_mm"):
+        en.margin_time_table([3], [16.0], c3, c2, SETTINGS, [-1.0], surface_kwargs=SMALL)

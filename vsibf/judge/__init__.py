@@ -2,18 +2,19 @@
 head-to-head. Imports everything above, nothing of figures, hardware or compendium.
 """
 
-from .claims import build_claims, verdict_counts
+from .claims import build_claims, claims_by_surface, verdict_counts, verdict_flips
 from .ensemble import (
     EnsembleLogError,
     best_matching,
     ensemble_surface,
     error_budget_table,
+    margin_time_table,
     paper_consistency,
     run_ensemble,
     same_surface_ratio,
     summarise,
 )
-from .headtohead import COLUMNS, variable_spot_rows, verdicts
+from .headtohead import COLUMNS, median_verdicts, variable_spot_rows, verdicts
 from .planner import PLAN_COLUMNS, PartPlan, candidate_specs, pareto_mask, plan_part
 
 __all__ = [
@@ -24,8 +25,11 @@ __all__ = [
     "best_matching",
     "build_claims",
     "candidate_specs",
+    "claims_by_surface",
     "ensemble_surface",
     "error_budget_table",
+    "margin_time_table",
+    "median_verdicts",
     "paper_consistency",
     "pareto_mask",
     "plan_part",
@@ -34,5 +38,6 @@ __all__ = [
     "summarise",
     "variable_spot_rows",
     "verdict_counts",
+    "verdict_flips",
     "verdicts",
 ]

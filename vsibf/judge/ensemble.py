@@ -16,6 +16,12 @@ remove if every 1-D target were met exactly (the Gaussian superposition of the p
 line times), ``dynamics`` = that superposition minus the prediction from the optimised
 trajectories, ``total`` = desired minus predicted (= programming + dynamics as maps; their
 RMS do not add).
+
+Line changes with the beam on: ``*_beam_on_nm`` are the Table 2 metrics of the residual that
+also carries the removal during the line changes (the paper's machine has no shutter;
+:func:`vsibf.pipeline.process.line_change_removal`), ``line_change_peak_nm`` that removal's
+largest value on the part.  The plain metrics are the paper's model (no such removal), the
+ones Table 2 is judged on.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import json
 import math
 import os
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from io import StringIO
 from pathlib import Path
 from typing import Any
@@ -32,12 +39,13 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 from scipy.optimize import brentq
+from scipy.stats import bootstrap
 
 from ..core.atomic import write_text
 from ..core.validation import check_int, check_scalar
 from ..maps.grid import map_coords
 from ..maps.metrics import pv, rms, surface_metrics
-from ..maps.surface import random_rough_surface
+from ..maps.surface import SURFACE_FAMILIES, power_law_surface, random_rough_surface
 from ..pipeline.case import (
     PAPER_TABLE2,
     TABLE2_COLUMNS,
@@ -47,15 +55,22 @@ from ..pipeline.case import (
     etch_rate_closed_form,
     run_cases,
 )
-from ..pipeline.process import DEFAULT_STEP_ACCEL_MM_S2, time_columns
+from ..pipeline.process import (
+    DEFAULT_STEP_ACCEL_MM_S2,
+    beam_on_metrics,
+    planned_scan_time_s,
+    time_columns,
+)
 from ..programming.scan import superpose_lines
 
 #: Metric columns of Table 2 (nm): RMS and PV over the whole area, the centre, the margin.
 METRICS = TABLE2_COLUMNS[4:10]
 #: Error-budget columns (centre RMS, nm).
 BUDGET = ("programming_rms_centre_nm", "dynamics_rms_centre_nm", "total_rms_centre_nm")
+#: Version of the member rows' columns, in the log's metadata (a change starts a new log).
+ROW_SCHEMA = 2
 #: Columns that identify a member.
-MEMBER_KEYS = ("corr_length_mm", "seed")
+MEMBER_KEYS = ("surface_family", "corr_length_mm", "seed")
 
 
 # --------------------------------------------------------------------------- surfaces
@@ -81,23 +96,33 @@ def ensemble_surface(
     length_mm: float = 300.0,
     rms_nm: float = 12.9,
     pv_nm: float = 60.0,
+    family: str = "gaussian",
 ) -> xr.DataArray:
     """The notebook-07 surface for one seed and correlation length (nm over mm), exact RMS/PV.
 
-    See the module docstring for how the PV is met; ``attrs["pv_method"]`` records it.
+    ``family``: ``"gaussian"`` (the paper's RSG recipe,
+    :func:`vsibf.maps.surface.random_rough_surface`) or ``"power-law"``
+    (:func:`vsibf.maps.surface.power_law_surface`, ``corr_length_mm`` its roll-off length).
+    See the module docstring for how the PV is met; ``attrs["pv_method"]`` records it and
+    ``attrs["surface_family"]`` the family.
     """
+    if family not in SURFACE_FAMILIES:
+        raise ValueError(f"family must be one of {SURFACE_FAMILIES}, got {family!r}")
+    make = random_rough_surface if family == "gaussian" else power_law_surface
     try:
-        z = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
-        z.attrs["pv_method"] = "cubic stretch"
+        z = make(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
+        z.attrs.update({"pv_method": "cubic stretch", "surface_family": family})
         return z
     except ValueError as exc:
         if "monotone stretch" not in str(exc):
             raise
-    z = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed)
+    z = make(n_cells, length_mm, rms_nm, corr_length_mm, seed)
     u = np.asarray(z.values) / rms_nm
     w, g = _asinh_to_ratio(u, pv_nm / rms_nm)
     out = z.copy(data=w * rms_nm)
-    out.attrs.update({"pv_nm": pv_nm, "pv_method": "asinh compression", "asinh_g": g})
+    out.attrs.update(
+        {"pv_nm": pv_nm, "pv_method": "asinh compression", "asinh_g": g, "surface_family": family}
+    )
     return out
 
 
@@ -138,13 +163,20 @@ def member_rows(
     corr_length_mm: float,
     pv_method: str = "",
     step_accel_mm_s2: float = DEFAULT_STEP_ACCEL_MM_S2,
+    surface_family: str = "gaussian",
 ) -> list[dict]:
     """One Table 2 row per case of a member, with times and the error budget."""
     rows = []
     for res in results:
-        row = {"seed": int(seed), "corr_length_mm": float(corr_length_mm), **res.row()}
+        row = {
+            "surface_family": surface_family,
+            "seed": int(seed),
+            "corr_length_mm": float(corr_length_mm),
+            **res.row(),
+        }
         row.update(time_columns(res, step_accel_mm_s2=step_accel_mm_s2))
         row.update(error_budget_row(res))
+        row.update(beam_on_metrics(res, step_accel_mm_s2=step_accel_mm_s2))
         # Sec. 5.2.2's fine tuning, for crossed cases: the closed-form rates and their RMSD.
         if len(res.unit_maps) == 2:
             rates, rmsd = etch_rate_closed_form(res.desired, res.unit_maps)
@@ -204,10 +236,13 @@ def _read_log(path: Path, meta_path: Path | None = None) -> pd.DataFrame | None:
     except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise _corrupt(path, meta_path, f"not a readable CSV log ({first})") from None
+    if "surface_family" not in df.columns:  # a log from before the surface families
+        df.insert(0, "surface_family", "gaussian")
     missing = [k for k in ROW_KEYS if k not in df.columns]
     if missing:
         raise _corrupt(path, meta_path, f"has no column(s) {missing} (columns {list(df.columns)})")
-    for k in MEMBER_KEYS:
+    df["surface_family"] = df["surface_family"].fillna("gaussian").astype(str)
+    for k in ("corr_length_mm", "seed"):
         v = pd.to_numeric(df[k], errors="coerce")
         if v.isna().any() or not np.isfinite(v.to_numpy(float)).all():
             line = int(np.flatnonzero(v.isna() | ~np.isfinite(v.to_numpy(float)))[0]) + 2
@@ -250,13 +285,15 @@ def _keep_aside(log: Path, meta_path: Path) -> Path:
     return csv
 
 
-def complete_members(rows: pd.DataFrame | None, cases: Sequence[str]) -> set[tuple[float, int]]:
-    """``(corr_length_mm, seed)`` of the members whose every case in ``cases`` is logged."""
+def complete_members(
+    rows: pd.DataFrame | None, cases: Sequence[str]
+) -> set[tuple[str, float, int]]:
+    """``(surface_family, corr_length_mm, seed)`` of the members whose every case is logged."""
     if rows is None or rows.empty:
         return set()
     want = set(cases)
     got = rows.groupby(list(MEMBER_KEYS))["case"].agg(set)
-    return {(float(c), int(s)) for (c, s), v in got.items() if want <= v}
+    return {(str(f), float(c), int(s)) for (f, c, s), v in got.items() if want <= v}
 
 
 def run_ensemble(
@@ -269,8 +306,11 @@ def run_ensemble(
     surface_kwargs: dict | None = None,
     executor=None,
     progress: Callable[[str], None] | None = print,
+    surface_families: Sequence[str] = ("gaussian",),
 ) -> pd.DataFrame:
-    """Run every ``(corr_length, seed)`` member; rows are appended to ``log_path`` as they finish.
+    """Run every ``(family, corr_length, seed)`` member; rows are appended to ``log_path``.
+
+    ``surface_families``: any of :data:`vsibf.maps.surface.SURFACE_FAMILIES`.
 
     A log written with the same parameters (``<log_path>.json``) is resumed: members whose
     every case row is in it are not rerun; a member with only some of its rows (killed
@@ -284,6 +324,12 @@ def run_ensemble(
     cls = [check_scalar("corr_lengths_mm[i]", c, lo=0, lo_open=True) for c in corr_lengths_mm]
     if not seeds or not cls or not specs:
         raise ValueError("seeds, corr_lengths_mm and specs must each hold at least one value")
+    fams = list(dict.fromkeys(surface_families))
+    bad = [f for f in fams if f not in SURFACE_FAMILIES]
+    if bad or not fams:
+        raise ValueError(
+            f"surface_families must hold values of {SURFACE_FAMILIES}, got {surface_families!r}"
+        )
     surface_kwargs = dict(surface_kwargs or {})
     for c in cls:  # every surface must be constructible before any work
         if c < surface_kwargs.get("length_mm", 300.0) / surface_kwargs.get("n_cells", 300):
@@ -300,6 +346,8 @@ def run_ensemble(
         "specs": [repr(s) for s in specs],
         "settings": repr(settings),
         "surface": {k: surface_kwargs[k] for k in sorted(surface_kwargs)},
+        # Rows gained the beam-on columns (issue 19): an older log cannot be appended to.
+        "row_columns": ROW_SCHEMA,
     }
     done = None
     if log.exists():
@@ -311,17 +359,26 @@ def run_ensemble(
             if progress:
                 progress(f"{log} was written with other parameters: kept as {aside.name}")
     write_text(meta_path, json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    if done is not None and "surface_family" not in done:  # a log from before the families
+        done.insert(0, "surface_family", "gaussian")
+        write_text(log, done.to_csv(index=False, lineterminator="\n"))
     have = complete_members(done, [sp.name for sp in specs])
-    todo = [(c, s) for c in cls for s in seeds if (float(c), int(s)) not in have]
+    todo = [
+        (f, c, s) for f in fams for c in cls for s in seeds if (f, float(c), int(s)) not in have
+    ]
     if progress and done is not None:
-        partial = {(float(c), int(s)) for c, s in zip(done["corr_length_mm"], done["seed"])}
+        partial = set(
+            zip(done["surface_family"], done["corr_length_mm"].astype(float), done["seed"])
+        )
         partial -= have
         again = f" ({len(partial)} partial member(s) run again)" if partial else ""
         progress(f"resuming {log}: {len(have)} member(s) done, {len(todo)} to go{again}")
-    for k, (c, s) in enumerate(todo, 1):
-        z = ensemble_surface(s, c, **surface_kwargs)
+    for k, (f, c, s) in enumerate(todo, 1):
+        z = ensemble_surface(s, c, family=f, **surface_kwargs)
         results = run_cases(z, list(specs), settings, executor=executor, progress=False)
-        rows = member_rows(results, seed=s, corr_length_mm=c, pv_method=z.attrs["pv_method"])
+        rows = member_rows(
+            results, seed=s, corr_length_mm=c, pv_method=z.attrs["pv_method"], surface_family=f
+        )
         frame = pd.DataFrame(rows)
         header = not log.exists() or log.stat().st_size == 0
         with open(log, "a", encoding="utf-8") as fh:  # the write-as-you-go log
@@ -330,39 +387,90 @@ def run_ensemble(
         if progress:
             c2 = {r["case"]: r["rms_centre_nm"] for r in rows}
             shown = ", ".join(f"{k2} {v:.3f}" for k2, v in c2.items())
-            progress(f"[{k}/{len(todo)}] cl {c:g} mm seed {s}: centre RMS {shown} nm")
+            progress(f"[{k}/{len(todo)}] {f} cl {c:g} mm seed {s}: centre RMS {shown} nm")
     out = _read_log(log, meta_path)
-    keep = out[out["corr_length_mm"].isin(cls) & out["seed"].isin(seeds)].copy()
+    out["surface_family"] = out["surface_family"].fillna("gaussian")
+    keep = out[
+        out["surface_family"].isin(fams) & out["corr_length_mm"].isin(cls) & out["seed"].isin(seeds)
+    ].copy()
     order = {s.name: i for i, s in enumerate(specs)}
     keep["_o"] = keep["case"].map(order)
-    keep = keep.sort_values(["_o", "corr_length_mm", "seed"], kind="stable").drop(columns="_o")
+    keep["_f"] = keep["surface_family"].map({f: i for i, f in enumerate(fams)})
+    keep = keep.sort_values(["_f", "_o", "corr_length_mm", "seed"], kind="stable")
+    keep = keep.drop(columns=["_o", "_f"])
     return keep.reset_index(drop=True)
 
 
 # --------------------------------------------------------------------------- summaries
 
+#: Confidence level of the bootstrap intervals.
+CONFIDENCE = 0.95
+#: Bootstrap resamples (seeded: ``BOOTSTRAP_SEED``).
+N_RESAMPLES = 4000
+BOOTSTRAP_SEED = 20260101
+
+
+def bootstrap_ci(
+    values, statistic: str = "median", *, confidence: float = CONFIDENCE, seed: int = BOOTSTRAP_SEED
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the median or mean of per-seed values (seeded).
+
+    Returns ``(nan, nan)`` for fewer than two values.
+    """
+    if statistic not in ("median", "mean"):
+        raise ValueError(f"statistic must be 'median' or 'mean', got {statistic!r}")
+    check_scalar("confidence", confidence, lo=0, hi=1, lo_open=True, hi_open=True)
+    check_int("seed", seed, lo=0)
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size < 2:
+        return float("nan"), float("nan")
+    fn = np.median if statistic == "median" else np.mean
+    res = bootstrap(
+        (v,),
+        lambda x, axis=-1: fn(x, axis=axis),
+        vectorized=True,
+        n_resamples=N_RESAMPLES,
+        confidence_level=confidence,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
 SUMMARY_QUANTITIES = (*METRICS, "scan_time_min", "process_time_min", *BUDGET)
 
 
-def summarise(rows: pd.DataFrame) -> pd.DataFrame:
-    """Per case and correlation length: n, mean, sd, p10, p50, p90 of every quantity.
+def _with_family(rows: pd.DataFrame) -> pd.DataFrame:
+    """``rows`` with a ``surface_family`` column (tables from before the families: gaussian)."""
+    return rows if "surface_family" in rows else rows.assign(surface_family="gaussian")
 
-    A row given twice (same case, correlation length and seed) counts once: ``n`` is the
-    number of members.
+
+def summarise(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per surface family, case and correlation length: n, mean, sd, p10, p50, p90.
+
+    A row given twice (same family, case, correlation length and seed) counts once: ``n``
+    is the number of members.
     """
+    rows = _with_family(rows)
     if all(k in rows.columns for k in ROW_KEYS):
         rows = rows.drop_duplicates(subset=list(ROW_KEYS), keep="last")
     out = []
     cases = list(dict.fromkeys(rows["case"]))
-    for case in cases:
+    for fam, case in ((f, c) for f in dict.fromkeys(rows["surface_family"]) for c in cases):
         for cl in sorted(rows["corr_length_mm"].unique()):
-            g = rows[(rows["case"] == case) & (rows["corr_length_mm"] == cl)]
+            g = rows[
+                (rows["surface_family"] == fam)
+                & (rows["case"] == case)
+                & (rows["corr_length_mm"] == cl)
+            ]
             if g.empty:
                 continue
             for q in SUMMARY_QUANTITIES:
                 v = g[q].to_numpy(float)
                 out.append(
                     {
+                        "surface_family": fam,
                         "case": case,
                         "corr_length_mm": float(cl),
                         "quantity": q,
@@ -388,8 +496,13 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
     """
     check_scalar("tolerance", tolerance, lo=0, lo_open=True)
     out = []
-    for cl in sorted(rows["corr_length_mm"].unique()):
-        g = rows[rows["corr_length_mm"] == cl]
+    rows = _with_family(rows)
+    keys = rows[["surface_family", "corr_length_mm"]].drop_duplicates()
+    fam_order = {f: i for i, f in enumerate(dict.fromkeys(rows["surface_family"]))}
+    keys = keys.assign(_f=keys["surface_family"].map(fam_order))
+    keys = keys.sort_values(["_f", "corr_length_mm"])
+    for fam, cl in zip(keys["surface_family"], keys["corr_length_mm"]):
+        g = rows[(rows["surface_family"] == fam) & (rows["corr_length_mm"] == cl)]
         fracs = []
         for case, ref in PAPER_TABLE2.items():
             gc = g[g["case"] == case]
@@ -401,6 +514,7 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
                 fracs.append(f)
                 out.append(
                     {
+                        "surface_family": fam,
                         "corr_length_mm": float(cl),
                         "quantity": f"{case} {q}",
                         "paper": float(ref[q]),
@@ -413,6 +527,7 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
             holds = (wide["case 2"] < wide["case 1"]) & (wide["case 1"] < wide["case 3"])
             out.append(
                 {
+                    "surface_family": fam,
                     "corr_length_mm": float(cl),
                     "quantity": "ordering case 2 < case 1 < case 3 (centre RMS)",
                     "paper": float("nan"),
@@ -422,6 +537,7 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
             )
         out.append(
             {
+                "surface_family": fam,
                 "corr_length_mm": float(cl),
                 "quantity": "score (mean fraction within)",
                 "paper": float("nan"),
@@ -432,12 +548,19 @@ def paper_consistency(rows: pd.DataFrame, *, tolerance: float = 0.25) -> pd.Data
     return pd.DataFrame(out)
 
 
-def best_matching(consistency: pd.DataFrame) -> tuple[float, float, str, float]:
+def best_matching(
+    consistency: pd.DataFrame, family: str | None = None
+) -> tuple[float, float, str, float]:
     """``(corr_length_mm, score, resisting_quantity, its_best_fraction)`` of a consistency table.
 
     The best matching correlation length has the highest score; the resisting number is the
     paper's number whose best fraction over all correlation lengths is the lowest.
+    ``family``: only that surface family's rows (``None``: all rows).
     """
+    if family is not None:
+        if "surface_family" not in consistency or family not in set(consistency["surface_family"]):
+            raise ValueError(f"family={family!r} is not in the consistency table")
+        consistency = consistency[consistency["surface_family"] == family]
     sc = consistency[consistency["quantity"].str.startswith("score")]
     i = int(np.argmax(sc["fraction_within"].to_numpy()))
     best_cl, score = float(sc["corr_length_mm"].iloc[i]), float(sc["fraction_within"].iloc[i])
@@ -447,9 +570,16 @@ def best_matching(consistency: pd.DataFrame) -> tuple[float, float, str, float]:
     return best_cl, score, worst, float(per_q.min())
 
 
-def error_budget_table(rows: pd.DataFrame, *, seed: int, corr_length_mm: float) -> pd.DataFrame:
-    """Per case: the error budget (centre RMS, nm) of one member and the ensemble mean."""
+def error_budget_table(
+    rows: pd.DataFrame, *, seed: int, corr_length_mm: float, family: str = "gaussian"
+) -> pd.DataFrame:
+    """Per case: the error budget (centre RMS, nm) of one member and the ensemble mean.
+
+    Only the members of surface family ``family``.
+    """
     out = []
+    rows = _with_family(rows)
+    rows = rows[rows["surface_family"] == family]
     for case in dict.fromkeys(rows["case"]):
         g = rows[rows["case"] == case]
         one = g[(g["seed"] == seed) & (g["corr_length_mm"] == corr_length_mm)]
@@ -475,6 +605,7 @@ def same_surface_ratio(rows: pd.DataFrame, improved: str, reference: str = "case
     and of the scan-time ratio over all members, and the fraction of members where the
     improved row's centre RMS is below the paper's reported 0.40 nm.
     """
+    rows = _with_family(rows)
     a = rows[rows["case"] == improved].set_index(list(MEMBER_KEYS))
     b = rows[rows["case"] == reference].set_index(list(MEMBER_KEYS))
     common = a.index.intersection(b.index)
@@ -491,3 +622,52 @@ def same_surface_ratio(rows: pd.DataFrame, improved: str, reference: str = "case
         "time_ratio_p50": float(np.median(t)),
         "below_paper_fraction": float(np.mean(a.loc[common, "rms_centre_nm"] < paper)),
     }
+
+
+def margin_time_table(
+    seeds: Sequence[int],
+    corr_lengths_mm: Sequence[float],
+    spec: CaseSpec,
+    reference: CaseSpec,
+    settings: FiguringSettings,
+    margins_mm: Sequence[float],
+    *,
+    surface_kwargs: dict | None = None,
+    family: str = "gaussian",
+) -> pd.DataFrame:
+    """The margin's effect on a case's scan time, over the ensemble's surfaces.
+
+    For every margin (mm) in ``margins_mm``: ``spec`` with that margin is programmed on every
+    ``(seed, corr_length_mm)`` surface of ``family`` and timed without optimising
+    (:func:`vsibf.pipeline.process.planned_scan_time_s`); ``reference`` (its own margin) too.
+    Columns: ``case, margin_mm, n``, the median scan time (min) and the median ratio to the
+    reference's, each with a bootstrap 95 % interval over the surfaces.
+    """
+    margins = [check_scalar("margins_mm[i]", m, lo=0) for m in margins_mm]
+    if not margins:
+        raise ValueError("margins_mm must hold at least one margin")
+    seeds = [check_int("seeds[i]", s, lo=0) for s in seeds]
+    kw = dict(surface_kwargs or {})
+    surfaces = [ensemble_surface(s, c, family=family, **kw) for c in corr_lengths_mm for s in seeds]
+    ref_t = np.array([planned_scan_time_s(z, reference, settings) for z in surfaces])
+    out = []
+    for m in margins:
+        sp = replace(spec, margin_mm=float(m))
+        t = np.array([planned_scan_time_s(z, sp, settings) for z in surfaces])
+        lo, hi = bootstrap_ci(t / 60.0)
+        rlo, rhi = bootstrap_ci(t / ref_t)
+        out.append(
+            {
+                "case": spec.name,
+                "margin_mm": float(m),
+                "reference": reference.name,
+                "n": int(t.size),
+                "scan_time_min": float(np.median(t) / 60.0),
+                "scan_time_ci_low": lo,
+                "scan_time_ci_high": hi,
+                "ratio_to_reference": float(np.median(t / ref_t)),
+                "ratio_ci_low": rlo,
+                "ratio_ci_high": rhi,
+            }
+        )
+    return pd.DataFrame(out)
