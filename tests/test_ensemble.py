@@ -87,8 +87,15 @@ def test_process_time_adds_line_changes(small_results):
     np.testing.assert_allclose(process_time(c2).step_s, 6.0 / v + v / 2.0, rtol=1e-9)
     # A faster stage shortens only the steps; the diaphragm's moves stay.
     fast = process_time(c2, step_speed_mm_s=50.0, step_accel_mm_s2=500.0)
-    np.testing.assert_array_equal(fast.diaphragm_s, process_time(c2).diaphragm_s)
-    assert fast.process_s < process_time(c2).process_s
+    slow = process_time(c2)
+    np.testing.assert_array_equal(fast.diaphragm_s, slow.diaphragm_s)
+    assert np.all(fast.step_s < slow.step_s)
+    # a change lasts as long as the longer of the two moves: it shortens only where the
+    # stage's step was the longer one
+    shorter = slow.step_s > slow.diaphragm_s
+    np.testing.assert_array_less(fast.change_s[shorter], slow.change_s[shorter])
+    np.testing.assert_array_equal(fast.change_s[~shorter], slow.change_s[~shorter])
+    assert fast.process_s <= slow.process_s
 
 
 def test_line_changes_etch_at_the_edges_only(small_results):

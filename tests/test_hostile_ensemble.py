@@ -52,11 +52,12 @@ def fake(monkeypatch):
     def run_cases(z, specs, settings, **kw):
         return [sp.name for sp in specs]
 
-    def member_rows(results, *, seed, corr_length_mm, pv_method=""):
+    def member_rows(results, *, seed, corr_length_mm, pv_method="", surface_family="gaussian"):
         rows = []
         for case in results:
             v = _value(case, seed, corr_length_mm)
-            row = {"seed": int(seed), "corr_length_mm": float(corr_length_mm), "case": case}
+            row = {"surface_family": surface_family, "seed": int(seed)}
+            row |= {"corr_length_mm": float(corr_length_mm), "case": case}
             row |= {q: v for q in en.SUMMARY_QUANTITIES}
             row["pv_method"] = pv_method
             rows.append(row)
@@ -234,16 +235,17 @@ def test_corrupt_json_parameters_are_a_clear_error_and_kept(tmp_path, fake, text
 def test_complete_members():
     rows = pd.DataFrame(
         {"corr_length_mm": [16.0] * 4, "seed": [3, 3, 3, 7], "case": [*CASES, "case 1"]}
-    )
-    assert en.complete_members(rows, CASES) == {(16.0, 3)}
-    assert en.complete_members(rows, ["case 1"]) == {(16.0, 3), (16.0, 7)}
+    ).assign(surface_family="gaussian")
+    g = "gaussian"
+    assert en.complete_members(rows, CASES) == {(g, 16.0, 3)}
+    assert en.complete_members(rows, ["case 1"]) == {(g, 16.0, 3), (g, 16.0, 7)}
     assert en.complete_members(None, CASES) == set()
 
 
 def test_values_survive_the_round_trip(tmp_path, fake):
     rows = _run(tmp_path / "rows.csv")
     got = rows.set_index(list(en.ROW_KEYS))["rms_centre_nm"]
-    for (cl, seed, case), v in got.items():
+    for (_family, cl, seed, case), v in got.items():
         assert v == pytest.approx(_value(case, seed, cl), abs=1e-12)
     assert np.isfinite(rows["rms_centre_nm"]).all()
 

@@ -257,6 +257,15 @@ def _read_log(path: Path, meta_path: Path | None = None) -> pd.DataFrame | None:
     return df.drop_duplicates(subset=list(ROW_KEYS), keep="last").reset_index(drop=True)
 
 
+def _logged_columns(path: Path) -> list[str]:
+    """The header of a CSV log (its first line), ``[]`` if absent."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return fh.readline().rstrip("\n").split(",")
+    except (OSError, UnicodeDecodeError):
+        return []
+
+
 def _read_meta(meta_path: Path, log: Path) -> Any:
     """The parameters a log was written with (None if absent); clear error if corrupt."""
     if not meta_path.exists():
@@ -359,8 +368,9 @@ def run_ensemble(
             if progress:
                 progress(f"{log} was written with other parameters: kept as {aside.name}")
     write_text(meta_path, json.dumps(meta, indent=1, sort_keys=True) + "\n")
-    if done is not None and "surface_family" not in done:  # a log from before the families
-        done.insert(0, "surface_family", "gaussian")
+    if done is not None and _logged_columns(log)[:1] != ["surface_family"]:
+        # a log from before the families (read as gaussian): rewritten with the column, so
+        # that the rows appended below line up with its header
         write_text(log, done.to_csv(index=False, lineterminator="\n"))
     have = complete_members(done, [sp.name for sp in specs])
     todo = [
