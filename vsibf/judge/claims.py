@@ -61,6 +61,7 @@ import numpy as np
 import pandas as pd
 
 from ..core.atomic import write_text
+from ..core.tolerances import relative_band
 from ..core.validation import check_scalar
 from ..pipeline.case import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
 from .ensemble import METRICS, bootstrap_ci
@@ -99,10 +100,11 @@ BY_SURFACE_COLUMNS = (
 #: Allowed verdicts.
 VERDICTS = ("reproduced", "partly", "not reproduced", "undecided", "not testable")
 #: Default relative tolerance of ``robust_to_noise`` per quantity kind: the relative bands of
-#: ``vsibf.compendium.verify.TOLERANCES`` (issue 16: about twice the largest change measured
-#: between machines by ``benchmarks/measure_noise.py``; residuals 8 %, process times 0.2 %,
-#: fine-tuned rates 10 %; inputs and scan times exact).
-NOISE_REL_TOL: dict[str, float] = {"residual": 0.08, "time": 0.002, "rate": 0.10, "exact": 1e-9}
+#: :data:`vsibf.core.tolerances.TOLERANCES`, the ones ``python -m vsibf verify`` uses (about
+#: twice the largest change measured between machines by ``benchmarks/measure_noise.py``).
+NOISE_REL_TOL: dict[str, float] = {
+    k: relative_band(k) for k in ("residual", "time", "rate", "exact")
+}
 #: Quantity kinds of the claims.
 KINDS = tuple(NOISE_REL_TOL)
 #: Surface family of tables written before the family column existed.
