@@ -69,7 +69,7 @@ stage_v_max_mm_s = 20.0
 stage_a_max_mm_s2 = 2.0
 # The planner: longest acceptable process time (min; None: no cap), the 2n searched.
 max_process_time_min = None
-plan_layers = [2, 4]
+plan_layers = [2]
 max_iter = 240
 workers = 0
 
