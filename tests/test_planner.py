@@ -79,9 +79,13 @@ def test_plan_table_and_best(plan):
     assert plan.best.spec.width_mm == pytest.approx(t.loc[i, "width_mm"], rel=1e-12)
     # Every run row figures the part (the stand-in optimiser meets the 1-D targets).
     assert (vs["rms_ca_nm"] < plan.initial["rms_ca_nm"]).all()
-    # Pruned rows: the programming alone is above the best (so they could not win).
-    pruned = t[t.status.str.startswith("pruned: programming")]
-    assert (pruned["programming_rms_ca_nm"] >= vs["rms_ca_nm"].min()).all()
+    # Pruned rows: a finished row beats both their bounds (programming residual, scan time).
+    pruned = t[t.status == "pruned: dominated by a finished candidate"]
+    for _, r in pruned.iterrows():
+        assert (
+            (vs["rms_ca_nm"] <= r["programming_rms_ca_nm"])
+            & (vs["process_time_min"] <= r["scan_time_min"])
+        ).any()
     conv = t[t.process == "conventional"]
     assert (conv["process_time_min"] > 0).all() and (conv["rms_ca_nm"] > 0).all()
     assert t["pareto"].any()

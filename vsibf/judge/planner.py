@@ -14,8 +14,9 @@ gives its exact scan time (``sum path / v``, the eq.-6 speed does not depend on 
 optimiser) and the residual of its programming alone (the desired map minus what the
 lines would remove if every 1-D target were met exactly).  A candidate whose scan time
 exceeds the cap is dropped; the rest run in the order of their programming residual, and
-a candidate whose programming residual is already above the best realised CA RMS so far
-is skipped (its lines can only add to it, so it cannot win).  Lines run on any
+a candidate is skipped when a finished one has a CA RMS at most its programming residual
+and a process time at most its scan time (its realised residual and process time can only
+be larger: it can neither win nor lie on the Pareto front).  Lines run on any
 ``concurrent.futures`` executor.
 
 The conventional raster is added with the same beam (a fixed spot of FWHM ``W`` for each
@@ -72,6 +73,7 @@ PLAN_COLUMNS = (
     "pv_ca_nm",
     "rms_centre_nm",
     "process_time_min",
+    "scan_time_min",
     "programming_rms_ca_nm",
     "status",
     "pareto",
@@ -94,7 +96,8 @@ class PartPlan:
         ``rms_ca_nm``, ``pv_ca_nm``, ``rms_centre_nm`` of the map after piston/tilt removal.
     table : pandas.DataFrame
         One row per candidate (:data:`PLAN_COLUMNS`); ``status`` says whether it was run,
-        or why it was pruned (then its residuals are NaN).
+        or why it was pruned (then its residuals are NaN); ``scan_time_min`` and
+        ``programming_rms_ca_nm`` are the variable-spot bounds known before running.
     best : CaseResult or None
         The variable-spot candidate with the lowest CA RMS within the time cap (None when
         no candidate fits the cap).
@@ -272,15 +275,22 @@ def plan_part(
     own = executor is None
     ex = default_executor() if own else executor
     results: dict[int, CaseResult] = {}
-    best_rms = math.inf
     try:
         order = sorted(
             (i for i, r in enumerate(rows) if r["status"] == "pending"),
             key=lambda i: rows[i]["programming_rms_ca_nm"],
         )
         for i in order:
-            if rows[i]["programming_rms_ca_nm"] >= best_rms:
-                rows[i]["status"] = "pruned: programming alone above the best residual"
+            # Realised residual >= the programming's own, process time >= scan time: a
+            # candidate some finished row beats on both bounds cannot win nor be on the front.
+            by = [
+                j
+                for j in results
+                if rows[j]["rms_ca_nm"] <= rows[i]["programming_rms_ca_nm"]
+                and rows[j]["process_time_min"] <= rows[i]["scan_time_min"]
+            ]
+            if by:
+                rows[i]["status"] = "pruned: dominated by a finished candidate"
                 continue
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -299,14 +309,12 @@ def plan_part(
             )
             m = _metrics(res.error, size, margin)
             rows[i].update(m, process_time_min=t.process_min, status="run")
+            results[i] = res
             if log is not None:
                 log(
                     f"{ok_specs[i].name}: CA RMS {m['rms_ca_nm']:.3f} nm, centre "
                     f"{m['rms_centre_nm']:.3f} nm, {t.process_min:.1f} min"
                 )
-            results[i] = res
-            if t.process_min <= cap:
-                best_rms = min(best_rms, m["rms_ca_nm"])
     finally:
         if own:
             ex.shutdown()
@@ -366,6 +374,7 @@ def _conventional_row(desired, fwhm_mm, machine, stage, size, margin) -> dict:
         "pv_ca_nm": math.nan,
         "rms_centre_nm": math.nan,
         "process_time_min": math.nan,
+        "scan_time_min": math.nan,
         "programming_rms_ca_nm": math.nan,
     }
     try:
