@@ -17,6 +17,7 @@ import pytest
 
 from vsibf.core import PAPER_MACHINE, TABLE1
 from vsibf.line.problem import (
+    COINCIDE_PER_PHI0,
     DivisionOptions,
     LinePattern,
     default_min_segment_mm,
@@ -42,6 +43,8 @@ def test_paper_defaults_are_todays_values_exactly():
     spec = f2.resolve_spec(f2.CaseSpec("c", 4, 24.0), f2.FiguringSettings())
     assert spec.margin_mm == 30.0
     assert f2.FiguringSettings.for_machine(PAPER_MACHINE) == f2.FiguringSettings()
+    # Division centres closer than 1e-9 mm coincide (as before) on the 36 mm machine.
+    assert phi0 * COINCIDE_PER_PHI0[0] / COINCIDE_PER_PHI0[1] == 1e-9
     # The spline's lambda on the paper's 1 mm grid: the former h (lc / 2 pi)^4.
     assert smoothing_lambda(1.0, 15.0) == 1.0 * (0.5 * 15.0 / (2 * np.pi)) ** 4
     # The optimiser's units: 1 mm of aperture and 2 mm of path on the 36 mm machine.

@@ -98,8 +98,8 @@ MIN_SEGMENT_PER_PHI0 = (5.0, 12.0)
 APERTURE_UNIT_PER_PHI_MAX = (1.0, 36.0)
 #: The optimiser's unit of division-time shift, as path over the largest aperture: 2 mm at 36 mm.
 SHIFT_UNIT_PER_PHI_MAX = (2.0, 36.0)
-#: Relative tolerance (of the path length) under which two division centres coincide.
-COINCIDE_RTOL = 1e-12
+#: Distance under which two division centres coincide, over ``phi0``: 1e-9 mm at 36 mm.
+COINCIDE_PER_PHI0 = (1e-9, 36.0)
 
 
 def _fraction(length_mm: float, ratio: tuple[float, float]) -> float:
@@ -635,7 +635,7 @@ def _divisions(s, T, div, direction, start, end, phi0):
     if direction == -1:
         inner, inner_T = inner[::-1], inner_T[::-1]
     end_T = (T[0], T[-1]) if direction == 1 else (T[-1], T[0])
-    tol = COINCIDE_RTOL * abs(end - start)
+    tol = _fraction(phi0, COINCIDE_PER_PHI0)
     div_c, T_at = [start], [end_T[0]]
     for c, tv in zip(inner, inner_T):
         if abs(c - div_c[-1]) > tol:
@@ -1009,7 +1009,7 @@ class LineModel:
 
 __all__ = [
     "APERTURE_UNIT_PER_PHI_MAX",
-    "COINCIDE_RTOL",
+    "COINCIDE_PER_PHI0",
     "DivisionOptions",
     "LineModel",
     "LineMoves",
