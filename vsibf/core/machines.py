@@ -97,7 +97,7 @@ class Machine:
         The beam's largest aperture, mm (where the etch rate peaks; the removal model's
         ``phi0``); None: the diaphragm's ``phi_max_mm``.  ``phi_min < phi0 <= phi_max``.
     peak_rate_nm_s : float
-        Etch rate at ``phi0``, nm/s (Table 1: 10 nm/s).
+        Etch rate at ``phi0``, nm/s (Table 1: 1 nm/s).
     stage_v_max_mm_s, stage_a_max_mm_s2 : float
         The stage's speed (mm/s) and acceleration (mm/s^2) limits; ``math.inf``: none.
     name : str
@@ -174,7 +174,7 @@ TABLE1_MACHINE = MachineLimits()
 NUDT_2025 = limits_full_range_in(0.45, 1.0, 20.0)
 #: Diaphragms by name (the notebooks' ``machine`` parameter).
 MACHINES = {"table1": TABLE1_MACHINE, "nudt2025": NUDT_2025}
-#: The paper's machine: Table 1's diaphragm and beam (phi0 = 36 mm, 10 nm/s), our stage.
+#: The paper's machine: Table 1's diaphragm and beam (phi0 = 36 mm, 1 nm/s), our stage.
 PAPER_MACHINE = Machine(TABLE1.limits, name="Table 1")
 #: The NUDT 2025 device with its full 20 mm beam (``Machine(diaphragm=NUDT_2025, phi0_mm=8.0)``
 #: for an 8 mm beam).
