@@ -67,9 +67,12 @@ phi0_mm = 8.0
 r_etch_nm_s = 1.0
 stage_v_max_mm_s = 20.0
 stage_a_max_mm_s2 = 2.0
-# The planner: longest acceptable process time (min; None: no cap), the 2n searched.
+# The planner: longest acceptable process time (min; None: no cap), the 2n searched, and
+# the pruning ("best": only what can still be the best runs, under 10 min on 2 cores;
+# "pareto": also every plan that may be faster, so the whole front of fig. 15b).
 max_process_time_min = None
 plan_layers = [2]
+prune = "best"
 max_iter = 240
 workers = 0
 
@@ -147,6 +150,8 @@ try:
             executor=executor,
             layers=plan_layers,
             max_iter=max_iter,
+            prune=prune,
+            log=print,
         )
         for _, z in parts
     ]

@@ -96,6 +96,24 @@ def test_plan_table_and_best(plan):
     assert np.isfinite(plan.best.error.values[ap]).all()
 
 
+def test_prune_best_runs_fewer_and_finds_the_same_best(part, plan):
+    specs = [s for s in candidate_specs(MACHINE) if s.width_mm >= 4.0 and s.layers == 2]
+    fast = plan_part(
+        part,
+        MACHINE,
+        executor=InlineExecutor(),
+        specs=specs,
+        optimizer=standin_optimize_line,
+        prune="best",
+    )
+    run_fast = (fast.table.status == "run").sum()
+    assert run_fast <= (plan.table.status == "run").sum()
+    assert fast.best.spec == plan.best.spec
+    pruned = fast.table[fast.table.status == "pruned: cannot beat the best within the cap"]
+    best_rms = fast.best.metrics()["rms_whole_nm"]
+    assert (pruned["programming_rms_ca_nm"] >= best_rms).all()
+
+
 def test_time_cap_prunes_before_running(part):
     specs = [s for s in candidate_specs(MACHINE) if s.width_mm == 8.0 and s.layers == 2][:2]
     plan = plan_part(
@@ -116,6 +134,8 @@ def test_bad_input_raises_before_work(part):
         plan_part(part, NUDT_2025)
     with pytest.raises(ValueError, match="max_process_time_min"):
         plan_part(part, MACHINE, max_process_time_min=-1.0)
+    with pytest.raises(ValueError, match="prune"):
+        plan_part(part, MACHINE, prune="all")
 
 
 # --------------------------------------------------------------------------- notebook 11's file

@@ -16,7 +16,9 @@ lines would remove if every 1-D target were met exactly).  A candidate whose sca
 exceeds the cap is dropped; the rest run in the order of their programming residual, and
 a candidate is skipped when a finished one has a CA RMS at most its programming residual
 and a process time at most its scan time (its realised residual and process time can only
-be larger: it can neither win nor lie on the Pareto front).  Lines run on any
+be larger: it can neither win nor lie on the Pareto front); ``prune="best"`` skips it as
+soon as a finished one within the time cap has a CA RMS at most its programming residual
+(it cannot be the best; faster, worse plans are then not run).  Lines run on any
 ``concurrent.futures`` executor.
 
 The conventional raster is added with the same beam (a fixed spot of FWHM ``W`` for each
@@ -44,7 +46,7 @@ import xarray as xr
 from ..conventional import StageLimits, dwell_time_2d, realise_raster, spot_peak_rate_nm_s
 from ..core.machines import Machine
 from ..core.removal import GAUSS_AREA_PER_FWHM
-from ..core.validation import check_scalar
+from ..core.validation import check_choice, check_scalar
 from ..maps.aperture import APERTURE_COORD, remove_piston_tilt
 from ..maps.grid import map_coords
 from ..maps.metrics import surface_metrics
@@ -184,6 +186,7 @@ def plan_part(
     optimizer: Callable | None = None,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
+    prune: str = "pareto",
 ) -> PartPlan:
     """Search the variable-spot cases for a part, add the conventional raster, pick the best.
 
@@ -211,6 +214,11 @@ def plan_part(
         Show a progress bar per candidate.
     log : callable, optional
         Called with one line per candidate as it finishes (e.g. ``print``).
+    prune : {"pareto", "best"}
+        ``"pareto"``: skip a candidate only when a finished one has a CA RMS at most its
+        programming residual and a process time at most its scan time (the front stays
+        complete); ``"best"``: skip it as soon as its programming residual reaches the
+        best CA RMS within the cap (it cannot be the best; faster, worse plans are not run).
 
     Returns
     -------
@@ -225,6 +233,7 @@ def plan_part(
         if max_process_time_min is None
         else check_scalar("max_process_time_min", max_process_time_min, lo=0, lo_open=True)
     )
+    check_choice("prune", prune, ("pareto", "best"))
     settings = _settings(machine)
     if max_iter is not None:
         settings = replace(settings, max_iter=max_iter)
@@ -283,14 +292,17 @@ def plan_part(
         for i in order:
             # Realised residual >= the programming's own, process time >= scan time: a
             # candidate some finished row beats on both bounds cannot win nor be on the front.
-            by = [
-                j
-                for j in results
-                if rows[j]["rms_ca_nm"] <= rows[i]["programming_rms_ca_nm"]
-                and rows[j]["process_time_min"] <= rows[i]["scan_time_min"]
-            ]
-            if by:
+            p_rms, scan = rows[i]["programming_rms_ca_nm"], rows[i]["scan_time_min"]
+            done = [rows[j] for j in results]
+            if prune == "pareto" and any(
+                r["rms_ca_nm"] <= p_rms and r["process_time_min"] <= scan for r in done
+            ):
                 rows[i]["status"] = "pruned: dominated by a finished candidate"
+                continue
+            if prune == "best" and any(
+                r["rms_ca_nm"] <= p_rms and r["process_time_min"] <= cap for r in done
+            ):
+                rows[i]["status"] = "pruned: cannot beat the best within the cap"
                 continue
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
