@@ -79,9 +79,13 @@ def test_plan_table_and_best(plan):
     assert plan.best.spec.width_mm == pytest.approx(t.loc[i, "width_mm"], rel=1e-12)
     # Every run row figures the part (the stand-in optimiser meets the 1-D targets).
     assert (vs["rms_ca_nm"] < plan.initial["rms_ca_nm"]).all()
-    # Pruned rows: the programming alone is above the best (so they could not win).
-    pruned = t[t.status.str.startswith("pruned: programming")]
-    assert (pruned["programming_rms_ca_nm"] >= vs["rms_ca_nm"].min()).all()
+    # Pruned rows: a finished row beats both their bounds (programming residual, scan time).
+    pruned = t[t.status == "pruned: dominated by a finished candidate"]
+    for _, r in pruned.iterrows():
+        assert (
+            (vs["rms_ca_nm"] <= r["programming_rms_ca_nm"])
+            & (vs["process_time_min"] <= r["scan_time_min"])
+        ).any()
     conv = t[t.process == "conventional"]
     assert (conv["process_time_min"] > 0).all() and (conv["rms_ca_nm"] > 0).all()
     assert t["pareto"].any()
@@ -90,6 +94,24 @@ def test_plan_table_and_best(plan):
     assert np.isnan(plan.best.error.values[~ap]).all()
     assert np.isnan(plan.best.predicted.values[~ap]).all()
     assert np.isfinite(plan.best.error.values[ap]).all()
+
+
+def test_prune_best_runs_fewer_and_finds_the_same_best(part, plan):
+    specs = [s for s in candidate_specs(MACHINE) if s.width_mm >= 4.0 and s.layers == 2]
+    fast = plan_part(
+        part,
+        MACHINE,
+        executor=InlineExecutor(),
+        specs=specs,
+        optimizer=standin_optimize_line,
+        prune="best",
+    )
+    run_fast = (fast.table.status == "run").sum()
+    assert run_fast <= (plan.table.status == "run").sum()
+    assert fast.best.spec == plan.best.spec
+    pruned = fast.table[fast.table.status == "pruned: cannot beat the best within the cap"]
+    best_rms = fast.best.metrics()["rms_whole_nm"]
+    assert (pruned["programming_rms_ca_nm"] >= best_rms).all()
 
 
 def test_time_cap_prunes_before_running(part):
@@ -112,6 +134,8 @@ def test_bad_input_raises_before_work(part):
         plan_part(part, NUDT_2025)
     with pytest.raises(ValueError, match="max_process_time_min"):
         plan_part(part, MACHINE, max_process_time_min=-1.0)
+    with pytest.raises(ValueError, match="prune"):
+        plan_part(part, MACHINE, prune="all")
 
 
 # --------------------------------------------------------------------------- notebook 11's file

@@ -14,8 +14,11 @@ gives its exact scan time (``sum path / v``, the eq.-6 speed does not depend on 
 optimiser) and the residual of its programming alone (the desired map minus what the
 lines would remove if every 1-D target were met exactly).  A candidate whose scan time
 exceeds the cap is dropped; the rest run in the order of their programming residual, and
-a candidate whose programming residual is already above the best realised CA RMS so far
-is skipped (its lines can only add to it, so it cannot win).  Lines run on any
+a candidate is skipped when a finished one has a CA RMS at most its programming residual
+and a process time at most its scan time (its realised residual and process time can only
+be larger: it can neither win nor lie on the Pareto front); ``prune="best"`` skips it as
+soon as a finished one within the time cap has a CA RMS at most its programming residual
+(it cannot be the best; faster, worse plans are then not run).  Lines run on any
 ``concurrent.futures`` executor.
 
 The conventional raster is added with the same beam (a fixed spot of FWHM ``W`` for each
@@ -43,7 +46,7 @@ import xarray as xr
 from ..conventional import StageLimits, dwell_time_2d, realise_raster, spot_peak_rate_nm_s
 from ..core.machines import Machine
 from ..core.removal import GAUSS_AREA_PER_FWHM
-from ..core.validation import check_scalar
+from ..core.validation import check_choice, check_scalar
 from ..maps.aperture import APERTURE_COORD, remove_piston_tilt
 from ..maps.grid import map_coords
 from ..maps.metrics import surface_metrics
@@ -72,6 +75,7 @@ PLAN_COLUMNS = (
     "pv_ca_nm",
     "rms_centre_nm",
     "process_time_min",
+    "scan_time_min",
     "programming_rms_ca_nm",
     "status",
     "pareto",
@@ -94,7 +98,8 @@ class PartPlan:
         ``rms_ca_nm``, ``pv_ca_nm``, ``rms_centre_nm`` of the map after piston/tilt removal.
     table : pandas.DataFrame
         One row per candidate (:data:`PLAN_COLUMNS`); ``status`` says whether it was run,
-        or why it was pruned (then its residuals are NaN).
+        or why it was pruned (then its residuals are NaN); ``scan_time_min`` and
+        ``programming_rms_ca_nm`` are the variable-spot bounds known before running.
     best : CaseResult or None
         The variable-spot candidate with the lowest CA RMS within the time cap (None when
         no candidate fits the cap).
@@ -181,6 +186,7 @@ def plan_part(
     optimizer: Callable | None = None,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
+    prune: str = "pareto",
 ) -> PartPlan:
     """Search the variable-spot cases for a part, add the conventional raster, pick the best.
 
@@ -208,6 +214,11 @@ def plan_part(
         Show a progress bar per candidate.
     log : callable, optional
         Called with one line per candidate as it finishes (e.g. ``print``).
+    prune : {"pareto", "best"}
+        ``"pareto"``: skip a candidate only when a finished one has a CA RMS at most its
+        programming residual and a process time at most its scan time (the front stays
+        complete); ``"best"``: skip it as soon as its programming residual reaches the
+        best CA RMS within the cap (it cannot be the best; faster, worse plans are not run).
 
     Returns
     -------
@@ -222,6 +233,7 @@ def plan_part(
         if max_process_time_min is None
         else check_scalar("max_process_time_min", max_process_time_min, lo=0, lo_open=True)
     )
+    check_choice("prune", prune, ("pareto", "best"))
     settings = _settings(machine)
     if max_iter is not None:
         settings = replace(settings, max_iter=max_iter)
@@ -272,15 +284,25 @@ def plan_part(
     own = executor is None
     ex = default_executor() if own else executor
     results: dict[int, CaseResult] = {}
-    best_rms = math.inf
     try:
         order = sorted(
             (i for i, r in enumerate(rows) if r["status"] == "pending"),
             key=lambda i: rows[i]["programming_rms_ca_nm"],
         )
         for i in order:
-            if rows[i]["programming_rms_ca_nm"] >= best_rms:
-                rows[i]["status"] = "pruned: programming alone above the best residual"
+            # Realised residual >= the programming's own, process time >= scan time: a
+            # candidate some finished row beats on both bounds cannot win nor be on the front.
+            p_rms, scan = rows[i]["programming_rms_ca_nm"], rows[i]["scan_time_min"]
+            done = [rows[j] for j in results]
+            if prune == "pareto" and any(
+                r["rms_ca_nm"] <= p_rms and r["process_time_min"] <= scan for r in done
+            ):
+                rows[i]["status"] = "pruned: dominated by a finished candidate"
+                continue
+            if prune == "best" and any(
+                r["rms_ca_nm"] <= p_rms and r["process_time_min"] <= cap for r in done
+            ):
+                rows[i]["status"] = "pruned: cannot beat the best within the cap"
                 continue
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -299,14 +321,12 @@ def plan_part(
             )
             m = _metrics(res.error, size, margin)
             rows[i].update(m, process_time_min=t.process_min, status="run")
+            results[i] = res
             if log is not None:
                 log(
                     f"{ok_specs[i].name}: CA RMS {m['rms_ca_nm']:.3f} nm, centre "
                     f"{m['rms_centre_nm']:.3f} nm, {t.process_min:.1f} min"
                 )
-            results[i] = res
-            if t.process_min <= cap:
-                best_rms = min(best_rms, m["rms_ca_nm"])
     finally:
         if own:
             ex.shutdown()
@@ -366,6 +386,7 @@ def _conventional_row(desired, fwhm_mm, machine, stage, size, margin) -> dict:
         "pv_ca_nm": math.nan,
         "rms_centre_nm": math.nan,
         "process_time_min": math.nan,
+        "scan_time_min": math.nan,
         "programming_rms_ca_nm": math.nan,
     }
     try:
