@@ -30,9 +30,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _legacy_trajectory as legacy  # noqa: E402
 
-from vsibf.line import optimize_line  # noqa: E402
 from vsibf.maps import random_rough_surface  # noqa: E402
 from vsibf.pipeline import case as f2  # noqa: E402
+from vsibf.pipeline.linejobs import optimize_line_job, run_line_job  # noqa: E402
+from vsibf.prediction.predict import predict_programming  # noqa: E402
 
 
 def surface(n, length, pv_nm=None):
@@ -65,7 +66,7 @@ def main():
         c0, t0 = time.process_time(), time.perf_counter()
         old = legacy.optimize_line(j.s_mm, j.target_etching_time_s, **kw)
         c1, t1 = time.process_time(), time.perf_counter()
-        new = optimize_line(j.s_mm, j.target_etching_time_s, **kw)
+        new = optimize_line_job(j.s_mm, j.target_etching_time_s, **kw)
         c2, t2 = time.process_time(), time.perf_counter()
         rows.append((t1 - t0, c1 - c0, old.rmsd_s, t2 - t1, c2 - c1, new.rmsd_s))
     a = np.array(rows)
@@ -98,7 +99,7 @@ def main():
         after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the pool's workers, reaped
         workers_cpu = after.ru_utime + after.ru_stime - kids.ru_utime - kids.ru_stime
         t0 = time.perf_counter()
-        f2.predict_programming(res.programmings[0], res.trajectories[0], 36.0)
+        predict_programming(res.programmings[0], res.trajectories[0], 36.0)
         t_pred = time.perf_counter() - t0
         print(
             f"case 2 full run (process pool, {os.cpu_count()} cores): {wall:.1f} s wall "
@@ -117,10 +118,10 @@ def main():
         zz = surface(L, float(L))
         d, pr, jb = prepared(zz, spec)
         if ref is None:
-            ref = f2.run_line_job(optimize_line, jb[len(jb) // 2])
+            ref = run_line_job(optimize_line_job, jb[len(jb) // 2])
         t0 = time.perf_counter()
         d, pr, jb = prepared(zz, spec)
-        f2.predict_programming(pr[0], [ref] * len(pr[0].path.lines), 36.0)
+        predict_programming(pr[0], [ref] * len(pr[0].path.lines), 36.0)
         print(
             f"  {L:4d} mm: {len(jb):3d} lines, {L * L:6d} cells: {time.perf_counter() - t0:.2f} s"
         )
@@ -130,7 +131,7 @@ def main():
         zz = surface(n, 300.0)
         t0 = time.perf_counter()
         d, pr, jb = prepared(zz, spec)
-        f2.predict_programming(pr[0], [ref] * len(pr[0].path.lines), 36.0)
+        predict_programming(pr[0], [ref] * len(pr[0].path.lines), 36.0)
         print(f"  {300 / n:.0f} mm cells: {time.perf_counter() - t0:.2f} s")
 
     print("one line's optimisation vs the grid of its target (case 2, middle line):")
@@ -138,7 +139,7 @@ def main():
         zz = surface(n, 300.0)
         d, pr, jb = prepared(zz, spec)
         t0 = time.perf_counter()
-        f2.run_line_job(optimize_line, jb[len(jb) // 2])
+        run_line_job(optimize_line_job, jb[len(jb) // 2])
         print(f"  {300 / n:.0f} mm cells ({n} target points): {time.perf_counter() - t0:.2f} s")
 
 

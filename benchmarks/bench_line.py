@@ -28,8 +28,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _legacy_trajectory as legacy  # noqa: E402
 
-from vsibf.line import demo_targets, planted_target  # noqa: E402
+from vsibf.line import demo_targets, line_problem, planted_target  # noqa: E402
 from vsibf.line import solve as tj  # noqa: E402
+
+
+def ours(s_mm, target_s, line_kw, **solve_kw):
+    """The whole one-line optimisation of today's API: the problem, then the solve."""
+    return tj.optimize_line(line_problem(s_mm, target_s, **line_kw), **solve_kw)
 
 
 def best(fn, repeat):
@@ -57,7 +62,7 @@ def main():
             kw.update(v_scan_mm_s=1.1, start_mm=start, end_mm=end)
         span = float(np.ptp(T))
         t_leg, r_leg = best(partial(legacy.optimize_line, s, T, **kw), args.repeat)
-        t_def, r_def = best(partial(tj.optimize_line, s, T, **kw), args.repeat)
+        t_def, r_def = best(partial(ours, s, T, kw), args.repeat)
         budget = int(r_def.search.n_evals)
         found = [
             ("legacy (before issue 9)", t_leg, r_leg.search.n_evals, r_leg.rmsd_s),
@@ -71,7 +76,7 @@ def main():
             ("trf 2-point, same budget", "trf", {"max_evals": budget, "jacobian": "2-point"}),
         ]
         for label, method, opts in peers:
-            t, r = best(partial(tj.optimize_line, s, T, method=method, options=opts, **kw), 1)
+            t, r = best(partial(ours, s, T, kw, method=method, options=opts), 1)
             found.append((label, t, r.search.n_evals, r.rmsd_s))
         rows += [(name, *f, span, t_leg) for f in found]
     print(

@@ -72,7 +72,7 @@ from vsibf.conventional import (
 from vsibf.core import TABLE1, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.spatiotemporal import fig03_spatiotemporal, fig03x_conventional_vs_variable_spot
-from vsibf.line import UnreachableTargetWarning, optimize_line
+from vsibf.line import UnreachableTargetWarning, line_problem, optimize_line
 from vsibf.maps import rms
 
 phi0_mm = TABLE1.phi0_mm
@@ -98,7 +98,7 @@ removal_realised = realised.removal_nm(s, rate)
 with warnings.catch_warnings():
     # A short quick run may not reach the target closely; the table reports what it reaches.
     warnings.simplefilter("ignore", UnreachableTargetWarning)
-    vs = optimize_line(
+    line = line_problem(
         s,
         target / rate,
         phi2_mm=phi2_mm,
@@ -106,8 +106,8 @@ with warnings.catch_warnings():
         limits=TABLE1.limits,
         v_scan_mm_s=v_scan_mm_s,
         r=TABLE1.r,
-        max_iter=vs_max_iter,
     )
+    vs = optimize_line(line, max_iter=vs_max_iter)
 removal_vs = rate * vs.etching_time_s
 
 fig = fig03_spatiotemporal(s, target, realised, removal_realised, vs, removal_vs)
@@ -153,7 +153,7 @@ for P in periods:
     m = plan_motion(d.s_mm, d.dwell_s, fwhm_mm=spot_fwhm_mm, phi0_mm=phi0_mm, limits=stage)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UnreachableTargetWarning)
-        t = optimize_line(
+        line = line_problem(
             s,
             z / rate,
             phi2_mm=phi2_mm,
@@ -161,8 +161,8 @@ for P in periods:
             limits=TABLE1.limits,
             v_scan_mm_s=v_scan_mm_s,
             r=TABLE1.r,
-            max_iter=vs_max_iter,
         )
+        t = optimize_line(line, max_iter=vs_max_iter)
     p_rows.append(
         {
             "period_mm": float(P),

@@ -43,20 +43,26 @@ import pandas as pd
 from vsibf.core import TABLE1, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.oned import fig05_iteration, fig05b_convergence, fig06_etching_time_calculation
-from vsibf.line import demo_quality_table, fig5_demo_target, optimize_line
+from vsibf.line import (
+    DivisionOptions,
+    demo_quality_table,
+    fig5_demo_target,
+    line_problem,
+    optimize_line,
+)
 
 s = np.arange(0.0, length_mm + ds_mm / 2, ds_mm)
 target = fig5_demo_target(s, length_mm=length_mm)
-# One set of optimiser settings for every line of this notebook.
+# One line description (beyond the target) for every line of this notebook.
 line_kw = dict(
     phi2_mm=phi2_mm,
     limits=TABLE1.limits,
     r=r,
-    max_iter=max_iter,
-    shift_divisions=shift_divisions,
-    shoulder_slope_ratio=shoulder_slope_ratio,
+    division=DivisionOptions(
+        shift_divisions=shift_divisions, shoulder_slope_ratio=shoulder_slope_ratio
+    ),
 )
-traj = optimize_line(s, target, method=method, **line_kw)
+traj = optimize_line(line_problem(s, target, **line_kw), method=method, max_iter=max_iter)
 print(
     f"v_scan = {traj.v_scan_mm_s:.3f} mm/s, RMSD = {traj.rmsd_s:.4f} s "
     f"({100 * traj.relative_rmsd:.2f} % of the target's range), {traj.search.n_iter} iterations"
@@ -88,7 +94,7 @@ program
 # from a known feasible trajectory, so it is reachable by construction.
 
 # %%
-quality = demo_quality_table(s, method=method, **line_kw)
+quality = demo_quality_table(s, method=method, max_iter=max_iter, **line_kw)
 write_table(
     quality,
     "line_optimisation_quality",
@@ -103,7 +109,7 @@ quality
 # the paper claims for fig. 5, measured on every target (every trajectory within the limits).
 
 # %%
-quality_gps = demo_quality_table(s, method="gps", **line_kw)
+quality_gps = demo_quality_table(s, method="gps", max_iter=max_iter, **line_kw)
 write_table(
     quality_gps,
     "line_optimisation_quality_gps",

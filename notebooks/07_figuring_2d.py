@@ -60,7 +60,13 @@ from vsibf.core import TABLE1, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig07_error_maps, fig08_error_distribution, fig10_centre_and_margin
 from vsibf.maps import random_rough_surface
-from vsibf.pipeline import add_time_columns, improved_cases, paper_cases
+from vsibf.pipeline import (
+    add_time_columns,
+    default_executor,
+    improved_cases,
+    paper_cases,
+    save_case_maps,
+)
 from vsibf.pipeline import case as f2
 
 surface = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
@@ -77,7 +83,7 @@ improved = improved_cases(margin_mm, regularization)
 specs = paper + (improved if include_improved else [])
 build_dir = Path(tables_dir).parent / "build"
 results = f2.run_cases(
-    surface, specs, settings, executor=f2.default_executor(workers or None), partial_dir=build_dir
+    surface, specs, settings, executor=default_executor(workers or None), partial_dir=build_dir
 )
 # Fine tuning of the etch rates (sec. 5.2.2) needs no new trajectories: refit the rates.
 results[3:3] = [f2.fine_tuned(results[0]), f2.fine_tuned(results[1])]
@@ -138,4 +144,4 @@ save_figure(fig, "fig10_centre_margin", figures_dir)
 
 # %%
 for i, name in enumerate(("case 1", "case 2", "case 3"), 1):
-    f2.save_case_maps(by_name[name], Path(tables_dir) / f"maps_case{i}.nc")
+    save_case_maps(by_name[name], Path(tables_dir) / f"maps_case{i}.nc")

@@ -60,7 +60,7 @@ from pathlib import Path
 import pandas as pd
 from IPython.display import display
 
-from vsibf.core import write_table
+from vsibf.core import PAPER_TABLE2, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.judge import fig13_robustness, fig14_error_budget
 from vsibf.judge import (
@@ -71,7 +71,13 @@ from vsibf.judge import (
     same_surface_ratio,
     summarise,
 )
-from vsibf.pipeline import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
+from vsibf.pipeline import (
+    PAPER_SURFACE,
+    case_by_name,
+    default_executor,
+    improved_cases,
+    paper_cases,
+)
 from vsibf.pipeline import case as f2
 
 surface_kwargs = {
@@ -86,7 +92,7 @@ settings = f2.FiguringSettings(
     centre_size_mm=centre_size_mm, **({} if max_iter is None else {"max_iter": max_iter})
 )
 log_path = Path(tables_dir).parent / "build" / "ensemble" / "ensemble_rows.csv"
-executor = f2.default_executor(workers or None)
+executor = default_executor(workers or None)
 try:
     rows = run_ensemble(
         seeds,
@@ -129,13 +135,13 @@ print(
 budget = error_budget_table(rows, seed=reference_seed, corr_length_mm=reference_corr_length_mm)
 write_table(budget, "error_budget", tables_dir, float_decimals=3)
 save_figure(fig14_error_budget(budget), "fig14_error_budget", figures_dir)
-save_figure(fig13_robustness(summary, f2.PAPER_TABLE2), "fig13_robustness", figures_dir)
+save_figure(fig13_robustness(summary, PAPER_TABLE2), "fig13_robustness", figures_dir)
 
 # %% [markdown]
 # ## The improved programming against the paper's method, on the same surfaces
 
 # %%
-improved = [s.name for s in specs if s.name not in f2.PAPER_TABLE2]
+improved = [s.name for s in specs if s.name not in PAPER_TABLE2]
 same = pd.DataFrame(
     [
         {"improved": name, "reference": "case 2", **same_surface_ratio(rows, name, "case 2")}

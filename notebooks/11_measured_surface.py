@@ -85,8 +85,8 @@ from vsibf.figures import save_figure
 from vsibf.figures.measured import fig15_measured_surface, fig15b_plan_pareto
 from vsibf.judge import plan_part
 from vsibf.maps import read_surface, write_mat_surface
-from vsibf.pipeline import case as f2
 from vsibf.pipeline import (
+    default_executor,
     measured_maps,
     measured_table,
     moves_table,
@@ -137,7 +137,7 @@ print(
     f"{full_range_time_s(machine.diaphragm):.3f} s, phi0 = {phi0_mm:g} mm, peak rate "
     f"{r_etch_nm_s:g} nm/s, stage {stage_v_max_mm_s:g} mm/s, {stage_a_max_mm_s2:g} mm/s^2"
 )
-executor = f2.default_executor(workers or None)
+executor = default_executor(workers or None)
 try:
     plans = [
         plan_part(

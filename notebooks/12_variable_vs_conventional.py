@@ -61,6 +61,7 @@ from vsibf.judge import COLUMNS, ensemble_surface, variable_spot_rows, verdicts
 from vsibf.pipeline import (
     PAPER_SURFACE,
     case_by_name,
+    default_executor,
     improved_cases,
     paper_cases,
     synthetic_measured_map,
@@ -113,7 +114,7 @@ if round_part:
     )
 
 rows = []
-executor = f2.default_executor(workers or None)
+executor = default_executor(workers or None)
 try:
     for label, z, sp, st in maps:
         results = f2.run_cases(z, sp, st, executor=executor, progress=False)

@@ -38,11 +38,16 @@ LIM = MachineLimits()
 MOVE = dict(t0_s=0.0, x0_steps=5000.0, distance_steps=1000.0, v_cruise_steps_s=100.0)
 
 
+#: Keywords of optimize_line (the others describe the line: line_problem).
+SOLVE_KW = {"method", "max_iter", "mesh_tol", "init_iterations", "dt_out_s", "options"}
+
+
 def _line(**kw):
     args = dict(phi2_mm=36.0) | kw
     s = args.pop("s", S)
     target = args.pop("target", T)
-    return optimize_line(s, target, **args)
+    solve_kw = {k: args.pop(k) for k in SOLVE_KW & set(args)}
+    return optimize_line(line_problem(s, target, **args), **solve_kw)
 
 
 def _problem():
@@ -130,6 +135,7 @@ CASES = [
     ("method", lambda: _line(method="BFGS")),
     ("mesh_tol", lambda: _line(mesh_tol=1e-2, method="trf")),
     ("init_iterations", lambda: _line(init_iterations=-1)),
+    ("problem", lambda: optimize_line(S)),
     ("shift_divisions", lambda: DivisionOptions(shift_divisions="yes")),
     ("end_rest", lambda: DivisionOptions(end_rest="sometimes")),
     ("x", lambda: LinePattern(3, 3.0, 36.0).unpack(np.zeros(5))),

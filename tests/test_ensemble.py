@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from vsibf.core.paper import PAPER_TABLE2
 from vsibf.judge import ensemble as en
 from vsibf.judge.claims import CLAIM_COLUMNS, README_END, README_START, VERDICTS
 from vsibf.maps import pv, rms
@@ -145,7 +146,7 @@ def _fake_rows(rng):
     rows = []
     for cl in (30.0, 50.0):
         for seed in range(5):
-            for case, ref in f2.PAPER_TABLE2.items():
+            for case, ref in PAPER_TABLE2.items():
                 row = {"case": case, "corr_length_mm": cl, "seed": seed}
                 for q in (*en.METRICS, "scan_time_min", "process_time_min", *en.BUDGET):
                     base = ref.get(q, 1.0)

@@ -11,9 +11,13 @@ from vsibf.core import (
     etching_time,
     normalized_removal_2d,
 )
+from vsibf.core.paper import PAPER_TABLE2
 from vsibf.maps import random_rough_surface
 from vsibf.pipeline import case as f2
+from vsibf.pipeline.linejobs import LineOptimizationError, optimize_lines
 from vsibf.prediction import SampledLine, SampledTrajectory
+from vsibf.prediction.etchrate import etch_rate_closed_form, etch_rate_grid, grid_quadratic_optimum
+from vsibf.prediction.predict import line_etching_profile, predict_programming, predicted_map
 from vsibf.programming import scan as pg
 
 # --------------------------------------------------------------------------- stand-in optimiser
@@ -124,7 +128,7 @@ def test_separable_prediction_equals_brute_force_2d_quadrature():
                 )
                 for ln in prog.path.lines
             ]
-            got = f2.predict_programming(prog, trajs, 36.0)
+            got = predict_programming(prog, trajs, 36.0)
             x1, x2 = d.x1.values, d.x2.values
             ref = np.zeros((x1.size, x2.size))
             for ln, tr in zip(prog.path.lines, trajs):
@@ -250,14 +254,12 @@ def _jobs(surface):
 
 def test_process_pool_threads_and_inline_agree(surface):
     jobs = _jobs(surface)
-    inline = f2.optimize_lines(
+    inline = optimize_lines(
         jobs, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False
     )
     with cf.ThreadPoolExecutor(2) as ex:
-        threads = f2.optimize_lines(
-            jobs, optimizer=standin_optimize_line, executor=ex, progress=False
-        )
-    pool = f2.optimize_lines(
+        threads = optimize_lines(jobs, optimizer=standin_optimize_line, executor=ex, progress=False)
+    pool = optimize_lines(
         jobs, optimizer=standin_optimize_line, progress=False
     )  # default process pool
     assert set(inline) == set(pool) == {j.key for j in jobs}
@@ -269,8 +271,8 @@ def test_process_pool_threads_and_inline_agree(surface):
 def test_failed_lines_are_named_and_finished_ones_kept(surface, tmp_path):
     jobs = _jobs(surface)
     part = tmp_path / "build" / "partial_case.nc"
-    with pytest.raises(f2.LineOptimizationError, match=r"line 1: RuntimeError: boom") as info:
-        f2.optimize_lines(
+    with pytest.raises(LineOptimizationError, match=r"line 1: RuntimeError: boom") as info:
+        optimize_lines(
             jobs,
             optimizer=failing_optimizer,
             executor=InlineExecutor(),
@@ -297,9 +299,9 @@ def test_closed_form_etch_rate_equals_grid_optimum():
     m1 = pg.make_map(rng.uniform(5, 10, (40, 40)), x, x, "m1")
     m2 = pg.make_map(0.6 * m1.values + rng.uniform(0, 4, (40, 40)), x, x, "m2")
     desired = 1.3 * m1 + 0.8 * m2 + pg.make_map(rng.normal(0, 0.2, (40, 40)), x, x, "n")
-    rates, rmsd = f2.etch_rate_closed_form(desired, [m1, m2])
+    rates, rmsd = etch_rate_closed_form(desired, [m1, m2])
     assert rates == pytest.approx([1.3, 0.8], abs=0.05)
-    g = f2.etch_rate_grid(desired, m1, m2, np.linspace(1.0, 1.6, 31), np.linspace(0.5, 1.1, 25))
+    g = etch_rate_grid(desired, m1, m2, np.linspace(1.0, 1.6, 31), np.linspace(0.5, 1.1, 25))
     i, j = np.unravel_index(int(np.argmin(g.values)), g.shape)
     assert 0 < i < g.shape[0] - 1 and 0 < j < g.shape[1] - 1  # inside the grid
     step1, step2 = 0.02, 0.025
@@ -308,7 +310,7 @@ def test_closed_form_etch_rate_equals_grid_optimum():
         and abs(g.rate2_nm_s.values[j] - rates[1]) <= 2 * step2
     )
     assert rmsd <= float(g.min()) + 1e-12
-    q1, q2, qr = f2.grid_quadratic_optimum(g)
+    q1, q2, qr = grid_quadratic_optimum(g)
     assert (q1, q2) == pytest.approx(tuple(rates), rel=1e-6)
     assert qr == pytest.approx(rmsd, rel=1e-6)
     # Direct evaluation at one grid point.
@@ -351,9 +353,9 @@ def test_nonnegative_closed_form():
     m1 = pg.make_map(rng.uniform(1, 2, (20, 20)), x, x, "m1")
     m2 = pg.make_map(rng.uniform(1, 2, (20, 20)), x, x, "m2")
     desired = 1.5 * m1 - 0.3 * m2
-    free, _ = f2.etch_rate_closed_form(desired, [m1, m2])
+    free, _ = etch_rate_closed_form(desired, [m1, m2])
     assert free == pytest.approx([1.5, -0.3])
-    nn, r_nn = f2.etch_rate_closed_form(desired, [m1, m2], nonnegative=True)
+    nn, r_nn = etch_rate_closed_form(desired, [m1, m2], nonnegative=True)
     assert nn[1] == 0.0 and nn[0] > 0
     best1 = float((desired * m1).sum() / (m1 * m1).sum())  # 1-parameter least squares
     assert nn[0] == pytest.approx(best1)
@@ -368,7 +370,7 @@ def test_compare_with_paper_table():
                 **{"case": "case 2"},
                 **{
                     k: 2 * v if isinstance(v, float) else v
-                    for k, v in f2.PAPER_TABLE2["case 2"].items()
+                    for k, v in PAPER_TABLE2["case 2"].items()
                 },
             }
         ]
@@ -384,14 +386,19 @@ def test_compare_with_paper_table():
 def test_line_job_passes_the_line_and_the_case_options(surface):
     import inspect
 
-    from vsibf.line import optimize_line
-    from vsibf.pipeline.linejobs import LineOptions
+    from vsibf.line import DivisionOptions, line_problem, optimize_line
+    from vsibf.pipeline.linejobs import LineOptions, optimize_line_job
 
-    st = f2.FiguringSettings(optimizer_options={"shoulder_slope_ratio": 0.5})
+    division = DivisionOptions(shoulder_slope_ratio=0.5)
+    st = f2.FiguringSettings(optimizer_options={"division": division})
     jobs = f2.line_jobs(*_progs_speeds(surface, st), st)
     kw = jobs[0].kwargs()
-    assert set(kw) <= set(inspect.signature(optimize_line).parameters)
-    assert kw["shoulder_slope_ratio"] == 0.5 and kw["max_iter"] == st.max_iter
+    # Each keyword is a named one of the default optimiser's line part (line_problem's) or
+    # optimize_line's: nothing is dropped or invented.
+    line_part = set(inspect.signature(optimize_line_job).parameters) - {"solve_kwargs"}
+    assert line_part <= set(inspect.signature(line_problem).parameters)
+    assert set(kw) <= line_part | set(inspect.signature(optimize_line).parameters) - {"problem"}
+    assert kw["division"] is division and kw["max_iter"] == st.max_iter
     assert kw["direction"] == jobs[0].direction and kw["v_scan_mm_s"] == jobs[0].v_scan_mm_s
     assert all(j.options is jobs[0].options for j in jobs)  # one options object per case
     with pytest.raises(ValueError, match="extra must not repeat"):
@@ -404,20 +411,44 @@ def _progs_speeds(surface, st):
     return progs, f2._speeds(progs, spec, st)
 
 
-def test_real_trajectory_is_a_sampled_trajectory():
-    from vsibf.line import optimize_line
+def test_default_line_job_is_line_problem_then_optimize_line():
+    from vsibf.line import DivisionOptions, line_problem, optimize_line
+    from vsibf.pipeline.linejobs import LineJob, LineOptions, default_optimizer, run_line_job
 
     s = np.arange(0.0, 60.5, 1.0)
-    tr = optimize_line(s, np.full(s.size, 10.0), phi2_mm=24.0, max_iter=2)
+    T = 8.0 + 2.0 * np.cos(2 * np.pi * s / 60.0)
+    division = DivisionOptions(shoulder_slope_ratio=0.5)
+    options = LineOptions(max_iter=3, extra={"division": division, "method": "gps"})
+    job = LineJob((0, 1), s, T, 24.0, 1.5, -20.0, 80.0, 1, options)
+    got = run_line_job(default_optimizer(), job)
+    ref = optimize_line(
+        line_problem(
+            s, T, phi2_mm=24.0, v_scan_mm_s=1.5, start_mm=-20.0, end_mm=80.0, division=division
+        ),
+        method="gps",
+        max_iter=3,
+    )
+    assert got.search.method == "gps" and got.search.nit <= 3
+    # The same problem and solve: the same trajectory to the last bit.
+    np.testing.assert_array_equal(got.phi1_mm, ref.phi1_mm)
+    np.testing.assert_array_equal(got.search.x, ref.search.x)
+    assert got.start_mm == pytest.approx(-20.0, abs=0) and got.end_mm == pytest.approx(80.0, abs=0)
+
+
+def test_real_trajectory_is_a_sampled_trajectory():
+    from vsibf.line import line_problem, optimize_line
+
+    s = np.arange(0.0, 60.5, 1.0)
+    tr = optimize_line(line_problem(s, np.full(s.size, 10.0), phi2_mm=24.0), max_iter=2)
     assert isinstance(tr, SampledTrajectory)
     line = SampledLine(tr.t_s, tr.center_mm, tr.phi1_mm)
     np.testing.assert_allclose(
-        f2.line_etching_profile(line, s, 24.0, 36.0), tr.etching_time_s, rtol=1e-12
+        line_etching_profile(line, s, 24.0, 36.0), tr.etching_time_s, rtol=1e-12
     )
     with pytest.raises(ValueError, match="t_s must be strictly increasing"):
         SampledLine(tr.t_s[::-1], tr.center_mm, tr.phi1_mm)
     with pytest.raises(ValueError, match="rates_nm_s"):
-        f2.predicted_map([pg.make_map(np.ones((2, 2)), [0, 1], [0, 1], "m")], [1.0, 2.0])
+        predicted_map([pg.make_map(np.ones((2, 2)), [0, 1], [0, 1], "m")], [1.0, 2.0])
 
 
 def test_finished_lines_are_streamed_and_kept_on_failure(surface, tmp_path):
@@ -425,8 +456,8 @@ def test_finished_lines_are_streamed_and_kept_on_failure(surface, tmp_path):
 
     jobs = _jobs(surface)
     part = tmp_path / "partial_case.nc"
-    with pytest.raises(f2.LineOptimizationError):
-        f2.optimize_lines(
+    with pytest.raises(LineOptimizationError):
+        optimize_lines(
             jobs,
             optimizer=failing_optimizer,
             executor=InlineExecutor(),
@@ -439,7 +470,7 @@ def test_finished_lines_are_streamed_and_kept_on_failure(surface, tmp_path):
         assert ds.sizes["line"] == 1 and np.isfinite(ds.phi1_mm.values).any()
     assert not list(tmp_path.rglob(".*tmp*"))  # atomic writes leave no temporary files
     # A complete run returns its lines and removes the stream.
-    done = f2.optimize_lines(
+    done = optimize_lines(
         jobs,
         optimizer=standin_optimize_line,
         executor=InlineExecutor(),
@@ -453,7 +484,7 @@ def test_finished_lines_are_streamed_and_kept_on_failure(surface, tmp_path):
 def test_lines_run_on_a_dask_distributed_executor(surface, deadline):
     distributed = pytest.importorskip("distributed", reason="dask.distributed not installed")
     jobs = _jobs(surface)[:6]
-    inline = f2.optimize_lines(
+    inline = optimize_lines(
         jobs, optimizer=standin_optimize_line, executor=InlineExecutor(), progress=False
     )
     with (
@@ -462,7 +493,7 @@ def test_lines_run_on_a_dask_distributed_executor(surface, deadline):
         ) as cluster,
         distributed.Client(cluster) as client,
     ):
-        got = f2.optimize_lines(
+        got = optimize_lines(
             jobs, optimizer=standin_optimize_line, executor=client.get_executor(), progress=False
         )
     assert set(got) == set(inline)
@@ -484,7 +515,7 @@ def test_ctrl_c_keeps_the_finished_lines(surface, tmp_path, monkeypatch, capsys)
     monkeypatch.setattr(lj.cf, "as_completed", interrupted_after_three)
     part = tmp_path / "partial_case.nc"
     with pytest.raises(KeyboardInterrupt):
-        f2.optimize_lines(
+        optimize_lines(
             _jobs(surface),
             optimizer=standin_optimize_line,
             executor=InlineExecutor(),

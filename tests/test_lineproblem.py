@@ -137,9 +137,9 @@ def test_options_are_checked(problem):
     with pytest.raises(ValueError, match=r"options\['mesh_tol'\] is not an option of method='trf'"):
         solve(problem, "trf", options={"mesh_tol": 1e-3})
     with pytest.raises(ValueError, match="search=None applies to method='gps' only"):
-        optimize_line(S, fig5_demo_target(S), phi2_mm=36.0, search=None, method="trf")
+        optimize_line(problem, search=None, method="trf")
     # a call written for the pattern search still gets it
-    tr = optimize_line(S, fig5_demo_target(S), phi2_mm=36.0, poll_basis="n+1", max_iter=3)
+    tr = optimize_line(problem, poll_basis="n+1", max_iter=3)
     assert tr.search.method == "gps" and "mesh_size" in tr.search.history
     with pytest.raises(ValueError, match="max_evals"):
         solve(problem, options={"max_evals": 0})
@@ -150,7 +150,7 @@ def test_floor_is_checked_like_the_ceiling():
     floor = plateau_etching_time(LIM.phi_min_mm, phi2, 36.0, v)
     # issue 10: a flat target below the smallest aperture's reach was over-etched 68x
     with pytest.raises(ValueError, match="shallower everywhere than the smallest aperture"):
-        optimize_line(np.arange(76.0), np.full(76, 0.00255), v_scan_mm_s=v, phi2_mm=phi2)
+        line_problem(np.arange(76.0), np.full(76, 0.00255), v_scan_mm_s=v, phi2_mm=phi2)
     T = np.full(S.size, 4 * floor)
     T[100:110] = 0.5 * floor
     with pytest.warns(UnreachableTargetWarning, match="over-etched"):
@@ -162,17 +162,16 @@ def test_a_flat_unreachable_target_warns_against_its_level():
     # is fine, but one the run-out cannot reach flatly is reported.
     v, phi2 = 1.0, 24.0
     T = np.full(S.size, 1.02 * plateau_etching_time(LIM.phi_min_mm, phi2, 36.0, v))
-    tr = optimize_line(S, T, phi2_mm=phi2, v_scan_mm_s=v, margin_mm=2.0, max_iter=3)
+    line = line_problem(S, T, phi2_mm=phi2, v_scan_mm_s=v, margin_mm=2.0)
+    tr = optimize_line(line, max_iter=3)
     assert np.isfinite(tr.relative_rmsd)
     with pytest.warns(UnreachableTargetWarning, match="of the target's level"):
-        optimize_line(
-            S, T, phi2_mm=phi2, v_scan_mm_s=v, margin_mm=2.0, max_iter=3, warn_relative_rmsd=0.0
-        )
+        optimize_line(line, max_iter=3, warn_relative_rmsd=0.0)
 
 
-def test_absurd_sizes_are_refused_before_optimising():
+def test_absurd_sizes_are_refused_before_optimising(problem):
     T = fig5_demo_target(S)
     with pytest.raises(ValueError, match="dt_out_s=1e-07 .* output samples"):
-        optimize_line(S, T, phi2_mm=36.0, dt_out_s=1e-7)
+        optimize_line(problem, dt_out_s=1e-7)
     with pytest.raises(ValueError, match="node_spacing_mm=1e-05 .* quadrature nodes"):
-        optimize_line(S, T, phi2_mm=36.0, node_spacing_mm=1e-5)
+        line_problem(S, T, phi2_mm=36.0, node_spacing_mm=1e-5)

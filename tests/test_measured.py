@@ -29,7 +29,10 @@ from vsibf.pipeline import (
     programs_table,
     synthetic_measured_map,
 )
+from vsibf.pipeline.casefiles import load_unit_maps, save_case_maps
 from vsibf.pipeline.measured import MEASURED_COLUMNS
+from vsibf.prediction.etchrate import etch_rate_closed_form, etch_rate_grid
+from vsibf.prediction.predict import predict_programming, predicted_map
 from vsibf.programming import scan as pg
 
 
@@ -124,12 +127,12 @@ def test_without_tilt_removal_nothing_is_reported(round_part):
 
 
 def test_case_maps_round_trip_with_the_aperture(round_result, tmp_path):
-    p = f2.save_case_maps(round_result, tmp_path / "maps.nc")
+    p = save_case_maps(round_result, tmp_path / "maps.nc")
     with xr.open_dataset(p, engine="scipy") as ds:
         ap = ds[APERTURE_COORD].transpose("x1", "x2").values
         assert ap.dtype == bool
         np.testing.assert_array_equal(ap, round_result.aperture)
-        desired, maps = f2.load_unit_maps(p)
+        desired, maps = load_unit_maps(p)
     assert len(maps) == 2 and APERTURE_COORD in desired.coords
     mp = measured_maps(round_result)
     f = tmp_path / "m.nc"
@@ -153,13 +156,13 @@ def test_aperture_only_etch_rate_fit(round_result):
     # Values outside the aperture do not move the closed form; inside they do.
     d = round_result.desired
     ap = round_result.aperture
-    rates, rmsd = f2.etch_rate_closed_form(d, round_result.unit_maps)
+    rates, rmsd = etch_rate_closed_form(d, round_result.unit_maps)
     spoiled = d.copy(data=np.where(ap, d.values, -50.0))
-    assert np.allclose(f2.etch_rate_closed_form(spoiled, round_result.unit_maps)[0], rates)
+    assert np.allclose(etch_rate_closed_form(spoiled, round_result.unit_maps)[0], rates)
     A = np.stack([m.transpose("x1", "x2").values[ap] for m in round_result.unit_maps], axis=1)
     ref = np.linalg.lstsq(A, d.values[ap], rcond=None)[0]
     np.testing.assert_allclose(rates, ref, rtol=1e-8)
-    g = f2.etch_rate_grid(spoiled, *round_result.unit_maps, [rates[0]], [rates[1]])
+    g = etch_rate_grid(spoiled, *round_result.unit_maps, [rates[0]], [rates[1]])
     assert float(g.values[0, 0]) == pytest.approx(rmsd, rel=1e-9)
 
 
@@ -207,11 +210,11 @@ def test_crossed_prediction_keeps_every_row_on_a_non_binary_pitch():
             )
             for ln in p.path.lines
         ]  # fmt: skip
-        maps.append(f2.predict_programming(p, trajs, 36.0))
+        maps.append(predict_programming(p, trajs, 36.0))
     for m in maps:
         np.testing.assert_array_equal(m.x1.values, d.x1.values)
         np.testing.assert_array_equal(m.x2.values, d.x2.values)
-    total = f2.predicted_map(maps, [1.0, 1.0])
+    total = predicted_map(maps, [1.0, 1.0])
     assert total.shape == (100, 100) and np.isfinite(total.values).all()
 
 

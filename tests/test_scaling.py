@@ -25,6 +25,7 @@ from vsibf.line.problem import (
 )
 from vsibf.maps import random_rough_surface
 from vsibf.pipeline import case as f2
+from vsibf.pipeline.linejobs import default_executor
 from vsibf.programming.scan import DEFAULT_MARGIN_MM
 
 #: Coarse map (5 mm pixels on the paper's 300 mm) and a short optimisation: small runtime.
@@ -84,7 +85,7 @@ def _case2(k: float, surface, executor):
 @pytest.fixture(scope="module")
 def scaled_runs():
     surface = random_rough_surface(N_CELLS, 300.0, 12.9, 50.0, 3, pv_nm=60.0)
-    ex = f2.default_executor()
+    ex = default_executor()
     try:
         return {k: _case2(k, surface, ex) for k in (1.0, 1.0 / 6.0, 0.5)}
     finally:

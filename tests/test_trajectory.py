@@ -7,9 +7,11 @@ from vsibf.core import (
 )
 from vsibf.core.motion import finite_difference_kinematics
 from vsibf.line import (
+    DivisionOptions,
     UnreachableTargetWarning,
     division_points,
     fig5_demo_target,
+    line_problem,
     optimize_line,
     planted_target,
     target_spline,
@@ -23,7 +25,7 @@ S = np.arange(0.0, 300.5, 1.0)
 @pytest.fixture(scope="module")
 def demo():
     T = fig5_demo_target(S)
-    return T, optimize_line(S, T, phi2_mm=36.0)
+    return T, optimize_line(line_problem(S, T, phi2_mm=36.0))
 
 
 def test_demo_quality_and_speed(demo):
@@ -79,7 +81,9 @@ def test_history_is_monotone(demo):
 
 def test_planted_solution_is_recovered():
     T, start, end = planted_target(S)
-    tr = optimize_line(S, T, phi2_mm=36.0, v_scan_mm_s=1.1, start_mm=start, end_mm=end)
+    tr = optimize_line(
+        line_problem(S, T, phi2_mm=36.0, v_scan_mm_s=1.1, start_mm=start, end_mm=end)
+    )
     assert tr.relative_rmsd < 0.002
     # the recovered aperture follows the planted one over the part
     t, planted = planted_aperture()
@@ -99,7 +103,7 @@ def test_constant_target_gives_constant_aperture():
     v = 1.5
     phi = 20.0
     T = np.full(S.size, phi * 24 / 36**2 * 1.0645 * phi / v)
-    tr = optimize_line(S, T, phi2_mm=24.0, v_scan_mm_s=v, margin_mm=60.0)
+    tr = optimize_line(line_problem(S, T, phi2_mm=24.0, v_scan_mm_s=v, margin_mm=60.0))
     inside = (tr.center_mm > 40) & (tr.center_mm < 260)
     np.testing.assert_allclose(tr.phi1_mm[inside], phi, rtol=2e-3)
     # A flat target has no range: the relative RMSD is taken against its level.
@@ -109,8 +113,8 @@ def test_constant_target_gives_constant_aperture():
 
 def test_reverse_direction_mirrors():
     T = fig5_demo_target(S)
-    fwd = optimize_line(S, T, phi2_mm=36.0, max_iter=60)
-    rev = optimize_line(S, T[::-1].copy(), phi2_mm=36.0, max_iter=60, direction=-1)
+    fwd = optimize_line(line_problem(S, T, phi2_mm=36.0), max_iter=60)
+    rev = optimize_line(line_problem(S, T[::-1].copy(), phi2_mm=36.0, direction=-1), max_iter=60)
     assert rev.center_mm[0] > rev.center_mm[-1]
     # The search is not exactly mirror-symmetric (poll order), but reaches the same quality.
     assert rev.relative_rmsd == pytest.approx(fwd.relative_rmsd, rel=0.5)
@@ -122,7 +126,7 @@ def test_reverse_direction_mirrors():
 def test_unreachable_shape_warns():
     T = np.where((S > 100) & (S < 140), 30.0, 5.0)  # a sharp 40 mm step the dynamics cannot follow
     with pytest.warns(UnreachableTargetWarning, match="RMSD"):
-        optimize_line(S, T, phi2_mm=36.0, max_iter=20)
+        optimize_line(line_problem(S, T, phi2_mm=36.0), max_iter=20)
 
 
 @pytest.mark.parametrize(
@@ -145,10 +149,21 @@ def test_unreachable_shape_warns():
 def test_bad_input(kwargs, match):
     s = kwargs.pop("s", S)
     T = kwargs.pop("target", fig5_demo_target(S))
+    # max_iter belongs to the solve, the rest to the line problem.
+    solve_kw = {k: kwargs.pop(k) for k in ("max_iter",) if k in kwargs}
     args = dict(phi2_mm=36.0)
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
-        optimize_line(s, T, **args)
+        optimize_line(line_problem(s, T, **args), **solve_kw)
+
+
+def test_optimize_line_takes_a_line_problem_only():
+    T = fig5_demo_target(S)
+    with pytest.raises(ValueError, match="problem must be a LineProblem.*got ndarray"):
+        optimize_line(S)
+    # No shim for the old keywords: the line is described by line_problem alone.
+    with pytest.raises(TypeError, match="phi2_mm"):
+        optimize_line(line_problem(S, T, phi2_mm=36.0), phi2_mm=36.0)
 
 
 def test_division_points_of_a_cosine():
@@ -184,6 +199,7 @@ def test_shoulder_becomes_a_division_point():
     # and the optimiser does better with it than with the extrema alone
     v = 1.1
     T = 0.8 * (T + 4) / (T.max() + 4) * 1.0645 * 36 / v  # a piston keeps it above the floor
-    with_sh = optimize_line(S, T, phi2_mm=36.0, v_scan_mm_s=v)
-    without = optimize_line(S, T, phi2_mm=36.0, v_scan_mm_s=v, shoulder_slope_ratio=0.0)
+    with_sh = optimize_line(line_problem(S, T, phi2_mm=36.0, v_scan_mm_s=v))
+    paper_rule = DivisionOptions(shoulder_slope_ratio=0.0)
+    without = optimize_line(line_problem(S, T, phi2_mm=36.0, v_scan_mm_s=v, division=paper_rule))
     assert with_sh.rmsd_s < without.rmsd_s

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from ..core.atomic import write_text
-from ..pipeline.case import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
+from ..core.paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
 from .ensemble import METRICS, best_matching
 
 #: Ledger columns (in order).

@@ -34,20 +34,20 @@ import xarray as xr
 from scipy.optimize import brentq
 
 from ..core.atomic import write_text
+from ..core.paper import PAPER_TABLE2
 from ..core.validation import check_int, check_scalar
 from ..maps.grid import map_coords
 from ..maps.metrics import pv, rms, surface_metrics
 from ..maps.surface import random_rough_surface
 from ..pipeline.case import (
-    PAPER_TABLE2,
     TABLE2_COLUMNS,
     CaseResult,
     CaseSpec,
     FiguringSettings,
-    etch_rate_closed_form,
     run_cases,
 )
 from ..pipeline.process import DEFAULT_STEP_ACCEL_MM_S2, time_columns
+from ..prediction.etchrate import etch_rate_closed_form
 from ..programming.scan import superpose_lines
 
 #: Metric columns of Table 2 (nm): RMS and PV over the whole area, the centre, the margin.

@@ -54,10 +54,10 @@ from ..pipeline.case import (
     build_programmings,
     centre_region,
     check_case,
-    default_executor,
     default_margin_mm,
     run_case,
 )
+from ..pipeline.linejobs import default_executor
 from ..pipeline.process import process_time
 from ..programming.scan import superpose_lines
 
@@ -202,7 +202,7 @@ def plan_part(
     max_iter : int, optional
         Iteration limit of the line optimiser (default Table 1's).
     optimizer : callable, optional
-        Line optimiser (default ``vsibf.line.solve.optimize_line``; see
+        Line optimiser (default ``vsibf.pipeline.linejobs.optimize_line_job``; see
         :func:`vsibf.pipeline.case.run_case`).
     progress : bool
         Show a progress bar per candidate.

@@ -4,12 +4,15 @@ the paper's pattern search and the solvers (:func:`optimize_line`). Imports core
 
 from .handset import HandSetLine, hand_set_line, headless
 from .patternsearch import PatternSearchResult, pattern_search
+from .problem import DivisionOptions, LineProblem, line_problem
 from .scurve import division_points, target_spline
 from .solve import LineTrajectory, UnreachableTargetWarning, aperture_guess_mm, optimize_line
 from .targets import demo_quality_table, demo_targets, fig5_demo_target, planted_target
 
 __all__ = [
+    "DivisionOptions",
     "HandSetLine",
+    "LineProblem",
     "LineTrajectory",
     "PatternSearchResult",
     "UnreachableTargetWarning",
@@ -20,6 +23,7 @@ __all__ = [
     "fig5_demo_target",
     "hand_set_line",
     "headless",
+    "line_problem",
     "optimize_line",
     "pattern_search",
     "planted_target",

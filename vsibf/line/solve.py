@@ -708,65 +708,50 @@ _GPS_KWARGS = {"search": "sweep", "poll_basis": "2n", "mesh_tol": 1e-3}
 
 
 def optimize_line(
-    s_mm: ArrayLike,
-    target_etching_time_s: ArrayLike,
+    problem: LineProblem,
     *,
-    phi2_mm: float,
-    phi0_mm: float | None = None,
-    limits: MachineLimits | None = None,
-    v_scan_mm_s: float | None = None,
-    r: float = TABLE1.r,
+    method: str | None = None,
     max_iter: int = TABLE1.n_iter_max,
-    start_mm: float | None = None,
-    end_mm: float | None = None,
-    direction: int = 1,
-    margin_mm: float | None = None,
-    smoothing: float | str | None = None,
-    min_segment_mm: float | None = None,
-    min_prominence: float = 0.01,
-    shoulder_slope_ratio: float = 1.0,
+    options: dict | None = None,
     search: str | None = "sweep",
     poll_basis: str = "2n",
     mesh_tol: float = 1e-3,
-    node_spacing_mm: float | None = None,
-    cutoff_fwhm: float = 3.0,
+    init_iterations: int = 8,
     dt_out_s: float = 0.1,
     warn_relative_rmsd: float = 0.03,
-    init_iterations: int = 8,
-    end_rest: bool | str = "auto",
-    shift_divisions: bool = True,
-    method: str | None = None,
-    options: dict | None = None,
 ) -> LineTrajectory:
     """Optimise the diaphragm trajectory of one scan line (paper sec. 4.2).
 
-    One call of :func:`vsibf.line.problem.line_problem` and :func:`solve`; the keyword
-    arguments are grouped there as follows.
+    The line is described once by :func:`vsibf.line.problem.line_problem` (target,
+    apertures, limits, speed, path ends and the :class:`DivisionOptions`); this is
+    :func:`solve` on it with the method's keywords spelled out, returning the trajectory::
+
+        problem = line_problem(s_mm, target_s, phi2_mm=36.0, division=DivisionOptions())
+        trajectory = optimize_line(problem, max_iter=240)
 
     Parameters
     ----------
-    s_mm, target_etching_time_s, phi2_mm, phi0_mm, limits, v_scan_mm_s, r, start_mm, \
-end_mm, direction, margin_mm, node_spacing_mm, cutoff_fwhm
-        The line (:func:`vsibf.line.problem.line_problem`): positions (mm), target (s),
-        apertures (mm), motor limits, scan speed (mm/s; default eq. 6 with ``r``), path
-        ends (mm), quadrature.
-    smoothing, min_segment_mm, min_prominence, shoulder_slope_ratio, end_rest, \
-shift_divisions
-        How the target is divided (:class:`vsibf.line.problem.DivisionOptions`).
+    problem : LineProblem
+        The line (:func:`vsibf.line.problem.line_problem`).
     method : str, optional
         Optimiser (:data:`METHODS`).  Default :data:`DEFAULT_METHOD`, or ``"gps"`` when a
         pattern-search option below is set to another value than its default (so calls
         written for the pattern search keep getting it).
     max_iter : int
         Iteration limit (Table 1: ``N_iter,max`` = 240).
+    options : dict, optional
+        Further method options (see :func:`solve`); they override ``max_iter`` and the
+        pattern-search options.
     search, poll_basis, mesh_tol
         Pattern-search options (``method="gps"`` only; a non-default value with another
         method named explicitly is an error).
-    options : dict, optional
-        Further method options (see :func:`solve`).
-    init_iterations, dt_out_s, warn_relative_rmsd
-        Start refinement, output sampling (s) and the unreachable-target warning
-        threshold (see :func:`solve`).
+    init_iterations : int
+        Fixed-point corrections of the starting apertures (see :func:`solve`).
+    dt_out_s : float
+        Sampling interval of the returned trajectory, s.
+    warn_relative_rmsd : float
+        Warn (:class:`UnreachableTargetWarning`) when the final RMSD exceeds this fraction
+        of the target's range.
 
     Returns
     -------
@@ -775,18 +760,15 @@ shift_divisions
     Raises
     ------
     ValueError
-        Malformed input, or a target no feasible trajectory can reach (negative, deeper
-        than the largest aperture gives at this speed, or shallower everywhere than the
-        smallest gives), before optimising.
+        ``problem`` not a :class:`LineProblem`, or a malformed option, before optimising.
+        (A malformed line or a target no feasible trajectory can reach is refused by
+        :func:`vsibf.line.problem.line_problem`.)
     """
-    division = DivisionOptions(
-        smoothing=smoothing,
-        min_segment_mm=min_segment_mm,
-        min_prominence=min_prominence,
-        shoulder_slope_ratio=shoulder_slope_ratio,
-        end_rest=end_rest,
-        shift_divisions=shift_divisions,
-    )
+    if not isinstance(problem, LineProblem):
+        raise ValueError(
+            f"problem must be a LineProblem (build it with line_problem), got "
+            f"{type(problem).__name__}"
+        )
     opts = {"max_iter": check_int("max_iter", max_iter, lo=0)}
     gps = {"search": search, "poll_basis": poll_basis, "mesh_tol": mesh_tol}
     if method is None:
@@ -799,23 +781,6 @@ shift_divisions
             if v != _GPS_KWARGS[k]:
                 raise ValueError(f"{k}={v!r} applies to method='gps' only, got method={method!r}")
     opts.update(options or {})
-    problem = line_problem(
-        s_mm,
-        target_etching_time_s,
-        phi2_mm=phi2_mm,
-        phi0_mm=phi0_mm,
-        limits=limits,
-        v_scan_mm_s=v_scan_mm_s,
-        r=r,
-        start_mm=start_mm,
-        end_mm=end_mm,
-        direction=direction,
-        margin_mm=margin_mm,
-        division=division,
-        node_spacing_mm=node_spacing_mm,
-        cutoff_fwhm=cutoff_fwhm,
-        stacklevel=3,
-    )
     sol = _solve(
         problem, method, opts, None, init_iterations, dt_out_s, warn_relative_rmsd, None, 3
     )

@@ -7,13 +7,17 @@ Table 1's ``r = 0.9``, ``phi2 = phi0 = 36`` mm gives Table 1's ``v_scan = 1.10``
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+import pandas as pd
 from numpy.typing import ArrayLike
 
 from ..core.etching import etching_time
-from ..core.motion import program_from_waypoints
+from ..core.motion import MachineLimits, program_from_waypoints
 from ..core.parameters import TABLE1
 from ..core.removal import GAUSS_AREA_PER_FWHM
+from .problem import DivisionOptions, line_problem
 from .solve import optimize_line
 
 
@@ -93,24 +97,32 @@ def demo_targets(s_mm: ArrayLike) -> dict[str, np.ndarray]:
     }
 
 
-def demo_quality_table(s_mm: ArrayLike, **optimizer_kwargs):
+def demo_quality_table(
+    s_mm: ArrayLike,
+    *,
+    phi2_mm: float,
+    limits: MachineLimits | None = None,
+    r: float = TABLE1.r,
+    division: DivisionOptions | None = None,
+    **solve_kwargs: Any,
+) -> pd.DataFrame:
     """Notebook 05's quality table: each of :func:`demo_targets` optimised alike.
 
-    ``optimizer_kwargs`` go to :func:`vsibf.line.solve.optimize_line` for every target;
-    the planted chain is scanned as it was made (its speed and path ends).  Returns a
-    DataFrame: ``target, s_curves, v_scan_mm_s, target_range_s, initial_rmsd_s, rmsd_s``
-    (s), ``rmsd_pct_of_range``, ``iterations``, ``evaluations``.
+    Every target is described by :func:`vsibf.line.problem.line_problem` with ``phi2_mm``
+    (mm), ``limits``, ``r`` and ``division``, and optimised by
+    :func:`vsibf.line.solve.optimize_line` with ``solve_kwargs`` (``method``, ``max_iter``,
+    ``options`` ...); the planted chain is scanned as it was made (its speed and path
+    ends).  Returns a DataFrame: ``target, s_curves, v_scan_mm_s, target_range_s,
+    initial_rmsd_s, rmsd_s`` (s), ``rmsd_pct_of_range``, ``iterations``, ``evaluations``.
     """
-    import pandas as pd
-
     s = np.asarray(s_mm, dtype=float)
     rows = []
     for name, T in demo_targets(s).items():
-        kw = dict(optimizer_kwargs)
+        kw: dict[str, Any] = {"phi2_mm": phi2_mm, "limits": limits, "r": r, "division": division}
         if name == "planted_chain":
             _, start, end = planted_target(s)
             kw.update(v_scan_mm_s=TABLE1.v_scan_mm_s, start_mm=start, end_mm=end)
-        tr = optimize_line(s, T, **kw)
+        tr = optimize_line(line_problem(s, T, **kw), **solve_kwargs)
         rows.append(
             {
                 "target": name,

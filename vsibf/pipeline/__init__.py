@@ -4,19 +4,17 @@ prediction.
 """
 
 from .case import (
-    PAPER_ETCH_RATE_OPTIMUM,
-    PAPER_TABLE2,
     TABLE2_COLUMNS,
     CaseResult,
     CaseSpec,
     FiguringSettings,
     desired_depth,
-    etch_rate_closed_form,
     programming_rmsd_grid,
     run_cases,
 )
-from .casefiles import load_unit_maps
+from .casefiles import load_unit_maps, save_case_maps
 from .cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
+from .linejobs import default_executor
 from .measured import (
     measured_maps,
     measured_table,
@@ -31,14 +29,12 @@ __all__ = [
     "CaseSpec",
     "DEFAULT_STEP_ACCEL_MM_S2",
     "FiguringSettings",
-    "PAPER_ETCH_RATE_OPTIMUM",
     "PAPER_SURFACE",
-    "PAPER_TABLE2",
     "TABLE2_COLUMNS",
     "add_time_columns",
     "case_by_name",
+    "default_executor",
     "desired_depth",
-    "etch_rate_closed_form",
     "improved_cases",
     "load_unit_maps",
     "measured_maps",
@@ -49,6 +45,7 @@ __all__ = [
     "programming_rmsd_grid",
     "programs_table",
     "run_cases",
+    "save_case_maps",
     "synthetic_measured_map",
     "time_columns",
 ]

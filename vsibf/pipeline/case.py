@@ -4,7 +4,7 @@ The pipeline calls the modules that do one job each: :mod:`vsibf.programming.sca
 paths), :mod:`vsibf.pipeline.linejobs` (line jobs on an executor, partial saves),
 :mod:`vsibf.prediction.predict` (removal maps from trajectories), :mod:`vsibf.prediction.etchrate`
 (etch-rate fine tuning), :mod:`vsibf.pipeline.casefiles` (netCDF files) and :mod:`vsibf.core.paper`
-(the paper's published numbers).  Their names stay importable from here.
+(the paper's published numbers).
 
 Data flow of one case (:func:`run_case`)
 ---------------------------------------
@@ -30,8 +30,9 @@ Data flow of one case (:func:`run_case`)
    the eq.-6 speed of its own largest target, which cuts the time of lines with little
    to remove.
 4. Every line's programmed etching time is optimised with the 1-D optimiser
-   (``vsibf.line.solve.optimize_line`` unless another callable is injected); lines are
-   independent and run in parallel (:func:`vsibf.pipeline.linejobs.optimize_lines`).
+   (:func:`vsibf.pipeline.linejobs.optimize_line_job`: ``line_problem`` then
+   ``optimize_line``, unless another callable is injected); lines are independent and
+   run in parallel (:func:`vsibf.pipeline.linejobs.optimize_lines`).
 5. Prediction: a line at ``x2 = c`` scanned along ``x1`` with ``phi1(t)`` and fixed
    ``phi2 = W`` removes ``r_etch * T(x1) * exp(-4 ln2 ((x2-c)/W)**2)``, where ``T`` is
    the line's eq.-4 etching time computed from its trajectory on the part's cells.
@@ -72,7 +73,7 @@ import xarray as xr
 
 from ..core.machines import Machine
 from ..core.motion import MachineLimits
-from ..core.paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
+from ..core.paper import PAPER_TABLE2
 from ..core.parameters import TABLE1
 from ..core.removal import GAUSS_AREA_PER_FWHM
 from ..core.validation import check_choice, check_int, check_scalar
@@ -90,15 +91,10 @@ from ..maps.aperture import (
 from ..maps.grid import map_coords
 from ..maps.metrics import surface_metrics
 from ..prediction.etchrate import (
-    etch_rate_axes,
     etch_rate_closed_form,
-    etch_rate_grid,
-    grid_quadratic_optimum,
 )
 from ..prediction.predict import (
-    SampledLine,
     SampledTrajectory,
-    line_etching_profile,
     predict_programming,
     predicted_map,
 )
@@ -114,15 +110,11 @@ from ..programming.scan import (
     programming_rmsd,
     raster,
 )
-from .casefiles import load_unit_maps, save_case_maps, trajectories_dataset
 from .linejobs import (
     LineJob,
-    LineOptimizationError,
     LineOptions,
     default_executor,
-    default_optimizer,
     optimize_lines,
-    run_line_job,
 )
 
 #: Table 2 columns (in order).
@@ -824,7 +816,8 @@ def run_case(
     spec : CaseSpec
     settings : FiguringSettings
     optimizer : callable, optional
-        Line optimiser with the signature of ``vsibf.line.solve.optimize_line``.
+        Line optimiser with the signature of
+        :func:`vsibf.pipeline.linejobs.optimize_line_job` (the default).
     executor : concurrent.futures.Executor, optional
         Where lines run (default: a process pool on the available cores).
     progress : bool
@@ -1020,18 +1013,10 @@ def case_details(results: Sequence[CaseResult], reference: str | None = None) ->
     return pd.DataFrame(rows)
 
 
-# Names defined in the split-out modules, importable from here as before.
 __all__ = [
     "CaseResult",
     "CaseSpec",
     "FiguringSettings",
-    "LineJob",
-    "LineOptimizationError",
-    "LineOptions",
-    "PAPER_ETCH_RATE_OPTIMUM",
-    "PAPER_TABLE2",
-    "SampledLine",
-    "SampledTrajectory",
     "TABLE2_COLUMNS",
     "auto_piston_nm",
     "build_programmings",
@@ -1040,26 +1025,12 @@ __all__ = [
     "clip_to_aperture",
     "default_margin_mm",
     "compare_with_paper",
-    "default_executor",
-    "default_optimizer",
     "desired_depth",
-    "etch_rate_axes",
-    "etch_rate_closed_form",
-    "etch_rate_grid",
     "fine_tuned",
-    "grid_quadratic_optimum",
-    "line_etching_profile",
     "line_jobs",
-    "load_unit_maps",
-    "optimize_lines",
-    "predict_programming",
-    "predicted_map",
     "programming_rmsd_grid",
     "resolve_spec",
     "run_case",
     "run_cases",
-    "run_line_job",
-    "save_case_maps",
     "table2",
-    "trajectories_dataset",
 ]

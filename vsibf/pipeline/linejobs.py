@@ -46,7 +46,8 @@ import numpy as np
 from ..core.motion import MachineLimits
 from ..core.parameters import TABLE1
 from ..core.validation import check_int, check_scalar
-from ..line.solve import optimize_line
+from ..line.problem import DivisionOptions, line_problem
+from ..line.solve import LineTrajectory, optimize_line
 from .casefiles import save_trajectories
 
 
@@ -65,8 +66,10 @@ class LineOptions:
     max_iter : int
         Iteration limit of the optimiser (Table 1's ``N_iter,max``).
     extra : mapping
-        Further keyword arguments of the optimiser (e.g. ``method``, ``options``,
-        ``shoulder_slope_ratio`` of :func:`vsibf.line.solve.optimize_line`).
+        Further keyword arguments of the optimiser (for the default,
+        :func:`optimize_line_job`: ``division``, a
+        :class:`vsibf.line.problem.DivisionOptions`, and ``method``, ``options`` ... of
+        :func:`vsibf.line.solve.optimize_line`).
     """
 
     limits: MachineLimits = TABLE1.limits
@@ -135,10 +138,51 @@ def run_line_job(optimizer: Callable, job: LineJob) -> Any:
     return optimizer(job.s_mm, job.target_etching_time_s, **job.kwargs())
 
 
-def default_optimizer() -> Callable:
-    """``vsibf.line.solve.optimize_line`` (imported lazily)."""
+def optimize_line_job(
+    s_mm: np.ndarray,
+    target_etching_time_s: np.ndarray,
+    *,
+    phi2_mm: float,
+    v_scan_mm_s: float | None = None,
+    start_mm: float | None = None,
+    end_mm: float | None = None,
+    direction: int = 1,
+    phi0_mm: float | None = None,
+    limits: MachineLimits | None = None,
+    r: float = TABLE1.r,
+    division: DivisionOptions | None = None,
+    **solve_kwargs: Any,
+) -> LineTrajectory:
+    """The default line optimiser: one :func:`vsibf.line.problem.line_problem`, one
+    :func:`vsibf.line.solve.optimize_line`.
 
-    return optimize_line
+    Called as ``optimizer(job.s_mm, job.target_etching_time_s, **job.kwargs())`` (module
+    level, so process pools can pickle it).  The line's scan (``phi2_mm``, ``phi0_mm`` in
+    mm, ``v_scan_mm_s`` in mm/s, path ends in mm, ``direction``), ``limits``, ``r`` and
+    ``division`` describe the problem; ``solve_kwargs`` (``max_iter``, ``method``,
+    ``options`` ...) go to :func:`vsibf.line.solve.optimize_line`.
+    """
+    problem = line_problem(
+        s_mm,
+        target_etching_time_s,
+        phi2_mm=phi2_mm,
+        phi0_mm=phi0_mm,
+        limits=limits,
+        v_scan_mm_s=v_scan_mm_s,
+        r=r,
+        start_mm=start_mm,
+        end_mm=end_mm,
+        direction=direction,
+        division=division,
+        stacklevel=3,
+    )
+    return optimize_line(problem, **solve_kwargs)
+
+
+def default_optimizer() -> Callable:
+    """The default line optimiser, :func:`optimize_line_job`."""
+
+    return optimize_line_job
 
 
 def default_executor(max_workers: int | None = None) -> cf.Executor:
@@ -248,6 +292,7 @@ __all__ = [
     "default_executor",
     "default_optimizer",
     "lines_folder",
+    "optimize_line_job",
     "optimize_lines",
     "run_line_job",
 ]
