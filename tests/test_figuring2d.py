@@ -418,15 +418,16 @@ def test_default_line_job_is_line_problem_then_optimize_line():
     s = np.arange(0.0, 60.5, 1.0)
     T = 8.0 + 2.0 * np.cos(2 * np.pi * s / 60.0)
     division = DivisionOptions(shoulder_slope_ratio=0.5)
-    options = LineOptions(max_iter=3, extra={"division": division, "method": "gps"})
+    solve_kw = {"method": "gps", "warn_relative_rmsd": 1.0}  # 3 iterations do not reach it
+    options = LineOptions(max_iter=3, extra={"division": division, **solve_kw})
     job = LineJob((0, 1), s, T, 24.0, 1.5, -20.0, 80.0, 1, options)
     got = run_line_job(default_optimizer(), job)
     ref = optimize_line(
         line_problem(
             s, T, phi2_mm=24.0, v_scan_mm_s=1.5, start_mm=-20.0, end_mm=80.0, division=division
         ),
-        method="gps",
         max_iter=3,
+        **solve_kw,
     )
     assert got.search.method == "gps" and got.search.nit <= 3
     # The same problem and solve: the same trajectory to the last bit.

@@ -125,8 +125,10 @@ def test_reverse_direction_mirrors():
 
 def test_unreachable_shape_warns():
     T = np.where((S > 100) & (S < 140), 30.0, 5.0)  # a sharp 40 mm step the dynamics cannot follow
-    with pytest.warns(UnreachableTargetWarning, match="RMSD"):
+    with pytest.warns(UnreachableTargetWarning, match="RMSD") as record:
         optimize_line(line_problem(S, T, phi2_mm=36.0), max_iter=20)
+    # The warning points at the line that called optimize_line (not into vsibf or beyond).
+    assert [w.filename for w in record if w.category is UnreachableTargetWarning] == [__file__]
 
 
 @pytest.mark.parametrize(

@@ -569,7 +569,7 @@ def _solve(*args) -> LineSolution:
 
         _THREADPOOLS.append(ThreadpoolController())
     with _THREADPOOLS[0].limit(limits=1, user_api="blas"):
-        return _solve_here(*args[:-1], args[-1] + 2)
+        return _solve_here(*args[:-1], args[-1] + 1)
 
 
 def _solve_here(
