@@ -28,8 +28,9 @@ between the computed and the target etching time over the pattern with one of
 Every pattern in the box is a feasible trajectory (see :mod:`vsibf.line.problem`), so
 each method only needs the bounds; the returned program is checked against the limits,
 and the reported ``etching_time_s`` is recomputed with :func:`vsibf.core.etching.etching_time`
-from the returned, finely sampled trajectory.  :func:`optimize_line` is the one-call
-form (the signature used throughout the compendium).
+from the returned, finely sampled trajectory.  :func:`optimize_line` is :func:`solve` with
+the method's keywords spelled out, returning the trajectory (the form used throughout the
+compendium): ``optimize_line(line_problem(s_mm, target_s, phi2_mm=...), max_iter=...)``.
 """
 
 from __future__ import annotations

@@ -223,7 +223,10 @@ class FiguringSettings:
     centre_size_mm : float or None
         Side of the centre square of the metrics, mm.
     optimizer_options : dict
-        Extra keyword arguments for the line optimiser.
+        Extra keyword arguments for the line optimiser (for the default,
+        :func:`vsibf.pipeline.linejobs.optimize_line_job`: ``division``, a
+        :class:`vsibf.line.problem.DivisionOptions`, and the keywords of
+        :func:`vsibf.line.solve.optimize_line`).
     phi0_mm : float or None
         Largest aperture the beam is used at (the removal model's ``phi0``, where the
         etch rate peaks at ``r_etch_nm_s``), mm; ``None``: ``limits.phi_max_mm``.  An
