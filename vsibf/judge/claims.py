@@ -61,9 +61,9 @@ import numpy as np
 import pandas as pd
 
 from ..core.atomic import write_text
+from ..core.paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
 from ..core.tolerances import relative_band
 from ..core.validation import check_scalar
-from ..pipeline.case import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
 from .ensemble import METRICS, bootstrap_ci
 
 #: Ledger columns (in order).

@@ -42,17 +42,16 @@ from scipy.optimize import brentq
 from scipy.stats import bootstrap
 
 from ..core.atomic import write_text
+from ..core.paper import PAPER_TABLE2
 from ..core.validation import check_int, check_scalar
 from ..maps.grid import map_coords
 from ..maps.metrics import pv, rms, surface_metrics
 from ..maps.surface import SURFACE_FAMILIES, power_law_surface, random_rough_surface
 from ..pipeline.case import (
-    PAPER_TABLE2,
     TABLE2_COLUMNS,
     CaseResult,
     CaseSpec,
     FiguringSettings,
-    etch_rate_closed_form,
     run_cases,
 )
 from ..pipeline.process import (
@@ -61,6 +60,7 @@ from ..pipeline.process import (
     planned_scan_time_s,
     time_columns,
 )
+from ..prediction.etchrate import etch_rate_closed_form
 from ..programming.scan import superpose_lines
 
 #: Metric columns of Table 2 (nm): RMS and PV over the whole area, the centre, the margin.
