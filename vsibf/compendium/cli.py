@@ -17,6 +17,7 @@ import argparse
 import math
 import os
 import sys
+from collections.abc import Sequence
 
 from . import report, reproduce
 from .manifest import MANIFEST
@@ -59,7 +60,11 @@ def _parser() -> _Parser:
         help="small, fast parameters (as in the tests); writes to build/quick/ unless --out",
     )
     rep.add_argument(
-        "--only", action="append", metavar="NAME", help="run only this notebook (repeatable)"
+        "--only",
+        action="append",
+        metavar="NAME",
+        help="run only this notebook (repeatable); a unique prefix (e.g. 11) and the .ipynb "
+        "suffix are accepted",
     )
     rep.add_argument(
         "-p",
@@ -121,8 +126,32 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
+def _space_separated_parameter(argv: Sequence[str]) -> str | None:
+    """The message for ``-p NAME VALUE`` (a space instead of ``=``), else ``None``.
+
+    argparse would only say "unrecognized arguments: VALUE"; the user meant ``NAME=VALUE``.
+    """
+    for i in range(len(argv) - 2):
+        if argv[i] in ("-p", "--parameter"):
+            name, value = argv[i + 1], argv[i + 2]
+            if "=" not in name and not value.startswith("-"):
+                return (
+                    f"-p {name} {value}: write the parameter as one word NAME=VALUE, "
+                    f"-p {name}={value} (a space ends the option)"
+                )
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (see the module docstring)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    spaced = _space_separated_parameter(argv)
+    if spaced is not None:
+        print(
+            f"python -m vsibf: error: {spaced} (see python -m vsibf reproduce --help)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     try:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # --help, or a usage error already printed

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import ast
 import contextlib
+import difflib
 import functools
 import hashlib
 import json
@@ -215,8 +216,8 @@ def validate(e: NotebookEntry, params: Mapping[str, Any], *, option: str = "para
     unknown = sorted(set(params) - set(known))
     if unknown:
         raise RunnerInputError(
-            f"notebook {e.name!r}: unknown {option}(s) {unknown}; its parameters cell defines "
-            f"{sorted(known)}"
+            f"notebook {e.name!r}: unknown {option}(s) {unknown}"
+            f"{_did_you_mean(unknown[0], known)}; its parameters cell defines {sorted(known)}"
         )
     missing = [p for p in RUNNER_PARAMETERS if p not in known]
     if missing:
@@ -681,18 +682,47 @@ def _record_run(
     _atomic.write_text(out_root / RUN_LOG, json.dumps(log, indent=1, sort_keys=True) + "\n")
 
 
+def resolve_name(name: str, names: Sequence[str]) -> str:
+    """The notebook ``name`` stands for: exact, with ``.ipynb``/``.py`` or ``notebooks/``, or a
+    unique prefix (``11`` or ``11_measured``).
+
+    Raises :class:`RunnerInputError` for an ambiguous prefix (listing the matches) or an
+    unknown name (with ``difflib``'s closest names as "did you mean").
+    """
+    stem = name.strip()
+    stem = stem.removeprefix("notebooks/")
+    for suffix in (".ipynb", ".py"):
+        stem = stem.removesuffix(suffix)
+    if stem in names:
+        return stem
+    matches = [n for n in names if stem and n.startswith(stem)]
+    if len(matches) == 1:
+        return matches[0]
+    if matches:
+        raise RunnerInputError(
+            f"--only {name!r}: ambiguous, it starts {len(matches)} notebooks: {matches}"
+        )
+    close = difflib.get_close_matches(stem, names, n=3, cutoff=0.5)
+    close += [n for n in names if stem and stem in n and n not in close]
+    hint = f"; did you mean {' or '.join(repr(c) for c in close[:3])}?" if close else ""
+    raise RunnerInputError(f"--only {name!r}: no such notebook{hint} (known: {list(names)})")
+
+
 def select(
     only: Iterable[str] | None, manifest: Sequence[NotebookEntry] = MANIFEST
 ) -> list[NotebookEntry]:
-    """Manifest entries in order, restricted to ``only`` names (validated)."""
+    """Manifest entries in order, restricted to ``only`` names (see :func:`resolve_name`)."""
     if not only:
         return list(manifest)
     names = [e.name for e in manifest]
-    bad = [n for n in only if n not in names]
-    if bad:
-        raise RunnerInputError(f"--only {bad[0]!r}: no such notebook; known: {names}")
-    wanted = set(only)
+    wanted = {resolve_name(n, names) for n in only}
     return [e for e in manifest if e.name in wanted]
+
+
+def _did_you_mean(name: str, known: Iterable[str]) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``known`` (``difflib``), else ``""``."""
+    close = difflib.get_close_matches(name, sorted(known), n=2, cutoff=0.6)
+    return f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
 
 
 def preflight(
@@ -720,10 +750,11 @@ def preflight(
         if lacking:
             name, where = next(iter(lacking.items()))
             having = [e.name for e in manifest if name in notebook_parameters(e.path)]
+            everywhere = {p for e in entries for p in notebook_parameters(e.path)}
             hint = (
                 f"; it is a parameter of {having}: select them with --only"
                 if having
-                else "; no notebook has it"
+                else f"; no notebook has it{_did_you_mean(name, everywhere)}"
             )
             raise RunnerInputError(f"-p {name}: not a parameter of notebook(s) {where}{hint}")
     for e in entries:
