@@ -2,11 +2,18 @@
 
 Built from the executed notebooks of the last run (``<build>/build/notebooks/``, chosen
 through ``<build>/build/run-log.json``, which :mod:`vsibf.compendium.reproduce` writes;
-``<build>`` is the run's output root) into ``build/report/``::
+``<build>`` is the run's output root) into ``build/report/``.  On a fresh clone, with no
+run, it is built at once from the committed outputs (``figures/``, ``paper_tables/``),
+labelled "committed outputs, not re-run on this machine" (with ``paper_tables/PLATFORM.md``
+if present)::
 
-    index.html              claims ledger, Table 2 next to the paper's, then every
-                            figure and table of the manifest, each linking to the
-                            notebook page (and cell) that made it, with its parameters
+    index.html              first screen: the tally by verdict, the one-paragraph
+                            verdict, three key findings linked to their evidence;
+                            the claims ledger (colour and text verdicts, filterable by
+                            section); Table 2 in the paper's layout; then every figure
+                            (``<figure>``: what it shows, our numbers, the paper's
+                            caption and numbers) and table of the manifest, each
+                            linking to the notebook page (and cell) that made it
     notebooks/NAME.html     each executed notebook (nbconvert, JupyterLab look)
     figures/  tables/       copies of the figures and tables (CSV, Markdown, LaTeX)
     _static/                one stylesheet shared by the notebook pages
@@ -17,6 +24,13 @@ written once under ``_static/`` without its comments; math in Markdown cells is 
 into MathML (``latex2mathml``), which browsers render natively; images are local files or
 ``data:`` URIs.  :func:`external_references` lists any reference that would load a
 remote resource, and the build fails if there is one.
+
+Safe with hostile input: every path (from the run log or the manifest) is confined to its
+root and symbolic links are refused, so nothing outside the run is read or published;
+Markdown cells and ``text/html`` outputs are sanitised with ``nh3`` (an allow-list of the
+few tags the pages need; scripts and JavaScript outputs are dropped); ``--out`` is written
+only if it is new, empty or a folder the report made (marker file :data:`MARKER`), and
+never if it is, or holds, an input or the repository.
 
 Deterministic: no timestamps, absolute paths or kernel ids (the runner normalises the
 executed notebooks, and the report writes only paths relative to the run's root), so two
@@ -32,12 +46,16 @@ import html
 import os
 import re
 import shutil
+import tempfile
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 from urllib.parse import unquote
 
+from ..core.paper import PAPER_TABLE2
+from ..figures.captions import FigureCaption, caption_for
 from . import reproduce
 from .manifest import MANIFEST, REPO_ROOT, NotebookEntry
 
@@ -49,6 +67,20 @@ _TABLE_SUFFIXES = (".csv", ".md", ".tex")
 
 #: Where the report goes unless ``--out`` is given.
 REPORT_OUT = REPO_ROOT / "build" / "report"
+
+#: The file that marks a folder as made by the report (only such a folder is replaced).
+MARKER = ".vsibf-report"
+
+#: How outputs are labelled when no notebook was executed on this machine.
+COMMITTED_LABEL = "committed outputs, not re-run on this machine"
+
+#: The claims of the ledger shown first, as the three findings a reviewer must know: the
+#: paper's main conclusion, its ordering of the three cases, and "a promising alternative".
+#: (Claim ids; their numbers and verdicts are read from the run's ledger.)
+KEY_CLAIMS = ("C31", "C25", "C32")
+
+#: Verdicts of the ledger, in tally order, with a symbol shown next to the text label.
+VERDICTS = {"reproduced": "\u2714", "partly": "\u25d0", "not reproduced": "\u2718"}
 
 
 class ReportError(RuntimeError):
@@ -63,6 +95,92 @@ class Executed:
     path: Path
     mode: str  # "full" or "quick"
     parameters: list[tuple[str, str, str, str]]  # (name, value, default, source)
+
+
+# ----------------------------------------------------------------------------- confinement
+
+
+def confined(root: Path, rel: str | Path, *, what: str = "path") -> Path:
+    """``root / rel``, refused unless it stays inside ``root`` and crosses no symbolic link.
+
+    Parameters
+    ----------
+    root : Path
+        The folder every path must stay in (the run's output root).
+    rel : str or Path
+        A relative path (from the run log or the manifest).
+    what : str
+        What the path is, for the message (e.g. ``"run log entry"``).
+
+    Raises
+    ------
+    ReportError
+        For an absolute path, a ``..`` that leaves ``root``, or a symbolic link in any
+        component under ``root``.  The message names the path, never what the file holds.
+    """
+    text = str(rel)
+    path = Path(text)
+    if not text or path.is_absolute() or text.startswith(("/", "\\")) or ":" in path.parts[0]:
+        raise ReportError(
+            f"{what} {text!r}: not a relative path inside the run's root; refused "
+            "(the report reads nothing outside it)"
+        )
+    base = root.resolve()
+    cur = base
+    for part in path.parts:
+        if part == "..":
+            raise ReportError(
+                f"{what} {text!r}: leaves the run's root ('..'); refused "
+                "(the report reads nothing outside it)"
+            )
+        cur = cur / part
+        if cur.is_symlink():
+            raise ReportError(
+                f"{what} {text!r}: {cur.relative_to(base).as_posix()} is a symbolic link; "
+                "refused (the report publishes no file a link points at)"
+            )
+    if not cur.resolve().is_relative_to(base):
+        raise ReportError(f"{what} {text!r}: outside the run's root; refused")
+    return cur
+
+
+def check_out(site: Path, roots: Iterable[Path], folders: Iterable[Path] = ()) -> None:
+    """Refuse a report folder that would overwrite anything the report did not make.
+
+    ``site`` must be new, empty, or a folder a previous report made (it holds
+    :data:`MARKER`); it must not be, or hold, any of ``roots`` (the run's root, the
+    repository) or ``folders`` (``figures/``, ``paper_tables/``, the executed notebooks),
+    nor lie inside one of ``folders``.
+
+    Raises
+    ------
+    ReportError
+        Naming ``--out``, its value and what is allowed.
+    """
+    if site.is_symlink():
+        raise ReportError(f"--out {site}: a symbolic link; give a real folder")
+    site = site.resolve()
+    folders = [f.resolve() for f in folders]
+    for root in [*(r.resolve() for r in roots), *folders]:
+        if site == root or root.is_relative_to(site):
+            raise ReportError(
+                f"--out {site}: is or holds an input of the report ({root}); give a new or "
+                "empty folder outside the run's inputs (e.g. the default build/report)"
+            )
+    for folder in folders:
+        if site.is_relative_to(folder):
+            raise ReportError(
+                f"--out {site}: inside an input folder of the report ({folder}); give a new "
+                "or empty folder outside the run's inputs"
+            )
+    if site.exists():
+        if not site.is_dir():
+            raise ReportError(f"--out {site}: is a file, not a folder")
+        if any(site.iterdir()) and not (site / MARKER).is_file():
+            raise ReportError(
+                f"--out {site}: not empty and not made by the report (no {MARKER} in it); "
+                "give a new or empty folder, the report never replaces other files"
+            )
 
 
 # ----------------------------------------------------------------------------- finding the run
@@ -84,18 +202,24 @@ def last_run_root() -> Path:
 def find_executed(build: Path, manifest: Sequence[NotebookEntry] = MANIFEST) -> list[Executed]:
     """The executed notebook of the last run of each entry under ``build`` (if any).
 
-    The run log names it; without a log, ``NAME.ipynb`` (full) is preferred to
-    ``NAME.quick.ipynb``.
+    The run log names it (confined to ``build``: see :func:`confined`); without a log,
+    ``NAME.ipynb`` (full) is preferred to ``NAME.quick.ipynb``.
     """
 
+    confined(build, reproduce.RUN_LOG, what="run log")
     log = reproduce.read_run_log(build).get("notebooks", {})
+    if not isinstance(log, dict):
+        raise ReportError("run log: 'notebooks' is not a mapping; the log is damaged")
     found: list[Executed] = []
+    executed_dir = Path(reproduce.EXECUTED_DIR)
     for e in manifest:
         rec = log.get(e.name)
-        candidates = [build / rec["executed"]] if rec and rec.get("executed") else []
+        candidates = []
+        if isinstance(rec, dict) and rec.get("executed"):
+            candidates.append(confined(build, str(rec["executed"]), what="run log entry"))
         candidates += [
-            build / reproduce.EXECUTED_DIR / f"{e.name}.ipynb",
-            build / reproduce.EXECUTED_DIR / f"{e.name}.quick.ipynb",
+            confined(build, executed_dir / f"{e.name}.ipynb", what="executed notebook"),
+            confined(build, executed_dir / f"{e.name}.quick.ipynb", what="executed notebook"),
         ]
         path = next((p for p in candidates if p.is_file()), None)
         if path is not None:
@@ -114,8 +238,10 @@ def parameters_of(path: Path, e: NotebookEntry) -> list[tuple[str, str, str, str
 
     try:
         nb = nbformat.read(path, as_version=4)
-    except Exception as exc:
-        raise ReportError(f"cannot read executed notebook {path.name}: {exc}") from None
+    except Exception as exc:  # the message may quote the file: name its type only
+        raise ReportError(
+            f"cannot read executed notebook {path.name}: not a notebook ({type(exc).__name__})"
+        ) from None
     injected = dict(nb.metadata.get("papermill", {}).get("parameters", {}))
     quick = _mode(path) == "quick"
     rows = []
@@ -137,6 +263,89 @@ def parameters_of(path: Path, e: NotebookEntry) -> list[tuple[str, str, str, str
             value, source = default, "default"
         rows.append((name, value, default, source))
     return rows
+
+
+# ----------------------------------------------------------------------------- sanitising
+
+#: Tags a Markdown cell or an ``text/html`` output may keep (everything else is stripped;
+#: ``script``, ``style`` and friends are dropped with their content).
+ALLOWED_TAGS = frozenset(
+    "a abbr b blockquote br caption code col colgroup dd del details div dl dt em figcaption "
+    "figure h1 h2 h3 h4 h5 h6 hr i img ins kbd li mark ol p pre q s samp small span strong "
+    "sub summary sup table tbody td tfoot th thead tr u ul "
+    # MathML (what latex2mathml writes)
+    "math semantics annotation mrow mi mn mo ms mtext mspace msup msub msubsup mfrac msqrt "
+    "mroot mover munder munderover mtable mtr mtd mstyle menclose mpadded mphantom".split()
+)
+_MATH_ATTRS = set(
+    "display mathvariant stretchy fence separator lspace rspace accent accentunder "
+    "columnalign rowalign columnspacing rowspacing displaystyle scriptlevel width height "
+    "depth linethickness form minsize maxsize movablelimits symmetric encoding notation".split()
+)
+ALLOWED_ATTRIBUTES = {
+    "*": {"class", "id", "title", "lang", "dir", "aria-label", "aria-hidden"},
+    "a": {"href", "name"},
+    "img": {"src", "alt", "width", "height"},
+    "td": {"colspan", "rowspan", "align"},
+    "th": {"colspan", "rowspan", "align", "scope"},
+    "ol": {"start"},
+    **{t: _MATH_ATTRS for t in ALLOWED_TAGS if t.startswith("m") and t != "mark"},
+    "math": _MATH_ATTRS,
+}
+
+
+def _attribute_filter(tag: str, attr: str, value: str) -> str | None:
+    """Keep ``data:`` URIs only for images (``img src="data:image/png..."``)."""
+    if attr in ("href", "src") and value.strip().lower().startswith("data:"):
+        return value if tag == "img" and value.strip().lower().startswith("data:image/") else None
+    return value
+
+
+def sanitise(fragment: str) -> str:
+    """``fragment`` with only :data:`ALLOWED_TAGS` and :data:`ALLOWED_ATTRIBUTES` (``nh3``).
+
+    Scripts, styles, event handlers, ``javascript:`` URLs, forms, frames and embedded
+    objects are removed; text is kept.
+    """
+    import nh3
+
+    return nh3.clean(
+        fragment,
+        tags=set(ALLOWED_TAGS),
+        attributes={k: set(v) for k, v in ALLOWED_ATTRIBUTES.items()},
+        clean_content_tags={"script", "style", "iframe", "object", "embed", "noscript"},
+        url_schemes={"http", "https", "mailto", "data"},
+        link_rel="noopener noreferrer",
+        strip_comments=True,
+        attribute_filter=_attribute_filter,
+    )
+
+
+#: Output types a notebook page shows as they are only after sanitising, or never.
+_DROPPED_MIME = ("application/javascript", "text/javascript", "application/x-javascript")
+
+
+def sanitise_notebook(nb) -> None:
+    """Sanitise a notebook's outputs in place before it is rendered.
+
+    ``text/html`` outputs go through :func:`sanitise`; JavaScript outputs, widget views and
+    SVG (which may carry scripts) are dropped, a PNG or the text form staying in their place.
+    """
+    for cell in nb.cells:
+        for out in cell.get("outputs", []):
+            data = out.get("data")
+            if not data:
+                continue
+            for mime in list(data):
+                if mime in _DROPPED_MIME or mime.startswith("application/vnd.jupyter.widget"):
+                    del data[mime]
+                elif mime == "image/svg+xml":
+                    del data[mime]
+                elif mime == "text/html":
+                    value = data[mime]
+                    data[mime] = sanitise("".join(value) if isinstance(value, list) else value)
+            if not data:
+                data["text/plain"] = "(output removed by the report: scripts are not published)"
 
 
 # ----------------------------------------------------------------------------- notebook pages
@@ -193,7 +402,7 @@ def _exporter():
                 exclude_anchor_links=self.exclude_anchor_links,
                 **self.lexer_options,
             )
-            return MarkdownWithMath(renderer=renderer).render(source)
+            return sanitise(MarkdownWithMath(renderer=renderer).render(source))
 
     return ReportExporter(
         template_name="lab",
@@ -218,26 +427,70 @@ def _split_css(page: str) -> tuple[str, str]:
 # ----------------------------------------------------------------------------- HTML pieces
 
 _INDEX_CSS = """
-body { font-family: "DejaVu Sans", Arial, sans-serif; max-width: 1100px; margin: 2em auto;
-       padding: 0 1em; color: #222; line-height: 1.45; }
-h1 { font-size: 1.7em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em; }
-table { border-collapse: collapse; margin: .6em 0 1.2em; font-size: .88em; }
-th, td { border: 1px solid #ccc; padding: .25em .5em; text-align: left; vertical-align: top; }
+body { font-family: "DejaVu Sans", Arial, sans-serif; max-width: 1340px; margin: .8em auto;
+       padding: 0 1.2em; color: #222; line-height: 1.4; font-size: 15px; }
+h1 { font-size: 1.45em; margin: .2em 0 .3em; }
+h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em; margin-top: 1.6em; }
+table { border-collapse: collapse; margin: .5em 0 1em; font-size: .86em; max-width: 100%; }
+table.wide { font-size: .74em; }
+th, td { border: 1px solid #ccc; padding: .2em .45em; text-align: left; vertical-align: top;
+       overflow-wrap: break-word; }
+table.wide th, table.wide td { overflow-wrap: anywhere; }
+#ledger td:first-child, #ledger td.verdict, td.verdict { white-space: nowrap; }
+#ledger td:nth-child(2) { min-width: 6em; }
 th { background: #f2f2f2; }
-figure { margin: 1em 0 2em; } figure img { max-width: 100%; height: auto;
-       border: 1px solid #eee; }
-figcaption, .meta { font-size: .88em; color: #555; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+figure { margin: 1em 0 2.2em; border-top: 1px solid #eee; padding-top: .6em; }
+figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figcaption { font-size: .9em; color: #333; max-width: 1100px; }
+figcaption .paper { background: #f4f6fb; border-left: 4px solid #5470c6; padding: .3em .7em; }
+.meta { font-size: .86em; color: #555; }
 code { background: #f6f6f6; padding: 0 .2em; }
-.scroll { overflow-x: auto; max-width: 100%; }
-.note { background: #fff8e1; border-left: 4px solid #f0c000; padding: .5em 1em; }
+.note { background: #fff8e1; border-left: 4px solid #f0c000; padding: .4em .9em; }
+.provenance { margin: .2em 0 .5em; padding: .3em .8em; font-size: .9em; }
+.provenance p { margin: .2em 0; }
+#verdict .paragraph { margin: .5em 0; font-size: .93em; }
+#verdict ol { margin: .4em 0; padding-left: 1.4em; font-size: .93em; }
+#verdict li { margin: .25em 0; }
+.tally { display: flex; gap: .6em; flex-wrap: wrap; align-items: center; margin: .3em 0; }
+.chip, td.verdict { border-radius: .3em; padding: .1em .5em; font-weight: bold; }
+.chip { display: inline-block; }
+.v-reproduced { background: #d8f0d8; color: #14532d; }
+.v-partly { background: #fdf0c4; color: #713f12; }
+.v-not-reproduced { background: #f9d4d4; color: #7f1d1d; }
+.v-other { background: #e5e7eb; color: #111; }
+.filters { display: flex; gap: 1.2em; align-items: center; font-size: .9em; }
+table.table2 td, table.table2 th { text-align: center; }
+table.table2 td:first-child, table.table2 th:first-child { text-align: left; }
 """
 _NAV_CSS = """
 nav.vsibf { font: 14px "DejaVu Sans", Arial, sans-serif; background: #f6f8fa;
        border-bottom: 1px solid #ddd; padding: .8em 1.2em; margin-bottom: 1em; }
-nav.vsibf .scroll { overflow-x: auto; }
 nav.vsibf table { border-collapse: collapse; font-size: 12px; margin: .4em 0; }
-nav.vsibf th, nav.vsibf td { border: 1px solid #ccc; padding: .15em .4em; text-align: left; }
+nav.vsibf th, nav.vsibf td { border: 1px solid #ccc; padding: .15em .4em; text-align: left;
+       overflow-wrap: anywhere; }
 """
+
+#: Inline script of the index (no network): filter the ledger by section and verdict.
+_LEDGER_JS = """
+(function () {
+  var sec = document.getElementById('ledger-section');
+  var ver = document.getElementById('ledger-verdict');
+  var count = document.getElementById('ledger-count');
+  function apply() {
+    var rows = document.querySelectorAll('#ledger tbody tr'), shown = 0;
+    rows.forEach(function (r) {
+      var ok = (!sec.value || r.dataset.sections.split('|').indexOf(sec.value) >= 0) &&
+               (!ver.value || r.dataset.verdict === ver.value);
+      r.hidden = !ok; if (ok) { shown += 1; }
+    });
+    count.textContent = shown + ' of ' + rows.length + ' claims shown';
+  }
+  sec.addEventListener('change', apply); ver.addEventListener('change', apply); apply();
+})();
+"""
+
+_NUMBER = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 
 
 def _esc(text: Any) -> str:
@@ -245,17 +498,25 @@ def _esc(text: Any) -> str:
 
 
 def _table(rows: list[list[str]], *, max_rows: int | None = None, cls: str = "") -> str:
+    """An HTML table (first row the header) that wraps its cells instead of scrolling."""
     if not rows:
         return "<p><em>(empty table)</em></p>"
     head, body = rows[0], rows[1:]
     shown = body if max_rows is None else body[:max_rows]
-    # Wide tables scroll inside their box instead of widening the page.
-    out = ["<div class='scroll'>", f'<table class="{cls}">' if cls else "<table>", "<thead><tr>"]
+    classes = " ".join(c for c in (cls, "wide" if len(head) > 9 else "") if c)
+    out = [f'<table class="{classes}">' if classes else "<table>", "<thead><tr>"]
     out += [f"<th>{_esc(h)}</th>" for h in head]
     out.append("</tr></thead><tbody>")
     for r in shown:
-        out.append("<tr>" + "".join(f"<td>{_esc(c)}</td>" for c in r) + "</tr>")
-    out.append("</tbody></table></div>")
+        out.append(
+            "<tr>"
+            + "".join(
+                f"<td class='num'>{_esc(c)}</td>" if _NUMBER.match(c) else f"<td>{_esc(c)}</td>"
+                for c in r
+            )
+            + "</tr>"
+        )
+    out.append("</tbody></table>")
     if len(shown) < len(body):
         out.append(f"<p class='meta'>first {len(shown)} of {len(body)} rows shown</p>")
     return "".join(out)
@@ -371,6 +632,7 @@ def _notebook_page(exporter, ex: Executed, css_files: dict[str, str]) -> tuple[s
     import nbformat
 
     nb = nbformat.read(ex.path, as_version=4)
+    sanitise_notebook(nb)
     e = ex.entry
     outs = "".join(
         f'<li><a href="../index.html#{_esc(_anchor(o))}">{_esc(o)}</a></li>' for o in e.outputs
@@ -399,7 +661,393 @@ def _anchor(rel: str) -> str:
     return "out-" + re.sub(r"[^A-Za-z0-9_-]+", "-", rel)
 
 
-def _outputs_html(ex: Executed | None, e: NotebookEntry, build: Path, site: Path, nb) -> str:
+def _copy(src: Path, dest: Path) -> None:
+    """Copy a confined, non-link file into the site (a link is never followed)."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dest, follow_symlinks=False)
+
+
+def _exists(build: Path, rel: str) -> bool:
+    """Whether ``build / rel`` exists (a link counts: it is refused later, not skipped)."""
+    return os.path.lexists(build / rel)
+
+
+# ----------------------------------------------------------------------------- the ledger
+
+
+def _ledger(build: Path) -> tuple[list[str], list[dict[str, str]]] | None:
+    """Header and rows of ``paper_tables/claims.csv`` (None if the run has none)."""
+    path = confined(build, "paper_tables/claims.csv", what="claims ledger")
+    if not path.is_file():
+        return None
+    rows = _read_csv(path)
+    if not rows:
+        return [], []
+    head = rows[0]
+    return head, [dict(zip(head, r)) for r in rows[1:]]
+
+
+def _verdict_class(verdict: str) -> str:
+    return (
+        "v-" + re.sub(r"[^a-z]+", "-", verdict.lower()).strip("-")
+        if verdict in VERDICTS
+        else ("v-other")
+    )
+
+
+def _verdict_html(verdict: str, tag: str = "span") -> str:
+    """A verdict as colour and text: the symbol is decoration, the words are the label."""
+    sym = VERDICTS.get(verdict, "?")
+    cls = "verdict " if tag == "td" else "chip "
+    return (
+        f"<{tag} class='{cls}{_verdict_class(verdict)}'><span aria-hidden='true'>{sym}</span> "
+        f"{_esc(verdict)}</{tag}>"
+    )
+
+
+_EVIDENCE_FILE = re.compile(r"\b([A-Za-z0-9_]+\.(?:csv|md|tex|nc|png))\b")
+_EVIDENCE_FIG = re.compile(r"\b(fig\d{2}[a-z]?)\b")
+
+
+def _evidence_anchors(manifest: Sequence[NotebookEntry]) -> dict[str, str]:
+    """File name (and ``figNN``) -> the index anchor of that output."""
+    anchors: dict[str, str] = {}
+    for e in manifest:
+        for rel in e.outputs:
+            name = Path(rel).name
+            anchors.setdefault(name, _anchor(rel))
+            m = re.match(r"(fig\d{2}[a-z]?)_", name)
+            if m:
+                anchors.setdefault(m.group(1), _anchor(rel))
+    return anchors
+
+
+def _linked_evidence(text: str, anchors: dict[str, str]) -> str:
+    """Escaped evidence text with each named output linked to its place in the index."""
+
+    def link(m: re.Match) -> str:
+        a = anchors.get(m.group(1))
+        return f"<a href='#{a}'>{m.group(1)}</a>" if a else m.group(1)
+
+    escaped = _esc(text)
+    escaped = _EVIDENCE_FILE.sub(link, escaped)
+    return _EVIDENCE_FIG.sub(link, escaped)
+
+
+def _sections_of(section: str) -> list[str]:
+    """``"5.2.1, Table 2"`` -> ``["5.2.1", "Table 2"]``: the filter values of a ledger row."""
+    return [t.strip() for t in re.split(r"[,;]", section) if t.strip()]
+
+
+def _section_key(token: str) -> tuple:
+    nums = re.findall(r"\d+", token)
+    return (0 if re.match(r"^\d", token) else 1, [int(n) for n in nums], token)
+
+
+def _ledger_html(ledger, anchors: dict[str, str], site: Path, build: Path) -> str:
+    if ledger is None:
+        return (
+            "<p class='note'>No claims ledger in this run (<code>paper_tables/claims.csv</code> "
+            "does not exist yet).</p>"
+        )
+    _copy(confined(build, "paper_tables/claims.csv"), site / "tables" / "claims.csv")
+    head, rows = ledger
+    link = "<p class='meta'><a href='tables/claims.csv'>claims.csv</a></p>"
+    if "verdict" not in head or "claim" not in head:
+        return _table([head, *[[r.get(h, "") for h in head] for r in rows]]) + link
+    sections = sorted(
+        {t for r in rows for t in _sections_of(r.get("section", ""))}, key=_section_key
+    )
+    verdicts = [v for v in VERDICTS if any(r["verdict"] == v for r in rows)]
+    verdicts += sorted({r["verdict"] for r in rows} - set(verdicts))
+    filters = (
+        "<div class='filters'><label>Section or figure of the paper "
+        "<select id='ledger-section'><option value=''>all</option>"
+        + "".join(f"<option value='{_esc(t)}'>{_esc(t)}</option>" for t in sections)
+        + "</select></label><label>Verdict <select id='ledger-verdict'>"
+        "<option value=''>all</option>"
+        + "".join(f"<option value='{_esc(v)}'>{_esc(v)}</option>" for v in verdicts)
+        + "</select></label><span id='ledger-count' class='meta' aria-live='polite'></span>"
+        "</div>"
+    )
+    cols = [
+        ("claim_id", "claim"),
+        ("section", "section"),
+        ("claim", "what the paper says"),
+        ("paper_value", "paper"),
+        ("ours", "ours"),
+        ("verdict", "verdict"),
+        ("evidence", "evidence"),
+    ]
+    cols = [(k, label) for k, label in cols if k in head]
+    out = [filters, "<table id='ledger'><thead><tr>"]
+    out += [f"<th scope='col'>{_esc(label)}</th>" for _, label in cols]
+    out.append("</tr></thead><tbody>")
+    for r in rows:
+        cid = r.get("claim_id", "")
+        data = "|".join(_sections_of(r.get("section", "")))
+        cells = []
+        for k, _ in cols:
+            v = r.get(k, "")
+            if k == "verdict":
+                cells.append(_verdict_html(v, "td"))
+            elif k == "evidence":
+                cells.append(f"<td>{_linked_evidence(v, anchors)}</td>")
+            elif _NUMBER.match(v):
+                cells.append(f"<td class='num'>{_esc(v)}</td>")
+            else:
+                cells.append(f"<td>{_esc(v)}</td>")
+        rid = f" id='claim-{_esc(cid)}'" if cid else ""
+        out.append(
+            f"<tr{rid} data-sections='{_esc(data)}' data-verdict='{_esc(r['verdict'])}'>"
+            + "".join(cells)
+            + "</tr>"
+        )
+    out.append("</tbody></table>")
+    return "".join(out) + link + f"<script>{_LEDGER_JS}</script>"
+
+
+def _tally_html(rows: list[dict[str, str]]) -> str:
+    counts = Counter(r.get("verdict", "") for r in rows)
+    order = [v for v in VERDICTS if counts.get(v)] + sorted(set(counts) - set(VERDICTS))
+    chips = "".join(
+        f"<span class='chip {_verdict_class(v)}'><span aria-hidden='true'>"
+        f"{VERDICTS.get(v, '?')}</span> {_esc(v)}: {counts[v]}</span>"
+        for v in order
+    )
+    return (
+        f"<div class='tally' role='status'><strong>{len(rows)} claims of the paper:</strong>"
+        f"{chips}<a href='#claims'>the ledger</a></div>"
+    )
+
+
+def _readme_paragraph() -> str | None:
+    """The README's one-paragraph verdict (``**In one paragraph.** ...``), as safe HTML."""
+    import mistune
+
+    readme = REPO_ROOT / "README.md"
+    if readme.is_symlink() or not readme.is_file():
+        return None
+    text = readme.read_text(encoding="utf-8")
+    m = re.search(r"^\*\*In one paragraph\.\*\*.*?(?=\n\s*\n|\Z)", text, re.S | re.M)
+    if not m:
+        return None
+    return sanitise(mistune.html(m.group(0)))
+
+
+def _verdict_html_block(build: Path, ledger, anchors: dict[str, str]) -> str:
+    """The first screen: tally, one-paragraph verdict, three key findings."""
+    rows = ledger[1] if ledger and "verdict" in ledger[0] else []
+    if not rows:
+        return (
+            "<section id='verdict'><p class='note'>No claims ledger in this run: no verdict "
+            "to show (notebook 13_claims_ledger writes <code>paper_tables/claims.csv</code>)."
+            "</p></section>"
+        )
+    paragraph = _readme_paragraph() if build.resolve() == REPO_ROOT.resolve() else None
+    if paragraph:
+        source = "<p class='meta'>From README.md (the committed full run's verdict).</p>"
+    else:
+        counts = Counter(r["verdict"] for r in rows)
+        parts = [f"{counts[v]} {v}" for v in VERDICTS if counts.get(v)]
+        paragraph = (
+            f"<p>Of the paper's {len(rows)} checked claims in this run's ledger, "
+            f"{', '.join(parts)}. The findings below are the ones a reviewer must know; every "
+            "claim, with its numbers and evidence, is in the ledger.</p>"
+        )
+        source = ""
+    by_id = {r.get("claim_id"): r for r in rows}
+    key = [by_id[c] for c in KEY_CLAIMS if c in by_id]
+    for v in ("not reproduced", "partly", "reproduced"):
+        if len(key) >= 3:
+            break
+        key += [r for r in rows if r["verdict"] == v and r not in key][: 3 - len(key)]
+    items = []
+    for r in key[:3]:
+        cid = r.get("claim_id", "")
+        paper = f"paper {_esc(r['paper_value'])}, " if r.get("paper_value") else ""
+        items.append(
+            f"<li>{_verdict_html(r['verdict'])} {_esc(r.get('claim', ''))}: {paper}"
+            f"ours {_esc(r.get('ours', ''))}. <a href='#claim-{_esc(cid)}'>ledger {_esc(cid)}"
+            f"</a>; evidence: {_linked_evidence(r.get('evidence', ''), anchors)}</li>"
+        )
+    return (
+        f"<section id='verdict' aria-label='verdict'>{_tally_html(rows)}"
+        f"<div class='paragraph'>{paragraph}</div>{source}"
+        f"<h2 id='findings' style='margin-top:.6em'>Three findings to know</h2>"
+        f"<ol class='findings'>{''.join(items)}</ol></section>"
+    )
+
+
+# ----------------------------------------------------------------------------- Table 2
+
+_T2_ROWS = (
+    ("RMS/PV in the whole area (nm)", "rms_whole_nm", "pv_whole_nm"),
+    ("RMS/PV in the centre 240 x 240 mm (nm)", "rms_centre_nm", "pv_centre_nm"),
+    ("RMS/PV in the margin (nm)", "rms_margin_nm", "pv_margin_nm"),
+    ("Total time (min)", "total_time_min", None),
+)
+
+
+def _fmt(text: str, digits: int = 2) -> str:
+    try:
+        return f"{float(text):.{digits}f}"
+    except ValueError:
+        return text
+
+
+def table2_layout(rows: list[list[str]]) -> list[list[str]] | None:
+    """Table 2 in the paper's layout from ``table2_vs_paper.csv`` rows (header first).
+
+    Returns the body rows ``[label, case 1 ours, case 1 paper, case 2 ours, ...]`` (RMS/PV
+    as ``"rms/pv"``, times in min), or None if the table lacks ``case, quantity, ours,
+    paper``.
+    """
+    if not rows or not {"case", "quantity", "ours", "paper"} <= set(rows[0]):
+        return None
+    head = rows[0]
+    recs = [dict(zip(head, r)) for r in rows[1:]]
+    cases = list(dict.fromkeys(r["case"] for r in recs))
+    val = {(r["case"], r["quantity"]): (r["ours"], r["paper"]) for r in recs}
+    body = []
+    for label, a, b in _T2_ROWS:
+        row = [label]
+        for c in cases:
+            for i in (0, 1):
+                first = val.get((c, a), ("", ""))[i]
+                if b is None:
+                    row.append(_fmt(first, 1) if first else "")
+                else:
+                    second = val.get((c, b), ("", ""))[i]
+                    row.append(f"{_fmt(first)}/{_fmt(second)}" if first or second else "")
+        body.append(row)
+    return [["", *[f"{c} {w}" for c in cases for w in ("ours", "paper")]], *body]
+
+
+def _table2_html(build: Path, found: dict[str, Executed]) -> str:
+    path = confined(build, "paper_tables/table2_vs_paper.csv", what="table")
+    if not path.is_file():
+        return (
+            "<p class='note'>No Table 2 comparison in this run "
+            "(<code>paper_tables/table2_vs_paper.csv</code> is written by 07_figuring_2d).</p>"
+        )
+    rows = _read_csv(path)
+    layout = table2_layout(rows)
+    producer = next(
+        (x for x in found.values() if "paper_tables/table2_vs_paper.csv" in x.entry.outputs), None
+    )
+    link = (
+        f" &mdash; made by <a href='notebooks/{producer.entry.name}.html'>"
+        f"{producer.entry.name}</a> ({producer.mode} run)"
+        if producer
+        else ""
+    )
+    if layout is None:
+        return _table(rows) + f"<p class='meta'>table2_vs_paper{link}</p>"
+    cases = list(dict.fromkeys(h.rsplit(" ", 1)[0] for h in layout[0][1:]))
+    head1 = ["<tr><th rowspan='2' scope='col'>the paper's Table 2</th>"]
+    for c in cases:
+        p = PAPER_TABLE2.get(c)
+        setup = (
+            f"<br><span class='meta'>2n = {p['layers']}, W = {p['width_mm']:g} mm"
+            f"{' (crossed)' if p.get('crossed') else ''}</span>"
+            if p
+            else ""
+        )
+        head1.append(f"<th colspan='2' scope='colgroup'>{_esc(c)}{setup}</th>")
+    head1.append("</tr><tr>" + "<th>ours</th><th>paper</th>" * len(cases) + "</tr>")
+    body = "".join(
+        f"<tr><th scope='row'>{_esc(r[0])}</th>"
+        + "".join(f"<td class='num'>{_esc(v)}</td>" for v in r[1:])
+        + "</tr>"
+        for r in layout[1:]
+    )
+    return (
+        "<p>Cases as columns, as in the paper; each cell <em>ours</em> next to the "
+        "<em>paper</em>'s (RMS/PV in nm; times in min), on the one surface notebook "
+        "07_figuring_2d figures; the ledger's verdicts (C01-C21) use the ensemble of "
+        "surfaces instead.</p>"
+        f"<table class='table2'><thead>{''.join(head1)}</thead><tbody>{body}</tbody></table>"
+        f"<p class='meta'>the full comparison with ratios: "
+        f"<a href='#{_anchor('paper_tables/table2_vs_paper.csv')}'>table2_vs_paper</a>{link}</p>"
+    )
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def _caption_numbers(cap: FigureCaption, build: Path, by_id: dict[str, dict[str, str]]) -> str:
+    parts = []
+    claims = [by_id[c] for c in cap.claims if c in by_id]
+    if claims:
+        rows = "".join(
+            f"<tr><td><a href='#claim-{_esc(r.get('claim_id', ''))}'>"
+            f"{_esc(r.get('claim_id', ''))}</a></td><td>{_esc(r.get('claim', ''))}</td>"
+            f"<td class='num'>{_esc(r.get('paper_value', ''))}</td>"
+            f"<td class='num'>{_esc(r.get('ours', ''))}</td>"
+            f"{_verdict_html(r.get('verdict', ''), 'td')}"
+            "</tr>"
+            for r in claims
+        )
+        parts.append(
+            "<p class='meta'>the ledger's verdicts (numbers as its evidence says):</p>"
+            "<table class='claims'><thead><tr><th>claim</th><th>what the paper says</th>"
+            f"<th>paper</th><th>ours</th><th>verdict</th></tr></thead><tbody>{rows}</tbody>"
+            "</table>"
+        )
+    if cap.table:
+        path = confined(build, cap.table, what="caption table")
+        if path.is_file():
+            rows = _read_csv(path)
+            if rows:
+                head = rows[0]
+                keep = [i for i, h in enumerate(head) if not cap.columns or h in cap.columns]
+                body = [
+                    r
+                    for r in rows[1:]
+                    if all(dict(zip(head, r)).get(k) == v for k, v in cap.where.items())
+                ]
+                if body:
+                    parts.append(
+                        "<p class='meta'>this figure's run "
+                        f"(<code>{_esc(Path(cap.table).name)}</code>):</p>"
+                        + _table(
+                            [[head[i] for i in keep], *[[r[i] for i in keep] for r in body]],
+                            max_rows=12,
+                        )
+                    )
+    return "".join(parts)
+
+
+def _figure_html(rel: str, src_name: str, made_by: str, build: Path, by_id) -> str:
+    stem = Path(rel).stem
+    cap = caption_for(stem)
+    which = f"the paper's fig. {cap.paper_figure}" if cap.paper_figure else "ours only"
+    parts = [f"<p><strong>{_esc(stem)}</strong> ({which}). {_esc(cap.what)}</p>"]
+    numbers = _caption_numbers(cap, build, by_id)
+    if numbers:
+        parts.append(
+            "<div class='ours'><strong>Our numbers, the paper's beside them</strong>"
+            f"{numbers}</div>"
+        )
+    if cap.paper_caption:
+        paper_nums = (
+            f"<br><strong>The paper's numbers:</strong> {_esc(cap.paper_numbers)}"
+            if cap.paper_numbers
+            else ""
+        )
+        parts.append(
+            f"<p class='paper'><strong>The paper's caption (fig. {cap.paper_figure}):</strong> "
+            f"{_esc(cap.paper_caption)}{paper_nums}</p>"
+        )
+    parts.append(f"<p class='meta'><code>{_esc(rel)}</code> &mdash; {made_by}</p>")
+    return (
+        f"<figure id='{_anchor(rel)}'><img src='figures/{_esc(src_name)}' alt='{_esc(stem)}: "
+        f"{_esc(cap.what)}'><figcaption>{''.join(parts)}</figcaption></figure>"
+    )
+
+
+def _outputs_html(ex: Executed | None, e: NotebookEntry, build: Path, site: Path, nb, by_id) -> str:
     """Figures, tables and grids of one entry, copied into the site."""
     parts: list[str] = []
     page = f"notebooks/{e.name}.html"
@@ -407,28 +1055,22 @@ def _outputs_html(ex: Executed | None, e: NotebookEntry, build: Path, site: Path
     for rel in e.outputs:
         if rel in done:
             continue
-        src = build / rel
         stem = Path(rel).stem
         anchor = _cell_anchor(nb, stem) if nb is not None else ""
         made_by = (
             f'made by <a href="{page}{anchor}">{_esc(e.name)}</a>'
             if ex is not None
-            else "(notebook not run)"
+            else f"made by {_esc(e.name)} ({COMMITTED_LABEL})"
         )
+        src = confined(build, rel, what="output")
         if not src.is_file():
             parts.append(f"<p id='{_anchor(rel)}' class='note'>{_esc(rel)}: missing</p>")
             done.add(rel)
             continue
         suffix = src.suffix.lower()
         if suffix in _IMAGE_SUFFIXES:
-            dest = site / "figures" / src.name
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dest)
-            parts.append(
-                f"<figure id='{_anchor(rel)}'><img src='figures/{_esc(src.name)}' "
-                f"alt='{_esc(stem)}'><figcaption><code>{_esc(rel)}</code> &mdash; {made_by}"
-                "</figcaption></figure>"
-            )
+            _copy(src, site / "figures" / src.name)
+            parts.append(_figure_html(rel, src.name, made_by, build, by_id))
             done.add(rel)
         elif suffix in _TABLE_SUFFIXES:
             siblings = [
@@ -436,17 +1078,17 @@ def _outputs_html(ex: Executed | None, e: NotebookEntry, build: Path, site: Path
             ]
             links = []
             for r in siblings:
-                if (build / r).is_file():
-                    dest = site / "tables" / Path(r).name
-                    dest.parent.mkdir(parents=True, exist_ok=True)
-                    shutil.copyfile(build / r, dest)
+                sib = confined(build, r, what="output")
+                if sib.is_file():
+                    _copy(sib, site / "tables" / Path(r).name)
                     links.append(
                         f"<a href='tables/{_esc(Path(r).name)}'>{_esc(Path(r).suffix[1:])}</a>"
                     )
             csv_rel = next((r for r in siblings if r.endswith(".csv")), None)
+            csv_path = confined(build, csv_rel, what="output") if csv_rel else None
             table = (
-                _table(_read_csv(build / csv_rel), max_rows=MAX_TABLE_ROWS)
-                if csv_rel and (build / csv_rel).is_file()
+                _table(_read_csv(csv_path), max_rows=MAX_TABLE_ROWS)
+                if csv_path is not None and csv_path.is_file()
                 else ""
             )
             ids = "".join(f"<span id='{_anchor(r)}'></span>" for r in siblings[1:])
@@ -464,9 +1106,7 @@ def _outputs_html(ex: Executed | None, e: NotebookEntry, build: Path, site: Path
             )
             done.add(rel)
         else:
-            dest = site / "files" / src.name
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dest)
+            _copy(src, site / "files" / src.name)
             parts.append(
                 f"<p id='{_anchor(rel)}'><a href='files/{_esc(src.name)}'>{_esc(rel)}</a> "
                 f"&mdash; {made_by}</p>"
@@ -475,50 +1115,7 @@ def _outputs_html(ex: Executed | None, e: NotebookEntry, build: Path, site: Path
     return "".join(parts)
 
 
-def _claims_html(build: Path, site: Path) -> str:
-    csv_path, md_path = build / "paper_tables" / "claims.csv", build / "paper_tables" / "claims.md"
-    if csv_path.is_file():
-        (site / "tables").mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(csv_path, site / "tables" / "claims.csv")
-        return _table(_read_csv(csv_path)) + (
-            "<p class='meta'><a href='tables/claims.csv'>claims.csv</a></p>"
-        )
-    if md_path.is_file():
-        (site / "tables").mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(md_path, site / "tables" / "claims.md")
-        text = md_path.read_text(encoding="utf-8")
-        return (
-            f"<pre>{_esc(text)}</pre><p class='meta'><a href='tables/claims.md'>claims.md</a></p>"
-        )
-    return (
-        "<p class='note'>No claims ledger in this run (<code>paper_tables/claims.csv</code> "
-        "does not exist yet).</p>"
-    )
-
-
-def _table2_html(build: Path, found: dict[str, Executed]) -> str:
-    path = build / "paper_tables" / "table2_vs_paper.csv"
-    if not path.is_file():
-        return (
-            "<p class='note'>No Table 2 comparison in this run "
-            "(<code>paper_tables/table2_vs_paper.csv</code> is written by 07_figuring_2d).</p>"
-        )
-    rows = _read_csv(path)
-    producer = next(
-        (x for x in found.values() if "paper_tables/table2_vs_paper.csv" in x.entry.outputs), None
-    )
-    link = (
-        f" &mdash; made by <a href='notebooks/{producer.entry.name}.html'>"
-        f"{producer.entry.name}</a> ({producer.mode} run)"
-        if producer
-        else ""
-    )
-    return (
-        "<p>Each of our values (<em>ours</em>) next to the paper's (<em>paper</em>) and their "
-        f"ratio.</p>{_table(rows)}<p class='meta'>"
-        f"<a href='#{_anchor('paper_tables/table2_vs_paper.csv')}'>"
-        f"table2_vs_paper</a>{link}</p>"
-    )
+# ----------------------------------------------------------------------------- building the site
 
 
 def build_report(
@@ -534,31 +1131,46 @@ def build_report(
     build : path, optional
         Output root of the run (what ``reproduce --out`` was); default the last run of
         the two default roots, the repository (``make reproduce``) and ``build/quick/``
-        (``--quick``), by the date of their run logs.
+        (``--quick``), by the date of their run logs.  With no executed notebook there,
+        the report shows the committed outputs of that root (labelled so).
     out : path, optional
-        Report folder; default ``build/report/`` in the repository.
+        Report folder; default ``build/report/`` in the repository.  It must be new,
+        empty or made by the report (:data:`MARKER`), and must not be or hold an input.
+
+    Raises
+    ------
+    ReportError
+        Nothing to report, a refused path (outside the root, a symbolic link), a refused
+        ``--out``, an unreadable file, or a page that would load a remote resource.
     """
     build = Path(build).resolve() if build is not None else last_run_root()
-    site = Path(out).resolve() if out is not None else REPORT_OUT
+    site = Path(os.path.abspath(out)) if out is not None else REPORT_OUT
     if not build.is_dir():
         raise ReportError(f"--build {build}: not a folder")
     found_list = find_executed(build, manifest)
-    if not found_list:
+    if not found_list and not any(_exists(build, o) for e in manifest for o in e.outputs):
         raise ReportError(
-            f"no executed notebooks under {build / 'build' / 'notebooks'}: run "
+            f"no executed notebooks under {build / 'build' / 'notebooks'} and no committed "
+            f"outputs (figures/, paper_tables/) under {build}: run "
             "`make reproduce` (or python -m vsibf reproduce) first"
         )
     found = {x.entry.name: x for x in found_list}
-    if site.exists() and not site.is_dir():
-        raise ReportError(f"--out {site}: is a file, not a folder")
+    check_out(
+        site,
+        roots=[build, REPO_ROOT],
+        folders=[build / "figures", build / "paper_tables", build / reproduce.EXECUTED_DIR],
+    )
     try:
         site.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{site.name}.tmp", dir=site.parent))
     except OSError as exc:
         raise ReportError(f"--out {site}: cannot create it: {exc.strerror}") from None
-    tmp = site.with_name(f".{site.name}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
     try:
         _build_into(tmp, build, manifest, found)
+        (tmp / MARKER).write_text(
+            "Made by python -m vsibf report; the next build replaces this folder.\n",
+            encoding="utf-8",
+        )
         problems = check_site(tmp)
         if problems:
             raise ReportError(f"the report has {len(problems)} problem(s): {problems[:5]}")
@@ -569,21 +1181,79 @@ def build_report(
 
 
 def _swap(tmp: Path, site: Path) -> None:
-    """Put the new folder in place; the old one is removed only after the rename."""
-    old = site.with_name(f".{site.name}.old{os.getpid()}")
+    """Put the new folder in place; the old one (made by the report) is removed after."""
     if site.exists():
+        if any(site.iterdir()) and not (site / MARKER).is_file():  # changed since check_out
+            raise ReportError(f"--out {site}: not empty and not made by the report; refused")
+        old = Path(tempfile.mkdtemp(prefix=f".{site.name}.old", dir=site.parent))
         os.replace(site, old)
-    os.replace(tmp, site)
-    shutil.rmtree(old, ignore_errors=True)
+        os.replace(tmp, site)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, site)
+
+
+def _where(build: Path) -> str:
+    """The run's root as the page names it (never an absolute path)."""
+    if build.resolve() == REPO_ROOT.resolve():
+        return "the repository"
+    if build.resolve().is_relative_to(REPO_ROOT.resolve()):
+        return build.resolve().relative_to(REPO_ROOT.resolve()).as_posix() + "/"
+    return build.name + "/"
+
+
+def _provenance_html(build: Path, manifest, found: dict[str, Executed]) -> str:
+    platform_path = confined(build, "paper_tables/PLATFORM.md", what="platform file")
+    platform = ""
+    if platform_path.is_file():
+        import mistune
+
+        md = platform_path.read_text(encoding="utf-8", errors="replace")
+        platform = (
+            "<details open><summary>the platform they came from "
+            "(<code>paper_tables/PLATFORM.md</code>)</summary>"
+            f"{sanitise(mistune.html(md))}</details>"
+        )
+    if not found:
+        minutes = sum(e.est_minutes for e in manifest)
+        return (
+            "<div class='note provenance' id='provenance'><p><strong>Committed outputs, not "
+            f"re-run on this machine.</strong> The figures and tables of {_where(build)} "
+            "(<code>figures/</code>, <code>paper_tables/</code>) as committed; no notebook ran "
+            f"here. <code>make reproduce</code> regenerates them (about {minutes:.0f} min), "
+            f"then <code>make report</code> shows that run.</p>{platform}</div>"
+        )
+    modes = sorted({x.mode for x in found.values()})
+    missing = [e.name for e in manifest if e.name not in found]
+    rest = (
+        f" The other {len(missing)} are shown from their committed outputs ({COMMITTED_LABEL})."
+        if missing
+        else ""
+    )
+    quick = (
+        " These are <strong>quick</strong> runs (small parameters for the tests): the numbers "
+        "are not the paper's."
+        if "quick" in modes
+        else ""
+    )
+    cls = "note provenance" if quick or missing else "provenance meta"
+    return (
+        f"<div class='{cls}' id='provenance'><p>From the executed notebooks of the run in "
+        f"{_esc(_where(build))}: {len(found)} of {len(manifest)} notebooks "
+        f"({' and '.join(modes)} run).{rest}{quick}</p>{platform}</div>"
+    )
 
 
 def _build_into(
     site: Path, build: Path, manifest: Sequence[NotebookEntry], found: dict[str, Executed]
 ) -> None:
-    exporter = _exporter()
+    exporter = _exporter() if found else None
     css_files: dict[str, str] = {}
     sections: list[str] = []
     toc: list[str] = []
+    ledger = _ledger(build)
+    by_id = {r.get("claim_id", ""): r for r in ledger[1]} if ledger else {}
+    anchors = _evidence_anchors(manifest)
     for e in manifest:
         ex = found.get(e.name)
         nb = None
@@ -592,43 +1262,35 @@ def _build_into(
             _write(site / "notebooks" / f"{e.name}.html", page)
         toc.append(
             f"<li><a href='#{_esc(e.name)}'>{_esc(e.name)}</a>: {_esc(e.description)}"
-            f"{'' if ex else ' <em>(not run)</em>'}</li>"
+            f"{'' if ex else f' <em>({COMMITTED_LABEL})</em>'}</li>"
         )
         head = (
             f"<p class='meta'>executed notebook: <a href='notebooks/{_esc(e.name)}.html'>"
             f"{_esc(e.name)}</a> ({ex.mode} run)</p><details><summary>parameters it ran "
             f"with</summary>{_params_table(ex)}</details>"
             if ex
-            else "<p class='note'>not run in this build: no executed notebook.</p>"
+            else f"<p class='meta'>{COMMITTED_LABEL}; source <code>notebooks/{_esc(e.name)}.py"
+            "</code> (the defaults of its parameters cell).</p>"
         )
         sections.append(
             f"<section id='{_esc(e.name)}'><h2>{_esc(e.name)}: {_esc(e.description)}</h2>"
-            f"{head}{_outputs_html(ex, e, build, site, nb)}</section>"
+            f"{head}{_outputs_html(ex, e, build, site, nb, by_id)}</section>"
         )
     for name, css in css_files.items():
         _write(site / "_static" / name, css)
-    modes = sorted({x.mode for x in found.values()})
-    mode_note = (
-        "<p class='note'>These are <strong>quick</strong> runs (small parameters for the "
-        "tests): the numbers are not the paper's.</p>"
-        if "quick" in modes
-        else ""
-    )
     index = (
         "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
         "<meta name='viewport' content='width=device-width, initial-scale=1'>"
         "<title>vsibf: variable-spot ion beam figuring, the compendium's results</title>"
         f"<style>{_INDEX_CSS}</style></head><body>"
-        "<h1>Variable-spot ion beam figuring: the compendium's results</h1>"
-        "<p>Every figure and table of the compendium as the last run made them, each linked "
-        "to the executed notebook that made it, with the parameters it ran with. Built by "
-        "<code>make report</code> from the executed notebooks of <code>make reproduce</code>."
-        f"</p>{mode_note}"
+        "<h1>Variable-spot ion beam figuring (Wu, Qiu, Fu): does the paper hold?</h1>"
+        f"{_provenance_html(build, manifest, found)}"
+        f"{_verdict_html_block(build, ledger, anchors)}"
         "<h2 id='claims'>Claims ledger</h2>"
-        f"{_claims_html(build, site)}"
-        "<h2 id='table2'>Table 2: ours next to the paper's</h2>"
-        f"{_table2_html(build, found)}"
-        f"<h2 id='contents'>Notebooks</h2><ul>{''.join(toc)}</ul>"
+        f"{_ledger_html(ledger, anchors, site, build)}"
+        "<section id='table2-section'><h2 id='table2'>Table 2: ours next to the paper's</h2>"
+        f"{_table2_html(build, found)}</section>"
+        f"<h2 id='contents'>Notebooks, their figures and tables</h2><ul>{''.join(toc)}</ul>"
         f"{''.join(sections)}</body></html>\n"
     )
     _write(site / "index.html", index)

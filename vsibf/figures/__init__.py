@@ -5,5 +5,6 @@ Every function returns a ``matplotlib.figure.Figure``; notebooks save it with
 """
 
 from ._style import FIG_DPI, save_figure, style_context
+from .captions import CAPTIONS, FigureCaption, caption_for
 
-__all__ = ["FIG_DPI", "save_figure", "style_context"]
+__all__ = ["CAPTIONS", "FIG_DPI", "FigureCaption", "caption_for", "save_figure", "style_context"]
