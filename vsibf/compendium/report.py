@@ -839,10 +839,14 @@ def _verdict_html_block(build: Path, ledger, anchors: dict[str, str]) -> str:
     """The first screen: tally, one-paragraph verdict, three key findings."""
     rows = ledger[1] if ledger and "verdict" in ledger[0] else []
     if not rows:
+        why = (
+            "no claims ledger in this run"
+            if ledger is None
+            else "the claims ledger has no verdict column"
+        )
         return (
-            "<section id='verdict'><p class='note'>No claims ledger in this run: no verdict "
-            "to show (notebook 13_claims_ledger writes <code>paper_tables/claims.csv</code>)."
-            "</p></section>"
+            f"<section id='verdict'><p class='note'>No verdict to show: {why} (notebook "
+            "13_claims_ledger writes <code>paper_tables/claims.csv</code>).</p></section>"
         )
     paragraph = _readme_paragraph() if build.resolve() == REPO_ROOT.resolve() else None
     if paragraph:
@@ -890,6 +894,8 @@ _T2_ROWS = (
 
 
 def _fmt(text: str, digits: int = 2) -> str:
+    if not text:
+        return "\u2013"
     try:
         return f"{float(text):.{digits}f}"
     except ValueError:
@@ -909,6 +915,9 @@ def table2_layout(rows: list[list[str]]) -> list[list[str]] | None:
     recs = [dict(zip(head, r)) for r in rows[1:]]
     cases = list(dict.fromkeys(r["case"] for r in recs))
     val = {(r["case"], r["quantity"]): (r["ours"], r["paper"]) for r in recs}
+    known = {q for _, a, b in _T2_ROWS for q in (a, b) if q}
+    if not known & {q for _, q in val}:
+        return None
     body = []
     for label, a, b in _T2_ROWS:
         row = [label]
@@ -916,10 +925,10 @@ def table2_layout(rows: list[list[str]]) -> list[list[str]] | None:
             for i in (0, 1):
                 first = val.get((c, a), ("", ""))[i]
                 if b is None:
-                    row.append(_fmt(first, 1) if first else "")
+                    row.append(_fmt(first, 1))
                 else:
                     second = val.get((c, b), ("", ""))[i]
-                    row.append(f"{_fmt(first)}/{_fmt(second)}" if first or second else "")
+                    row.append(f"{_fmt(first)}/{_fmt(second)}")
         body.append(row)
     return [["", *[f"{c} {w}" for c in cases for w in ("ours", "paper")]], *body]
 
