@@ -3,8 +3,9 @@
 #                    go through ARGS, e.g.
 #                    make reproduce ARGS='--only 09_hardware_calibration -p port=/dev/ttyUSB0'
 #                    make reproduce ARGS=--quick      (small run into build/quick/)
-#   make report      static HTML report of the last run in build/report/ (ARGS as for
-#                    python -m vsibf report, e.g. ARGS='--build build/quick')
+#   make report      static HTML report of the last run in build/report/, or of the
+#                    committed figures/ and paper_tables/ when nothing ran here (ARGS as
+#                    for python -m vsibf report, e.g. ARGS='--build build/quick')
 #   make test        ruff (lint, format), unit tests + notebooks with quick parameters
 #   make lab         JupyterLab on notebooks/ (for teaching)
 PYTHON ?= python3
@@ -30,12 +31,20 @@ venv: $(STAMP)
 reproduce: $(STAMP)
 	$(PY) -m vsibf reproduce $(ARGS)
 
-$(REPORTSTAMP): $(STAMP)
-	$(PY) -m pip install --quiet --disable-pip-version-check -c $(CONSTRAINTS) -e ".[report]"
+# The report needs only the package and its report extra (no test or lab tools); pip's and
+# the build backend's chatter goes to a log, shown only if the install fails.  Works on a
+# fresh clone at once: with no run, the report shows the committed figures and tables.
+REPORTLOG := $(VENV)/report-install.log
+$(REPORTSTAMP): $(PY) pyproject.toml $(CONSTRAINTS)
+	@echo "make report: installing vsibf[report] into $(VENV) (log: $(REPORTLOG))"
+	@{ $(PY) -m pip install --quiet --disable-pip-version-check --upgrade "pip>=24" && \
+	   $(PY) -m pip install --quiet --disable-pip-version-check -c $(CONSTRAINTS) -e ".[report]"; \
+	 } > $(REPORTLOG) 2>&1 || { tail -n 30 $(REPORTLOG); \
+	   echo "make report: install failed, see $(REPORTLOG)"; exit 1; }
 	@touch $(REPORTSTAMP)
 
 report: $(REPORTSTAMP)
-	$(PY) -m vsibf report $(ARGS)
+	@$(PY) -m vsibf report $(ARGS)
 
 # Style first (seconds), then the suite: ruff lint + format check, then pytest.
 test: $(STAMP)
