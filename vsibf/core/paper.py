@@ -51,4 +51,7 @@ PAPER_TABLE2 = {
 #: The paper's etch-rate optimum (fig. 11), nm/s, and its RMSD, nm.
 PAPER_ETCH_RATE_OPTIMUM = {"rate1_nm_s": 1.6, "rate2_nm_s": 1.3, "rmsd_nm": 0.9}
 
-__all__ = ["PAPER_ETCH_RATE_OPTIMUM", "PAPER_TABLE2"]
+#: The paper's fig. 11 valley: "many lowlands around the line x + y = 2.9" (r1 + r2, nm/s).
+PAPER_ETCH_RATE_VALLEY_NM_S = 2.9
+
+__all__ = ["PAPER_ETCH_RATE_OPTIMUM", "PAPER_ETCH_RATE_VALLEY_NM_S", "PAPER_TABLE2"]

@@ -15,12 +15,15 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 from matplotlib.figure import Figure
+from matplotlib import patheffects
+from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
-from matplotlib.ticker import FormatStrFormatter
+from matplotlib.ticker import FormatStrFormatter, MaxNLocator
 
+from ..core.paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_ETCH_RATE_VALLEY_NM_S, PAPER_TABLE2
 from ..maps.aperture import APERTURE_COORD, masked
 from ..maps.grid import cell_edges, map_coords, part_extent
-from ..maps.metrics import centre_mask
+from ..maps.metrics import centre_mask, pv, rms
 from ..programming.scan import belt_maps, program, programmed_map, raster
 from ._style import style_context
 
@@ -60,7 +63,8 @@ def show_map(
     ax.set_xlabel("$x_1$ (mm)")
     ax.set_ylabel("$x_2$ (mm)")
     ax.set_aspect("equal")
-    ax.figure.colorbar(im, ax=ax, label=label, shrink=0.8)
+    # Full height (no shrink): constrained layout then reserves room for the label.
+    ax.figure.colorbar(im, ax=ax, label=label, fraction=0.046, pad=0.03)
     return im
 
 
@@ -129,7 +133,11 @@ def fig04_scan_path_programming(
 def fig07_error_maps(
     desired: xr.DataArray, programmed: xr.DataArray, predicted: xr.DataArray, title: str = ""
 ) -> Figure:
-    """(a) desired, (b) programmed, (c) predicted and (d) error (desired - predicted) maps."""
+    """(a) desired, (b) programmed, (c) predicted and (d) error (desired - predicted) maps.
+
+    Maps in nm on ``x1``, ``x2`` (mm); panel (d) gives the error's RMS (about its mean) and
+    PV, nm, as Table 2 does.
+    """
     err = _on_aperture(desired - predicted)
     desired = _on_aperture(desired)
     vmin, vmax = float(desired.min()), float(desired.max())
@@ -143,7 +151,8 @@ def fig07_error_maps(
         show_map(
             axs[1, 1],
             err,
-            f"(d) error (mean {m:.2f} nm)",
+            f"(d) error: RMS {rms(err.values):.2f} nm, PV {pv(err.values):.2f} nm\n"
+            f"(mean {m:.2f} nm, the colour scale's centre)",
             cmap="RdBu_r",
             vmin=m - lim,
             vmax=m + lim,
@@ -153,32 +162,79 @@ def fig07_error_maps(
     return fig
 
 
-def fig08_error_distribution(errors: Mapping[str, xr.DataArray], bins: int = 80) -> Figure:
-    """Histogram of the etch-depth differences (desired - predicted), piston removed, per case."""
+def fig08_error_distribution(
+    errors: Mapping[str, xr.DataArray],
+    bins: int = 80,
+    *,
+    paper_rms_nm: Mapping[str, float] | None = None,
+) -> Figure:
+    """Histogram of the etch-depth differences (desired - predicted), piston removed, per case.
+
+    Parameters
+    ----------
+    errors : mapping of str to DataArray
+        Error maps (nm) by case name.
+    bins : int
+        Number of histogram bins.
+    paper_rms_nm : mapping, optional
+        The paper's whole-area RMS (nm) by case name, drawn as dotted lines at +-RMS in the
+        case's colour (ours dashed); default the paper's Table 2 for the names it has.
+    """
+    if paper_rms_nm is None:
+        paper_rms_nm = {k: v["rms_whole_nm"] for k, v in PAPER_TABLE2.items() if k in errors}
 
     def finite(e):
         v = np.asarray(_on_aperture(e).values).ravel()
         return v[np.isfinite(v)]
 
     with style_context():
-        fig, ax = plt.subplots(figsize=(5.6, 3.6), constrained_layout=True)
+        fig, ax = plt.subplots(figsize=(6.4, 3.8), constrained_layout=True)
         all_v = np.concatenate([finite(e) - float(finite(e).mean()) for e in errors.values()])
         lim = float(np.percentile(np.abs(all_v), 99.9))
         edges = np.linspace(-lim, lim, bins + 1)
-        for name, e in errors.items():
+        for i, (name, e) in enumerate(errors.items()):
             v = finite(e) - float(finite(e).mean())
+            ours = float(np.sqrt(np.mean(v * v)))
+            color = f"C{i}"
+            paper = paper_rms_nm.get(name)
             ax.hist(
                 v,
                 bins=edges,
                 histtype="step",
                 lw=1.2,
                 density=True,
-                label=f"{name}: RMS {np.sqrt(np.mean(v * v)):.2f} nm",
+                color=color,
+                label=f"{name}: RMS {ours:.2f} nm"
+                + (f" (paper {paper:.2f} nm)" if paper is not None else ""),
             )
+            for sign in (-1, 1):
+                ax.axvline(sign * ours, color=color, ls="--", lw=0.8)
+                if paper is not None:
+                    ax.axvline(sign * paper, color=color, ls=":", lw=1.2)
+        ax.set_xlim(-lim, lim)
         ax.set_xlabel("etch-depth difference about its mean (nm)")
         ax.set_ylabel("probability density (1/nm)")
-        ax.legend(loc="upper left", frameon=False)
+        handles, labels = ax.get_legend_handles_labels()
+        handles += [
+            Line2D([], [], color="0.3", ls="--", lw=0.8),
+            Line2D([], [], color="0.3", ls=":", lw=1.2),
+        ]
+        labels += ["\u00b1RMS, ours", "\u00b1RMS, the paper's Table 2"]
+        fig.legend(handles, labels, loc="outside right upper", frameon=False)
     return fig
+
+
+#: One colour and one marker per number of layers 2n (colour-blind safe, told apart in grey).
+_LAYER_STYLE = (
+    ("#0072B2", "o"),
+    ("#E69F00", "s"),
+    ("#009E73", "^"),
+    ("#CC79A7", "D"),
+    ("#56B4E9", "v"),
+    ("#D55E00", "P"),
+)
+#: Markers of the paper's three cases (our RMSD at the paper's W, 2n, crossing).
+_CASE_MARKERS = {"case 1": "X", "case 2": "*", "case 3": "h"}
 
 
 def fig09_programming_rmsd(
@@ -187,18 +243,19 @@ def fig09_programming_rmsd(
     """RMSD of desired and programmed maps over ``W`` and ``2n``, crossed (dashed) or not.
 
     ``df`` from :func:`vsibf.pipeline.case.programming_rmsd_grid`; ``cases`` are
-    ``(label, width_mm, layers, crossed)`` points to mark.
+    ``(label, width_mm, layers, crossed)`` points to mark: our RMSD at the paper's setting
+    of each case (the paper's fig. 9 draws curves only, it gives no value to mark).  One
+    legend below both panels.
     """
-    colors = plt.get_cmap("viridis")
     ns = sorted(df["layers"].unique())
     with style_context():
-        fig, axs = plt.subplots(1, 2, figsize=(8.4, 3.5), constrained_layout=True, sharey=True)
+        fig, axs = plt.subplots(1, 2, figsize=(8.6, 4.2), constrained_layout=True, sharey=True)
         for ax, col, title in (
             (axs[0], "rmsd_programmed_nm", "(a) belt-averaged programmed map"),
             (axs[1], "rmsd_superposed_nm", "(b) superposed line cross-profiles"),
         ):
             for i, n in enumerate(ns):
-                c = colors(i / max(1, len(ns) - 1) * 0.85)
+                c, mk = _LAYER_STYLE[i % len(_LAYER_STYLE)]
                 for crossed, ls in ((False, "-"), (True, "--")):
                     sub = df[(df["layers"] == n) & (df["crossed"] == crossed)].sort_values(
                         "width_mm"
@@ -207,26 +264,45 @@ def fig09_programming_rmsd(
                         sub["width_mm"],
                         sub[col],
                         ls,
-                        marker="o",
-                        ms=3,
+                        marker=mk,
+                        ms=3.5,
+                        mfc="white" if crossed else c,
                         color=c,
-                        label=f"2n = {n}{' crossed' if crossed else ''}",
+                        label=f"2n = {n}{', crossed' if crossed else ''}",
                     )
             for label, w, n, crossed in cases:
                 row = df[(df["width_mm"] == w) & (df["layers"] == n) & (df["crossed"] == crossed)]
                 if not row.empty:
                     y = float(row[col].iloc[0])
-                    ax.plot([w], [y], "x", color="r", ms=9, mew=2, zorder=5)
-                    # Cases 1 and 2 share W = 24 mm: put their labels on opposite sides.
-                    offset = {"case 1": (6, -12), "case 2": (-34, 8)}.get(label, (4, 6))
-                    ax.annotate(label, (w, y), textcoords="offset points", xytext=offset, color="r")
+                    ax.plot(
+                        [w],
+                        [y],
+                        _CASE_MARKERS.get(label, "X"),
+                        color="k",
+                        mfc="none",
+                        ms=11,
+                        mew=1.3,
+                        zorder=5,
+                        label=f"{label} (W = {w:g} mm, 2n = {n}{', crossed' if crossed else ''})"
+                        ": ours",
+                    )
+                    # Cases 1 and 2 share W = 24 mm: their numbers go on opposite sides.
+                    offset = {"case 1": (-16, -14), "case 2": (9, 5)}.get(label, (9, -12))
+                    ax.annotate(
+                        label.replace("case ", "#"),
+                        (w, y),
+                        textcoords="offset points",
+                        xytext=offset,
+                        fontsize=7,
+                    )
             ax.set_xlabel("width of removal function $W$ (mm)")
             ax.set_title(title)
             ax.set_yscale("log")
             ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
             ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
         axs[0].set_ylabel("RMSD desired vs programmed (nm)")
-        axs[1].legend(fontsize=7, ncol=2, frameon=False, loc="lower right")
+        handles, labels = axs[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=7, frameon=False)
     return fig
 
 
@@ -236,12 +312,18 @@ def fig10_centre_and_margin(
     title: str = "",
     *,
     centre_margin_mm: float | None = None,
+    paper: Mapping[str, float] | None = None,
 ) -> Figure:
     """(a) centre and (b) margin of an error map (piston removed over the whole aperture).
 
     The centre is the square of side ``centre_size_mm`` or, with ``centre_margin_mm``,
-    the clear aperture eroded by that width (see :mod:`vsibf.maps.metrics`).
+    the clear aperture eroded by that width (see :mod:`vsibf.maps.metrics`).  Each panel's
+    title gives our RMS/PV (nm) and the paper's (``paper``: ``rms_centre_nm``,
+    ``pv_centre_nm``, ``rms_margin_nm``, ``pv_margin_nm``; default the paper's Table 2 row
+    when ``title`` names one of its cases).
     """
+    if paper is None:
+        paper = PAPER_TABLE2.get(title.strip())
     error = _on_aperture(error)
     e = error - float(error.mean())
     if centre_margin_mm is None:
@@ -253,24 +335,19 @@ def fig10_centre_and_margin(
     centre = e.where(c, drop=True)
     margin = e.where(~c)
     lim = float(np.nanmax(np.abs(e.values)))
+
+    def heading(part: str, name: str, da: xr.DataArray) -> str:
+        text = f"{part} {name}\nours: RMS/PV {rms(da.values):.2f}/{pv(da.values):.2f} nm"
+        key = "centre" if part == "(a)" else "margin"
+        if paper and f"rms_{key}_nm" in paper:
+            text += f"; paper {paper[f'rms_{key}_nm']:.2f}/{paper[f'pv_{key}_nm']:.2f} nm"
+        return text
+
     with style_context():
-        fig, axs = plt.subplots(1, 2, figsize=(8.2, 3.6), constrained_layout=True)
+        fig, axs = plt.subplots(1, 2, figsize=(8.6, 4.0), constrained_layout=True)
+        show_map(axs[0], centre, heading("(a)", label, centre), cmap="RdBu_r", vmin=-lim, vmax=lim)
         show_map(
-            axs[0],
-            centre,
-            f"(a) {label}: RMS {float(np.sqrt(((centre - centre.mean()) ** 2).mean())):.2f} nm",
-            cmap="RdBu_r",
-            vmin=-lim,
-            vmax=lim,
-        )
-        mv = margin.values[np.isfinite(margin.values)]
-        show_map(
-            axs[1],
-            margin,
-            f"(b) margin: RMS {float(np.std(mv)):.2f} nm",
-            cmap="RdBu_r",
-            vmin=-lim,
-            vmax=lim,
+            axs[1], margin, heading("(b)", "margin", margin), cmap="RdBu_r", vmin=-lim, vmax=lim
         )
         x1, x2 = map_coords(e)
         lo1, hi1 = part_extent(x1)
@@ -284,19 +361,49 @@ def fig11_etch_rate_tuning(
     grid: xr.DataArray,
     closed_form: tuple[float, float, float],
     paper: tuple[float, float] | None = None,
+    *,
+    paper_rmsd_nm: float | None = PAPER_ETCH_RATE_OPTIMUM["rmsd_nm"],
+    paper_valley_nm_s: float | None = PAPER_ETCH_RATE_VALLEY_NM_S,
 ) -> Figure:
-    """RMSD over the two programmings' maximum etch rates: lowlands, grid, closed-form optimum."""
+    """RMSD (nm) over the two programmings' maximum etch rates r1, r2 (nm/s).
+
+    Filled contours at round levels with a colour bar; our valley (the closed form's
+    ``r1 + r2``), the grid minimum and the closed-form optimum; the paper's best point
+    ``paper`` (with ``paper_rmsd_nm``) and its valley ``r1 + r2 = paper_valley_nm_s``.
+    The axes show non-negative rates only, widened to hold the paper's point.
+    """
     r1, r2 = grid.rate1_nm_s.values, grid.rate2_nm_s.values
-    i, j = np.unravel_index(int(np.argmin(grid.values)), grid.shape)
+    values = np.asarray(grid.values, dtype=float)
+    i, j = np.unravel_index(int(np.nanargmin(values)), values.shape)
+    lo1, hi1 = max(0.0, float(r1.min())), float(r1.max())
+    lo2, hi2 = max(0.0, float(r2.min())), float(r2.max())
+    if paper is not None:
+        lo1, hi1 = min(lo1, paper[0]), max(hi1, paper[0] * 1.05)
+        lo2, hi2 = min(lo2, paper[1]), max(hi2, paper[1] * 1.05)
     with style_context():
-        fig, ax = plt.subplots(figsize=(5.4, 4.4), constrained_layout=True)
-        levels = np.quantile(grid.values, np.linspace(0, 1, 16))
-        cs = ax.contourf(r1, r2, grid.values.T, levels=np.unique(levels), cmap="viridis")
-        ax.contour(r1, r2, grid.values.T, levels=np.unique(levels), colors="k", linewidths=0.3)
-        fig.colorbar(cs, ax=ax, label="RMSD (nm)")
+        fig, ax = plt.subplots(figsize=(6.0, 4.8), constrained_layout=True)
+        levels = MaxNLocator(nbins=14, steps=[1, 2, 2.5, 5, 10]).tick_values(
+            float(np.nanmin(values)), float(np.nanmax(values))
+        )
+        cs = ax.contourf(r1, r2, values.T, levels=levels, cmap="viridis", extend="neither")
+        ax.contour(r1, r2, values.T, levels=levels, colors="k", linewidths=0.3)
+        cbar = fig.colorbar(cs, ax=ax, label="RMSD (nm)")
+        cbar.ax.yaxis.set_major_locator(MaxNLocator(nbins=8, steps=[1, 2, 2.5, 5, 10]))
+        xx = np.array([lo1, hi1])
         s = closed_form[0] + closed_form[1]
-        xx = np.array([r1.min(), r1.max()])
-        ax.plot(xx, s - xx, "w--", lw=1, label=f"$r_1 + r_2$ = {s:.2f} nm/s")
+        outline = [patheffects.withStroke(linewidth=2.6, foreground="k")]
+        ax.plot(
+            xx, s - xx, "w--", lw=1, path_effects=outline, label=f"ours: $r_1 + r_2$ = {s:.2f} nm/s"
+        )
+        if paper_valley_nm_s is not None:
+            ax.plot(
+                xx,
+                paper_valley_nm_s - xx,
+                ":",
+                color="orange",
+                lw=1.6,
+                label=f"paper's valley: $r_1 + r_2$ = {paper_valley_nm_s:g} nm/s",
+            )
         ax.plot(
             r1[i],
             r2[j],
@@ -305,7 +412,8 @@ def fig11_etch_rate_tuning(
             mec="w",
             ms=9,
             mew=1.5,
-            label=f"grid min ({r1[i]:.3f}, {r2[j]:.3f}): {grid.values[i, j]:.3f} nm",
+            path_effects=outline,
+            label=f"grid min ({r1[i]:.2f}, {r2[j]:.2f}) nm/s: {values[i, j]:.2f} nm",
         )
         ax.plot(
             closed_form[0],
@@ -315,22 +423,26 @@ def fig11_etch_rate_tuning(
             ms=10,
             mew=2,
             label=(
-                f"closed form ({closed_form[0]:.3f}, {closed_form[1]:.3f}): {closed_form[2]:.3f} nm"
+                f"closed form ({closed_form[0]:.2f}, {closed_form[1]:.2f}) nm/s: "
+                f"{closed_form[2]:.2f} nm"
             ),
         )
-        if (
-            paper is not None
-            and r1.min() <= paper[0] <= r1.max()
-            and r2.min() <= paper[1] <= r2.max()
-        ):
+        if paper is not None:
+            extra = f": {paper_rmsd_nm:g} nm" if paper_rmsd_nm is not None else ""
             ax.plot(
-                *paper, "+", color="orange", ms=10, mew=2, label=f"paper ({paper[0]}, {paper[1]})"
+                *paper,
+                "P",
+                color="orange",
+                mec="k",
+                ms=10,
+                mew=0.8,
+                label=f"paper's best ({paper[0]:g}, {paper[1]:g}) nm/s{extra}",
             )
-        ax.set_xlim(r1.min(), r1.max())
-        ax.set_ylim(r2.min(), r2.max())
-        ax.set_xlabel("max. etch rate, programming #1 (nm/s)")
-        ax.set_ylabel("max. etch rate, programming #2 (nm/s)")
-        ax.legend(fontsize=7, loc="lower left", framealpha=0.8)
+        ax.set_xlim(lo1, hi1)
+        ax.set_ylim(lo2, hi2)
+        ax.set_xlabel("max. etch rate $r_1$, programming #1 (nm/s)")
+        ax.set_ylabel("max. etch rate $r_2$, programming #2 (nm/s)")
+        fig.legend(loc="outside lower center", ncols=2, fontsize=7, frameon=False)
     return fig
 
 
