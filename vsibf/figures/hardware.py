@@ -20,7 +20,7 @@ def calibration_figure(ds: xr.Dataset) -> Figure:
     Parameters
     ----------
     ds : xarray.Dataset
-        Output of :func:`vsibf.hardware.calibration.analyse` (deviations in um, positions
+        Output of :func:`vsibf.hardware.calibration.analyse` (deviations in µm, positions
         in mm, dynamics samples in s and mm).
 
     Returns
@@ -64,23 +64,23 @@ def calibration_figure(ds: xr.Dataset) -> Figure:
                     )
             ax.axhline(0, color="0.6", lw=0.5)
             ax.set_xlabel("target position P (mm)")
-        axes[0].set_ylabel("deviation (um)")
+        axes[0].set_ylabel("deviation (\u00b5m)")
         axes[0].set_title("(a) ISO 230-2 deviations")
         axes[0].text(
             0.97,
             0.04,
-            f"g = {g:.5f}\nE = {ds.attrs['E_um']:.1f} um\nA = {ds.attrs['A_um']:.1f} um",
+            f"g = {g:.5f}\nE = {ds.attrs['E_um']:.1f} \u00b5m\nA = {ds.attrs['A_um']:.1f} \u00b5m",
             transform=axes[0].transAxes,
             ha="right",
             va="bottom",
             fontsize=7,
         )
-        axes[1].set_ylabel("residual of the linear fit (um)")
+        axes[1].set_ylabel("residual of the linear fit (\u00b5m)")
         axes[1].set_title("(b) after gear, offset, backlash")
         axes[1].text(
             0.03,
             0.96,
-            f"b = {1000 * b:.1f} um, R = {ds.attrs['R_um']:.1f} um",
+            f"b = {1000 * b:.1f} \u00b5m, R = {ds.attrs['R_um']:.1f} \u00b5m",
             transform=axes[1].transAxes,
             ha="left",
             va="top",
@@ -100,28 +100,44 @@ def calibration_figure(ds: xr.Dataset) -> Figure:
                 ts, xs = t[sel], x[sel]
                 # speed over ~0.5 s windows of the status polls (positions are whole steps)
                 w = max(1, int(round(0.5 / max(np.median(np.diff(ts)), 1e-9))))
-                v = (xs[w:] - xs[:-w]) / (ts[w:] - ts[:-w]) * spm * d
+                # signed speed: the down run below zero, so the two runs do not overlap
+                v = (xs[w:] - xs[:-w]) / (ts[w:] - ts[:-w]) * spm
+                # About 60 polled speeds per run, drawn over the fitted curve (zorder).
+                step = max(1, len(v) // 60)
                 ax.plot(
-                    0.5 * (ts[w:] + ts[:-w]),
-                    v,
-                    ".",
-                    ms=1.5,
+                    0.5 * (ts[w:] + ts[:-w])[::step],
+                    v[::step],
+                    "o",
+                    ms=2.2,
+                    mfc="none",
+                    mew=0.6,
                     color=_COLORS[d],
+                    zorder=3,
                     label=f"polled {_LABELS[d]}",
                 )
                 D = abs(xs[-1] - xs[0])
                 tt = np.linspace(ts.min(), ts.max(), 400)
                 s = trapezoid_position(tt, D, v_fit, a_fit, lat)
-                ax.plot(tt[1:], np.diff(s) / np.diff(tt) * spm, "-", color="k", lw=0.8)
+                ax.plot(
+                    tt[1:],
+                    np.diff(s) / np.diff(tt) * spm * d,
+                    "-",
+                    color="k",
+                    lw=0.7,
+                    zorder=2,
+                    label="fitted trapezoid" if d == 1 else None,
+                )
             vnom = ds.attrs["setting_110_mm_min"] / 60 * spm
             ax.axhline(vnom, color="0.4", ls="--", lw=0.7)
+            ax.axhline(-vnom, color="0.4", ls="--", lw=0.7)
+            ax.axhline(0, color="0.6", lw=0.5)
             ax.text(
                 0.02, vnom, "  $110", va="bottom", fontsize=7, transform=ax.get_yaxis_transform()
             )
             ax.set_title("(c) fitted trapezoid")
             ax.text(
                 0.5,
-                0.45,
+                0.64,
                 f"v = {v_fit * spm:.1f} steps/s\na = {a_fit * spm:.2f} steps/s$^2$",
                 transform=ax.transAxes,
                 ha="center",
@@ -129,8 +145,10 @@ def calibration_figure(ds: xr.Dataset) -> Figure:
                 fontsize=7,
             )
             ax.set_xlabel("time after command (s)")
-            ax.set_ylabel("speed (steps/s)")
-            ax.legend(loc="lower center", frameon=False, fontsize=7)
+            ax.set_ylabel("signed speed (steps/s)")
+            ax.set_ylim(-1.35 * vnom, 1.35 * vnom)
+            # inside the two trapezoids, where there is no data
+            ax.legend(loc="center", bbox_to_anchor=(0.5, 0.4), frameon=False, fontsize=6)
         else:
             ax.set_axis_off()
     return fig
