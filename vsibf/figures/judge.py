@@ -59,7 +59,7 @@ def fig14_error_budget(budget: pd.DataFrame) -> Figure:
     groups = list(dict.fromkeys(budget["surfaces"]))
     width = 0.8 / max(1, len(groups))
     with style_context():
-        fig, ax = plt.subplots(figsize=(8.0, 3.6), constrained_layout=True)
+        fig, ax = plt.subplots(figsize=(8.0, 4.2), constrained_layout=True)
         x = np.arange(len(cases))
         for k, label in enumerate(groups):
             g = budget[budget["surfaces"] == label].set_index("case").reindex(cases)
@@ -76,68 +76,115 @@ def fig14_error_budget(budget: pd.DataFrame) -> Figure:
             ax.bar([np.nan], [np.nan], color="w", hatch=hatch, edgecolor="k", label=label)
         ax.bar([np.nan], [np.nan], color="C0", label="programming (perfect 1-D fits)")
         ax.bar([np.nan], [np.nan], color="C1", label="line dynamics (predicted vs programmed)")
-        ax.plot([np.nan], [np.nan], "k_", ms=14, mew=2, label="total")
+        ax.plot(
+            [np.nan],
+            [np.nan],
+            "k_",
+            ms=14,
+            mew=2,
+            label="total error's RMS (less than the stack: the parts partly cancel)",
+        )
         ax.set_xticks(x, cases, rotation=10)
         ax.set_ylabel("RMS in the centre (nm)")
         ax.set_title("Error budget: what the programming and the diaphragm's dynamics cost")
-        ax.legend(fontsize=7, ncols=2)
+        # Below the axes: a legend inside would cover the bars.
+        fig.legend(loc="outside lower center", fontsize=7, ncols=2, frameon=False)
     return fig
+
+
+def _stage_labels(real: pd.DataFrame, rel_tol: float = 0.1) -> list[tuple[float, float, str]]:
+    """``(time, rms, "v/a, v/a")``: points that coincide (within ``rel_tol``) share one label."""
+    groups: list[list] = []
+    for _, r in real.iterrows():
+        t, y = float(r["process_time_min"]), float(r["rms_ca_nm"])
+        stage = f"{r['stage_v_max_mm_s']:g}/{r['stage_a_max_mm_s2']:g}"
+        for g in groups:
+            if abs(np.log(t / g[0])) < rel_tol and abs(np.log(y / g[1])) < rel_tol:
+                g[2].append(stage)
+                break
+        else:
+            groups.append([t, y, [stage]])
+    return [(t, y, ", ".join(st)) for t, y, st in groups]
 
 
 def fig16_vs_conventional(rows: pd.DataFrame) -> Figure:
     """Residual (CA RMS, nm) against process time (min): one curve per process and surface,
-    points labelled by the stage (``v_max``/``a_max``); the ideal dwell as an open marker.
+    points labelled by the stage (``v_max``/``a_max``, mm/s and mm/s^2; points that coincide
+    share one label); the ideal dwell (no stage limits) as an open marker.  One colour per
+    process in every panel and one legend for all panels.
 
     ``rows`` has the columns of :data:`vsibf.judge.headtohead.COLUMNS`.
     """
     surfaces = list(dict.fromkeys(rows["surface"]))
+    processes = list(dict.fromkeys(rows["process"]))
+    colour = {p: f"C{i}" for i, p in enumerate(processes)}
     with style_context():
         ncols = min(3, len(surfaces))
         nrows = -(-len(surfaces) // ncols)
         fig, axes = plt.subplots(
-            nrows, ncols, figsize=(4.6 * ncols, 3.8 * nrows), constrained_layout=True, squeeze=False
+            nrows,
+            ncols,
+            figsize=(4.6 * ncols, 3.6 * nrows + 0.6),
+            constrained_layout=True,
+            squeeze=False,
         )
         axes = axes.ravel()
         for ax in axes[len(surfaces) :]:
             ax.set_visible(False)
+        handles: dict[str, object] = {}
         for ax, surf in zip(axes, surfaces):
             g = rows[rows["surface"] == surf]
-            for i, (proc, gp) in enumerate(g.groupby("process", sort=False)):
+            for proc, gp in g.groupby("process", sort=False):
                 gp = gp.sort_values("process_time_min")
                 ideal = ~np.isfinite(gp["stage_v_max_mm_s"].to_numpy(float))
                 style = "s--" if proc.startswith("conventional") else "o-"
                 real = gp[~ideal]
-                ax.plot(
-                    real["process_time_min"],
-                    real["rms_ca_nm"],
-                    style,
-                    color=f"C{i}",
-                    ms=4,
-                    label=proc,
-                )
+                if not real.empty:
+                    (h,) = ax.plot(
+                        real["process_time_min"],
+                        real["rms_ca_nm"],
+                        style,
+                        color=colour[proc],
+                        ms=4,
+                    )
+                    handles.setdefault(proc, h)
                 if ideal.any():
-                    ax.plot(
+                    (h,) = ax.plot(
                         gp[ideal]["process_time_min"],
                         gp[ideal]["rms_ca_nm"],
                         "s",
                         mfc="none",
-                        color=f"C{i}",
+                        color=colour[proc],
                         ms=6,
-                        label=f"{proc} (no stage limits)",
                     )
-                for _, r in real.iterrows():
+                    handles.setdefault(f"{proc} (no stage limits)", h)
+                # Neighbouring labels of a curve are staggered so they do not print over each other.
+                for k, (t, y, text) in enumerate(_stage_labels(real)):
                     ax.annotate(
-                        f"{r['stage_v_max_mm_s']:g}/{r['stage_a_max_mm_s2']:g}",
-                        (r["process_time_min"], r["rms_ca_nm"]),
+                        text,
+                        (t, y),
                         fontsize=6,
-                        xytext=(3, 3),
+                        xytext=(4, 3 + 8 * (k % 3)),
                         textcoords="offset points",
                     )
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ax.margins(x=0.15, y=0.12)
             ax.set_xlabel("process time (min)")
-            ax.set_title(f"{surf}\n(labels: stage v_max mm/s / a_max mm/s$^2$)")
+            ax.set_title(surf)
         for ax in axes[::ncols]:
             ax.set_ylabel("residual RMS on the clear aperture (nm)")
-        axes[len(surfaces) - 1].legend(fontsize=6, loc="best")
+        fig.legend(
+            list(handles.values()),
+            list(handles),
+            loc="outside lower center",
+            ncols=min(3, len(handles)),
+            fontsize=7,
+            frameon=False,
+            title="point labels: stage v_max (mm/s) / a_max (mm/s$^2$)",
+            title_fontsize=7,
+        )
     return fig
+
+
+__all__ = ["fig13_robustness", "fig14_error_budget", "fig16_vs_conventional"]
