@@ -191,7 +191,8 @@ write_netcdf(maps, Path(tables_dir) / "measured_surface_maps.nc")
 fig = fig15_measured_surface(
     maps,
     f"{labels[0]}: W = {width_mm:g} mm, 2n = {layers}, "
-    f"{'crossed' if crossed else 'one direction'}, phi {phi_min_mm:g}-{phi0_mm:g} mm",
+    f"{'crossed' if crossed else 'one direction'}\n"
+    f"machine: phi {phi_min_mm:g}-{phi_max_mm:g} mm, phi0 = {phi0_mm:g} mm",
 )
 save_figure(fig, "fig15_measured_surface", figures_dir)
 
