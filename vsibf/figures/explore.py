@@ -20,13 +20,17 @@ def fig00_explore(line: HandSetLine, target_nm: np.ndarray | None = None) -> Fig
     with style_context():
         fig, ax = plt.subplots(2, 2, figsize=(9.0, 6.0), constrained_layout=True)
         x = np.linspace(-1.5 * lim.phi_max_mm, 1.5 * lim.phi_max_mm, 301)
-        for phi, ls in ((float(np.min(line.phi1_mm)), "-"), (float(np.max(line.phi1_mm)), "--")):
+        for phi, ls, which in (
+            (float(np.min(line.phi1_mm)), "-", "narrowest"),
+            (float(np.max(line.phi1_mm)), "--", "widest"),
+        ):
             b = normalized_removal_1d(x, 0.0, phi, line.phi2_mm, lim.phi_max_mm)
-            ax[0, 0].plot(x, b, ls, label=f"$\\Phi_1$ = {phi:.1f} mm")
+            ax[0, 0].plot(x, b, ls, label=f"{which} spot on the line: $\\Phi_1$ = {phi:.1f} mm")
         ax[0, 0].set_xlabel("s - s$_1$(t) (mm)")
         ax[0, 0].set_ylabel("$B_n$ (eq. 3)")
         ax[0, 0].set_title(f"(a) removal function, $\\Phi_2$ = {line.phi2_mm:g} mm")
-        ax[0, 0].legend()
+        ax[0, 0].set_ylim(0, 1.45 * ax[0, 0].get_ylim()[1])  # room for the legend above
+        ax[0, 0].legend(fontsize=7, loc="upper center", frameon=False)
 
         ax[0, 1].plot(line.center_mm, line.phi1_mm, color="C0")
         ax[0, 1].plot(line.control_s_mm, line.control_phi1_mm, "o", color="C3", label="controls")
@@ -48,14 +52,15 @@ def fig00_explore(line: HandSetLine, target_nm: np.ndarray | None = None) -> Fig
         img = normalized_removal_1d(
             s_img[None, :], c[:, None], p[:, None], line.phi2_mm, lim.phi_max_mm
         )
-        ax[1, 0].imshow(
+        im = ax[1, 0].imshow(
             img,
             origin="lower",
             aspect="auto",
             extent=[s_img[0], s_img[-1], t[0], t[-1]],
-            cmap="turbo",
+            cmap="viridis",
             interpolation="nearest",
         )
+        fig.colorbar(im, ax=ax[1, 0], label="$B_n$ (eq. 3)")
         ax[1, 0].set_xlabel("s (mm)")
         ax[1, 0].set_ylabel("t (s)")
         ax[1, 0].set_title(f"(c) track of $B_n$ at v = {line.v_scan_mm_s:g} mm/s")

@@ -45,8 +45,18 @@ def fig02_removal_function(
     with style_context():
         fig = plt.figure(figsize=(7.2, 3.3))
         ax = fig.add_subplot(1, 2, 1, projection="3d")
+        # Same colour scale as panel (b): one colour bar serves both panels.
         ax.plot_surface(
-            X1, X2, b.values, cmap="viridis", rstride=2, cstride=2, linewidth=0, antialiased=False
+            X1,
+            X2,
+            b.values,
+            cmap="viridis",
+            vmin=0.0,
+            vmax=peak,
+            rstride=2,
+            cstride=2,
+            linewidth=0,
+            antialiased=False,
         )
         ax.set_xlabel("$x_1$ (mm)")
         ax.set_ylabel("$x_2$ (mm)")
@@ -54,7 +64,9 @@ def fig02_removal_function(
         ax.set_title(f"(a) peak $\\Phi_1\\Phi_2/\\Phi_0^2$ = {peak:.2f}")
         ax.view_init(elev=28, azim=-60)
         ax2 = fig.add_subplot(1, 2, 2)
-        cs = ax2.contourf(x1, x2, b.values.T, levels=np.linspace(0, peak, 11), cmap="viridis")
+        cs = ax2.contourf(
+            x1, x2, b.values.T, levels=np.linspace(0, peak, 11), cmap="viridis", vmin=0.0, vmax=peak
+        )
         ax2.contour(
             x1, x2, b.values.T, levels=[peak / 2], colors="w", linewidths=1.0, linestyles="--"
         )
@@ -77,6 +89,6 @@ def fig02_removal_function(
         ax2.set_xlabel("$x_1$ (mm)")
         ax2.set_ylabel("$x_2$ (mm)")
         ax2.set_title("(b) aperture rectangle; dashed: half maximum")
-        fig.colorbar(cs, ax=ax2, label="$B_n$", shrink=0.85)
         fig.tight_layout()
+        fig.colorbar(cs, ax=[ax, ax2], label="$B_n$ (both panels)", shrink=0.85)
     return fig
