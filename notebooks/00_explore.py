@@ -9,8 +9,6 @@
 #     name: python3
 # ---
 
-# %%
-
 # %% [markdown]
 # # Explore variable-spot IBF by hand (teaching)
 #
@@ -22,13 +20,14 @@
 # the removal function in the (s, t) plane (fig. 3b), and (d) the removal
 # $R(s) = r_{etch} T_{etch}(s)$ (eqs. 4-5) against the fig. 5 target.
 #
-# Things to try: close the aperture in the middle and see the removal drop like
-# $\Phi_1^2$; scan faster and see every removal fall like $1/v$; make the profile steep
-# and see the motor's limits turn the title red. Executed without a browser (`make
-# reproduce`, which runs it through papermill) the notebook draws the static figure for
-# the values below and builds no widgets.
+# **optimise** runs the paper's solver (pattern search on S-curves) on the same target and
+# draws its profile next to yours. The **scan** tab plays the scan: the spot moves along
+# the line and the removal builds up; the toggle puts the conventional way to the same
+# removal beside it (a fixed spot, the speed varied instead). The code is hidden (click
+# the bar on the left of a cell to show it). Executed without a browser (`make
+# reproduce`, papermill) the notebook draws the static figure and builds no widgets.
 
-# %% tags=["parameters"]
+# %% tags=["parameters", "hide-input"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 control_phi1_mm = None
@@ -37,16 +36,24 @@ v_scan_mm_s = 1.1
 phi2_mm = 36.0
 r_etch_nm_s = 1.0
 interactive = True
+animation_frames = 40
 
-# %%
+# %% tags=["hide-input"]
 import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import display
 
 from vsibf.core import TABLE1
 from vsibf.figures import save_figure
-from vsibf.figures.explore import fig00_explore
-from vsibf.line import aperture_guess_mm, fig5_demo_target, hand_set_line, headless
+from vsibf.figures.explore import fig00_explore, fig00_scan_frame
+from vsibf.line import (
+    aperture_guess_mm,
+    fig5_demo_target,
+    fixed_spot_line,
+    hand_set_line,
+    headless,
+    optimize_line,
+)
 
 lim = TABLE1.limits
 s = np.arange(0.0, 300.5, 1.0)
@@ -58,19 +65,32 @@ if control_phi1_mm is None:  # start from the plateau inversion of the target (e
     ).round(1)
 
 
-def draw(phis, v, phi2, rate):
-    line = hand_set_line(phis, v_scan_mm_s=v, phi2_mm=phi2, r_etch_nm_s=rate, limits=lim)
-    return fig00_explore(line, target_nm=rate * target_s)
+def make_line(phis, v, phi2, rate):
+    return hand_set_line(phis, v_scan_mm_s=v, phi2_mm=phi2, r_etch_nm_s=rate, limits=lim)
 
 
-fig = draw(control_phi1_mm, v_scan_mm_s, phi2_mm, r_etch_nm_s)
+def fixed_for(line):
+    """The conventional scan for the same removal: the widest spot, the speed varied."""
+    removal = np.maximum(line.removal_nm, 1e-3 * float(line.removal_nm.max()))
+    return fixed_spot_line(
+        line.s_mm,
+        removal,
+        phi1_mm=lim.phi_max_mm,
+        phi2_mm=line.phi2_mm,
+        r_etch_nm_s=line.r_etch_nm_s,
+        phi0_mm=lim.phi_max_mm,
+    )
+
+
+line = make_line(control_phi1_mm, v_scan_mm_s, phi2_mm, r_etch_nm_s)
+fig = fig00_explore(line, target_nm=r_etch_nm_s * target_s)
 save_figure(fig, "fig00_explore", figures_dir)
+live = interactive and not headless()  # the runner (papermill) has no frontend for widgets
+if live:
+    plt.close(fig)  # the app below draws it; shown once
 
-# %% [markdown]
-# ## Turn the knobs (JupyterLab: `make lab`)
-
-# %%
-if interactive and not headless():  # the runner (papermill) has no frontend for widgets
+# %% tags=["hide-input"]
+if live:
     import ipywidgets as widgets
 
     def knob(value, lo, hi, step, label):
@@ -81,7 +101,8 @@ if interactive and not headless():  # the runner (papermill) has no frontend for
             step=step,
             description=label,
             continuous_update=False,
-            style={"description_width": "initial"},
+            style={"description_width": "7em"},
+            layout=widgets.Layout(width="330px"),
         )
 
     controls_mm = np.linspace(0.0, 300.0, len(control_phi1_mm))
@@ -92,13 +113,114 @@ if interactive and not headless():  # the runner (papermill) has no frontend for
     v_knob = knob(v_scan_mm_s, 0.2, 3.0, 0.05, "v (mm/s)")
     w_knob = knob(phi2_mm, 6.0, lim.phi_max_mm, 1.0, "Φ2 (mm)")
     r_knob = knob(r_etch_nm_s, 0.2, 3.0, 0.1, "rate (nm/s)")
-
-    def update(v, phi2, rate, **phis):
-        draw([phis[f"p{i}"] for i in range(len(knobs))], v, phi2, rate)
-        plt.show()
-
-    out = widgets.interactive_output(
-        update,
-        {"v": v_knob, "phi2": w_knob, "rate": r_knob, **{f"p{i}": k for i, k in enumerate(knobs)}},
+    mode = widgets.ToggleButtons(
+        options=["variable spot", "+ fixed spot, variable speed"],
+        description="scan",
+        style={"button_width": "150px"},
     )
-    display(widgets.HBox([widgets.VBox(knobs), widgets.VBox([v_knob, w_knob, r_knob])]), out)
+    optimise = widgets.Button(description="optimise", icon="cogs", button_style="info")
+    status = widgets.HTML("")
+    frame = widgets.IntSlider(0, 0, animation_frames, 1, description="frame")
+    play = widgets.Play(min=0, max=animation_frames, step=1, interval=500, description="play")
+    widgets.jslink((play, "value"), (frame, "value"))
+    out_line, out_scan = widgets.Output(), widgets.Output()
+    state = {"solver": None}
+
+    def current():
+        return make_line([k.value for k in knobs], v_knob.value, w_knob.value, r_knob.value)
+
+    def draw_line(*_):
+        ln = current()
+        sol = state["solver"]
+        if sol is not None and (sol.v_scan_mm_s, sol.phi2_mm) != (ln.v_scan_mm_s, ln.phi2_mm):
+            state["solver"] = sol = None  # the optimiser's answer was for other settings
+        with out_line:
+            out_line.clear_output(wait=True)
+            fig00_explore(ln, target_nm=ln.r_etch_nm_s * target_s, solver=sol, figsize=(9, 6.2))
+            plt.show()
+
+    def draw_scan(*_):
+        ln = current()
+        fixed = fixed_for(ln) if mode.index == 1 else None
+        t = frame.value / animation_frames * float(ln.t_s[-1])
+        with out_scan:
+            out_scan.clear_output(wait=True)
+            fig00_scan_frame(ln, t, fixed=fixed, figsize=(9, 4.6))
+            plt.show()
+
+    def run_optimiser(_):
+        status.value = "optimising ..."
+        ln = current()
+        state["solver"] = optimize_line(
+            s, target_s, phi2_mm=ln.phi2_mm, v_scan_mm_s=ln.v_scan_mm_s, limits=lim, max_iter=40
+        )
+        status.value = f"optimiser: RMSD {ln.r_etch_nm_s * state['solver'].rmsd_s:.2f} nm"
+        draw_line()
+
+    for k in [*knobs, v_knob, w_knob, r_knob]:
+        k.observe(draw_line, "value")
+        k.observe(draw_scan, "value")
+    mode.observe(draw_scan, "value")
+    frame.observe(draw_scan, "value")
+    optimise.on_click(run_optimiser)
+    tabs = widgets.Tab([out_line, widgets.VBox([widgets.HBox([play, frame, mode]), out_scan])])
+    tabs.set_title(0, "line")
+    tabs.set_title(1, "scan")
+    panel = widgets.VBox(
+        [
+            widgets.HTML("<b>Φ1 along the line (mm)</b>"),
+            *knobs,
+            widgets.HTML("<b>scan</b>"),
+            v_knob,
+            w_knob,
+            r_knob,
+            widgets.HBox([optimise, status]),
+        ],
+        layout=widgets.Layout(width="350px"),
+    )
+    display(widgets.HBox([panel, tabs]))
+    draw_line()
+    draw_scan()
+
+# %% [markdown]
+# ## Exercises
+#
+# **1.** Set every $\Phi_1$ slider to 20 mm. How does the removal in the middle of the line
+# change when you halve the scan speed $v$? And when you close all the apertures to 10 mm?
+
+# %% [markdown]
+# <details><summary><b>Answer 1</b> (click)</summary>
+#
+# Far from the ends the etching time is the plateau of eq. 4,
+# $T = \frac{\Phi_1\Phi_2}{\Phi_0^2}\,1.0645\,\Phi_1 / v$: halving $v$ doubles the removal;
+# closing $\Phi_1$ from 20 to 10 mm divides it by 4 ($\Phi_1^2$: the spot is both weaker and
+# narrower).
+# </details>
+
+# %% [markdown]
+# **2.** Make the profile steep: alternate 3 mm and 36 mm along the line. What does panel
+# (b) say, and why does scanning faster make it worse?
+
+# %% [markdown]
+# <details><summary><b>Answer 2</b> (click)</summary>
+#
+# The title turns red: the motor cannot follow. The aperture's speed is
+# $v\,d\Phi_1/ds$ and its acceleration $v^2\,d^2\Phi_1/ds^2$, so at twice the scan speed
+# the diaphragm must move twice as fast and accelerate four times as hard (Table 1 allows
+# 0.6 mm/s and 0.03 mm/s$^2$).
+# </details>
+
+# %% [markdown]
+# **3.** Press **optimise**, then open the **scan** tab with the toggle on
+# "+ fixed spot, variable speed" and play. Which of the two ways to the same removal takes
+# less time, and what does the conventional one ask of its stage instead?
+
+# %% [markdown]
+# <details><summary><b>Answer 3</b> (click)</summary>
+#
+# The optimiser's profile follows the target more closely than a hand-set one (its RMSD is
+# in panel (d)). The fixed spot (the widest, 36 mm) etches faster, so its stage must move
+# faster where little is to be removed and slow down where much is: the scan is shorter,
+# but the stage changes speed all along the line, while the variable spot keeps the speed
+# constant and moves only the diaphragm.
+# </details>

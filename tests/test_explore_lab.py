@@ -1,9 +1,11 @@
-"""The teaching notebook in a real JupyterLab, in a real browser: the sliders render and redraw.
+"""The teaching notebook in a real JupyterLab, in a real browser: sliders, optimise, animation.
 
 Starts a JupyterLab server on a copy of ``notebooks/00_explore.ipynb``, opens it in headless
 Chromium (Debian's package, driven by Playwright with ``executable_path``; no browser is
-downloaded), runs all cells, checks that the widgets and the figure render, moves a slider
-and checks that the figure is redrawn.  Skips with the reason where Chromium, Playwright or
+downloaded), runs all cells, checks that the code is hidden, that the widgets and the figure
+render side by side in one screen, moves a slider (the figure is redrawn), presses
+"optimise", plays the scan animation (the frame advances, the figure changes) and turns on
+the fixed-spot comparison.  Skips with the reason where Chromium, Playwright or
 JupyterLab is missing (``apt-get install -y chromium``; ``make lab`` installs JupyterLab).
 """
 
@@ -111,30 +113,79 @@ def test_widgets_render_and_redraw(lab):
                 continue
         sliders = page.locator(".widget-slider")
         try:
-            sliders.nth(9).wait_for(timeout=120_000)
+            sliders.nth(10).wait_for(state="attached", timeout=120_000)  # 11th: a hidden tab
         except Exception:
             page.screenshot(path=str(tmp / "failed.png"))  # pytest keeps tmp: look at it
-            raise  # 7 apertures + speed, width, rate
-        assert sliders.count() == 10
-        out_img = page.locator(".jp-OutputArea-output img").last
+            if os.environ.get("VSIBF_SCREENSHOT_DIR"):
+                shutil.copy(tmp / "failed.png", Path(os.environ["VSIBF_SCREENSHOT_DIR"]))
+            raise  # 7 apertures + speed, width, rate + the animation's frame
+        assert sliders.count() == 11
+        # The code is hidden (hide-input, collapsed in JupyterLab): no Python on the screen.
+        assert page.locator(".jp-InputPlaceholder").count() >= 3
+        assert page.get_by_text("import ipywidgets as widgets").count() == 0
+        out_img = page.locator(".jp-OutputArea-output img").first
         out_img.wait_for(timeout=60_000)
         before = out_img.get_attribute("src")
         assert page.evaluate("(i) => i.naturalWidth", out_img.element_handle()) > 300
+        # Sliders beside the plot, both in one 1400 x 900 screen.
+        panel = page.locator(".widget-vbox", has=page.locator(".widget-slider")).first
+        panel.scroll_into_view_if_needed()
+        pb, ib = panel.bounding_box(), out_img.bounding_box()
+        assert pb["height"] <= 900 and ib["height"] <= 900, (pb, ib)
+        assert ib["x"] >= pb["x"] + pb["width"] - 5 and abs(ib["y"] - pb["y"]) < 200, (pb, ib)
+        # Shown once: no static copy of the figure besides the app's.
+        assert page.locator(".jp-OutputArea-output img").count() == 2  # line tab + scan tab
         out_img.scroll_into_view_if_needed()
         page.screenshot(path=str(tmp / "lab.png"), full_page=False)
         if os.environ.get("VSIBF_SCREENSHOT_DIR"):  # keep the screenshot for a human to look at
             shutil.copy(tmp / "lab.png", Path(os.environ["VSIBF_SCREENSHOT_DIR"]) / "lab.png")
+        changed = (
+            "([sel, old]) => { const im = document.querySelectorAll(sel)[0];"
+            " return im && im.getAttribute('src') !== old; }"
+        )
+        img_sel = ".jp-OutputArea-output img"
         # Move the first aperture slider by keyboard; the figure must be redrawn.
         handle = page.locator(".widget-slider .noUi-handle").first
         handle.focus()
         for _ in range(6):
             handle.press("ArrowLeft")
+        page.wait_for_function(changed, arg=[img_sel, before], timeout=60_000)
+        # optimise: the solver's profile joins the hand-set one.
+        before = out_img.get_attribute("src")
+        page.get_by_role("button", name="optimise").click()
+        page.get_by_text("optimiser: RMSD").wait_for(timeout=60_000)
+        page.wait_for_function(changed, arg=[img_sel, before], timeout=60_000)
+        # The scan tab: play advances the frame and redraws the moving spot.
+        page.get_by_role("tab", name="scan").click()
+        scan_img = page.locator(".jp-OutputArea-output img").nth(1)
+        scan_img.wait_for(state="visible", timeout=30_000)
+        before_scan = scan_img.get_attribute("src")
+        page.locator(".widget-play button").first.click()
         page.wait_for_function(
-            "(old) => { const im = [...document.querySelectorAll('.jp-OutputArea-output img')]"
-            ".pop(); return im && im.getAttribute('src') !== old; }",
-            arg=before,
+            "(old) => { const im = document.querySelectorAll('.jp-OutputArea-output img')[1];"
+            " return im && im.getAttribute('src') !== old; }",
+            arg=before_scan,
             timeout=60_000,
         )
+        readout = page.locator(".widget-readout").last
+        page.wait_for_function(
+            "(el) => parseInt(el.textContent) >= 2", arg=readout.element_handle(), timeout=60_000
+        )
+        page.locator(".widget-play button").nth(1).click()  # pause
+        # The toggle adds the fixed-spot, variable-speed scan beside it.
+        before_scan = scan_img.get_attribute("src")
+        width = page.evaluate("(i) => i.naturalWidth", scan_img.element_handle())
+        page.get_by_role("button", name="+ fixed spot, variable speed").click()
+        page.wait_for_function(
+            "(old) => { const im = document.querySelectorAll('.jp-OutputArea-output img')[1];"
+            " return im && im.getAttribute('src') !== old; }",
+            arg=before_scan,
+            timeout=60_000,
+        )
+        assert page.evaluate("(i) => i.naturalWidth", scan_img.element_handle()) == width
+        page.screenshot(path=str(tmp / "scan.png"), full_page=False)
+        if os.environ.get("VSIBF_SCREENSHOT_DIR"):
+            shutil.copy(tmp / "scan.png", Path(os.environ["VSIBF_SCREENSHOT_DIR"]) / "scan.png")
         browser.close()
     # The screenshot is not blank: many distinct colours (figure + widgets).
     from PIL import Image

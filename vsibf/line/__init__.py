@@ -2,13 +2,21 @@
 the paper's pattern search and the solvers (:func:`optimize_line`). Imports core only.
 """
 
-from .handset import HandSetLine, hand_set_line, headless
+from .handset import (
+    FixedSpotLine,
+    HandSetLine,
+    fixed_spot_line,
+    hand_set_line,
+    headless,
+    removal_until,
+)
 from .patternsearch import PatternSearchResult, pattern_search
 from .scurve import division_points, target_spline
 from .solve import LineTrajectory, UnreachableTargetWarning, aperture_guess_mm, optimize_line
 from .targets import demo_quality_table, demo_targets, fig5_demo_target, planted_target
 
 __all__ = [
+    "FixedSpotLine",
     "HandSetLine",
     "LineTrajectory",
     "PatternSearchResult",
@@ -18,10 +26,12 @@ __all__ = [
     "demo_targets",
     "division_points",
     "fig5_demo_target",
+    "fixed_spot_line",
     "hand_set_line",
     "headless",
     "optimize_line",
     "pattern_search",
     "planted_target",
+    "removal_until",
     "target_spline",
 ]
