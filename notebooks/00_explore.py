@@ -91,6 +91,8 @@ if live:
 
 # %% tags=["hide-input"]
 if live:
+    import io
+
     import ipywidgets as widgets
 
     def knob(value, lo, hi, step, label):
@@ -116,15 +118,23 @@ if live:
     mode = widgets.ToggleButtons(
         options=["variable spot", "+ fixed spot, variable speed"],
         description="scan",
-        style={"button_width": "150px"},
+        style={"button_width": "210px"},
     )
     optimise = widgets.Button(description="optimise", icon="cogs", button_style="info")
     status = widgets.HTML("")
     frame = widgets.IntSlider(0, 0, animation_frames, 1, description="frame")
     play = widgets.Play(min=0, max=animation_frames, step=1, interval=500, description="play")
     widgets.jslink((play, "value"), (frame, "value"))
-    out_line, out_scan = widgets.Output(), widgets.Output()
+    # Figures go to Image widgets as PNG (no Output capture: redraws replace, never pile up).
+    out_line, out_scan = widgets.Image(format="png"), widgets.Image(format="png")
+    scan_info = widgets.HTML("")
     state = {"solver": None}
+
+    def png(fig) -> bytes:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=100)
+        plt.close(fig)
+        return buf.getvalue()
 
     def current():
         return make_line([k.value for k in knobs], v_knob.value, w_knob.value, r_knob.value)
@@ -134,19 +144,21 @@ if live:
         sol = state["solver"]
         if sol is not None and (sol.v_scan_mm_s, sol.phi2_mm) != (ln.v_scan_mm_s, ln.phi2_mm):
             state["solver"] = sol = None  # the optimiser's answer was for other settings
-        with out_line:
-            out_line.clear_output(wait=True)
+        out_line.value = png(
             fig00_explore(ln, target_nm=ln.r_etch_nm_s * target_s, solver=sol, figsize=(9, 6.2))
-            plt.show()
+        )
 
     def draw_scan(*_):
         ln = current()
         fixed = fixed_for(ln) if mode.index == 1 else None
         t = frame.value / animation_frames * float(ln.t_s[-1])
-        with out_scan:
-            out_scan.clear_output(wait=True)
-            fig00_scan_frame(ln, t, fixed=fixed, figsize=(9, 4.6))
-            plt.show()
+        scan_info.value = f"variable spot: the scan takes {ln.t_s[-1]:.0f} s" + (
+            f"; fixed spot: {fixed.t_s[-1]:.0f} s, stage speed "
+            f"{fixed.speed_mm_s.min():.2f}-{fixed.speed_mm_s.max():.2f} mm/s"
+            if fixed is not None
+            else ""
+        )
+        out_scan.value = png(fig00_scan_frame(ln, t, fixed=fixed, figsize=(9, 4.6)))
 
     def run_optimiser(_):
         status.value = "optimising ..."
@@ -163,7 +175,9 @@ if live:
     mode.observe(draw_scan, "value")
     frame.observe(draw_scan, "value")
     optimise.on_click(run_optimiser)
-    tabs = widgets.Tab([out_line, widgets.VBox([widgets.HBox([play, frame, mode]), out_scan])])
+    tabs = widgets.Tab(
+        [out_line, widgets.VBox([widgets.HBox([play, frame, mode]), scan_info, out_scan])]
+    )
     tabs.set_title(0, "line")
     tabs.set_title(1, "scan")
     panel = widgets.VBox(

@@ -171,17 +171,25 @@ def test_widgets_render_and_redraw(lab):
         page.wait_for_function(
             "(el) => parseInt(el.textContent) >= 2", arg=readout.element_handle(), timeout=60_000
         )
-        page.locator(".widget-play button").nth(1).click()  # pause
+        page.locator(".widget-play button").nth(1).click()  # stop (back to frame 0)
+        page.wait_for_timeout(3_000)  # let the queued frames' redraws land
         # The toggle adds the fixed-spot, variable-speed scan beside it.
         before_scan = scan_img.get_attribute("src")
         width = page.evaluate("(i) => i.naturalWidth", scan_img.element_handle())
         page.get_by_role("button", name="+ fixed spot, variable speed").click()
-        page.wait_for_function(
-            "(old) => { const im = document.querySelectorAll('.jp-OutputArea-output img')[1];"
-            " return im && im.getAttribute('src') !== old; }",
-            arg=before_scan,
-            timeout=60_000,
-        )
+        try:
+            page.get_by_text("; fixed spot:").wait_for(timeout=120_000)
+            page.wait_for_function(
+                "(old) => { const im = document.querySelectorAll('.jp-OutputArea-output img')[1];"
+                " return im && im.getAttribute('src') !== old; }",
+                arg=before_scan,
+                timeout=60_000,
+            )
+        except Exception:
+            page.screenshot(path=str(tmp / "failed.png"))
+            if os.environ.get("VSIBF_SCREENSHOT_DIR"):
+                shutil.copy(tmp / "failed.png", Path(os.environ["VSIBF_SCREENSHOT_DIR"]))
+            raise
         assert page.evaluate("(i) => i.naturalWidth", scan_img.element_handle()) == width
         page.screenshot(path=str(tmp / "scan.png"), full_page=False)
         if os.environ.get("VSIBF_SCREENSHOT_DIR"):
