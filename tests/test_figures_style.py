@@ -28,7 +28,7 @@ from matplotlib.image import AxesImage  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
 
 from vsibf.core import PAPER_TABLE2, TABLE1  # noqa: E402
-from vsibf.figures.explore import fig00_explore  # noqa: E402
+from vsibf.figures.explore import fig00_explore, fig00_scan_frame  # noqa: E402
 from vsibf.figures.hardware import calibration_figure  # noqa: E402
 from vsibf.figures.judge import (  # noqa: E402
     fig13_robustness,
@@ -46,7 +46,7 @@ from vsibf.figures.twod import (  # noqa: E402
     fig10_centre_and_margin,
     fig11_etch_rate_tuning,
 )
-from vsibf.line import hand_set_line  # noqa: E402
+from vsibf.line import fixed_spot_line, hand_set_line, optimize_line  # noqa: E402
 
 TABLES = Path(__file__).resolve().parents[1] / "paper_tables"
 
@@ -136,8 +136,25 @@ def _fig00():
     return fig00_explore(line, target_nm=np.full(line.s_mm.size, 50.0))
 
 
+def _fig00_optimised():
+    line = hand_set_line([12.0, 30.0, 18.0, 25.0], v_scan_mm_s=1.1, phi2_mm=24.0)
+    target = line.removal_nm * (1 + 0.1 * np.sin(line.s_mm / 40))
+    sol = optimize_line(line.s_mm, target, phi2_mm=24.0, v_scan_mm_s=1.1, max_iter=5)
+    return fig00_explore(line, target_nm=target, solver=sol)
+
+
+def _fig00_scan():
+    line = hand_set_line([12.0, 30.0, 18.0, 25.0], v_scan_mm_s=1.1, phi2_mm=24.0)
+    fixed = fixed_spot_line(
+        line.s_mm, line.removal_nm, phi1_mm=36.0, phi2_mm=24.0, r_etch_nm_s=1.0, phi0_mm=36.0
+    )
+    return fig00_scan_frame(line, 0.4 * line.t_s[-1], fixed=fixed)
+
+
 FIGURES: dict[str, Callable] = {
     "fig00_explore": _fig00,
+    "fig00_explore_optimised": _fig00_optimised,
+    "fig00_scan_frame": _fig00_scan,
     "fig01_ibf_diaphragm": lambda: fig01_ibf_diaphragm(),
     "fig02_removal_function": lambda: fig02_removal_function(grid_step_mm=2.0),
     "fig04_scan_path_programming": _fig04,

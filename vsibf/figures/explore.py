@@ -43,7 +43,7 @@ def fig00_explore(
         ax[0, 0].set_ylim(0, 1.45 * ax[0, 0].get_ylim()[1])  # room for the legend above
         ax[0, 0].legend(fontsize=7, loc="upper center", frameon=False)
 
-        ax[0, 1].plot(line.center_mm, line.phi1_mm, color="C0")
+        ax[0, 1].plot(line.center_mm, line.phi1_mm, color="C0", label="hand-set")
         ax[0, 1].plot(line.control_s_mm, line.control_phi1_mm, "o", color="C3", label="controls")
         ax[0, 1].axhspan(lim.phi_min_mm, lim.phi_max_mm, color="0.9", zorder=0)
         ax[0, 1].set_xlabel("beam centre s$_1$ (mm)")
@@ -94,7 +94,10 @@ def fig00_explore(
             ax[1, 1].set_title(f"(d) removal at {line.r_etch_nm_s:g} nm/s")
         ax[1, 1].set_xlabel("s (mm)")
         ax[1, 1].set_ylabel("removal (nm)")
-        ax[1, 1].legend(fontsize=7, loc="lower center")
+        # Below the axes: inside, the legend would cover the removal curves.
+        ax[1, 1].legend(
+            fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncols=3, frameon=False
+        )
     return fig
 
 
