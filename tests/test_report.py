@@ -12,6 +12,7 @@ import textwrap
 from collections import Counter
 from pathlib import Path
 
+import nbformat
 import pytest
 from _browser import broken_links, image_pixels, image_report, offline_page
 
@@ -544,3 +545,17 @@ def test_committed_report_first_screen_in_headless_chromium(browser, committed, 
 
 def _sections_list(row: dict[str, str]) -> list[str]:
     return [t.strip() for t in re.split(r"[,;]", row["section"])]
+
+
+def test_hide_input_cells_show_no_code(tiny_notebook, tmp_path):
+    e, run = _fake_run(tiny_notebook, tmp_path)
+    executed = run / rp.EXECUTED_DIR / "tiny_fig.ipynb"
+    nb = nbformat.read(executed, as_version=4)
+    hidden = nbformat.v4.new_code_cell("hidden_code_marker = 1")
+    hidden.metadata["tags"] = ["hide-input"]
+    hidden["id"] = "hidden"
+    nb.cells.append(hidden)
+    nbformat.write(nb, executed)
+    site = rpt.build_report(run, tmp_path / "site", manifest=[e])
+    page = (site / "notebooks" / "tiny_fig.html").read_text()
+    assert "hidden_code_marker" not in page and "amplitude" in page

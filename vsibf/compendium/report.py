@@ -367,6 +367,7 @@ def _exporter():
     from latex2mathml.converter import convert
     from nbconvert import HTMLExporter
     from nbconvert.filters.markdown_mistune import IPythonRenderer, MarkdownWithMath
+    from nbconvert.preprocessors import TagRemovePreprocessor
 
     def mathml(tex: str, display: str) -> str:
         try:
@@ -404,11 +405,16 @@ def _exporter():
             )
             return sanitise(MarkdownWithMath(renderer=renderer).render(source))
 
-    return ReportExporter(
+    exporter = ReportExporter(
         template_name="lab",
         extra_loaders=[DictLoader({"vsibf_page.html.j2": _PAGE_TEMPLATE})],
         template_file="vsibf_page.html.j2",
     )
+    # Cells tagged hide-input (the teaching notebook's code) show their outputs only.
+    exporter.register_preprocessor(
+        TagRemovePreprocessor(remove_input_tags={"hide-input"}), enabled=True
+    )
+    return exporter
 
 
 _STYLE = re.compile(r"<style[^>]*>(.*?)</style>", re.S)
