@@ -95,7 +95,8 @@ def _parser() -> _Parser:
         "report",
         help="build the static HTML report from the last run",
         description="Build a static site (index.html + executed notebook pages) from the "
-        "executed notebooks of the last run.",
+        "executed notebooks of the last run, or from the committed figures/ and paper_tables/ "
+        "when nothing ran (labelled so).",
     )
     rpt.add_argument(
         "--build",
@@ -103,7 +104,12 @@ def _parser() -> _Parser:
         help="output root of the run to report on (what reproduce --out was; default: the "
         "repository)",
     )
-    rpt.add_argument("--out", metavar="DIR", help="report folder (default: DIR/build/report)")
+    rpt.add_argument(
+        "--out",
+        metavar="DIR",
+        help="report folder (default: build/report in the repository); it must be new, empty "
+        "or made by the report, and must not be or hold an input",
+    )
     return parser
 
 
