@@ -28,6 +28,7 @@ from matplotlib.image import AxesImage  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
 
 from vsibf.core import PAPER_TABLE2, TABLE1  # noqa: E402
+from vsibf.figures import FIG_DPI  # noqa: E402
 from vsibf.figures.explore import fig00_explore, fig00_scan_frame  # noqa: E402
 from vsibf.figures.hardware import calibration_figure  # noqa: E402
 from vsibf.figures.judge import (  # noqa: E402
@@ -207,6 +208,7 @@ def _colour_mapped(fig):
 @pytest.fixture(params=sorted(FIGURES), scope="module")
 def rendered(request):
     fig = FIGURES[request.param]()
+    fig.set_dpi(FIG_DPI)  # as saved: layout and text metrics at the PNG's resolution
     fig.canvas.draw()
     yield request.param, fig
     plt.close(fig)
