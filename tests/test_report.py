@@ -559,3 +559,25 @@ def test_hide_input_cells_show_no_code(tiny_notebook, tmp_path):
     site = rpt.build_report(run, tmp_path / "site", manifest=[e])
     page = (site / "notebooks" / "tiny_fig.html").read_text()
     assert "hidden_code_marker" not in page and "amplitude" in page
+
+
+def test_a_report_from_before_the_marker_is_replaced(committed, tmp_path):
+    old = tmp_path / "old-report"
+    (old / "figures").mkdir(parents=True)
+    (old / "index.html").write_text(
+        "<!DOCTYPE html>\n<html><head><title>vsibf: variable-spot ion beam figuring, "
+        "the compendium's results</title></head></html>\n"
+    )
+    site = rpt.build_report(committed, old)
+    assert (site / rpt.MARKER).is_file()
+    # ... but not a folder that merely holds an index.html of another kind, or more files.
+    other = tmp_path / "site-of-mine"
+    other.mkdir()
+    (other / "index.html").write_text("<title>my homepage</title>")
+    with pytest.raises(rpt.ReportError, match="not made by the report"):
+        rpt.build_report(committed, other)
+    (old / "thesis.tex").write_text("keep")
+    with pytest.raises(rpt.ReportError, match="not made by the report"):
+        (old / rpt.MARKER).unlink()
+        rpt.build_report(committed, old)
+    assert (old / "thesis.tex").read_text() == "keep"

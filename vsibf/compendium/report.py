@@ -144,6 +144,24 @@ def confined(root: Path, rel: str | Path, *, what: str = "path") -> Path:
     return cur
 
 
+_REPORT_ENTRIES = {"index.html", "notebooks", "figures", "tables", "files", "_static", MARKER}
+_REPORT_TITLE = "<title>vsibf: variable-spot ion beam figuring"
+
+
+def made_by_report(site: Path) -> bool:
+    """Whether folder ``site`` is a report (its marker, or a report from before the marker:
+    only the report's own entries and an ``index.html`` with the report's title)."""
+    if (site / MARKER).is_file():
+        return True
+    index = site / "index.html"
+    if not index.is_file() or index.is_symlink():
+        return False
+    if not {p.name for p in site.iterdir()} <= _REPORT_ENTRIES:
+        return False
+    with open(index, encoding="utf-8", errors="replace") as fh:
+        return _REPORT_TITLE in fh.read(4096)
+
+
 def check_out(site: Path, roots: Iterable[Path], folders: Iterable[Path] = ()) -> None:
     """Refuse a report folder that would overwrite anything the report did not make.
 
@@ -176,7 +194,7 @@ def check_out(site: Path, roots: Iterable[Path], folders: Iterable[Path] = ()) -
     if site.exists():
         if not site.is_dir():
             raise ReportError(f"--out {site}: is a file, not a folder")
-        if any(site.iterdir()) and not (site / MARKER).is_file():
+        if any(site.iterdir()) and not made_by_report(site):
             raise ReportError(
                 f"--out {site}: not empty and not made by the report (no {MARKER} in it); "
                 "give a new or empty folder, the report never replaces other files"
@@ -1198,7 +1216,7 @@ def build_report(
 def _swap(tmp: Path, site: Path) -> None:
     """Put the new folder in place; the old one (made by the report) is removed after."""
     if site.exists():
-        if any(site.iterdir()) and not (site / MARKER).is_file():  # changed since check_out
+        if any(site.iterdir()) and not made_by_report(site):  # changed since check_out
             raise ReportError(f"--out {site}: not empty and not made by the report; refused")
         old = Path(tempfile.mkdtemp(prefix=f".{site.name}.old", dir=site.parent))
         os.replace(site, old)
