@@ -220,7 +220,11 @@ display(table)
 label, _, first = best[0]
 maps = measured_maps(first)
 write_netcdf(maps, Path(tables_dir) / "measured_surface_maps.nc")
-fig = fig15_measured_surface(maps, f"{label}: {first.spec.name}, phi {phi_min_mm:g}-{phi0_mm:g} mm")
+fig = fig15_measured_surface(
+    maps,
+    f"{label}: {first.spec.name}\n"
+    f"machine: phi {phi_min_mm:g}-{phi_max_mm:g} mm, phi0 = {phi0_mm:g} mm",
+)
 save_figure(fig, "fig15_measured_surface", figures_dir)
 
 # %% [markdown]

@@ -2,7 +2,14 @@
 the paper's pattern search and the solvers (:func:`optimize_line`). Imports core only.
 """
 
-from .handset import HandSetLine, hand_set_line, headless
+from .handset import (
+    FixedSpotLine,
+    HandSetLine,
+    fixed_spot_line,
+    hand_set_line,
+    headless,
+    removal_until,
+)
 from .patternsearch import PatternSearchResult, pattern_search
 from .problem import DivisionOptions, LineProblem, line_problem
 from .scurve import division_points, target_spline
@@ -11,6 +18,7 @@ from .targets import demo_quality_table, demo_targets, fig5_demo_target, planted
 
 __all__ = [
     "DivisionOptions",
+    "FixedSpotLine",
     "HandSetLine",
     "LineProblem",
     "LineTrajectory",
@@ -21,11 +29,13 @@ __all__ = [
     "demo_targets",
     "division_points",
     "fig5_demo_target",
+    "fixed_spot_line",
     "hand_set_line",
     "headless",
     "line_problem",
     "optimize_line",
     "pattern_search",
     "planted_target",
+    "removal_until",
     "target_spline",
 ]
