@@ -52,6 +52,7 @@ from vsibf.line import (
     fixed_spot_line,
     hand_set_line,
     headless,
+    line_problem,
     optimize_line,
 )
 
@@ -163,9 +164,10 @@ if live:
     def run_optimiser(_):
         status.value = "optimising ..."
         ln = current()
-        state["solver"] = optimize_line(
-            s, target_s, phi2_mm=ln.phi2_mm, v_scan_mm_s=ln.v_scan_mm_s, limits=lim, max_iter=40
+        problem = line_problem(
+            s, target_s, phi2_mm=ln.phi2_mm, v_scan_mm_s=ln.v_scan_mm_s, limits=lim
         )
+        state["solver"] = optimize_line(problem, max_iter=40)
         status.value = f"optimiser: RMSD {ln.r_etch_nm_s * state['solver'].rmsd_s:.2f} nm"
         draw_line()
 

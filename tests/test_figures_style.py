@@ -47,7 +47,12 @@ from vsibf.figures.twod import (  # noqa: E402
     fig10_centre_and_margin,
     fig11_etch_rate_tuning,
 )
-from vsibf.line import fixed_spot_line, hand_set_line, optimize_line  # noqa: E402
+from vsibf.line import (  # noqa: E402
+    fixed_spot_line,
+    hand_set_line,
+    line_problem,
+    optimize_line,
+)
 
 TABLES = Path(__file__).resolve().parents[1] / "paper_tables"
 
@@ -140,7 +145,7 @@ def _fig00():
 def _fig00_optimised():
     line = hand_set_line([12.0, 30.0, 18.0, 25.0], v_scan_mm_s=1.1, phi2_mm=24.0)
     target = line.removal_nm * (1 + 0.1 * np.sin(line.s_mm / 40))
-    sol = optimize_line(line.s_mm, target, phi2_mm=24.0, v_scan_mm_s=1.1, max_iter=5)
+    sol = optimize_line(line_problem(line.s_mm, target, phi2_mm=24.0, v_scan_mm_s=1.1), max_iter=5)
     return fig00_explore(line, target_nm=target, solver=sol)
 
 
