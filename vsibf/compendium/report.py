@@ -55,6 +55,7 @@ from typing import Any
 from urllib.parse import unquote
 
 from ..core.paper import PAPER_TABLE2
+from ..core.paths import confined as _confined
 from ..figures.captions import FigureCaption, caption_for
 from . import reproduce
 from .manifest import MANIFEST, REPO_ROOT, NotebookEntry
@@ -101,47 +102,15 @@ class Executed:
 
 
 def confined(root: Path, rel: str | Path, *, what: str = "path") -> Path:
-    """``root / rel``, refused unless it stays inside ``root`` and crosses no symbolic link.
+    """``root / rel`` inside the run's root (:func:`vsibf.core.paths.confined`).
 
-    Parameters
-    ----------
-    root : Path
-        The folder every path must stay in (the run's output root).
-    rel : str or Path
-        A relative path (from the run log or the manifest).
-    what : str
-        What the path is, for the message (e.g. ``"run log entry"``).
-
-    Raises
-    ------
-    ReportError
-        For an absolute path, a ``..`` that leaves ``root``, or a symbolic link in any
-        component under ``root``.  The message names the path, never what the file holds.
+    Raises :class:`ReportError` for an absolute path, a ``..``, a symbolic link in any
+    component under ``root`` or a path resolving outside it; the message names the path,
+    never what the file holds.
     """
-    text = str(rel)
-    path = Path(text)
-    if not text or path.is_absolute() or text.startswith(("/", "\\")) or ":" in path.parts[0]:
-        raise ReportError(
-            f"{what} {text!r}: not a relative path inside the run's root; refused "
-            "(the report reads nothing outside it)"
-        )
-    base = root.resolve()
-    cur = base
-    for part in path.parts:
-        if part == "..":
-            raise ReportError(
-                f"{what} {text!r}: leaves the run's root ('..'); refused "
-                "(the report reads nothing outside it)"
-            )
-        cur = cur / part
-        if cur.is_symlink():
-            raise ReportError(
-                f"{what} {text!r}: {cur.relative_to(base).as_posix()} is a symbolic link; "
-                "refused (the report publishes no file a link points at)"
-            )
-    if not cur.resolve().is_relative_to(base):
-        raise ReportError(f"{what} {text!r}: outside the run's root; refused")
-    return cur
+    return _confined(
+        root, rel, what=what, error=ReportError, why=" (the report reads nothing outside it)"
+    )
 
 
 _REPORT_ENTRIES = {"index.html", "notebooks", "figures", "tables", "files", "_static", MARKER}

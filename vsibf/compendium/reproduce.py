@@ -52,6 +52,7 @@ from typing import Any, TextIO
 
 from .. import platform_pins
 from ..core import atomic as _atomic
+from ..core.paths import confined as _confined
 from .manifest import MANIFEST, REPO_ROOT, NotebookEntry
 
 #: Parameters every notebook takes; set by the runner from ``--out``, never by ``-p``.
@@ -300,22 +301,7 @@ def confined(out_root: Path, rel: str | Path, *, what: str = "file") -> Path:
     on the way) is a symbolic link, or that resolves outside the root, raises
     :class:`RunnerInputError` naming it.
     """
-    root = Path(out_root).resolve()
-    rel = Path(rel)
-    if rel.is_absolute() or ".." in rel.parts:
-        raise RunnerInputError(f"{what} {rel.as_posix()!r} is not a path inside {root}")
-    path = root / rel
-    part = root
-    for name in rel.parts:
-        part = part / name
-        if part.is_symlink():
-            raise RunnerInputError(
-                f"{what} {rel.as_posix()} under {root}: {part.relative_to(root).as_posix()} is a "
-                "symbolic link; the runner reads and writes only real files inside its root"
-            )
-    if not path.resolve().is_relative_to(root):
-        raise RunnerInputError(f"{what} {rel.as_posix()} resolves outside {root}")
-    return path
+    return _confined(out_root, rel, what=what, error=RunnerInputError)
 
 
 def sha256(path: Path) -> str:

@@ -129,21 +129,34 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _cell(table: str, row, column: str, committed, run, kind: str, allowed: str) -> dict:
+    return {
+        "table": table,
+        "row": row,
+        "column": column,
+        "committed": committed,
+        "run": run,
+        "kind": kind,
+        "allowed": allowed,
+    }
+
+
 def compare_table(name: str, committed: pd.DataFrame, run: pd.DataFrame) -> list[dict]:
     """Rows ``{table, row, column, committed, run, kind, allowed}`` of the cells outside."""
-    out: list[dict] = []
     if list(committed.columns) != list(run.columns) or len(committed) != len(run):
+        shape = "{} rows x {}"
         return [
-            {
-                "table": name,
-                "row": "-",
-                "column": "(shape)",
-                "committed": f"{len(committed)} rows x {list(committed.columns)}",
-                "run": f"{len(run)} rows x {list(run.columns)}",
-                "kind": "exact",
-                "allowed": "same columns and rows",
-            }
+            _cell(
+                name,
+                "-",
+                "(shape)",
+                shape.format(len(committed), list(committed.columns)),
+                shape.format(len(run), list(run.columns)),
+                "exact",
+                "same columns and rows",
+            )
         ]
+    out: list[dict] = []
     for col in committed.columns:
         kind = column_kind(name, col)
         tol = TOLERANCES[kind]
@@ -154,29 +167,9 @@ def compare_table(name: str, committed: pd.DataFrame, run: pd.DataFrame) -> list
                 allowed = tol.abs + tol.rel * abs(a)
                 isint = float(a).is_integer() and float(b).is_integer() and kind == "exact"
                 if (isint and a != b) or not abs(b - a) <= allowed:
-                    out.append(
-                        {
-                            "table": name,
-                            "row": i,
-                            "column": col,
-                            "committed": a,
-                            "run": b,
-                            "kind": kind,
-                            "allowed": f"+-{allowed:.3g}",
-                        }
-                    )
+                    out.append(_cell(name, i, col, a, b, kind, f"+-{allowed:.3g}"))
             elif str(a) != str(b):
-                out.append(
-                    {
-                        "table": name,
-                        "row": i,
-                        "column": col,
-                        "committed": a,
-                        "run": b,
-                        "kind": "exact",
-                        "allowed": "equal",
-                    }
-                )
+                out.append(_cell(name, i, col, a, b, "exact", "equal"))
     return out
 
 
@@ -203,17 +196,7 @@ def verify(build: str | Path | None = None, root: Path = REPO_ROOT) -> pd.DataFr
     for name, text in sorted(committed.items()):
         path = run_dir / name
         if path.is_symlink() or not path.is_file():
-            rows.append(
-                {
-                    "table": name,
-                    "row": "-",
-                    "column": "(file)",
-                    "committed": "present",
-                    "run": "missing",
-                    "kind": "exact",
-                    "allowed": "present",
-                }
-            )
+            rows.append(_cell(name, "-", "(file)", "present", "missing", "exact", "present"))
             continue
         rows += compare_table(name, _read(text, name), _read(path.read_text(), str(path)))
     columns = ["table", "row", "column", "committed", "run", "kind", "allowed"]
