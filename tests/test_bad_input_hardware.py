@@ -410,3 +410,168 @@ OTHER = [
 def test_bad_helper_argument(call, message):
     with pytest.raises(ValueError, match=message):
         call()
+
+
+# --------------------------------------------------------------------------------------
+# Issue 21: hostile input to the driver, the emulator URL and the traverse's working files
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "line, target",
+    [
+        ("G91 G0 X500", "500.0000"),  # relative from 0: far beyond 36 mm
+        ("G91G1X-0.5F36", "-0.5000"),
+        ("G90 G0 X45", "45.0000"),
+        ("G53 G1 X36.5 F30", "36.5000"),
+        ("$J=G91 G21 X37 F30", "37.0000"),
+        ("G20 G90 G0 X2", "50.8000"),  # inches
+    ],
+)
+def test_raw_command_outside_travel_is_refused_before_sending(line, target):
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        n = m.serial.firmware.lines_received
+        with pytest.raises(
+            hw.TravelLimitError, match=rf"targets X={target} mm, outside .*not sent"
+        ):
+            m.command(line)
+        assert m.serial.firmware.lines_received == n and m.position_mm() == 0.0
+
+
+def test_raw_command_inside_travel_is_sent():
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        m.command("G91 G0 X2")
+        m.command("G90")
+        assert m.wait_until_idle(60).x_mm == 2.0
+
+
+@pytest.mark.parametrize("n", [127, 200, 1000])
+def test_command_longer_than_the_receive_buffer_is_refused(motor, n):
+    sent = motor.serial.firmware.lines_received
+    with pytest.raises(ValueError, match=rf"at most 126 characters .* got {n} characters"):
+        motor.command("G4 P0" + " " * (n - 5))
+    assert motor.serial.firmware.lines_received == sent
+
+
+def test_command_with_a_line_break_is_refused(motor):
+    with pytest.raises(ValueError, match="must not contain line endings"):
+        motor.command("G4 P0\nG91 G0 X500")
+
+
+@pytest.mark.parametrize(
+    "query, message",
+    [
+        ("seed=inf", r"seed='inf' must be a finite integer"),
+        ("seed=-inf", r"seed='-inf' must be a finite integer"),
+        ("seed=nan", r"seed='nan' must be a finite integer"),
+        ("seed=1.5", r"seed='1.5' must be a finite integer"),
+        ("fault_seed=1e400", r"fault_seed='1e400' must be a finite integer"),
+        ("speedup=1e-9", r"speedup must be in \[0.01, 1e\+06\].*got 1e-09"),
+        ("speedup=0.001", r"speedup must be in \[0.01, 1e\+06\]"),
+        ("speedup=1e9", r"speedup must be in \[0.01, 1e\+06\]"),
+    ],
+)
+def test_bad_emulator_url_number_is_a_clear_error(query, message):
+    with pytest.raises(ValueError, match=message):
+        parse_url(f"emulator://?{query}")
+    with pytest.raises(hw.GrblDisconnected, match=rf"cannot open .*{message}"):
+        hw.GrblMotor(f"emulator://?{query}")  # refused at open: no port, no hang
+
+
+def test_emulator_at_the_slowest_allowed_speedup_answers_in_time():
+    with hw.GrblMotor("emulator://?speedup=0.01", poll_interval_s=0.25, timeout_s=5.0) as m:
+        assert m.status().state == "Idle"
+
+
+@pytest.fixture(scope="module")
+def interrupted_workdir(tmp_path_factory):
+    """Working files of a traverse cut off by a disconnect after some readings."""
+    from vsibf.hardware.emulator import forget_device
+
+    work = tmp_path_factory.mktemp("traverse") / "w"
+    forget_device("hostile")
+    cfg = TraverseConfig(targets_mm=TARGETS, dynamics_distance_mm=0.0, dwell_s=0.5)
+    with pytest.raises(hw.GrblDisconnected):
+        with hw.GrblMotor(
+            "emulator://hostile?seed=9&disconnect_after=40", poll_interval_s=0.25
+        ) as m:
+            run_traverse(m, cfg, work)
+    forget_device("hostile")
+    assert (work / "datum.json").exists() and (work / "readings.csv").exists()
+    return work, cfg
+
+
+def _edit_readings(text: str, column: str, value: str) -> str:
+    lines = text.splitlines(keepends=True)
+    header = lines[0].strip().split(",")
+    row = lines[1].rstrip("\n").split(",")
+    row[header.index(column)] = value
+    lines[1] = ",".join(row) + "\n"
+    return "".join(lines)
+
+
+CORRUPT = [
+    (
+        "traverse_not_json",
+        "traverse.json",
+        lambda t: t[: len(t) // 2],
+        r"traverse.json is not valid JSON",
+    ),
+    ("traverse_binary", "traverse.json", lambda t: "\udcff", r"traverse.json is not valid JSON"),
+    (
+        "traverse_list",
+        "traverse.json",
+        lambda t: "[1, 2]\n",
+        r"must be a JSON object with the keys",
+    ),
+    ("traverse_no_key", "traverse.json", lambda t: '{"config": {}}\n', r"must be a JSON object"),
+    ("datum_not_json", "datum.json", lambda t: "{reference_mm: 3", r"datum.json is not valid JSON"),
+    ("datum_no_key", "datum.json", lambda t: '{"target_mm": 3.0}\n', r"keys \['reference_mm'\]"),
+    ("datum_huge", "datum.json", lambda t: '{"reference_mm": 1e300}\n', r"reference_mm=1e\+300"),
+    ("datum_text", "datum.json", lambda t: '{"reference_mm": "3"}\n', r"reference_mm='3'"),
+    ("datum_nan", "datum.json", lambda t: '{"reference_mm": NaN}\n', r"reference_mm=nan"),
+    (
+        "reading_huge",
+        "readings.csv",
+        lambda t: _edit_readings(t, "reference_mm", "1e300"),
+        r"readings.csv line 2 is malformed",
+    ),
+    (
+        "reading_inf",
+        "readings.csv",
+        lambda t: _edit_readings(t, "grbl_mm", "inf"),
+        r"readings.csv line 2 is malformed",
+    ),
+    (
+        "reading_direction",
+        "readings.csv",
+        lambda t: _edit_readings(t, "direction", "3"),
+        r"readings.csv line 2 is malformed",
+    ),
+    (
+        "reading_fraction",
+        "readings.csv",
+        lambda t: _edit_readings(t, "target_index", "1.5"),
+        r"readings.csv line 2 is malformed",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "name, edit, message", [c[1:] for c in CORRUPT], ids=[c[0] for c in CORRUPT]
+)
+def test_corrupt_working_file_is_a_clear_error_on_resume(
+    interrupted_workdir, tmp_path, name, edit, message
+):
+    import shutil
+
+    src, cfg = interrupted_workdir
+    work = tmp_path / "w"
+    shutil.copytree(src, work)
+    p = work / name
+    p.write_text(edit(p.read_text()), errors="surrogateescape")
+    with hw.GrblMotor("emulator://hostile?seed=9", poll_interval_s=0.25) as m:
+        with pytest.raises(ValueError, match=message):
+            run_traverse(m, cfg, work, resume=True)
+        assert m.position_mm() == 0.0  # refused before the axis moved
+    from vsibf.hardware.emulator import forget_device
+
+    forget_device("hostile")

@@ -43,10 +43,13 @@ def test_set_setting_round_trip_and_validation(motor):
 
 def test_move_to_takes_grbl_trapezoid_time(motor):
     t0 = motor.clock.now()
-    st = motor.move_to(20.0)  # G0 at $110: 20/0.6 + 0.6/0.03 s
+    st = motor.move_to(20.0)  # G0 at $110: 20/0.6 + 0.6/0.03 s, less the AMASS floor's saving
     assert st.state == "Idle" and st.x_mm == 20.0
-    assert motor.clock.now() - t0 == pytest.approx(20 / 0.6 + 0.6 / 0.03, abs=0.35)
-    assert motor.move_time_s(20.0) == pytest.approx(53.333, abs=1e-3)
+    v_floor = 16e6 / (8 * 65535) / 1000  # mm/s: GRBL never steps slower (30.52 steps/s)
+    expected = 20 / 0.6 + 0.6 / 0.03 - v_floor / 0.03  # each ramp's slow part in half the time
+    assert expected == pytest.approx(52.316, abs=1e-3)
+    assert motor.clock.now() - t0 == pytest.approx(expected, abs=0.3)  # polled every 0.25 s
+    assert motor.move_time_s(20.0) == pytest.approx(expected, abs=1e-9)
     assert motor.position_mm() == 20.0
 
 
@@ -208,30 +211,40 @@ def _stream_and_compare(motor, program, compensate):
     ref = program.sample(t)[0] / 1000
     moving = np.flatnonzero(np.diff(x))
     t_end = t[moving[-1] + 1]
-    return lines, np.max(np.abs(x - ref)), t_end, min(s.rx_bytes_free for s in log)
+    dev = np.abs(x - ref)
+    return lines, dev.max(), t_end, min(s.rx_bytes_free for s in log), np.sqrt(np.mean(dev**2))
 
 
 def test_stream_motor_program_g93_compensated(motor):
     prog = _program()
-    lines, dev, t_end, rx_free = _stream_and_compare(motor, prog, compensate=True)
-    assert lines[0] == "G90 G93" and lines[-1] == "G94" and "G4 P5" in lines and "G4 P0" in lines
+    lines, dev, t_end, rx_free, rms = _stream_and_compare(motor, prog, compensate=True)
+    assert lines[0] == "G90 G93" and lines[-1] == "G94"
+    # dwells on GRBL's 50 ms grid (the middle of a step): the 5 s rest plus the two ramp ends
+    # the AMASS floor shortens (2 x 0.509 s) -> 6.05 s, sent as P6.025; between moves ~1.0 s
+    assert "G4 P6.025" in lines and lines[1] == "G4 P0.475"
     assert all(len(ln) < 80 for ln in lines)
-    assert dev < 0.06  # mm, over a 190 s program with 6 moves
-    assert abs(t_end - prog.t_end_s) < 0.5
+    # mm, over a 190 s program with 6 moves (the goal on the firmware); the largest
+    # deviation is the first block of the 10 steps/s^2 ramp, which GRBL cannot run below
+    # 30.5 steps/s and ramps at $120 = 30 steps/s^2
+    assert dev < 0.15 and rms < 0.05
+    # the end: 0.5 s early (the last ramp's slow end at the AMASS floor)
+    assert abs(t_end - prog.t_end_s) < 0.6
     assert rx_free >= 1  # character counting never overfilled GRBL's 128-byte buffer
     assert motor.position_mm() == prog.moves[-1].x1_steps / 1000
 
 
 def test_stream_uncompensated_lags(motor):
     # Plain F = 60/dt lets GRBL's $120 transitions eat into each segment: the axis falls behind.
-    _, dev, t_end, _ = _stream_and_compare(motor, _program(), compensate=False)
+    _, dev, t_end, _, _ = _stream_and_compare(motor, _program(), compensate=False)
     assert dev > 1.0 and t_end > _program().t_end_s + 5
 
 
 def test_run_program_checks_and_moves_to_start(motor):
     prog = MotorProgram((fastest_move(0.0, 5000, 3000, MachineLimits()),))
     lines = motor.run_program(prog)
-    assert motor.position_mm() == 8.0 and len(lines) > 5
+    # a move ramping at $120 both ways is GRBL's own trapezoid: one G94 block at its peak
+    # speed (3000 steps, triangular: peak sqrt(30 * 3000) = 300 steps/s = 18 mm/min)
+    assert motor.position_mm() == 8.0 and "G94 G1 X8 F18" in lines
     fast = MotorProgram((timed_move(0.0, 5000, 3000, 4.0, 3000.0, 3000.0),))
     with pytest.raises(ValueError, match=r"mm/min > max_rate_mm_min=36"):
         motor.run_program(fast)
@@ -376,7 +389,8 @@ def test_runaway_past_the_target_is_stopped():
 
 def test_runaway_beyond_travel_is_stopped_while_waiting():
     with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
-        m.command("G90 G0 X45")  # a target beyond the driver's travel, sent raw
+        _targeted(m, b"X4.5", offset=2)  # "X45": a target beyond travel the driver never sent
+        m.move_to(4.5, wait=False)
         with pytest.raises(hw.GrblPositionError, match=r"beyond travel_mm=\(0.0, 36.0\)"):
             m.wait_until_idle(200.0)
         assert 36.0 < m.status().x_mm < 36.0 + 0.3 + 6.0 + 0.01

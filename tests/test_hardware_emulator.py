@@ -110,7 +110,11 @@ def test_motion_feed_hold_resume_and_g4_sync():
     assert ask(s, b"G1 X2 F36\n") == ["ok"]
     s.clock.sleep(5.0)
     run = ask(s, b"?")[0]
-    assert run.startswith("<Run|") and "MPos:0.375" in run  # 0.5 a t^2 at t=5 s
+    # 0.5 a (t + dt)^2 at t=5 s: GRBL steps no slower than 30.52 steps/s (AMASS), so the ramp's
+    # first 1.017 s (below 0.0305 mm/s) take half that: the axis is dt = 0.509 s ahead
+    x = float(run.split("MPos:")[1].split(",")[0])
+    dt = 16e6 / (8 * 65535) / 1000 / (2 * 0.03)
+    assert run.startswith("<Run|") and abs(x - 0.5 * 0.03 * (5.0 + dt) ** 2) <= 0.0015
     s.write(b"!")
     s.clock.sleep(0.5)
     assert ask(s, b"?")[0].startswith("<Hold:1|")

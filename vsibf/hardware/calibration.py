@@ -414,6 +414,43 @@ def _append(path: Path, fields: Sequence[str], row: dict, *, fsync: bool = True)
             os.fsync(f.fileno())
 
 
+#: Largest position (mm) a reading may hold: a diaphragm axis and its reference gauge
+#: measure millimetres; a value beyond this is a corrupted or edited log, not a reading.
+MAX_READING_MM = 1e4
+
+
+def _bad_reading(vals: dict[str, float]) -> str:
+    """Why a parsed readings row is impossible ('' if it is not)."""
+    for name in ("target_mm", "grbl_mm", "reference_mm"):
+        if not (math.isfinite(vals[name]) and abs(vals[name]) <= MAX_READING_MM):
+            return f"{name}={vals[name]!r} is not a position within +-{MAX_READING_MM:g} mm"
+    if not (math.isfinite(vals["t_s"]) and vals["t_s"] >= 0):
+        return f"t_s={vals['t_s']!r} is not a time >= 0 s"
+    for name in ("seq", "cycle", "target_index"):
+        if not (math.isfinite(vals[name]) and vals[name] >= 0 and vals[name] == int(vals[name])):
+            return f"{name}={vals[name]!r} is not an integer >= 0"
+    if vals["direction"] not in (-1.0, 1.0):
+        return f"direction={vals['direction']!r} is not -1 or +1"
+    return ""
+
+
+def _read_json(path: Path, keys: Sequence[str]) -> dict:
+    """A JSON object from ``path`` holding ``keys``; a clear ``ValueError`` if it does not."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(
+            f"{path} is not valid JSON ({exc}); the working files were edited or corrupted: "
+            "restore it or start over with resume=False"
+        ) from None
+    if not isinstance(data, dict) or any(k not in data for k in keys):
+        raise ValueError(
+            f"{path} must be a JSON object with the keys {list(keys)}, got {data!r:.200}; "
+            "restore it or start over with resume=False"
+        )
+    return data
+
+
 def read_readings(workdir: str | Path) -> pd.DataFrame:
     """Readings taken so far (empty frame if none).
 
@@ -439,9 +476,11 @@ def read_readings(workdir: str | Path) -> pd.DataFrame:
         bad = len(r) != len(READING_FIELDS)
         if not bad:
             try:
-                [float(v) for v in r]
+                vals = dict(zip(READING_FIELDS, (float(v) for v in r)))
             except ValueError:
                 bad = True
+            else:
+                bad = _bad_reading(vals)
         if bad:
             raise ValueError(
                 f"{p} line {k} is malformed ({','.join(r)!r}); the log was edited or "
@@ -456,7 +495,7 @@ def _prepare_workdir(workdir: Path, meta: dict, resume: bool) -> tuple[pd.DataFr
     meta_path = workdir / "traverse.json"
     files = [workdir / "readings.csv", workdir / "dynamics.csv", workdir / "datum.json", meta_path]
     if resume and meta_path.exists():
-        old = json.loads(meta_path.read_text())
+        old = _read_json(meta_path, ("config", "port", "reference"))
         if old != meta:
             diff = sorted(k for k in set(old) | set(meta) if old.get(k) != meta.get(k))
             raise ValueError(
@@ -636,7 +675,16 @@ def run_traverse(
                 )
         datum_path = workdir / "datum.json"
         if resumed_from and datum_path.exists():
-            datum = json.loads(datum_path.read_text())["reference_mm"]
+            datum = _read_json(datum_path, ("reference_mm",))["reference_mm"]
+            if (
+                isinstance(datum, bool)
+                or not isinstance(datum, (int, float))
+                or not (math.isfinite(datum) and abs(datum) <= MAX_READING_MM)
+            ):
+                raise ValueError(
+                    f"{datum_path}: reference_mm={datum!r} is not a position within "
+                    f"+-{MAX_READING_MM:g} mm; restore it or start over with resume=False"
+                )
         else:
             _approach(motor, config, targets[0], +1, pre_position=True)
             motor.clock.sleep(config.dwell_s)

@@ -55,7 +55,17 @@ import numpy as np
 
 from .clock import ScaledClock, VirtualClock
 from .codes import GRBL_DEFAULTS, INTEGER_SETTINGS, SETTING_CODES
-from .numerics import BUILDS, mpos_text, print_float, read_float, steps_to_mpos, target_steps
+from .numerics import (
+    BUILDS,
+    GRBL_MIN_FEED_MM_MIN,
+    GRBL_MIN_STEP_RATE_HZ,
+    grbl_dwell_s,
+    mpos_text,
+    print_float,
+    read_float,
+    steps_to_mpos,
+    target_steps,
+)
 
 GRBL_VERSION = "1.1h"
 BANNER = f"Grbl {GRBL_VERSION} ['$' for help]"
@@ -212,10 +222,23 @@ class Block:
 
 
 class MotionEngine:
-    """GRBL's look-ahead planner and trapezoid generator for one axis (mm, s)."""
+    """GRBL's look-ahead planner and trapezoid generator for one axis (mm, s).
 
-    def __init__(self, plant: Plant, capacity: int = BLOCK_BUFFER_SIZE) -> None:
+    The planner's profile is followed exactly, except where it is slower than the step
+    generator can go: GRBL 1.1h's AMASS steps at no less than ``min_step_rate_hz``
+    (:data:`vsibf.hardware.numerics.GRBL_MIN_STEP_RATE_HZ`, 30.52 steps/s), so a ramp from or
+    to rest runs its slow part at that rate (the profile's clock runs ahead of the
+    wall clock there: the same distance in less time).
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        capacity: int = BLOCK_BUFFER_SIZE,
+        min_step_rate_hz: float = GRBL_MIN_STEP_RATE_HZ,
+    ) -> None:
         self.plant = plant
+        self.min_step_rate_hz = float(min_step_rate_hz)
         self.capacity = capacity
         self.blocks: deque[Block] = deque()
         self.done_mm = 0.0  # progress in blocks[0]
@@ -237,7 +260,39 @@ class MotionEngine:
         return self.v == 0.0 and not self.phases
 
     def time_to_event(self) -> float:
-        return self.phases[0][0] if self.phases else math.inf
+        if not self.phases:
+            return math.inf
+        self._classify()
+        ph = self.phases[0]
+        if ph[2] and ph[0] > 0:  # clamped to the step-rate floor
+            return self._phase_distance(ph[0], ph[1]) / self._floor_mm_s()
+        return ph[0]
+
+    # -- the step generator's floor (AMASS) -------------------------------------------
+    def _floor_mm_s(self) -> float:
+        return self.min_step_rate_hz / self.blocks[0].steps_per_mm if self.blocks else 0.0
+
+    def _phase_distance(self, h: float, acc: float) -> float:
+        return max(self.v * h + 0.5 * acc * h * h, 0.0)
+
+    def _classify(self) -> None:
+        """Split ``phases[0]`` where its speed crosses the floor; mark it clamped or not."""
+        ph = self.phases[0]
+        if len(ph) > 2:
+            return
+        vf, v = self._floor_mm_s(), self.v
+        dur, acc = ph
+        v_end = v + acc * dur
+        if vf <= 0 or dur <= 0 or (v >= vf and v_end >= vf - 1e-12):
+            ph.append(False)
+        elif acc > 0 and v < vf < v_end:
+            h = (vf - v) / acc
+            self.phases[0:1] = [[h, acc, True], [dur - h, acc, False]]
+        elif acc < 0 and v > vf > v_end:
+            h = (v - vf) / -acc
+            self.phases[0:1] = [[h, acc, False], [dur - h, acc, True]]
+        else:
+            ph.append(True)
 
     # -- commands --------------------------------------------------------------------
     def append(self, block: Block) -> None:
@@ -343,11 +398,24 @@ class MotionEngine:
         """Integrate the motion over ``dt`` seconds."""
         while dt > EPS and self.blocks and self.phases:
             b = self.blocks[0]
+            self._classify()
             ph = self.phases[0]
-            h = min(dt, ph[0])
             acc = ph[1]
+            if ph[2]:  # at the step-rate floor: distance at vf, the profile's clock ahead
+                vf = self._floor_mm_s()
+                r = min(dt, self._phase_distance(ph[0], acc) / vf)
+                if r >= self._phase_distance(ph[0], acc) / vf - EPS:
+                    h = ph[0]
+                else:
+                    d = vf * r
+                    disc = max(self.v * self.v + 2.0 * acc * d, 0.0)
+                    h = (-self.v + math.sqrt(disc)) / acc if acc else d / max(self.v, EPS)
+                    h = min(max(h, 0.0), ph[0])
+            else:
+                h = min(dt, ph[0])
+                r = h
             rem = b.length_mm - self.done_mm
-            dist = self.v * h + 0.5 * acc * h * h
+            dist = self._phase_distance(h, acc)
             if self.hold and dist >= rem - EPS and rem >= 0:
                 # The hold's deceleration runs past the end of this block.
                 disc = self.v * self.v + 2 * acc * rem
@@ -363,7 +431,7 @@ class MotionEngine:
             self._set_progress(min(self.done_mm + dist, b.length_mm))
             self.v = max(self.v + acc * h, 0.0)
             ph[0] -= h
-            dt -= h
+            dt -= r
             if ph[0] <= EPS:
                 self.phases.pop(0)
                 if self.hold:
@@ -377,8 +445,14 @@ class MotionEngine:
 
     def _drop_spent_phases(self) -> None:
         """Phases shorter than the time resolution end without time passing."""
-        while self.blocks and self.phases and self.phases[0][0] <= EPS:
-            self.phases.pop(0)
+        while self.blocks and self.phases and self.time_to_event() <= EPS:
+            ph = self.phases.pop(0)
+            if ph[0] > 0:  # a clamped sliver: no time passes, but its speed change does
+                b = self.blocks[0]
+                self._set_progress(
+                    min(self.done_mm + self._phase_distance(ph[0], ph[1]), b.length_mm)
+                )
+                self.v = max(self.v + ph[1] * ph[0], 0.0)
             if self.phases:
                 continue
             if self.hold:
@@ -1315,7 +1389,7 @@ class Firmware:
                 self.feed = feed
             self.modal_prev_feed_mode = modal["feed_mode"]
         if dwell:
-            self.waiting = ("dwell", float(vals["P"]))
+            self.waiting = ("dwell", grbl_dwell_s(float(vals["P"])))  # 50 ms steps
             self._after_motion()
             return None
         if target is None:
@@ -1331,6 +1405,7 @@ class Firmware:
         else:
             rate = feed * length if inverse else feed
             rate = min(rate, s[110])
+        rate = max(rate, GRBL_MIN_FEED_MM_MIN)  # plan_compute_profile_nominal_speed()
         kind = "jog" if jog else "gcode"
         self.engine.append(
             Block(
@@ -1493,6 +1568,10 @@ class EmulatorURL:
     eeprom: str | None = None
 
 
+#: Allowed ``speedup`` (emulated s per real s) of an emulator URL.
+SPEEDUP_RANGE = (1e-2, 1e6)
+
+
 def parse_url(url: str) -> EmulatorURL:
     """Parse an ``emulator://`` URL (raises ``ValueError`` naming a bad parameter).
 
@@ -1534,9 +1613,17 @@ def parse_url(url: str) -> EmulatorURL:
             kw[target][attr] = raw
             continue
         try:
-            value = typ(float(raw)) if typ is int else typ(raw)
+            value = float(raw)
         except ValueError as exc:
             raise ValueError(f"emulator URL parameter {key}={raw!r} must be a number") from exc
+        if typ is int:
+            if not (math.isfinite(value) and value == int(value)):
+                raise ValueError(
+                    f"emulator URL parameter {key}={raw!r} must be a finite integer"
+                ) from None
+            value = int(value)
+        else:
+            value = typ(value)
         if (
             typ is float
             and not math.isfinite(value)
@@ -1552,8 +1639,13 @@ def parse_url(url: str) -> EmulatorURL:
                 f"emulator URL parameter {key} is a probability in [0, 1], got {kw['fault'][key]!r}"
             )
     speedup = kw["device"].get("speedup")
-    if speedup is not None and speedup <= 0:
-        raise ValueError(f"emulator URL parameter speedup must be > 0, got {speedup!r}")
+    if speedup is not None and not SPEEDUP_RANGE[0] <= speedup <= SPEEDUP_RANGE[1]:
+        # Below the range an emulated second takes hours of real time: every deadline of the
+        # driver (on the emulated clock) would be days away.
+        raise ValueError(
+            f"emulator URL parameter speedup must be in [{SPEEDUP_RANGE[0]:g}, "
+            f"{SPEEDUP_RANGE[1]:g}] (emulated s per real s), got {speedup!r}"
+        )
     session = SessionConfig(**kw["session"], faults=FaultConfig(**kw["fault"]))
     return EmulatorURL(
         name=name,

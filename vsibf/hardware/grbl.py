@@ -61,6 +61,7 @@ from ..core.motion import (
     block_duration_s,
     block_speed_for_duration,
     trapezoid_duration_s,
+    trapezoid_phases,
 )
 from . import _checks
 from .clock import WallClock
@@ -77,6 +78,9 @@ from .codes import (
 )
 from .numerics import (
     COORD_DECIMALS_MM,
+    GRBL_DWELL_STEP_S,
+    GRBL_MIN_STEP_RATE_HZ,
+    grbl_min_speed_mm_s,
     parse_number,
     step_text,
     steps_of_text,
@@ -413,6 +417,84 @@ def _move_speeds(
     return best
 
 
+class _DwellClock:
+    """``G4 P`` lines on GRBL's 50 ms dwell grid, carrying the rounding to the next dwell."""
+
+    def __init__(self) -> None:
+        self.carry_s = 0.0
+
+    def line(self, want_s: float) -> str:
+        want = want_s + self.carry_s
+        k = max(round(want / GRBL_DWELL_STEP_S), 0)
+        self.carry_s = want - k * GRBL_DWELL_STEP_S
+        if k == 0:
+            return "G4 P0"  # only waits for the planner to empty
+        # The middle of the step: ceil(20 * P) = k whatever float32 makes of the text.
+        return f"G4 P{(k - 0.5) * GRBL_DWELL_STEP_S:.3f}"
+
+
+def _sample_move(
+    program: MotorProgram,
+    m,
+    direction: int,
+    spm: float,
+    x_prev: float,
+    sample_dt_s: float,
+    cap: int,
+    floor_steps_s: float = 0.0,
+    slow_factor: float = 1.02,
+) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """Step-grid samples of one move: positions (steps), segment kinds, times (s).
+
+    Sampled at its phase boundaries and every ``sample_dt_s`` inside the ramps, at most
+    ``cap`` segments per ramp; the times come from the move's own law at the rounded steps.
+    """
+    bounds = [
+        m.t0_s,
+        m.t0_s + m.t_accel_s,
+        m.t0_s + m.t_accel_s + m.t_cruise_s,
+        m.t0_s + m.move_time_s,
+    ]
+    times, kinds = [bounds[0]], []
+    for k, kind in enumerate(("acc", "cru", "dec")):
+        dur = bounds[k + 1] - bounds[k]
+        if dur <= 1e-9:
+            continue
+        if kind == "cru":
+            times.append(bounds[k + 1])
+            kinds.append(kind)
+            continue
+        # The ramp's slow end (from or to rest) is one segment long enough that its block's
+        # mean speed is above the firmware's floor; the rest every sample_dt_s.
+        a = m.accel_steps_s2 if kind == "acc" else m.decel_steps_s2
+        slow = min(dur, slow_factor * 2.0 * floor_steps_s / a) if floor_steps_s > 0 else 0.0
+        fast = dur - slow
+        n = min(max(1, math.ceil(fast / sample_dt_s - 1e-9)), max(cap - 1, 1)) if fast > 1e-9 else 0
+        inner = list(dur * np.arange(1, n + 1) / max(n, 1) * (fast / dur)) if n else []
+        if kind == "acc":
+            rel = ([slow] if slow > 1e-9 else []) + [slow + u for u in inner]
+        else:
+            rel = inner + ([dur] if slow > 1e-9 else [])
+        rel[-1] = dur
+        times += [bounds[k] + u for u in rel]
+        kinds += [kind] * len(rel)
+    t = np.array(times)
+    # Sample positions on the step grid; their times from the move's own law, so that
+    # every segment is exactly consistent with the trapezoid.
+    x_steps, _, _ = program.sample(t)
+    x_steps[-1] = m.x1_steps
+    x_grid = np.round(x_steps)
+    x_grid[0] = round(x_prev * spm)
+    keep = [0] + [j for j in range(1, len(t)) if x_grid[j] != x_grid[j - 1]]
+    if keep[-1] != len(t) - 1:
+        keep[-1] = len(t) - 1
+    x_grid = x_grid[keep]
+    kinds = [kinds[j - 1] for j in keep[1:]]
+    t = m.time_at_s(direction * (x_grid - m.x0_steps))
+    t[0], t[-1] = m.t0_s, m.t0_s + m.move_time_s
+    return x_grid, kinds, t
+
+
 def program_to_gcode(
     program: MotorProgram,
     steps_per_mm: float,
@@ -423,6 +505,7 @@ def program_to_gcode(
     travel_mm: tuple[float, float] | None = None,
     planner_blocks: int = 15,
     compensate: bool = True,
+    single_block: bool = True,
 ) -> list[str]:
     """G-code streaming a trapezoid chain as a timed position list (G93 inverse time).
 
@@ -489,89 +572,189 @@ def program_to_gcode(
         raise ValueError("accel_mm_s2 ($120) must be given (> 0 mm/s^2) to compensate, got None")
     vmax = (max_rate_mm_min if max_rate_mm_min else math.inf) / 60.0
     spm = float(steps_per_mm)
+    # The firmware's slowest motion: no block slower than MINIMUM_FEED_RATE, no step slower
+    # than AMASS allows.  Every block must be at least this fast, else it runs faster than
+    # planned; below it only the ramps from and to rest, whose time saving is compensated.
+    floor_mm_s = grbl_min_speed_mm_s(spm) if compensate else 0.0
+    a_fw = float(accel_mm_s2) if accel_mm_s2 else math.inf
+    # Time GRBL saves on each ramp from or to rest ($120 ramp run at the minimum step rate).
+    saved_s = GRBL_MIN_STEP_RATE_HZ / spm / (2.0 * a_fw) if compensate else 0.0
+    single_block = _checks.flag("single_block", single_block)
     lines = ["G90 G93"]
+    mode = 93
+    dwell = _DwellClock()
     prev_dir = 0
     x_prev = float(np.round(program.moves[0].x0_steps)) / spm
+    pending_s = 0.0  # rest owed before the next move (s)
     for i, m in enumerate(program.moves):
         if m.distance_steps != 0:
             direction = 1 if m.distance_steps > 0 else -1
-            if direction == prev_dir:
-                lines.append("G4 P0")  # keep the program rest-to-rest: no blending across moves
-            prev_dir = direction
-            bounds = [
-                m.t0_s,
-                m.t0_s + m.t_accel_s,
-                m.t0_s + m.t_accel_s + m.t_cruise_s,
-                m.t0_s + m.move_time_s,
-            ]
-            times, kinds = [bounds[0]], []
-            for k, kind in enumerate(("acc", "cru", "dec")):
-                dur = bounds[k + 1] - bounds[k]
-                if dur <= 1e-9:
-                    continue
-                n = (
-                    1
-                    if kind == "cru"
-                    else min(
-                        max(1, math.ceil(dur / sample_dt_s - 1e-9)), max(planner_blocks - 2, 1)
-                    )
+            peak_steps_s = trapezoid_phases(
+                m.distance_steps, m.v_cruise_steps_s, m.accel_steps_s2, m.decel_steps_s2
+            )[0]
+            peak_mm_s = float(peak_steps_s) / spm
+            if compensate and peak_mm_s < floor_mm_s * (1 + 1e-9):
+                raise ValueError(
+                    f"move {i}: peak speed {60 * peak_mm_s:.6g} mm/min is below GRBL's slowest "
+                    f"motion {60 * floor_mm_s:.6g} mm/min at steps_per_mm={spm!r} "
+                    f"(MINIMUM_FEED_RATE 1 mm/min, AMASS {GRBL_MIN_STEP_RATE_HZ:.4g} steps/s): "
+                    "the firmware would run it faster than planned"
                 )
-                times += list(bounds[k] + dur * np.arange(1, n + 1) / n)
-                kinds += [kind] * n
-            t = np.array(times)
-            # Sample positions on the step grid; their times from the move's own law, so
-            # that every segment is exactly consistent with the trapezoid.
-            x_steps, _, _ = program.sample(t)
-            x_steps[-1] = m.x1_steps
-            x_grid = np.round(x_steps)
-            x_grid[0] = round(x_prev * spm)
-            keep = [0] + [j for j in range(1, len(t)) if x_grid[j] != x_grid[j - 1]]
-            if keep[-1] != len(t) - 1:
-                keep[-1] = len(t) - 1
-            x_grid = x_grid[keep]
-            kinds = [kinds[j - 1] for j in keep[1:]]
-            t = m.time_at_s(direction * (x_grid - m.x0_steps))
-            t[0], t[-1] = m.t0_s, m.t0_s + m.move_time_s
+            if compensate or direction == prev_dir or pending_s > 0:
+                lines.append(dwell.line(pending_s + saved_s))
+            pending_s = 0.0
+            prev_dir = direction
+            at_120 = (
+                compensate
+                and single_block
+                and math.isclose(m.accel_steps_s2 / spm, a_fw, rel_tol=1e-6)
+                and math.isclose(m.decel_steps_s2 / spm, a_fw, rel_tol=1e-6)
+            )
+            if at_120:
+                # GRBL's own trapezoid: one G94 block at the move's peak speed ramps at $120
+                # both ways, exactly the move (the planner has nothing to join it with).
+                x1 = round(m.x1_steps)
+                x1_mm = x1 / spm
+                if travel_mm is not None and not (
+                    travel_mm[0] - 1e-9 <= x1_mm <= travel_mm[1] + 1e-9
+                ):
+                    raise TravelLimitError(
+                        f"move {i}: position {x1_mm!r} mm outside travel {travel_mm} mm"
+                    )
+                if peak_mm_s > vmax * (1 + 1e-6):
+                    raise ValueError(
+                        f"move {i}: needs {60 * peak_mm_s:.6g} mm/min > "
+                        f"max_rate_mm_min={max_rate_mm_min!r} ($110)"
+                    )
+                lines.append(f"G94 G1 X{step_text(int(x1), spm)} F{60.0 * peak_mm_s:.7g}")
+                mode = 94
+                x_prev = x1_mm
+                pending_s = saved_s
+            else:
+                if mode != 93:
+                    lines.append("G93")
+                    mode = 93
+                x_prev = _multi_block_move(
+                    lines,
+                    program,
+                    m,
+                    i,
+                    direction,
+                    spm,
+                    x_prev,
+                    sample_dt_s,
+                    planner_blocks,
+                    compensate,
+                    floor_mm_s,
+                    accel_mm_s2,
+                    vmax,
+                    max_rate_mm_min,
+                    travel_mm,
+                )
+                pending_s = saved_s
+        hold = m.hold_s if m.distance_steps != 0 else m.duration_s
+        if hold > 1e-6:
+            pending_s += hold
+            prev_dir = 0
+    if pending_s > 1e-6:
+        lines.append(dwell.line(pending_s))
+    lines.append("G94")
+    return lines
+
+
+def _multi_block_move(
+    lines: list[str],
+    program: MotorProgram,
+    m,
+    i: int,
+    direction: int,
+    spm: float,
+    x_prev: float,
+    sample_dt_s: float,
+    planner_blocks: int,
+    compensate: bool,
+    floor_mm_s: float,
+    accel_mm_s2: float | None,
+    vmax: float,
+    max_rate_mm_min: float | None,
+    travel_mm: tuple[float, float] | None,
+) -> float:
+    """Append one move as G93 blocks (a timed position list); its end position, mm."""
+    # The slow end of each ramp is one block whose mean speed is above the floor; how
+    # long it is decides whether GRBL's $120 transitions can meet every later sample.
+    # Try a few lengths (and fewer, longer segments) and keep the closest plan.
+    best = None
+    for cap in range(planner_blocks - 2, 0, -1):
+        for factor in (1.02, 1.25, 1.5, 2.0, 3.0) if compensate else (1.02,):
+            x_grid, kinds, t = _sample_move(
+                program,
+                m,
+                direction,
+                spm,
+                x_prev,
+                sample_dt_s,
+                cap,
+                floor_mm_s * spm,
+                factor,
+            )
             x_mm = x_grid / spm
             L = np.abs(np.diff(x_mm))
             dts = np.diff(t)
-            if travel_mm is not None:
-                bad = (x_mm < travel_mm[0] - 1e-9) | (x_mm > travel_mm[1] + 1e-9)
-                if bad.any():
-                    raise TravelLimitError(
-                        f"move {i}: position {x_mm[bad][0]!r} mm outside travel {travel_mm} mm"
-                    )
-            v = L / dts
-            if np.any(v > vmax * (1 + 1e-6)):
-                j = int(np.argmax(v))
-                raise ValueError(
-                    f"move {i}: segment at t={t[j]:.6g} s needs {60 * v[j]:.6g} mm/min > "
-                    f"max_rate_mm_min={max_rate_mm_min!r} ($110)"
-                )
-            if accel_mm_s2:
-                stop = v * v / (2 * accel_mm_s2)
-                ahead = np.array([L[j : j + planner_blocks].sum() for j in range(L.size)])
-                rest = np.array([L[j:].sum() for j in range(L.size)])
-                bad = np.flatnonzero((ahead < stop * (1 - 1e-6)) & (ahead < rest - 1e-12))
-                if bad.size:
-                    j = int(bad[0])
-                    raise ValueError(
-                        f"move {i}: {planner_blocks} segments cover {ahead[j]:.4g} mm, less than "
-                        "the stopping "
-                        f"distance {stop[j]:.4g} mm at {v[j]:.4g} mm/s: GRBL's planner would slow "
-                        "down; "
-                        f"increase sample_dt_s (now {sample_dt_s!r} s)"
-                    )
-            c = _move_speeds(L, dts, kinds, accel_mm_s2, vmax) if compensate else L / dts
-            for nj, Lj, cj in zip(x_grid[1:], L, c):
-                lines.append(f"G1 X{step_text(int(nj), spm)} F{60.0 * cj / Lj:.6g}")
-            x_prev = float(x_mm[-1])
-        hold = m.hold_s if m.distance_steps != 0 else m.duration_s
-        if hold > 1e-6:
-            lines.append(f"G4 P{_fmt(hold, 3)}")
-            prev_dir = 0
-    lines.append("G94")
-    return lines
+            if not compensate:
+                best = (0.0, x_grid, kinds, t, L / dts)
+                break
+            c = _move_speeds(L, dts, kinds, accel_mm_s2, vmax)
+            joined = np.r_[False, np.ones(L.size - 1, dtype=bool)]
+            T = grbl_block_times(L, c, accel_mm_s2, joined)
+            err = float(np.max(np.abs(np.cumsum(T) - np.cumsum(dts))))
+            if float(np.min(c)) < floor_mm_s * (1 + 1e-9):
+                err = math.inf
+            if best is None or err < best[0]:
+                best = (err, x_grid, kinds, t, c)
+            if err < 1e-3:
+                break
+        if best is not None and best[0] < 1e-3:
+            break
+    _, x_grid, kinds, t, c = best
+    x_mm = x_grid / spm
+    L = np.abs(np.diff(x_mm))
+    dts = np.diff(t)
+    if compensate and float(np.min(c)) < floor_mm_s * (1 + 1e-9):
+        j = int(np.argmin(c))
+        raise ValueError(
+            f"move {i}: segment at t={t[j]:.6g} s needs {60 * c[j]:.6g} mm/min, below "
+            f"GRBL's slowest motion {60 * floor_mm_s:.6g} mm/min at steps_per_mm={spm!r}"
+        )
+    if travel_mm is not None:
+        bad = (x_mm < travel_mm[0] - 1e-9) | (x_mm > travel_mm[1] + 1e-9)
+        if bad.any():
+            raise TravelLimitError(
+                f"move {i}: position {x_mm[bad][0]!r} mm outside travel {travel_mm} mm"
+            )
+    v = L / dts
+    if np.any(v > vmax * (1 + 1e-6)):
+        j = int(np.argmax(v))
+        raise ValueError(
+            f"move {i}: segment at t={t[j]:.6g} s needs {60 * v[j]:.6g} mm/min > "
+            f"max_rate_mm_min={max_rate_mm_min!r} ($110)"
+        )
+    if accel_mm_s2:
+        stop = v * v / (2 * accel_mm_s2)
+        ahead = np.array([L[j : j + planner_blocks].sum() for j in range(L.size)])
+        rest = np.array([L[j:].sum() for j in range(L.size)])
+        bad = np.flatnonzero((ahead < stop * (1 - 1e-6)) & (ahead < rest - 1e-12))
+        if bad.size:
+            j = int(bad[0])
+            raise ValueError(
+                f"move {i}: {planner_blocks} segments cover {ahead[j]:.4g} mm, less than "
+                "the stopping "
+                f"distance {stop[j]:.4g} mm at {v[j]:.4g} mm/s: GRBL's planner would slow "
+                "down; "
+                f"increase sample_dt_s (now {sample_dt_s!r} s)"
+            )
+    for nj, Lj, cj in zip(x_grid[1:], L, c):
+        lines.append(f"G1 X{step_text(int(nj), spm)} F{60.0 * cj / Lj:.6g}")
+    return float(x_mm[-1])
 
 
 # --------------------------------------------------------------------------------------
@@ -1009,6 +1192,14 @@ class GrblMotor:
             timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         if retry is not None:
             _checks.flag("retry", retry)
+        nbytes = len(line.encode("utf-8", "replace")) + 1
+        if nbytes > self.rx_buffer_bytes - 1:
+            raise ValueError(
+                f"line must be at most {self.rx_buffer_bytes - 2} characters "
+                f"(GRBL's {self.rx_buffer_bytes}-byte receive buffer holds it with its line end), "
+                f"got {nbytes - 1} characters: {line[:60]!r}..."
+            )
+        self._check_travel_of(line)
         again = resendable(line) if retry is None else retry
         attempts = self.line_attempts if again else 1
         if re.search(r"[XYZ]", line.upper()):
@@ -1040,6 +1231,33 @@ class GrblMotor:
                 )
             return extra
         raise AssertionError("unreachable")  # pragma: no cover
+
+    def _check_travel_of(self, line: str) -> None:
+        """Refuse a raw motion line whose X target is outside ``travel_mm``, before sending.
+
+        The target is the X word for absolute lines (``G90``, ``G53``, or no distance word:
+        the driver keeps GRBL in ``G90``) and the current position plus X for ``G91``.
+        """
+        text = line.upper().replace(" ", "")
+        body = text[3:] if text.startswith("$J=") else text
+        if body.startswith("$") or "X" not in body:
+            return
+        gs = {int(g) for g in _G_WORD.findall(body)}
+        if gs & {4, 10, 28, 30, 92}:
+            return  # dwell or coordinate setting: X is not a target of the axis
+        m = re.search(r"X([-+]?[0-9]*\.?[0-9]*)", body)
+        try:
+            x = float(m.group(1)) if m else math.nan
+        except ValueError:
+            return  # not a number: GRBL rejects it (error:2) without moving
+        if 20 in gs:
+            x *= 25.4
+        target = self.position_mm() + x if 91 in gs else x
+        if not math.isfinite(target) or self._outside_travel(target):
+            raise TravelLimitError(
+                f"line {line!r} targets X={target:.4f} mm, outside the configured travel "
+                f"[{self.travel_mm[0]}, {self.travel_mm[1]}] mm; not sent"
+            )
 
     def status(self, *, timeout_s: float | None = None, retries: int = 2) -> GrblStatus:
         """Ask for a status report (``?``) and return it (re-asks ``retries`` times)."""
@@ -1154,10 +1372,22 @@ class GrblMotor:
         return float(feed_mm_min)
 
     def move_time_s(self, distance_mm: float, feed_mm_min: float | None = None) -> float:
-        """Rest-to-rest duration GRBL needs for ``distance_mm`` at ``feed`` and ``$120``, s."""
+        """Rest-to-rest duration GRBL needs for ``distance_mm`` at ``feed`` and ``$120``, s.
+
+        The ``$120`` trapezoid, less what the step generator's floor saves: GRBL steps no
+        slower than :data:`~vsibf.hardware.numerics.GRBL_MIN_STEP_RATE_HZ`, so each ramp's
+        part below it takes half its planned time (``v_floor / (2 a)`` saved per ramp).
+        """
         distance_mm = _checks.real("distance_mm", distance_mm, unit="mm")
         feed = self._check_feed(feed_mm_min) or self.max_rate_mm_min
-        return float(trapezoid_duration_s(distance_mm, feed / 60.0, self.accel_mm_s2))
+        a = self.accel_mm_s2
+        v, _, _, _ = trapezoid_phases(distance_mm, feed / 60.0, a)
+        vf = max(grbl_min_speed_mm_s(self.steps_per_mm), 0.0)
+        if distance_mm == 0:
+            return 0.0
+        if float(v) < vf:
+            return abs(distance_mm) / vf
+        return float(trapezoid_duration_s(distance_mm, feed / 60.0, a)) - vf / a
 
     def _motion_timeout(self, distance_mm: float, feed: float | None) -> float:
         return 1.25 * self.move_time_s(distance_mm, feed) + 2 * self.timeout_s + 1.0

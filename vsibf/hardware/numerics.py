@@ -213,6 +213,12 @@ def step_text(steps: int, steps_per_mm: float, *, max_decimals: int = 6) -> str:
 
 
 __all__ = [
+    "GRBL_DWELL_STEP_S",
+    "GRBL_F_CPU_HZ",
+    "GRBL_MIN_FEED_MM_MIN",
+    "GRBL_MIN_STEP_RATE_HZ",
+    "grbl_dwell_s",
+    "grbl_min_speed_mm_s",
     "BUILDS",
     "COORD_DECIMALS_MM",
     "MAX_INT_DIGITS",
@@ -226,3 +232,34 @@ __all__ = [
     "steps_to_mpos",
     "target_steps",
 ]
+
+
+# -- the stepper's and the protocol's time limits (stepper.c, config.h) ----------------
+#: GRBL 1.1h on an ATmega328p: CPU clock (Hz).
+GRBL_F_CPU_HZ = 16e6
+#: Slowest step rate GRBL 1.1h generates (steps/s): AMASS level 3 steps once per 8 timer-1
+#: ticks and a tick is at most 0xffff CPU cycles (stepper.c, ``st_prep_buffer``); a segment
+#: planned slower runs at this rate.
+GRBL_MIN_STEP_RATE_HZ = GRBL_F_CPU_HZ / (8 * 0xFFFF)
+#: ``MINIMUM_FEED_RATE`` (config.h), mm/min: no block's nominal speed is slower.
+GRBL_MIN_FEED_MM_MIN = 1.0
+#: ``DWELL_TIME_STEP`` (config.h), s: ``G4 P<s>`` waits ``ceil(s / 0.05)`` steps of 50 ms.
+GRBL_DWELL_STEP_S = 0.05
+
+
+def grbl_min_speed_mm_s(steps_per_mm: float) -> float:
+    """Slowest speed (mm/s) GRBL 1.1h runs a block at: the larger of its two floors.
+
+    ``MINIMUM_FEED_RATE`` (1 mm/min) bounds a block's nominal speed; AMASS bounds the step
+    rate at :data:`GRBL_MIN_STEP_RATE_HZ` (30.52 steps/s), i.e. 0.0305 mm/s at ``$100=1000``.
+    """
+    spm = float(steps_per_mm)
+    if not (math.isfinite(spm) and spm > 0):
+        raise ValueError(f"steps_per_mm must be finite and > 0 (steps/mm), got {steps_per_mm!r}")
+    return max(GRBL_MIN_FEED_MM_MIN / 60.0, GRBL_MIN_STEP_RATE_HZ / spm)
+
+
+def grbl_dwell_s(p_s: float) -> float:
+    """How long GRBL 1.1h's ``G4 P<p_s>`` dwells, s (``ceil`` to 50 ms, float32 arithmetic)."""
+    n = math.ceil(float(np.float32(1000 / 50) * np.float32(p_s)))
+    return max(n, 0) * GRBL_DWELL_STEP_S

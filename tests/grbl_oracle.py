@@ -1,0 +1,163 @@
+"""The real GRBL 1.1h firmware (grbl-sim) as a test oracle: build it, stream G-code, read its steps.
+
+The sources and the streaming script live in ``../shared/oracles`` beside the repository
+(``/work/shared/oracles`` on the development machine; CI copies it next to the clone).  Nothing
+of the firmware goes into the project: it is built in a scratch folder and every run boots a
+fresh board in its own folder (the simulator writes ``EEPROM.DAT`` into its working directory).
+
+The step log (``-s``) is the firmware's own record on its simulated AVR clock: ``SIM_TIME X, Y,
+Z, ...`` in steps, every 0.02 s of simulated time while a block runs.  Positions over that clock
+are what a board does, however slowly the simulator runs on the host.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tarfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _oracle_dir() -> Path:
+    """``../shared/oracles`` beside the clone (for a git worktree: beside its main checkout)."""
+    here = REPO.parent / "shared" / "oracles"
+    dotgit = REPO / ".git"
+    if not here.is_dir() and dotgit.is_file():  # a worktree: "gitdir: MAIN/.git/worktrees/NAME"
+        gitdir = Path(dotgit.read_text().partition("gitdir:")[2].strip())
+        main = gitdir.parents[2] if gitdir.parent.name == "worktrees" else gitdir.parent
+        return main.parent / "shared" / "oracles"
+    return here
+
+
+ORACLE_DIR = _oracle_dir()
+TARBALL = ORACLE_DIR / "grbl-1.1h-with-grbl-sim.tar.gz"
+RUNNER = ORACLE_DIR / "grbl_sim_run.py"
+
+
+def missing_reason() -> str | None:
+    """Why the firmware cannot be built and run here, or None if it can."""
+    if not TARBALL.is_file() or not RUNNER.is_file():
+        return f"GRBL oracle not found: looked for {TARBALL} and {RUNNER}"
+    for tool in ("gcc", "make", "socat", "stdbuf", "taskset"):
+        if shutil.which(tool) is None:
+            return f"GRBL oracle needs {tool!r} on PATH (apt-get install -y socat for socat)"
+    return None
+
+
+def build(scratch: Path) -> Path:
+    """Unpack and compile grbl-sim in ``scratch`` (outside the repository); the executable."""
+    with tarfile.open(TARBALL) as tar:
+        tar.extractall(scratch, filter="data")
+    src = scratch / "grbl" / "grbl" / "grbl-sim"
+    subprocess.run(
+        ["make", "new", "FLAGS=-g -O2 -fcommon"],
+        cwd=src,
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        timeout=300,
+    )
+    exe = src / "grbl_sim.exe"
+    if not exe.is_file():
+        raise RuntimeError(f"grbl-sim build produced no {exe}")
+    return exe
+
+
+@dataclass(frozen=True)
+class StepLog:
+    """The firmware's step log: simulated time (s) and X position (steps), plus its replies."""
+
+    t_s: np.ndarray
+    x_steps: np.ndarray
+    replies: str
+
+    def first_step_s(self) -> float:
+        """Simulated time (s) of the first logged sample away from the start (0 steps)."""
+        moved = np.flatnonzero(self.x_steps != 0)
+        if not moved.size:
+            raise AssertionError("the firmware never moved the axis")
+        return float(self.t_s[moved[0]])
+
+    def last_step_s(self) -> float:
+        """Simulated time (s) of the first sample at the final position."""
+        changed = np.flatnonzero(np.diff(self.x_steps))
+        return float(self.t_s[changed[-1] + 1]) if changed.size else float(self.t_s[0])
+
+
+def read_step_log(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Times (s) and X steps from a grbl-sim ``-s`` file (block markers skipped)."""
+    t, x = [], []
+    for line in path.read_text().splitlines():
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        head, _, rest = line.partition(" ")
+        try:
+            t.append(float(head))
+            x.append(float(rest.split(",")[0]))
+        except ValueError:
+            continue  # a line split by the simulator's unsynchronised output
+    return np.array(t), np.array(x)
+
+
+def run(
+    exe: Path,
+    lines: list[str],
+    workdir: Path,
+    *,
+    settings: dict[int, float],
+    start_mm: float = 0.0,
+    timeout_s: float = 1800.0,
+) -> StepLog:
+    """Boot a fresh board in ``workdir``, set ``settings``, stream ``lines``, return its step log.
+
+    The axis starts at machine position 0; ``G92 X<start_mm>`` makes that the program's start
+    so no positioning move runs first (the step log counts from 0 steps = ``start_mm``).
+    """
+    workdir.mkdir(parents=True, exist_ok=True)
+    prog = [f"${n}={v:g}" for n, v in settings.items()] + [f"G92 X{start_mm:.4f}", *lines]
+    nc = workdir / "program.nc"
+    nc.write_text("\n".join(prog) + "\n")
+    out = workdir / "out"
+    subprocess.run(
+        [sys.executable, str(RUNNER), str(exe), str(nc), str(out)],
+        cwd=workdir,
+        check=True,
+        timeout=timeout_s,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    t, x = read_step_log(out / "step.out")
+    replies = (out / "replies.txt").read_text(errors="replace")
+    return StepLog(t, x, replies)
+
+
+def compare(log: StepLog, program) -> dict[str, float]:
+    """Executed vs planned position from the first step: RMS and max (mm), last-step lag (s).
+
+    ``program`` is the :class:`vsibf.core.MotorProgram` the G-code came from (steps; 1000
+    steps/mm assumed by the caller's settings are not needed: errors are in steps / $100).
+    Both clocks start at their first step: the firmware's first logged sample away from the
+    start, the plan's instant one step from the start.  ``lag_s`` is the firmware's last step
+    minus the plan's end (both from the first step).
+    """
+    x0 = float(program.moves[0].x0_steps)
+    moving = next(m for m in program.moves if m.distance_steps != 0)
+    t_plan0 = float(moving.t0_s + moving.time_at_s(1.0))
+    t0 = log.first_step_s()
+    sel = log.t_s >= t0 - 1e-9
+    t = log.t_s[sel] - t0
+    planned = program.sample(t + t_plan0)[0]
+    err = x0 + log.x_steps[sel] - planned
+    return {
+        "rms_steps": float(np.sqrt(np.mean(err**2))),
+        "max_steps": float(np.max(np.abs(err))),
+        "lag_s": (log.last_step_s() - t0) - (program.t_end_s - t_plan0),
+        "n_samples": int(t.size),
+    }

@@ -1,0 +1,108 @@
+"""Our G-code on the real GRBL 1.1h firmware (grbl-sim): the motion follows the plan.
+
+The firmware is built once per session from ``../shared/oracles`` (skipped with the reason
+where the sources, gcc, make or socat are missing).  The simulator runs at about 0.05-0.3x
+real time on a loaded 2-core machine, so the program here is short: two moves, one reversal,
+the slow ends of four ramps (where GRBL's step generator cannot go below 30.5 steps/s) and
+dwells (GRBL's 50 ms grid).  Tolerances are the issue's: 0.05 mm RMS, 0.15 mm max, last step
+within 0.5 s, measured from the first step on the firmware's own clock.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from grbl_oracle import build, compare, missing_reason, run
+
+import vsibf.hardware as hw
+from vsibf.core import MachineLimits, MotorProgram, fastest_move
+from vsibf.core.motion import timed_move
+from vsibf.hardware.grbl import program_to_gcode
+
+SETTINGS = {
+    100: 1000.0,
+    110: 36.0,
+    120: 0.03,
+}  # Table 1's motor: 1000 steps/mm, 600 steps/s, 30/s^2
+
+pytestmark = pytest.mark.skipif(missing_reason() is not None, reason=str(missing_reason()))
+
+
+@pytest.fixture(scope="session")
+def firmware(tmp_path_factory):
+    return build(tmp_path_factory.mktemp("grbl_build"))
+
+
+def _short_program() -> MotorProgram:
+    lim = MachineLimits()
+    m1 = fastest_move(0.0, 10000, 180, lim)  # 4.9 s, peak 73 steps/s
+    m2 = timed_move(m1.t1_s, 10180, -120, 4.2, 30.0, 30.0)  # reversal, peak 44 steps/s
+    return MotorProgram((m1, m2))
+
+
+def _gcode(program: MotorProgram) -> list[str]:
+    return program_to_gcode(
+        program,
+        SETTINGS[100],
+        sample_dt_s=1.0,
+        max_rate_mm_min=SETTINGS[110],
+        accel_mm_s2=SETTINGS[120],
+        travel_mm=(0.0, 36.0),
+    )
+
+
+@pytest.fixture(scope="module")
+def firmware_log(firmware, tmp_path_factory):
+    prog = _short_program()
+    log = run(
+        firmware,
+        _gcode(prog),
+        tmp_path_factory.mktemp("grbl_run"),
+        settings=SETTINGS,
+        start_mm=prog.moves[0].x0_steps / SETTINGS[100],
+        timeout_s=170.0,
+    )
+    return prog, log
+
+
+def test_firmware_follows_the_plan(firmware_log):
+    prog, log = firmware_log
+    r = compare(log, prog)
+    print(f"firmware vs plan: {r}")
+    answers = log.replies.split("Grbl 1.1h", 1)[1]  # after the boot (a blank EEPROM: error:7)
+    assert "error" not in answers and "ALARM" not in answers
+    # the final status report (the step log stops with the last block, a few steps early)
+    final_mm = float(answers.rsplit("MPos:", 1)[1].split(",")[0])
+    assert final_mm * SETTINGS[100] == pytest.approx(prog.moves[-1].x1_steps - 10000, abs=1e-6)
+    assert r["n_samples"] > 100
+    assert r["rms_steps"] / SETTINGS[100] < 0.05  # mm
+    assert r["max_steps"] / SETTINGS[100] < 0.15  # mm
+    assert abs(r["lag_s"]) < 0.5
+
+
+def test_emulator_agrees_with_the_firmware_on_the_same_gcode(firmware_log):
+    """The emulator's planner and step generator give the firmware's positions over time."""
+    prog, log = firmware_log
+    lines = _gcode(prog)
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        m.move_to(prog.moves[0].x0_steps / SETTINGS[100])
+        x0_mm = m.position_mm()
+        m.status_log = []
+        m.poll_interval_s = 0.02
+        m.stream(lines, timeout_s=100)
+        m.wait_until_idle(60)
+        t = np.array([s.t_s for s in m.status_log])
+        x = np.array([s.x_mm for s in m.status_log]) - x0_mm
+    moved = np.flatnonzero(np.abs(x) > 0.5 / SETTINGS[100])
+    t_emu = t - t[moved[0]]
+    t_fw = log.t_s - log.first_step_s()
+    sel = (t_fw >= 0) & (t_fw <= t_emu[-1])
+    emu_at_fw = np.interp(t_fw[sel], t_emu, x)
+    diff_mm = emu_at_fw - log.x_steps[sel] / SETTINGS[100]
+    # status polled every 0.02 s at <= 0.074 mm/s: sampling alone differs by ~2 steps
+    assert np.sqrt(np.mean(diff_mm**2)) < 0.01
+    assert np.max(np.abs(diff_mm)) < 0.03
+    assert (
+        abs((t_emu[np.flatnonzero(np.diff(x))[-1] + 1]) - log.last_step_s() + log.first_step_s())
+        < 0.3
+    )
