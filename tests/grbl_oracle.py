@@ -55,6 +55,7 @@ def build(scratch: Path) -> Path:
     with tarfile.open(TARBALL) as tar:
         tar.extractall(scratch, filter="data")
     src = scratch / "grbl" / "grbl" / "grbl-sim"
+    _patch_sim_delays(src / "util" / "delay.c")
     subprocess.run(
         ["make", "new", "FLAGS=-g -O2 -fcommon"],
         cwd=src,
@@ -67,6 +68,36 @@ def build(scratch: Path) -> Path:
     if not exe.is_file():
         raise RuntimeError(f"grbl-sim build produced no {exe}")
     return exe
+
+
+#: grbl-sim's ``_delay_ms``/``_delay_us`` sleep on the *host's* clock (``platform_sleep``), so a
+#: ``G4 P1`` dwell lasts 1 s of wall time, which is 0.05-0.3 s of simulated time when the simulator
+#: runs slower than real time.  On a board the delay loop takes the board's own time; this makes
+#: the simulator's delay wait for the simulated clock instead (the firmware is unchanged).
+_SIM_DELAYS = """
+#include <stdint.h>
+#include "platform.h"
+#include "../simulator.h"
+
+/* patched by vsibf's tests/grbl_oracle.py: delays run on the simulated AVR clock */
+static void wait_ticks(uint64_t n) {
+  volatile uint64_t *clock = &sim.masterclock;
+  uint64_t until = *clock + n;
+  while (*clock < until) { platform_sleep(0); }
+}
+
+void _delay_ms(int i) { wait_ticks((uint64_t)i * (F_CPU / 1000)); }
+
+void _delay_us(int i) { wait_ticks((uint64_t)i * (F_CPU / 1000000)); }
+"""
+
+
+def _patch_sim_delays(path: Path) -> None:
+    text = path.read_text()
+    if "platform_sleep(i*1000/sim.speedup)" not in text:
+        raise RuntimeError(f"{path}: not the grbl-sim delay.c this oracle knows how to patch")
+    head = text[: text.index("#include")]  # keep the licence header
+    path.write_text(head + _SIM_DELAYS)
 
 
 @dataclass(frozen=True)
@@ -138,26 +169,34 @@ def run(
     return StepLog(t, x, replies)
 
 
-def compare(log: StepLog, program) -> dict[str, float]:
-    """Executed vs planned position from the first step: RMS and max (mm), last-step lag (s).
+def compare(log: StepLog, program, lines: list[str]) -> dict[str, float]:
+    """Executed vs planned position from the first step: RMS and max (steps), last-step lag (s).
 
-    ``program`` is the :class:`vsibf.core.MotorProgram` the G-code came from (steps; 1000
-    steps/mm assumed by the caller's settings are not needed: errors are in steps / $100).
-    Both clocks start at their first step: the firmware's first logged sample away from the
-    start, the plan's instant one step from the start.  ``lag_s`` is the firmware's last step
-    minus the plan's end (both from the first step).
+    ``program`` is the :class:`vsibf.core.MotorProgram` that ``lines`` (the G-code) came from.
+    Both clocks start at the first step.  The firmware's is its first logged sample away from
+    the start.  The plan's is where the G-code puts it: the first move's start plus the dwell
+    before it (``G4 P``, on GRBL's 50 ms grid) plus one step at the AMASS floor (GRBL's first
+    steps run at 30.52 steps/s, not from rest; the dwell makes up for that).  ``lag_s`` is the
+    firmware's last step minus the plan's end, both from the first step.
     """
+    from vsibf.hardware.numerics import GRBL_MIN_STEP_RATE_HZ, grbl_dwell_s
+
     x0 = float(program.moves[0].x0_steps)
     moving = next(m for m in program.moves if m.distance_steps != 0)
-    t_plan0 = float(moving.t0_s + moving.time_at_s(1.0))
+    dwell = 0.0
+    for ln in lines[1:]:
+        if not ln.startswith("G4 P"):
+            break
+        dwell += grbl_dwell_s(float(ln[4:]))
+    t_fw_first = dwell + 1.0 / GRBL_MIN_STEP_RATE_HZ  # after the first move's start
     t0 = log.first_step_s()
     sel = log.t_s >= t0 - 1e-9
-    t = log.t_s[sel] - t0
-    planned = program.sample(t + t_plan0)[0]
+    t = log.t_s[sel] - t0 + moving.t0_s + t_fw_first  # on the plan's clock
+    planned = program.sample(t)[0]
     err = x0 + log.x_steps[sel] - planned
     return {
         "rms_steps": float(np.sqrt(np.mean(err**2))),
         "max_steps": float(np.max(np.abs(err))),
-        "lag_s": (log.last_step_s() - t0) - (program.t_end_s - t_plan0),
+        "lag_s": (log.last_step_s() - t0 + moving.t0_s + t_fw_first) - program.t_end_s,
         "n_samples": int(t.size),
     }

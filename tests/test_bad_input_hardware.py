@@ -17,7 +17,7 @@ from vsibf.hardware.calibration import (
     save_dataset,
 )
 from vsibf.hardware.emulator import _DEVICES, parse_url
-from vsibf.hardware.grbl import program_to_gcode
+from vsibf.hardware.gcode import program_to_gcode
 from vsibf.hardware.numerics import parse_number, read_float, step_text
 
 TARGETS = (3.0, 10.5, 18.0, 25.5, 33.0)

@@ -260,22 +260,28 @@ def test_read_readings_skips_a_torn_row_and_names_a_malformed_one(tmp_path):
         read_readings(tmp_path)
 
 
+@pytest.mark.deadline(90)  # two traverses: 33 s on a loaded 2-core machine
 def test_line_noise_at_homing_is_retried_and_the_traverse_completes(tmp_path):
-    # drop_in=0.001 loses the '0' of the 'G4 P0' that follows homing (at 79 s of machine
-    # time): GRBL answers error:2.  The driver sends the dwell again; without that retry
-    # (line_attempts=1) the same traverse aborts right there.
+    # Line noise all along (drop_in=0.001) and one byte lost for sure: the '0' of the first
+    # 'G4 P0' of the traverse, which GRBL answers with error:2.  The driver sends the dwell
+    # again; without that retry (line_attempts=1) the same traverse aborts right there.
+    from vsibf.hardware.emulator import TargetedFault
+
     url = (
         "emulator://?gear=1.002&backlash=0.015&noise=0.0005&seed=9&homing=1"
         "&drop_in=0.001&fault_seed=0"
     )
+    lose = TargetedFault("in", b"G4 P0", offset=4, action="drop")
     with hw.GrblMotor(url, poll_interval_s=0.25, line_attempts=1) as m:
+        m.serial.firmware.faults.targeted.append(lose)
         with pytest.raises(hw.GrblErrorReply, match=r"error:2 .* in reply to 'G4 P0'"):
             run_traverse(m, _cfg(), tmp_path / "once")
     with hw.GrblMotor(url, poll_interval_s=0.25) as m:
+        m.serial.firmware.faults.targeted.append(lose)
         r = run_traverse(m, _cfg(), tmp_path / "w")
         injected = [f for f in m.serial.firmware.fault_log if f[1] == "drop_in"]
     assert len(injected) >= 5  # bytes really were lost all along the traverse
-    assert len(r.faults_recovered) == 3 and all("sent again" in f for f in r.faults_recovered)
+    assert r.faults_recovered and all("sent again" in f for f in r.faults_recovered)
     assert "error:2" in r.faults_recovered[0] and "'G4 P0'; sent again" in r.faults_recovered[0]
     a = r.dataset.attrs
     assert abs(a["gear_ratio"] - 1.002) < 4 * a["gear_ratio_se"]

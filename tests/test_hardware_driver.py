@@ -8,7 +8,7 @@ import pytest
 import vsibf.hardware as hw
 from vsibf.core import MachineLimits, MotorProgram, fastest_move
 from vsibf.core.motion import timed_move
-from vsibf.hardware.grbl import TravelLimitError, program_to_gcode
+from vsibf.hardware.gcode import TravelLimitError, program_to_gcode
 
 pytestmark = pytest.mark.usefixtures("deadline")
 
@@ -418,6 +418,6 @@ def test_runaway_beyond_travel_is_stopped_while_waiting():
     ],
 )
 def test_resendable_lines(line, ok):
-    from vsibf.hardware.grbl import resendable
+    from vsibf.hardware.driver import resendable
 
     assert resendable(line) is ok

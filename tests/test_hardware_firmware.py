@@ -17,7 +17,7 @@ from grbl_oracle import build, compare, missing_reason, run
 import vsibf.hardware as hw
 from vsibf.core import MachineLimits, MotorProgram, fastest_move
 from vsibf.core.motion import timed_move
-from vsibf.hardware.grbl import program_to_gcode
+from vsibf.hardware.gcode import program_to_gcode
 
 SETTINGS = {
     100: 1000.0,
@@ -35,8 +35,8 @@ def firmware(tmp_path_factory):
 
 def _short_program() -> MotorProgram:
     lim = MachineLimits()
-    m1 = fastest_move(0.0, 10000, 180, lim)  # 4.9 s, peak 73 steps/s
-    m2 = timed_move(m1.t1_s, 10180, -120, 4.2, 30.0, 30.0)  # reversal, peak 44 steps/s
+    m1 = fastest_move(0.0, 10000, 120, lim)  # 4.0 s, peak 60 steps/s
+    m2 = timed_move(m1.t1_s, 10120, -80, 3.5, 30.0, 30.0)  # reversal, peak 39 steps/s
     return MotorProgram((m1, m2))
 
 
@@ -60,14 +60,14 @@ def firmware_log(firmware, tmp_path_factory):
         tmp_path_factory.mktemp("grbl_run"),
         settings=SETTINGS,
         start_mm=prog.moves[0].x0_steps / SETTINGS[100],
-        timeout_s=170.0,
+        timeout_s=600.0,
     )
     return prog, log
 
 
 def test_firmware_follows_the_plan(firmware_log):
     prog, log = firmware_log
-    r = compare(log, prog)
+    r = compare(log, prog, _gcode(prog))
     print(f"firmware vs plan: {r}")
     answers = log.replies.split("Grbl 1.1h", 1)[1]  # after the boot (a blank EEPROM: error:7)
     assert "error" not in answers and "ALARM" not in answers
@@ -99,7 +99,7 @@ def test_emulator_agrees_with_the_firmware_on_the_same_gcode(firmware_log):
     sel = (t_fw >= 0) & (t_fw <= t_emu[-1])
     emu_at_fw = np.interp(t_fw[sel], t_emu, x)
     diff_mm = emu_at_fw - log.x_steps[sel] / SETTINGS[100]
-    # status polled every 0.02 s at <= 0.074 mm/s: sampling alone differs by ~2 steps
+    # status polled every 0.02 s at <= 0.06 mm/s: sampling alone differs by ~2 steps
     assert np.sqrt(np.mean(diff_mm**2)) < 0.01
     assert np.max(np.abs(diff_mm)) < 0.03
     assert (

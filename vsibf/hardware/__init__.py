@@ -3,8 +3,11 @@
 ``import vsibf.hardware`` registers the ``emulator://`` pyserial URL scheme, so
 ``GrblMotor("emulator://?seed=1")`` (or ``serial.serial_for_url("emulator://")``) talks
 to an emulated GRBL 1.1h controller and plant (:mod:`vsibf.hardware.emulator`), and
-``GrblMotor("/dev/ttyUSB0")`` to the real one.  Units: mm on the axis (GRBL), steps via
-``$100`` (steps/mm); the aperture is ``phi = k * D`` with ``k = 1/$100`` mm/step.
+``GrblMotor("/dev/ttyUSB0")`` to the real one.  Modules: :mod:`~vsibf.hardware.gcode` (motor
+programs -> G-code), :mod:`~vsibf.hardware.driver` (the serial driver),
+:mod:`~vsibf.hardware.emulator` (controller and plant), :mod:`~vsibf.hardware.calibration`.
+Units: mm on the axis (GRBL), steps via ``$100`` (steps/mm); the aperture is ``phi = k * D``
+with ``k = 1/$100`` mm/step.
 GRBL's own float32 number handling and step rounding: :mod:`vsibf.hardware.numerics`.
 """
 
@@ -17,7 +20,7 @@ if "vsibf.hardware" not in serial.protocol_handler_packages:
 
 from .clock import ScaledClock, VirtualClock, WallClock  # noqa: E402
 from .codes import ALARM_CODES, ERROR_CODES, SETTING_CODES  # noqa: E402
-from .grbl import (
+from .driver import (
     GrblAlarm,
     GrblDisconnected,
     GrblError,
@@ -29,10 +32,9 @@ from .grbl import (
     GrblSettingsRestored,
     GrblStatus,
     GrblTimeout,
-    TravelLimitError,
     parse_status,
-    program_to_gcode,
 )
+from .gcode import TravelLimitError, program_to_gcode  # noqa: E402
 
 __all__ = [
     "ALARM_CODES",

@@ -49,8 +49,7 @@ from ..core.atomic import write_netcdf, write_text
 from ..core.motion import trapezoid_distance
 from ..core.validation import as_float_array
 from . import _checks
-from .emulator import URL_PARAMS, parse_url
-from .grbl import (
+from .driver import (
     GrblAlarm,
     GrblDisconnected,
     GrblMotor,
@@ -59,6 +58,7 @@ from .grbl import (
     GrblResetDetected,
     GrblTimeout,
 )
+from .emulator import URL_PARAMS, parse_url
 
 log = logging.getLogger(__name__)
 

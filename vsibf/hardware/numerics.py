@@ -217,6 +217,7 @@ __all__ = [
     "GRBL_F_CPU_HZ",
     "GRBL_MIN_FEED_MM_MIN",
     "GRBL_MIN_STEP_RATE_HZ",
+    "decimal_text",
     "grbl_dwell_s",
     "grbl_min_speed_mm_s",
     "BUILDS",
@@ -245,6 +246,12 @@ GRBL_MIN_STEP_RATE_HZ = GRBL_F_CPU_HZ / (8 * 0xFFFF)
 GRBL_MIN_FEED_MM_MIN = 1.0
 #: ``DWELL_TIME_STEP`` (config.h), s: ``G4 P<s>`` waits ``ceil(s / 0.05)`` steps of 50 ms.
 GRBL_DWELL_STEP_S = 0.05
+
+
+def decimal_text(x: float, decimals: int = 4) -> str:
+    """``x`` with at most ``decimals`` decimals, trailing zeros dropped (``"0"`` for -0)."""
+    s = f"{x:.{decimals}f}".rstrip("0").rstrip(".")
+    return "0" if s in ("-0", "") else s
 
 
 def grbl_min_speed_mm_s(steps_per_mm: float) -> float:

@@ -56,13 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import serial
 
-from ..core.motion import (
-    MotorProgram,
-    block_duration_s,
-    block_speed_for_duration,
-    trapezoid_duration_s,
-    trapezoid_phases,
-)
+from ..core.motion import MotorProgram, trapezoid_duration_s, trapezoid_phases
 from . import _checks
 from .clock import WallClock
 from .codes import (
@@ -76,10 +70,10 @@ from .codes import (
     alarm_text,
     error_text,
 )
+from .gcode import TravelLimitError, program_to_gcode
 from .numerics import (
     COORD_DECIMALS_MM,
-    GRBL_DWELL_STEP_S,
-    GRBL_MIN_STEP_RATE_HZ,
+    decimal_text,
     grbl_min_speed_mm_s,
     parse_number,
     step_text,
@@ -154,10 +148,6 @@ class GrblDisconnected(GrblError):
 
 class GrblPositionError(GrblError):
     """GRBL reports a position different from the one commanded."""
-
-
-class TravelLimitError(ValueError):
-    """A commanded position lies outside the configured travel (nothing was sent)."""
 
 
 class GrblSettingsRestored(UserWarning):
@@ -316,445 +306,6 @@ def parse_status(
             kw["mpos_mm"] = tuple(w + o for w, o in zip(kw["wpos_mm"], wco))
         kw.setdefault("wco_mm", tuple(wco))
     return GrblStatus(**kw)
-
-
-# --------------------------------------------------------------------------------------
-# Motor programs -> G-code
-# --------------------------------------------------------------------------------------
-def _fmt(x: float, decimals: int = 4) -> str:
-    s = f"{x:.{decimals}f}".rstrip("0").rstrip(".")
-    return "0" if s in ("-0", "") else s
-
-
-def grbl_block_times(
-    length_mm: np.ndarray, nominal_mm_s: np.ndarray, accel_mm_s2: float, joined: np.ndarray
-) -> np.ndarray:
-    """Durations (s) GRBL's planner gives a chain of single-axis blocks (full look-ahead).
-
-    ``joined[j]`` is True when block ``j`` continues block ``j-1`` in the same direction
-    (junction speed ``min`` of the two nominal speeds); otherwise the junction speed is 0
-    (reversal, dwell, start).  The chain starts and ends at rest.  The junction speeds
-    come from GRBL's backward and forward passes; each block's profile from
-    :func:`vsibf.core.motion.block_duration_s`.
-    """
-    L = np.asarray(length_mm, dtype=float)
-    c = np.asarray(nominal_mm_s, dtype=float)
-    a = float(accel_mm_s2)
-    n = L.size
-    entry = np.zeros(n + 1)
-    emax = np.where(joined, np.minimum(c, np.r_[0.0, c[:-1]]), 0.0)
-    nxt = 0.0
-    for j in range(n - 1, -1, -1):  # backward pass: able to stop at the end
-        nxt = min(emax[j], math.sqrt(nxt * nxt + 2 * a * L[j]))
-        entry[j] = nxt
-    entry[0] = 0.0
-    for j in range(n):  # forward pass: reachable by accelerating
-        entry[j + 1] = min(entry[j + 1], math.sqrt(entry[j] ** 2 + 2 * a * L[j]))
-    return block_duration_s(L, entry[:-1], entry[1:], c, a)
-
-
-def _ramp_speed(L: float, dt: float, c_prev: float, a: float, vmax: float) -> float:
-    """Nominal speed of a ramp block entered (or left) at ``c_prev`` lasting ``dt``.
-
-    Inside a ramp the neighbour on the far side is faster, so GRBL's junction rule makes
-    the block leave (or enter) at its own nominal speed ``c``, which must be reachable
-    within the block: ``c <= c_reach = sqrt(c_prev^2 + 2 a L)``.  Handing
-    :func:`vsibf.core.motion.block_speed_for_duration` the exit speed ``c_reach`` and the
-    limit ``min(vmax, c_reach)`` gives exactly that profile (``min(c_reach, c) = c``).
-    """
-    c_reach = math.sqrt(c_prev * c_prev + 2.0 * a * L)
-    c = block_speed_for_duration(L, dt, c_prev, c_reach, a, min(vmax, c_reach))
-    return float(min(max(c, L / dt), vmax))
-
-
-def _move_speeds(
-    L: np.ndarray, dt: np.ndarray, kinds: list[str], a: float, vmax: float
-) -> np.ndarray:
-    """Nominal speeds (mm/s) for one rest-to-rest move's blocks so each lasts ``dt``.
-
-    Acceleration blocks are solved forward from rest, deceleration blocks backward from
-    rest (each enters/leaves at its neighbour's nominal speed, GRBL's junction
-    ``min`` rule), the cruise block last; every per-block root comes from
-    :func:`vsibf.core.motion.block_speed_for_duration`.  Exact when the move ramps at ``a``
-    (then every nominal speed is the program's peak speed in its segment).
-    """
-    n = L.size
-    c = np.zeros(n)
-    prev = 0.0
-    for j in range(n):
-        if kinds[j] == "acc":
-            c[j] = prev = _ramp_speed(L[j], dt[j], prev, a, vmax)
-    nxt = 0.0
-    for j in range(n - 1, -1, -1):
-        if kinds[j] == "dec":
-            c[j] = nxt = _ramp_speed(L[j], dt[j], nxt, a, vmax)
-    for j in range(n):
-        if kinds[j] == "cru":
-            e = c[j - 1] if j > 0 else 0.0
-            x = c[j + 1] if j + 1 < n else 0.0
-            c[j] = block_speed_for_duration(L[j], dt[j], e, x, a, vmax)
-    # Gauss-Seidel refinement with GRBL's junction rule (entry min(c_prev, c), exit
-    # min(c, c_next), which block_duration_s applies); a block's duration decreases with
-    # its own nominal speed.  Kept only where the full planner model (with reachability)
-    # says it helps.
-    joined = np.r_[False, np.ones(n - 1, dtype=bool)]
-
-    def err(cc: np.ndarray) -> float:
-        T = grbl_block_times(L, cc, a, joined)
-        return float(np.max(np.abs(np.cumsum(T) - np.cumsum(dt))))
-
-    best, best_err = c.copy(), err(c)
-    for _ in range(30):
-        if best_err < 1e-6:
-            break
-        for j in range(n):
-            cp = c[j - 1] if j > 0 else 0.0
-            cn = c[j + 1] if j + 1 < n else 0.0
-            c[j] = block_speed_for_duration(L[j], dt[j], cp, cn, a, vmax)
-        e = err(c)
-        if e < best_err:
-            best, best_err = c.copy(), e
-    return best
-
-
-class _DwellClock:
-    """``G4 P`` lines on GRBL's 50 ms dwell grid, carrying the rounding to the next dwell."""
-
-    def __init__(self) -> None:
-        self.carry_s = 0.0
-
-    def line(self, want_s: float) -> str:
-        want = want_s + self.carry_s
-        k = max(round(want / GRBL_DWELL_STEP_S), 0)
-        self.carry_s = want - k * GRBL_DWELL_STEP_S
-        if k == 0:
-            return "G4 P0"  # only waits for the planner to empty
-        # The middle of the step: ceil(20 * P) = k whatever float32 makes of the text.
-        return f"G4 P{(k - 0.5) * GRBL_DWELL_STEP_S:.3f}"
-
-
-def _sample_move(
-    program: MotorProgram,
-    m,
-    direction: int,
-    spm: float,
-    x_prev: float,
-    sample_dt_s: float,
-    cap: int,
-    floor_steps_s: float = 0.0,
-    slow_factor: float = 1.02,
-) -> tuple[np.ndarray, list[str], np.ndarray]:
-    """Step-grid samples of one move: positions (steps), segment kinds, times (s).
-
-    Sampled at its phase boundaries and every ``sample_dt_s`` inside the ramps, at most
-    ``cap`` segments per ramp; the times come from the move's own law at the rounded steps.
-    """
-    bounds = [
-        m.t0_s,
-        m.t0_s + m.t_accel_s,
-        m.t0_s + m.t_accel_s + m.t_cruise_s,
-        m.t0_s + m.move_time_s,
-    ]
-    times, kinds = [bounds[0]], []
-    for k, kind in enumerate(("acc", "cru", "dec")):
-        dur = bounds[k + 1] - bounds[k]
-        if dur <= 1e-9:
-            continue
-        if kind == "cru":
-            times.append(bounds[k + 1])
-            kinds.append(kind)
-            continue
-        # The ramp's slow end (from or to rest) is one segment long enough that its block's
-        # mean speed is above the firmware's floor; the rest every sample_dt_s.
-        a = m.accel_steps_s2 if kind == "acc" else m.decel_steps_s2
-        slow = min(dur, slow_factor * 2.0 * floor_steps_s / a) if floor_steps_s > 0 else 0.0
-        fast = dur - slow
-        n = min(max(1, math.ceil(fast / sample_dt_s - 1e-9)), max(cap - 1, 1)) if fast > 1e-9 else 0
-        inner = list(dur * np.arange(1, n + 1) / max(n, 1) * (fast / dur)) if n else []
-        if kind == "acc":
-            rel = ([slow] if slow > 1e-9 else []) + [slow + u for u in inner]
-        else:
-            rel = inner + ([dur] if slow > 1e-9 else [])
-        rel[-1] = dur
-        times += [bounds[k] + u for u in rel]
-        kinds += [kind] * len(rel)
-    t = np.array(times)
-    # Sample positions on the step grid; their times from the move's own law, so that
-    # every segment is exactly consistent with the trapezoid.
-    x_steps, _, _ = program.sample(t)
-    x_steps[-1] = m.x1_steps
-    x_grid = np.round(x_steps)
-    x_grid[0] = round(x_prev * spm)
-    keep = [0] + [j for j in range(1, len(t)) if x_grid[j] != x_grid[j - 1]]
-    if keep[-1] != len(t) - 1:
-        keep[-1] = len(t) - 1
-    x_grid = x_grid[keep]
-    kinds = [kinds[j - 1] for j in keep[1:]]
-    t = m.time_at_s(direction * (x_grid - m.x0_steps))
-    t[0], t[-1] = m.t0_s, m.t0_s + m.move_time_s
-    return x_grid, kinds, t
-
-
-def program_to_gcode(
-    program: MotorProgram,
-    steps_per_mm: float,
-    *,
-    sample_dt_s: float = 1.0,
-    max_rate_mm_min: float | None = None,
-    accel_mm_s2: float | None = None,
-    travel_mm: tuple[float, float] | None = None,
-    planner_blocks: int = 15,
-    compensate: bool = True,
-    single_block: bool = True,
-) -> list[str]:
-    """G-code streaming a trapezoid chain as a timed position list (G93 inverse time).
-
-    GRBL has one acceleration (``$120``) and plans every line as its own trapezoid, so a
-    chain of trapezoids with their own accelerations cannot be sent as one ``G1`` per
-    move.  Instead the program is sampled with :meth:`MotorProgram.sample` at every
-    phase boundary of every move (start, end of acceleration, end of cruise, end) and
-    every ``sample_dt_s`` inside the ramps; each sample ``x_j`` (rounded to a step)
-    becomes ``G1 X<x_j> F<f_j>`` in G93 inverse-time mode, where ``F`` is 1/minutes, so
-    GRBL gives the block the nominal speed ``c_j = f_j L_j / 60`` mm/s.  GRBL blends
-    same-direction blocks at junction speed ``min(c_{j-1}, c_j)``, stops at reversals and
-    dwells, and ramps at ``$120`` in between; it never exceeds ``$120`` or ``$110``, so the
-    acceleration limit is respected by construction (``a_u`` = ``$120``).
-
-    With ``f_j = 60/dt_j`` (``compensate=False``) GRBL makes each speed change at ``$120``
-    within the segment and the motion falls behind the samples in the ramps.  With
-    ``compensate=True`` the ``c_j`` are chosen with GRBL's planner rules (full look-ahead,
-    :func:`grbl_block_times`) so that every block lasts exactly ``dt_j``: the axis is at
-    ``x_j`` at ``t_j``.  When the program ramps at ``a = $120`` this makes ``c_j`` the
-    program's peak speed in segment ``j`` and GRBL reproduces the trapezoids exactly.
-    Rests inside the program become ``G4 P<s>``.
-
-    Parameters
-    ----------
-    program : MotorProgram
-        Moves in steps, steps/s, steps/s^2 (what the 1-D optimiser returns).
-    steps_per_mm : float
-        ``$100``, steps/mm (positions are sent in mm = steps / ``steps_per_mm``).
-    sample_dt_s : float
-        Longest segment inside a ramp, s.  A ramp is split into at most
-        ``planner_blocks - 2`` segments, so that GRBL, which plans only ``planner_blocks``
-        lines ahead and must be able to stop within them, always sees the whole of the
-        deceleration that follows; a ``ValueError`` says so if the look-ahead would
-        still be too short.
-    max_rate_mm_min : float, optional
-        ``$110``; a segment faster than this raises ``ValueError``.
-    accel_mm_s2 : float, optional
-        ``$120``; needed for ``compensate`` and for the look-ahead check.
-    travel_mm : (float, float), optional
-        Allowed positions, mm; samples outside raise ``TravelLimitError``.
-    planner_blocks : int
-        GRBL's planner size (15 on an ATmega328p).
-    compensate : bool
-        Match GRBL's planned block durations to the sample intervals (see above).
-
-    Returns
-    -------
-    list of str
-        ``["G90 G93", "G1 X.. F..", ..., "G94"]`` (no line endings).
-    """
-    if not isinstance(program, MotorProgram) or not program.moves:
-        raise ValueError(f"program must be a non-empty MotorProgram, got {program!r}")
-    steps_per_mm = _checks.real("steps_per_mm", steps_per_mm, unit="steps/mm", lo=0, lo_open=True)
-    sample_dt_s = _checks.real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
-    if max_rate_mm_min is not None:
-        _checks.real("max_rate_mm_min", max_rate_mm_min, unit="mm/min", lo=0, lo_open=True)
-    if accel_mm_s2 is not None:
-        _checks.real("accel_mm_s2", accel_mm_s2, unit="mm/s^2", lo=0, lo_open=True)
-    if travel_mm is not None:
-        travel_mm = _checks.pair("travel_mm", travel_mm, unit="mm")
-    planner_blocks = _checks.integer("planner_blocks", planner_blocks, lo=3)
-    compensate = _checks.flag("compensate", compensate)
-    if compensate and accel_mm_s2 is None:
-        raise ValueError("accel_mm_s2 ($120) must be given (> 0 mm/s^2) to compensate, got None")
-    vmax = (max_rate_mm_min if max_rate_mm_min else math.inf) / 60.0
-    spm = float(steps_per_mm)
-    # The firmware's slowest motion: no block slower than MINIMUM_FEED_RATE, no step slower
-    # than AMASS allows.  Every block must be at least this fast, else it runs faster than
-    # planned; below it only the ramps from and to rest, whose time saving is compensated.
-    floor_mm_s = grbl_min_speed_mm_s(spm) if compensate else 0.0
-    a_fw = float(accel_mm_s2) if accel_mm_s2 else math.inf
-    # Time GRBL saves on each ramp from or to rest ($120 ramp run at the minimum step rate).
-    saved_s = GRBL_MIN_STEP_RATE_HZ / spm / (2.0 * a_fw) if compensate else 0.0
-    single_block = _checks.flag("single_block", single_block)
-    lines = ["G90 G93"]
-    mode = 93
-    dwell = _DwellClock()
-    prev_dir = 0
-    x_prev = float(np.round(program.moves[0].x0_steps)) / spm
-    pending_s = 0.0  # rest owed before the next move (s)
-    for i, m in enumerate(program.moves):
-        if m.distance_steps != 0:
-            direction = 1 if m.distance_steps > 0 else -1
-            peak_steps_s = trapezoid_phases(
-                m.distance_steps, m.v_cruise_steps_s, m.accel_steps_s2, m.decel_steps_s2
-            )[0]
-            peak_mm_s = float(peak_steps_s) / spm
-            if compensate and peak_mm_s < floor_mm_s * (1 + 1e-9):
-                raise ValueError(
-                    f"move {i}: peak speed {60 * peak_mm_s:.6g} mm/min is below GRBL's slowest "
-                    f"motion {60 * floor_mm_s:.6g} mm/min at steps_per_mm={spm!r} "
-                    f"(MINIMUM_FEED_RATE 1 mm/min, AMASS {GRBL_MIN_STEP_RATE_HZ:.4g} steps/s): "
-                    "the firmware would run it faster than planned"
-                )
-            if compensate or direction == prev_dir or pending_s > 0:
-                lines.append(dwell.line(pending_s + saved_s))
-            pending_s = 0.0
-            prev_dir = direction
-            at_120 = (
-                compensate
-                and single_block
-                and math.isclose(m.accel_steps_s2 / spm, a_fw, rel_tol=1e-6)
-                and math.isclose(m.decel_steps_s2 / spm, a_fw, rel_tol=1e-6)
-            )
-            if at_120:
-                # GRBL's own trapezoid: one G94 block at the move's peak speed ramps at $120
-                # both ways, exactly the move (the planner has nothing to join it with).
-                x1 = round(m.x1_steps)
-                x1_mm = x1 / spm
-                if travel_mm is not None and not (
-                    travel_mm[0] - 1e-9 <= x1_mm <= travel_mm[1] + 1e-9
-                ):
-                    raise TravelLimitError(
-                        f"move {i}: position {x1_mm!r} mm outside travel {travel_mm} mm"
-                    )
-                if peak_mm_s > vmax * (1 + 1e-6):
-                    raise ValueError(
-                        f"move {i}: needs {60 * peak_mm_s:.6g} mm/min > "
-                        f"max_rate_mm_min={max_rate_mm_min!r} ($110)"
-                    )
-                lines.append(f"G94 G1 X{step_text(int(x1), spm)} F{60.0 * peak_mm_s:.7g}")
-                mode = 94
-                x_prev = x1_mm
-                pending_s = saved_s
-            else:
-                if mode != 93:
-                    lines.append("G93")
-                    mode = 93
-                x_prev = _multi_block_move(
-                    lines,
-                    program,
-                    m,
-                    i,
-                    direction,
-                    spm,
-                    x_prev,
-                    sample_dt_s,
-                    planner_blocks,
-                    compensate,
-                    floor_mm_s,
-                    accel_mm_s2,
-                    vmax,
-                    max_rate_mm_min,
-                    travel_mm,
-                )
-                pending_s = saved_s
-        hold = m.hold_s if m.distance_steps != 0 else m.duration_s
-        if hold > 1e-6:
-            pending_s += hold
-            prev_dir = 0
-    if pending_s > 1e-6:
-        lines.append(dwell.line(pending_s))
-    lines.append("G94")
-    return lines
-
-
-def _multi_block_move(
-    lines: list[str],
-    program: MotorProgram,
-    m,
-    i: int,
-    direction: int,
-    spm: float,
-    x_prev: float,
-    sample_dt_s: float,
-    planner_blocks: int,
-    compensate: bool,
-    floor_mm_s: float,
-    accel_mm_s2: float | None,
-    vmax: float,
-    max_rate_mm_min: float | None,
-    travel_mm: tuple[float, float] | None,
-) -> float:
-    """Append one move as G93 blocks (a timed position list); its end position, mm."""
-    # The slow end of each ramp is one block whose mean speed is above the floor; how
-    # long it is decides whether GRBL's $120 transitions can meet every later sample.
-    # Try a few lengths (and fewer, longer segments) and keep the closest plan.
-    best = None
-    for cap in range(planner_blocks - 2, 0, -1):
-        for factor in (1.02, 1.25, 1.5, 2.0, 3.0) if compensate else (1.02,):
-            x_grid, kinds, t = _sample_move(
-                program,
-                m,
-                direction,
-                spm,
-                x_prev,
-                sample_dt_s,
-                cap,
-                floor_mm_s * spm,
-                factor,
-            )
-            x_mm = x_grid / spm
-            L = np.abs(np.diff(x_mm))
-            dts = np.diff(t)
-            if not compensate:
-                best = (0.0, x_grid, kinds, t, L / dts)
-                break
-            c = _move_speeds(L, dts, kinds, accel_mm_s2, vmax)
-            joined = np.r_[False, np.ones(L.size - 1, dtype=bool)]
-            T = grbl_block_times(L, c, accel_mm_s2, joined)
-            err = float(np.max(np.abs(np.cumsum(T) - np.cumsum(dts))))
-            if float(np.min(c)) < floor_mm_s * (1 + 1e-9):
-                err = math.inf
-            if best is None or err < best[0]:
-                best = (err, x_grid, kinds, t, c)
-            if err < 1e-3:
-                break
-        if best is not None and best[0] < 1e-3:
-            break
-    _, x_grid, kinds, t, c = best
-    x_mm = x_grid / spm
-    L = np.abs(np.diff(x_mm))
-    dts = np.diff(t)
-    if compensate and float(np.min(c)) < floor_mm_s * (1 + 1e-9):
-        j = int(np.argmin(c))
-        raise ValueError(
-            f"move {i}: segment at t={t[j]:.6g} s needs {60 * c[j]:.6g} mm/min, below "
-            f"GRBL's slowest motion {60 * floor_mm_s:.6g} mm/min at steps_per_mm={spm!r}"
-        )
-    if travel_mm is not None:
-        bad = (x_mm < travel_mm[0] - 1e-9) | (x_mm > travel_mm[1] + 1e-9)
-        if bad.any():
-            raise TravelLimitError(
-                f"move {i}: position {x_mm[bad][0]!r} mm outside travel {travel_mm} mm"
-            )
-    v = L / dts
-    if np.any(v > vmax * (1 + 1e-6)):
-        j = int(np.argmax(v))
-        raise ValueError(
-            f"move {i}: segment at t={t[j]:.6g} s needs {60 * v[j]:.6g} mm/min > "
-            f"max_rate_mm_min={max_rate_mm_min!r} ($110)"
-        )
-    if accel_mm_s2:
-        stop = v * v / (2 * accel_mm_s2)
-        ahead = np.array([L[j : j + planner_blocks].sum() for j in range(L.size)])
-        rest = np.array([L[j:].sum() for j in range(L.size)])
-        bad = np.flatnonzero((ahead < stop * (1 - 1e-6)) & (ahead < rest - 1e-12))
-        if bad.size:
-            j = int(bad[0])
-            raise ValueError(
-                f"move {i}: {planner_blocks} segments cover {ahead[j]:.4g} mm, less than "
-                "the stopping "
-                f"distance {stop[j]:.4g} mm at {v[j]:.4g} mm/s: GRBL's planner would slow "
-                "down; "
-                f"increase sample_dt_s (now {sample_dt_s!r} s)"
-            )
-    for nj, Lj, cj in zip(x_grid[1:], L, c):
-        lines.append(f"G1 X{step_text(int(nj), spm)} F{60.0 * cj / Lj:.6g}")
-    return float(x_mm[-1])
 
 
 # --------------------------------------------------------------------------------------
@@ -1325,7 +876,7 @@ class GrblMotor:
             raise ValueError(
                 f"value for ${number} ({SETTING_CODES[number][0]}) must be > 0, got {value!r}"
             )
-        text = str(int(value)) if number in INTEGER_SETTINGS else _fmt(float(value), 6)
+        text = str(int(value)) if number in INTEGER_SETTINGS else decimal_text(float(value), 6)
         self.command(f"${number}={text}", timeout_s=max(self.timeout_s, 1.0))
         # what GRBL now holds: the integer, or its float32 reading of the text
         self._settings[number] = (
@@ -1402,7 +953,7 @@ class GrblMotor:
         """
         x = _checks.real("x_mm", x_mm, unit="mm")
         spm = self.steps_per_mm
-        n = steps_of_text(_fmt(x, 6), spm, build="avr")
+        n = steps_of_text(decimal_text(x, 6), spm, build="avr")
         lo, hi = self.travel_mm
         if n / spm > hi + 1e-9:
             n -= 1
@@ -1474,7 +1025,7 @@ class GrblMotor:
             timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         text, n = self._plan_absolute(x)
         start = self.status().x_mm if wait else x
-        motion = f"G1 X{text} F{_fmt(feed)}" if feed else f"G0 X{text}"
+        motion = f"G1 X{text} F{decimal_text(feed)}" if feed else f"G0 X{text}"
         self.command(f"G90 G94 {motion}", retry=True)
         self._gc_mm = parse_number(text)
         if not wait:
@@ -1507,12 +1058,12 @@ class GrblMotor:
         gc = self._gc_mm
         if gc is None:  # GRBL synced its parser to the step counter (reset, homing, alarm)
             gc = steps_to_mpos(round(st.x_mm * spm), spm)
-        dn = steps_of_text(_fmt(dx_mm, 6), spm, build="avr")
+        dn = steps_of_text(decimal_text(dx_mm, 6), spm, build="avr")
         dtext = step_text(dn, spm)
         gc_new = np.float32(gc + parse_number(dtext))
         n = target_steps(gc_new, spm)
         self.check_target(n / spm, name="position + dx_mm")
-        motion = f"G1 X{dtext} F{_fmt(feed)}" if feed else f"G0 X{dtext}"
+        motion = f"G1 X{dtext} F{decimal_text(feed)}" if feed else f"G0 X{dtext}"
         self.command(f"G91 G94 {motion}", retry=False)
         self._gc_mm = gc_new
         self.command("G90")
@@ -1538,7 +1089,7 @@ class GrblMotor:
             timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         text, n = self._plan_absolute(x)
         start = self.status().x_mm if wait else x
-        self.command(f"$J=G90 G21 X{text} F{_fmt(feed)}", retry=True)
+        self.command(f"$J=G90 G21 X{text} F{decimal_text(feed)}", retry=True)
         self._gc_mm = parse_number(text)
         self._jogging = True
         if not wait:
@@ -1897,9 +1448,6 @@ __all__ = [
     "GrblSettingsRestored",
     "GrblStatus",
     "GrblTimeout",
-    "TravelLimitError",
-    "grbl_block_times",
     "parse_status",
-    "program_to_gcode",
     "resendable",
 ]
