@@ -12,7 +12,9 @@ are what a board does, however slowly the simulator runs on the host.
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import subprocess
 import sys
 import tarfile
@@ -76,12 +78,18 @@ def build(scratch: Path) -> Path:
 #: the simulator's delay wait for the simulated clock instead (the firmware is unchanged).
 _SIM_DELAYS = """
 #include <stdint.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 #include "platform.h"
 #include "../simulator.h"
 
-/* patched by vsibf's tests/grbl_oracle.py: delays run on the simulated AVR clock */
+/* patched by vsibf's tests/grbl_oracle.py: delays run on the simulated AVR clock.  The main
+   loop waits for the simulator's clock; a delay inside an interrupt (st_go_idle's
+   $1 lock time, called from the stepper ISR in the simulator's own thread) makes that time
+   pass at once, as it does on the AVR while the ISR blocks. */
 static void wait_ticks(uint64_t n) {
   volatile uint64_t *clock = &sim.masterclock;
+  if (syscall(SYS_gettid) == getpid()) { *clock += n; return; }
   uint64_t until = *clock + n;
   while (*clock < until) { platform_sleep(0); }
 }
@@ -156,20 +164,30 @@ def run(
     nc = workdir / "program.nc"
     nc.write_text("\n".join(prog) + "\n")
     out = workdir / "out"
-    subprocess.run(
+    # Its own session, so that a timeout ends the runner, socat and the simulator together.
+    proc = subprocess.Popen(
         [sys.executable, str(RUNNER), str(exe), str(nc), str(out)],
         cwd=workdir,
-        check=True,
-        timeout=timeout_s,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
+        start_new_session=True,
     )
+    try:
+        _, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.communicate()
+        raise
+    if proc.returncode:
+        raise RuntimeError(f"{RUNNER.name} failed ({proc.returncode}): {err.decode()[-500:]}")
     t, x = read_step_log(out / "step.out")
     replies = (out / "replies.txt").read_text(errors="replace")
     return StepLog(t, x, replies)
 
 
-def compare(log: StepLog, program, lines: list[str]) -> dict[str, float]:
+def compare(
+    log: StepLog, program, lines: list[str], final_steps: float | None = None
+) -> dict[str, float]:
     """Executed vs planned position from the first step: RMS and max (steps), last-step lag (s).
 
     ``program`` is the :class:`vsibf.core.MotorProgram` that ``lines`` (the G-code) came from.
@@ -177,7 +195,11 @@ def compare(log: StepLog, program, lines: list[str]) -> dict[str, float]:
     the start.  The plan's is where the G-code puts it: the first move's start plus the dwell
     before it (``G4 P``, on GRBL's 50 ms grid) plus one step at the AMASS floor (GRBL's first
     steps run at 30.52 steps/s, not from rest; the dwell makes up for that).  ``lag_s`` is the
-    firmware's last step minus the plan's end, both from the first step.
+    firmware's last step minus the plan's end, both from the first step.  The step log stops
+    when the last block leaves the planner, a few steps before the end: with ``final_steps``
+    (the final position from the status report, steps from the start) the missing steps are
+    added at the AMASS floor rate, the rate GRBL runs the end of a ramp to rest at
+    (``lag_logged_s`` is the last logged step's).
     """
     from vsibf.hardware.numerics import GRBL_MIN_STEP_RATE_HZ, grbl_dwell_s
 
@@ -194,9 +216,13 @@ def compare(log: StepLog, program, lines: list[str]) -> dict[str, float]:
     t = log.t_s[sel] - t0 + moving.t0_s + t_fw_first  # on the plan's clock
     planned = program.sample(t)[0]
     err = x0 + log.x_steps[sel] - planned
+    lag_logged = (log.last_step_s() - t0 + moving.t0_s + t_fw_first) - program.t_end_s
+    missing = 0.0 if final_steps is None else abs(final_steps - log.x_steps[-1])
     return {
         "rms_steps": float(np.sqrt(np.mean(err**2))),
         "max_steps": float(np.max(np.abs(err))),
-        "lag_s": (log.last_step_s() - t0 + moving.t0_s + t_fw_first) - program.t_end_s,
+        "lag_s": lag_logged + missing / GRBL_MIN_STEP_RATE_HZ,
+        "lag_logged_s": lag_logged,
+        "missing_steps": missing,
         "n_samples": int(t.size),
     }

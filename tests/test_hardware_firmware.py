@@ -67,13 +67,13 @@ def firmware_log(firmware, tmp_path_factory):
 
 def test_firmware_follows_the_plan(firmware_log):
     prog, log = firmware_log
-    r = compare(log, prog, _gcode(prog))
-    print(f"firmware vs plan: {r}")
     answers = log.replies.split("Grbl 1.1h", 1)[1]  # after the boot (a blank EEPROM: error:7)
     assert "error" not in answers and "ALARM" not in answers
     # the final status report (the step log stops with the last block, a few steps early)
     final_mm = float(answers.rsplit("MPos:", 1)[1].split(",")[0])
     assert final_mm * SETTINGS[100] == pytest.approx(prog.moves[-1].x1_steps - 10000, abs=1e-6)
+    r = compare(log, prog, _gcode(prog), final_steps=final_mm * SETTINGS[100])
+    print(f"firmware vs plan: {r}")
     assert r["n_samples"] > 100
     assert r["rms_steps"] / SETTINGS[100] < 0.05  # mm
     assert r["max_steps"] / SETTINGS[100] < 0.15  # mm

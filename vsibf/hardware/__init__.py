@@ -34,11 +34,13 @@ from .driver import (
     GrblTimeout,
     parse_status,
 )
+from .executed import ExecutedLine, executed_etching_time  # noqa: E402
 from .gcode import TravelLimitError, program_to_gcode  # noqa: E402
 
 __all__ = [
     "ALARM_CODES",
     "ERROR_CODES",
+    "ExecutedLine",
     "SETTING_CODES",
     "GrblAlarm",
     "GrblDisconnected",
@@ -55,6 +57,7 @@ __all__ = [
     "TravelLimitError",
     "VirtualClock",
     "WallClock",
+    "executed_etching_time",
     "parse_status",
     "program_to_gcode",
 ]
