@@ -575,3 +575,31 @@ def test_corrupt_working_file_is_a_clear_error_on_resume(
     from vsibf.hardware.emulator import forget_device
 
     forget_device("hostile")
+
+
+def test_a_move_slower_than_the_firmware_can_step_is_refused_up_front():
+    from vsibf.core.motion import timed_move
+
+    # 100 steps in 10 s: cruise 10.3 steps/s, below AMASS's 30.52 steps/s at $100=1000
+    slow = MotorProgram((timed_move(0.0, 5000, 100, 10.0, 30.0, 30.0),))
+    with pytest.raises(
+        ValueError, match=r"move 0: peak speed 0.6214\d* mm/min is below GRBL's slowest"
+    ):
+        program_to_gcode(slow, 1000, max_rate_mm_min=36, accel_mm_s2=0.03)
+    # the same at $100=100 (0.01 mm/step): 10.4 steps/s = 6.2 mm/min, above MINIMUM_FEED_RATE
+    # (1 mm/min) but below AMASS's 30.52 steps/s = 18.3 mm/min: still refused
+    with pytest.raises(ValueError, match=r"slowest motion 18.31\d* mm/min at steps_per_mm=100"):
+        program_to_gcode(slow, 100, max_rate_mm_min=360, accel_mm_s2=0.3)
+
+
+def test_firmware_time_limits():
+    from vsibf.hardware.numerics import GRBL_MIN_STEP_RATE_HZ, grbl_dwell_s, grbl_min_speed_mm_s
+
+    assert GRBL_MIN_STEP_RATE_HZ == pytest.approx(30.518, abs=1e-3)
+    assert grbl_min_speed_mm_s(1000) == pytest.approx(0.030518, abs=1e-6)
+    assert grbl_min_speed_mm_s(4000) == pytest.approx(1 / 60, abs=1e-12)  # MINIMUM_FEED_RATE
+    assert grbl_min_speed_mm_s(10) == pytest.approx(3.0518, abs=1e-4)  # AMASS: coarse steps
+    for p, s in ((0, 0.0), (0.001, 0.05), (0.05, 0.05), (0.975, 1.0), (1.025, 1.05), (5, 5.0)):
+        assert grbl_dwell_s(p) == pytest.approx(s, abs=1e-12)
+    with pytest.raises(ValueError, match="steps_per_mm must be finite and > 0"):
+        grbl_min_speed_mm_s(0)
