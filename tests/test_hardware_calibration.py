@@ -70,6 +70,29 @@ def test_fit_linearity_and_trapezoid_exact():
     assert fit["latency_s"] == pytest.approx(0.5, abs=1e-3)
 
 
+def test_trapezoid_with_grbl_step_floor():
+    # GRBL steps no slower than 30.52 steps/s: at 1000 steps/mm each ramp's first/last
+    # 0.0155 mm (below 0.0305 mm/s) take 0.509 s instead of 1.017 s
+    vf = 16e6 / (8 * 65535) / 1000
+    t = np.linspace(0, 60, 6001)
+    s = trapezoid_position(t, 20.0, 0.6, 0.03, 0.5, vf)
+    plain = trapezoid_position(t, 20.0, 0.6, 0.03, 0.5)
+    assert s[-1] == pytest.approx(20.0) and s[0] == 0.0 and np.all(np.diff(s) >= -1e-12)
+    delta = vf / (2 * 0.03)
+    assert delta == pytest.approx(0.5086, abs=1e-4)
+    k = np.searchsorted(t, 0.5 + delta)  # the floor part done: the ramp, 0.509 s early
+    assert s[k] == pytest.approx(vf * vf / (2 * 0.03), abs=vf * 0.01 + 1e-6)
+    mid = (t > 5) & (t < 50)
+    np.testing.assert_allclose(s[mid], np.interp(t[mid] + delta, t, plain), atol=1e-6)
+    end = t[np.flatnonzero(s >= 20.0 - 1e-12)[0]]
+    assert end == pytest.approx(0.5 + 20 / 0.6 + 0.6 / 0.03 - vf / 0.03, abs=0.011)
+    # fitted with the floor: the latency is the true one, not -0.509 s
+    fit = fit_trapezoid(t, s, 20.0, 0.5, 0.02, vf)
+    assert fit["latency_s"] == pytest.approx(0.5, abs=1e-3)
+    assert fit["a_mm_s2"] == pytest.approx(0.03, rel=1e-3)
+    assert fit_trapezoid(t, s, 20.0, 0.5, 0.02)["latency_s"] < 0.5 - 0.4  # the bias it removes
+
+
 def test_config_checks_travel_before_moving():
     with pytest.raises(
         ValueError, match=r"targets_mm\[-1\] \+ overrun_mm = 36.5 mm lies outside travel_mm"
@@ -96,6 +119,8 @@ def test_traverse_recovers_planted_gear_and_backlash(tmp_path):
     a = r.dataset.attrs
     assert abs(a["gear_ratio"] - 0.9985) < 4 * a["gear_ratio_se"] and a["gear_ratio_se"] < 2e-5
     assert abs(a["backlash_mm"] - 0.02) < 4 * a["backlash_se_mm"] and a["backlash_se_mm"] < 5e-4
+    # the dynamics fit models GRBL's step floor: no spurious negative latency (-0.509 s)
+    assert abs(a["latency_s"]) < 0.05 and a["a_fit_mm_s2"] == pytest.approx(0.03, rel=0.01)
     assert a["corrected_steps_per_mm"] == pytest.approx(1000 / 0.9985, rel=5e-5)
     assert (
         abs(a["B_mean_um"] + 20.0) < 2.0 and a["R_up_um"] < 12 and a["R_down_um"] < 12

@@ -46,7 +46,7 @@ import pandas as pd
 import xarray as xr
 
 from ..core.atomic import write_netcdf, write_text
-from ..core.motion import trapezoid_distance
+from ..core.motion import trapezoid_distance, trapezoid_duration_s
 from ..core.validation import as_float_array
 from . import _checks
 from .driver import (
@@ -59,6 +59,7 @@ from .driver import (
     GrblTimeout,
 )
 from .emulator import URL_PARAMS, parse_url
+from .numerics import grbl_min_speed_mm_s
 
 log = logging.getLogger(__name__)
 
@@ -322,21 +323,52 @@ def fit_linearity(
 # Dynamics
 # --------------------------------------------------------------------------------------
 def trapezoid_position(
-    t_s: np.ndarray, distance_mm: float, v_mm_s: float, a_mm_s2: float, t0_s: float = 0.0
+    t_s: np.ndarray,
+    distance_mm: float,
+    v_mm_s: float,
+    a_mm_s2: float,
+    t0_s: float = 0.0,
+    floor_mm_s: float = 0.0,
 ) -> np.ndarray:
     """Travelled distance (mm) at times ``t_s`` (s) of a rest-to-rest trapezoid from ``t0_s``.
 
     Peak speed ``v_mm_s`` (lowered to ``sqrt(a D)`` for a triangular move), acceleration
-    and deceleration ``a_mm_s2``: :func:`vsibf.core.motion.trapezoid_distance`.
+    and deceleration ``a_mm_s2``: :func:`vsibf.core.motion.trapezoid_distance`.  With
+    ``floor_mm_s`` > 0 the move is GRBL's execution of it: no step slower than the floor
+    (AMASS, :func:`vsibf.hardware.numerics.grbl_min_speed_mm_s`), so each ramp's part below
+    it runs at the floor, in half its time (the move ends ``floor / a`` earlier).
     """
     u = np.asarray(t_s, dtype=float) - t0_s
-    return trapezoid_distance(u, distance_mm, v_mm_s, a_mm_s2)
+    D, a, vf = float(distance_mm), float(a_mm_s2), float(floor_mm_s)
+    peak = min(float(v_mm_s), math.sqrt(a * abs(D)))
+    if vf <= 0 or peak <= vf:
+        if vf > 0:  # the whole move at the floor
+            return np.clip(vf * u, 0.0, abs(D))
+        return trapezoid_distance(u, distance_mm, v_mm_s, a_mm_s2)
+    delta, d_f = vf / (2 * a), vf * vf / (2 * a)
+    T = float(trapezoid_duration_s(D, v_mm_s, a))
+    mid = trapezoid_distance(u + delta, distance_mm, v_mm_s, a_mm_s2)
+    end_start = T - vf / a - delta  # exec time where the final ramp reaches the floor
+    return np.where(
+        u < delta,
+        np.clip(vf * u, 0.0, None),
+        np.where(u <= end_start, mid, np.minimum(abs(D) - d_f + vf * (u - end_start), abs(D))),
+    )
 
 
 def fit_trapezoid(
-    t_s: np.ndarray, travelled_mm: np.ndarray, distance_mm: float, v0_mm_s: float, a0_mm_s2: float
+    t_s: np.ndarray,
+    travelled_mm: np.ndarray,
+    distance_mm: float,
+    v0_mm_s: float,
+    a0_mm_s2: float,
+    floor_mm_s: float = 0.0,
 ) -> dict[str, float]:
-    """Fit latency, peak speed and acceleration of a rest-to-rest move to sampled positions."""
+    """Fit latency, peak speed and acceleration of a rest-to-rest move to sampled positions.
+
+    ``floor_mm_s``: GRBL's slowest step rate in mm/s (:func:`trapezoid_position`); without it
+    the floor's early start shows as a negative latency (about ``-floor / (2 a)``).
+    """
     from scipy.optimize import least_squares
 
     t = as_float_array("t_s", t_s, ndim=1)
@@ -349,8 +381,10 @@ def fit_trapezoid(
     for name, v in (("distance_mm", distance_mm), ("v0_mm_s", v0_mm_s), ("a0_mm_s2", a0_mm_s2)):
         _checks.real(name, v, lo=0, lo_open=True)
 
+    floor = _checks.real("floor_mm_s", floor_mm_s, unit="mm/s", lo=0)
+
     def resid(p):
-        return trapezoid_position(t, distance_mm, p[1], p[2], p[0]) - s
+        return trapezoid_position(t, distance_mm, p[1], p[2], p[0], floor) - s
 
     r = least_squares(
         resid,
@@ -839,10 +873,11 @@ def analyse(
             x0 = x_dyn[sel][0]
             D = config.dynamics_distance_mm
             trav = (x_dyn[sel] - x0) * run
-            f = fit_trapezoid(t_dyn[sel], trav, D, v_nom, a_nom)
+            vf = grbl_min_speed_mm_s(spm) if spm > 0 else 0.0  # GRBL steps no slower (AMASS)
+            f = fit_trapezoid(t_dyn[sel], trav, D, v_nom, a_nom, vf)
             fits.append(f)
             fit_dyn[sel] = x0 + run * trapezoid_position(
-                t_dyn[sel], D, f["v_mm_s"], f["a_mm_s2"], f["latency_s"]
+                t_dyn[sel], D, f["v_mm_s"], f["a_mm_s2"], f["latency_s"], vf
             )
         dyn_fit = {k: float(np.mean([f[k] for f in fits])) for k in fits[0]}
 
