@@ -47,8 +47,7 @@ import xarray as xr
 
 from ..core.atomic import write_netcdf, write_text
 from ..core.motion import trapezoid_distance, trapezoid_duration_s
-from ..core.validation import as_float_array
-from . import _checks
+from ..core.validation import as_float_array, strict_flag, strict_integer, strict_pair, strict_real
 from .driver import (
     GrblAlarm,
     GrblDisconnected,
@@ -184,23 +183,23 @@ class TraverseConfig:
         raw = self.targets_mm
         if isinstance(raw, (str, bytes)) or not hasattr(raw, "__iter__"):
             raise ValueError(f"targets_mm must be a sequence of positions (mm), got {raw!r}")
-        t = tuple(_checks.real(f"targets_mm[{i}]", v, unit="mm") for i, v in enumerate(raw))
+        t = tuple(strict_real(f"targets_mm[{i}]", v, unit="mm") for i, v in enumerate(raw))
         object.__setattr__(self, "targets_mm", t)
-        object.__setattr__(self, "travel_mm", _checks.pair("travel_mm", self.travel_mm, unit="mm"))
+        object.__setattr__(self, "travel_mm", strict_pair("travel_mm", self.travel_mm, unit="mm"))
         if len(t) < 5:
             raise ValueError(f"targets_mm needs at least 5 targets (ISO 230-2), got {len(t)}: {t}")
         if any(b <= a for a, b in zip(t, t[1:])):
             raise ValueError(f"targets_mm must be strictly increasing, got {t}")
-        _checks.integer("repetitions", self.repetitions, lo=5)
-        _checks.real("overrun_mm", self.overrun_mm, unit="mm", lo=0, lo_open=True)
+        strict_integer("repetitions", self.repetitions, lo=5)
+        strict_real("overrun_mm", self.overrun_mm, unit="mm", lo=0, lo_open=True)
         if self.feed_mm_min is not None:
-            _checks.real("feed_mm_min", self.feed_mm_min, unit="mm/min", lo=0, lo_open=True)
-        _checks.real("dwell_s", self.dwell_s, unit="s", lo=0)
-        _checks.integer("datum_readings", self.datum_readings, lo=1)
-        _checks.real("dynamics_distance_mm", self.dynamics_distance_mm, unit="mm", lo=0)
-        _checks.real("poll_s", self.poll_s, unit="s", lo=0, lo_open=True)
-        _checks.flag("home", self.home)
-        _checks.integer("retries", self.retries, lo=0)
+            strict_real("feed_mm_min", self.feed_mm_min, unit="mm/min", lo=0, lo_open=True)
+        strict_real("dwell_s", self.dwell_s, unit="s", lo=0)
+        strict_integer("datum_readings", self.datum_readings, lo=1)
+        strict_real("dynamics_distance_mm", self.dynamics_distance_mm, unit="mm", lo=0)
+        strict_real("poll_s", self.poll_s, unit="s", lo=0, lo_open=True)
+        strict_flag("home", self.home)
+        strict_integer("retries", self.retries, lo=0)
         lo, hi = self.travel_mm
         for name, x in self.commanded_positions().items():
             if not lo <= x <= hi:
@@ -379,9 +378,9 @@ def fit_trapezoid(
             f"{s.size}"
         )
     for name, v in (("distance_mm", distance_mm), ("v0_mm_s", v0_mm_s), ("a0_mm_s2", a0_mm_s2)):
-        _checks.real(name, v, lo=0, lo_open=True)
+        strict_real(name, v, lo=0, lo_open=True)
 
-    floor = _checks.real("floor_mm_s", floor_mm_s, unit="mm/s", lo=0)
+    floor = strict_real("floor_mm_s", floor_mm_s, unit="mm/s", lo=0)
 
     def resid(p):
         return trapezoid_position(t, distance_mm, p[1], p[2], p[0], floor) - s
@@ -668,7 +667,7 @@ def run_traverse(
             "reference must be 'emulator', 'grbl', 'manual' or a callable returning mm, "
             f"got {reference!r}"
         )
-    resume = _checks.flag("resume", resume)
+    resume = strict_flag("resume", resume)
     if progress is not None and not callable(progress):
         raise ValueError(f"progress must be a callable taking a str, or None, got {progress!r}")
     lo, hi = config.travel_mm

@@ -57,7 +57,7 @@ import numpy as np
 import serial
 
 from ..core.motion import MotorProgram, trapezoid_duration_s, trapezoid_phases
-from . import _checks
+from ..core.validation import strict_flag, strict_integer, strict_pair, strict_real
 from .clock import WallClock
 from .codes import (
     INTEGER_SETTINGS,
@@ -424,18 +424,18 @@ class GrblMotor:
         # every argument is checked before the port is opened (which resets the board)
         if not isinstance(port, str) or not port:
             raise ValueError(f"port must be a non-empty serial port name or URL, got {port!r}")
-        baudrate = _checks.integer("baudrate", baudrate, lo=1)
-        timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
-        poll_interval_s = _checks.real(
+        baudrate = strict_integer("baudrate", baudrate, lo=1)
+        timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        poll_interval_s = strict_real(
             "poll_interval_s", poll_interval_s, unit="s", lo=0, lo_open=True
         )
-        startup_timeout_s = _checks.real(
+        startup_timeout_s = strict_real(
             "startup_timeout_s", startup_timeout_s, unit="s", lo=0, lo_open=True
         )
-        lo, hi = _checks.pair("travel_mm", travel_mm, unit="mm")
-        rx_buffer_bytes = _checks.integer("rx_buffer_bytes", rx_buffer_bytes, lo=82)
-        self.line_attempts = _checks.integer("line_attempts", line_attempts, lo=1)
-        self.strict = _checks.flag("strict", strict)
+        lo, hi = strict_pair("travel_mm", travel_mm, unit="mm")
+        rx_buffer_bytes = strict_integer("rx_buffer_bytes", rx_buffer_bytes, lo=82)
+        self.line_attempts = strict_integer("line_attempts", line_attempts, lo=1)
+        self.strict = strict_flag("strict", strict)
         if clock is not None and not (hasattr(clock, "now") and hasattr(clock, "sleep")):
             raise ValueError(f"clock must have now() and sleep(dt_s), got {clock!r}")
         self.port = port
@@ -740,9 +740,9 @@ class GrblMotor:
         if not isinstance(line, str):
             raise ValueError(f"line must be a str (one G-code or '$' line), got {line!r}")
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         if retry is not None:
-            _checks.flag("retry", retry)
+            strict_flag("retry", retry)
         nbytes = len(line.encode("utf-8", "replace")) + 1
         if nbytes > self.rx_buffer_bytes - 1:
             raise ValueError(
@@ -813,8 +813,8 @@ class GrblMotor:
     def status(self, *, timeout_s: float | None = None, retries: int = 2) -> GrblStatus:
         """Ask for a status report (``?``) and return it (re-asks ``retries`` times)."""
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
-        retries = _checks.integer("retries", retries, lo=0)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        retries = strict_integer("retries", retries, lo=0)
         per_try = min(self.timeout_s, 0.5) if timeout_s is None else timeout_s
         self._drain()
         for _ in range(retries + 1):
@@ -842,7 +842,7 @@ class GrblMotor:
         The listing is read until two consecutive ones agree and contain ``$100``,
         ``$110`` and ``$120`` (a garbled digit would otherwise go unnoticed).
         """
-        attempts = _checks.integer("attempts", attempts, lo=2)
+        attempts = strict_integer("attempts", attempts, lo=2)
         previous = None
         for _ in range(attempts):
             self._setting_lines = []
@@ -871,7 +871,7 @@ class GrblMotor:
                 f"number must be a GRBL 1.1 setting in {sorted(SETTING_CODES)}, got {number!r}"
             )
         number = int(number)
-        value = _checks.real(f"value for ${number} ({SETTING_CODES[number][0]})", value, lo=0)
+        value = strict_real(f"value for ${number} ({SETTING_CODES[number][0]})", value, lo=0)
         if number in (100, 101, 102, 110, 111, 112, 120, 121, 122) and value <= 0:
             raise ValueError(
                 f"value for ${number} ({SETTING_CODES[number][0]}) must be > 0, got {value!r}"
@@ -903,7 +903,7 @@ class GrblMotor:
     # ---------------------------------------------------------------- motion
     def check_target(self, x_mm: float, name: str = "x_mm") -> float:
         """``x_mm`` as float if inside ``travel_mm``; else ``TravelLimitError``."""
-        x_mm = _checks.real(name, x_mm, unit="mm")
+        x_mm = strict_real(name, x_mm, unit="mm")
         lo, hi = self.travel_mm
         if not lo - 1e-9 <= x_mm <= hi + 1e-9:
             raise TravelLimitError(
@@ -914,7 +914,7 @@ class GrblMotor:
     def _check_feed(self, feed_mm_min: float | None) -> float | None:
         if feed_mm_min is None:
             return None
-        _checks.real("feed_mm_min", feed_mm_min, unit="mm/min", lo=0, lo_open=True)
+        strict_real("feed_mm_min", feed_mm_min, unit="mm/min", lo=0, lo_open=True)
         if feed_mm_min > self.max_rate_mm_min * (1 + 1e-9):
             raise ValueError(
                 f"feed_mm_min={feed_mm_min!r} exceeds the axis' maximum rate "
@@ -929,7 +929,7 @@ class GrblMotor:
         slower than :data:`~vsibf.hardware.numerics.GRBL_MIN_STEP_RATE_HZ`, so each ramp's
         part below it takes half its planned time (``v_floor / (2 a)`` saved per ramp).
         """
-        distance_mm = _checks.real("distance_mm", distance_mm, unit="mm")
+        distance_mm = strict_real("distance_mm", distance_mm, unit="mm")
         feed = self._check_feed(feed_mm_min) or self.max_rate_mm_min
         a = self.accel_mm_s2
         v, _, _, _ = trapezoid_phases(distance_mm, feed / 60.0, a)
@@ -951,7 +951,7 @@ class GrblMotor:
         float32 product with ``$100``, ``lround`` (half a step away from zero).  A step just
         outside ``travel_mm`` (a travel end between two steps) is moved one step inwards.
         """
-        x = _checks.real("x_mm", x_mm, unit="mm")
+        x = strict_real("x_mm", x_mm, unit="mm")
         spm = self.steps_per_mm
         n = steps_of_text(decimal_text(x, 6), spm, build="avr")
         lo, hi = self.travel_mm
@@ -977,7 +977,7 @@ class GrblMotor:
         ``status`` is a report to check (default: a fresh one); returns the report that
         agreed.
         """
-        x = _checks.real("x_mm", x_mm, unit="mm")
+        x = strict_real("x_mm", x_mm, unit="mm")
         return self._verify(self.status() if status is None else status, self.target_step(x), x)
 
     def _verify(self, st: GrblStatus, steps: int, target_mm: float) -> GrblStatus:
@@ -1020,9 +1020,9 @@ class GrblMotor:
         """
         x = self.check_target(x_mm)
         feed = self._check_feed(feed_mm_min)
-        wait = _checks.flag("wait", wait)
+        wait = strict_flag("wait", wait)
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         text, n = self._plan_absolute(x)
         start = self.status().x_mm if wait else x
         motion = f"G1 X{text} F{decimal_text(feed)}" if feed else f"G0 X{text}"
@@ -1048,11 +1048,11 @@ class GrblMotor:
         after the move.  The relative line is sent once: it is never re-sent after an
         error reply (only the following ``G90`` is).
         """
-        dx_mm = _checks.real("dx_mm", dx_mm, unit="mm")
+        dx_mm = strict_real("dx_mm", dx_mm, unit="mm")
         feed = self._check_feed(feed_mm_min)
-        wait = _checks.flag("wait", wait)
+        wait = strict_flag("wait", wait)
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         spm = self.steps_per_mm
         st = self.status()
         gc = self._gc_mm
@@ -1084,9 +1084,9 @@ class GrblMotor:
         if feed_mm_min is None:
             raise ValueError("feed_mm_min is required for a jog (GRBL's $J= needs F), got None")
         feed = self._check_feed(feed_mm_min)
-        wait = _checks.flag("wait", wait)
+        wait = strict_flag("wait", wait)
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         text, n = self._plan_absolute(x)
         start = self.status().x_mm if wait else x
         self.command(f"$J=G90 G21 X{text} F{decimal_text(feed)}", retry=True)
@@ -1119,7 +1119,7 @@ class GrblMotor:
     def _wait(self, timeout_s: float, move: tuple[float, float] | None) -> GrblStatus:
         """:meth:`wait_until_idle`; with ``move = (start_mm, end_mm)`` of the one move the
         driver just sent, an axis that runs on past ``end_mm`` is stopped as a runaway."""
-        timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._drain()
         deadline = self.clock.now() + timeout_s
         sync = None if self._jogging else self._send("G4 P0")
@@ -1220,8 +1220,8 @@ class GrblMotor:
 
     def sample_motion(self, duration_s: float, interval_s: float = 0.02) -> list[GrblStatus]:
         """Poll ``?`` each ``interval_s`` for ``duration_s`` (or until Idle); return the reports."""
-        duration_s = _checks.real("duration_s", duration_s, unit="s", lo=0, lo_open=True)
-        interval_s = _checks.real("interval_s", interval_s, unit="s", lo=0, lo_open=True)
+        duration_s = strict_real("duration_s", duration_s, unit="s", lo=0, lo_open=True)
+        interval_s = strict_real("interval_s", interval_s, unit="s", lo=0, lo_open=True)
         out: list[GrblStatus] = []
         t_end = self.clock.now() + duration_s
         while self.clock.now() < t_end:
@@ -1253,7 +1253,7 @@ class GrblMotor:
     def soft_reset(self, *, timeout_s: float | None = None) -> GrblStatus:
         """Realtime ``0x18``: reset GRBL (``ALARM:3`` if it was moving), wait for the banner."""
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._expect_banner = True
         self._write(RT_SOFT_RESET)
         try:
@@ -1280,7 +1280,7 @@ class GrblMotor:
         ``$H`` is re-sent after a transmission-error reply (GRBL did not start homing).
         """
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         if timeout_s is None:
             s = self._settings
             seek = min(s.get(25, 500.0), s.get(110, 500.0)) / 60.0
@@ -1299,7 +1299,7 @@ class GrblMotor:
         alarm and keeps the position.  Returns the final status.
         """
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._write(RT_FEED_HOLD + RT_JOG_CANCEL)
         self._jogging = False
         a = self._settings.get(120, 10.0)
@@ -1334,7 +1334,7 @@ class GrblMotor:
         if isinstance(lines, (str, bytes)) or not isinstance(lines, Iterable):
             raise ValueError(f"lines must be an iterable of str lines, got {lines!r}")
         queue = deque(lines)
-        timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         for ln in queue:
             if not isinstance(ln, str):
                 raise ValueError(f"lines must contain str lines, got {ln!r}")
@@ -1410,10 +1410,10 @@ class GrblMotor:
         """
         if not isinstance(program, MotorProgram) or not program.moves:
             raise ValueError(f"program must be a non-empty MotorProgram, got {program!r}")
-        sample_dt_s = _checks.real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
-        wait = _checks.flag("wait", wait)
+        sample_dt_s = strict_real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
+        wait = strict_flag("wait", wait)
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         lines = program_to_gcode(
             program,
             self.steps_per_mm,

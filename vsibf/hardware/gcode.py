@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from ..core.motion import MotorProgram, block_duration_s, block_speed_for_duration, trapezoid_phases
-from . import _checks
+from ..core.validation import strict_flag, strict_integer, strict_pair, strict_real
 from .numerics import (
     GRBL_DWELL_STEP_S,
     GRBL_MIN_STEP_RATE_HZ,
@@ -265,16 +265,16 @@ def program_to_gcode(
     """
     if not isinstance(program, MotorProgram) or not program.moves:
         raise ValueError(f"program must be a non-empty MotorProgram, got {program!r}")
-    steps_per_mm = _checks.real("steps_per_mm", steps_per_mm, unit="steps/mm", lo=0, lo_open=True)
-    sample_dt_s = _checks.real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
+    steps_per_mm = strict_real("steps_per_mm", steps_per_mm, unit="steps/mm", lo=0, lo_open=True)
+    sample_dt_s = strict_real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
     if max_rate_mm_min is not None:
-        _checks.real("max_rate_mm_min", max_rate_mm_min, unit="mm/min", lo=0, lo_open=True)
+        strict_real("max_rate_mm_min", max_rate_mm_min, unit="mm/min", lo=0, lo_open=True)
     if accel_mm_s2 is not None:
-        _checks.real("accel_mm_s2", accel_mm_s2, unit="mm/s^2", lo=0, lo_open=True)
+        strict_real("accel_mm_s2", accel_mm_s2, unit="mm/s^2", lo=0, lo_open=True)
     if travel_mm is not None:
-        travel_mm = _checks.pair("travel_mm", travel_mm, unit="mm")
-    planner_blocks = _checks.integer("planner_blocks", planner_blocks, lo=3)
-    compensate = _checks.flag("compensate", compensate)
+        travel_mm = strict_pair("travel_mm", travel_mm, unit="mm")
+    planner_blocks = strict_integer("planner_blocks", planner_blocks, lo=3)
+    compensate = strict_flag("compensate", compensate)
     if compensate and accel_mm_s2 is None:
         raise ValueError("accel_mm_s2 ($120) must be given (> 0 mm/s^2) to compensate, got None")
     vmax = (max_rate_mm_min if max_rate_mm_min else math.inf) / 60.0
@@ -286,7 +286,7 @@ def program_to_gcode(
     a_fw = float(accel_mm_s2) if accel_mm_s2 else math.inf
     # Time GRBL saves on each ramp from or to rest ($120 ramp run at the minimum step rate).
     saved_s = GRBL_MIN_STEP_RATE_HZ / spm / (2.0 * a_fw) if compensate else 0.0
-    single_block = _checks.flag("single_block", single_block)
+    single_block = strict_flag("single_block", single_block)
     lines = ["G90 G93"]
     mode = 93
     dwell = _DwellClock()
