@@ -693,6 +693,7 @@ class Firmware:
         self.rx = bytearray()
         self.term_times: deque[float] = deque()
         self.waiting: tuple | None = None
+        self.idle_lock_until = 0.0  # end of the $1 stepper lock after the last motion, s
         self.status_due: float | None = None
         self.critical = False
         self.hold_complete = False
@@ -852,6 +853,10 @@ class Firmware:
         eng = self.engine
         if self.state in ("Run", "Jog") and eng.empty():
             self.state = "Idle"
+            # st_go_idle(): the stepper ISR holds the motor locked for $1 ms (unless $1=255)
+            # before the cycle stops, so what waits for the stop (a dwell) starts that late
+            lock_ms = float(self.settings.get(1, 25.0))
+            self.idle_lock_until = self.t + (lock_ms / 1000.0 if lock_ms != 255 else 0.0)
         if self.state == "Hold" and eng.stopped() and not self.hold_complete:
             self.hold_complete = True
             if self.jog_cancel:
@@ -878,7 +883,7 @@ class Firmware:
                 "Hold",
             )
         ):
-            self.waiting = ("dwell_timer", self.t + self.waiting[1])
+            self.waiting = ("dwell_timer", max(self.t, self.idle_lock_until) + self.waiting[1])
 
     def _handle_events(self) -> None:
         t = self.t

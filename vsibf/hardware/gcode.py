@@ -213,6 +213,7 @@ def program_to_gcode(
     planner_blocks: int = 15,
     compensate: bool = True,
     single_block: bool = True,
+    idle_lock_s: float = 0.025,
 ) -> list[str]:
     """G-code streaming a trapezoid chain as a timed position list (G93 inverse time).
 
@@ -257,6 +258,13 @@ def program_to_gcode(
         GRBL's planner size (15 on an ATmega328p).
     compensate : bool
         Match GRBL's planned block durations to the sample intervals (see above).
+    single_block : bool
+        Send a move that ramps at ``$120`` both ways as one ``G94`` block (GRBL's own
+        trapezoid, exact on the firmware) rather than as ``G93`` blocks.
+    idle_lock_s : float
+        ``$1`` in s (GRBL's default 25 ms; 0 for ``$1=255``): after a move the stepper ISR
+        holds this long before the cycle stops, so each dwell between moves is that much
+        shorter.
 
     Returns
     -------
@@ -287,12 +295,14 @@ def program_to_gcode(
     # Time GRBL saves on each ramp from or to rest ($120 ramp run at the minimum step rate).
     saved_s = GRBL_MIN_STEP_RATE_HZ / spm / (2.0 * a_fw) if compensate else 0.0
     single_block = strict_flag("single_block", single_block)
+    idle_lock_s = strict_real("idle_lock_s", idle_lock_s, unit="s", lo=0, hi=0.255)
     lines = ["G90 G93"]
     mode = 93
     dwell = _DwellClock()
     prev_dir = 0
     x_prev = float(np.round(program.moves[0].x0_steps)) / spm
     pending_s = 0.0  # rest owed before the next move (s)
+    moved = False  # a move already ran (its end holds the stepper for $1)
     for i, m in enumerate(program.moves):
         if m.distance_steps != 0:
             direction = 1 if m.distance_steps > 0 else -1
@@ -308,7 +318,10 @@ def program_to_gcode(
                     "the firmware would run it faster than planned"
                 )
             if compensate or direction == prev_dir or pending_s > 0:
-                lines.append(dwell.line(pending_s + saved_s))
+                # after a move GRBL's dwell starts $1 (idle_lock_s) late: st_go_idle() holds
+                # the stepper ISR that long before the cycle stops
+                late = idle_lock_s if (compensate and i > 0 and moved) else 0.0
+                lines.append(dwell.line(max(pending_s + saved_s - late, 0.0)))
             pending_s = 0.0
             prev_dir = direction
             at_120 = (
@@ -337,10 +350,12 @@ def program_to_gcode(
                 mode = 94
                 x_prev = x1_mm
                 pending_s = saved_s
+                moved = True
             else:
                 if mode != 93:
                     lines.append("G93")
                     mode = 93
+                moved = True
                 x_prev = _multi_block_move(
                     lines,
                     program,
