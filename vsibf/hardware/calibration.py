@@ -46,11 +46,9 @@ import pandas as pd
 import xarray as xr
 
 from ..core.atomic import write_netcdf, write_text
-from ..core.motion import trapezoid_distance
-from ..core.validation import as_float_array
-from . import _checks
-from .emulator import URL_PARAMS, parse_url
-from .grbl import (
+from ..core.motion import trapezoid_distance, trapezoid_duration_s
+from ..core.validation import as_float_array, strict_flag, strict_integer, strict_pair, strict_real
+from .driver import (
     GrblAlarm,
     GrblDisconnected,
     GrblMotor,
@@ -59,6 +57,8 @@ from .grbl import (
     GrblResetDetected,
     GrblTimeout,
 )
+from .emulator import URL_PARAMS, parse_url
+from .numerics import grbl_min_speed_mm_s
 
 log = logging.getLogger(__name__)
 
@@ -183,23 +183,23 @@ class TraverseConfig:
         raw = self.targets_mm
         if isinstance(raw, (str, bytes)) or not hasattr(raw, "__iter__"):
             raise ValueError(f"targets_mm must be a sequence of positions (mm), got {raw!r}")
-        t = tuple(_checks.real(f"targets_mm[{i}]", v, unit="mm") for i, v in enumerate(raw))
+        t = tuple(strict_real(f"targets_mm[{i}]", v, unit="mm") for i, v in enumerate(raw))
         object.__setattr__(self, "targets_mm", t)
-        object.__setattr__(self, "travel_mm", _checks.pair("travel_mm", self.travel_mm, unit="mm"))
+        object.__setattr__(self, "travel_mm", strict_pair("travel_mm", self.travel_mm, unit="mm"))
         if len(t) < 5:
             raise ValueError(f"targets_mm needs at least 5 targets (ISO 230-2), got {len(t)}: {t}")
         if any(b <= a for a, b in zip(t, t[1:])):
             raise ValueError(f"targets_mm must be strictly increasing, got {t}")
-        _checks.integer("repetitions", self.repetitions, lo=5)
-        _checks.real("overrun_mm", self.overrun_mm, unit="mm", lo=0, lo_open=True)
+        strict_integer("repetitions", self.repetitions, lo=5)
+        strict_real("overrun_mm", self.overrun_mm, unit="mm", lo=0, lo_open=True)
         if self.feed_mm_min is not None:
-            _checks.real("feed_mm_min", self.feed_mm_min, unit="mm/min", lo=0, lo_open=True)
-        _checks.real("dwell_s", self.dwell_s, unit="s", lo=0)
-        _checks.integer("datum_readings", self.datum_readings, lo=1)
-        _checks.real("dynamics_distance_mm", self.dynamics_distance_mm, unit="mm", lo=0)
-        _checks.real("poll_s", self.poll_s, unit="s", lo=0, lo_open=True)
-        _checks.flag("home", self.home)
-        _checks.integer("retries", self.retries, lo=0)
+            strict_real("feed_mm_min", self.feed_mm_min, unit="mm/min", lo=0, lo_open=True)
+        strict_real("dwell_s", self.dwell_s, unit="s", lo=0)
+        strict_integer("datum_readings", self.datum_readings, lo=1)
+        strict_real("dynamics_distance_mm", self.dynamics_distance_mm, unit="mm", lo=0)
+        strict_real("poll_s", self.poll_s, unit="s", lo=0, lo_open=True)
+        strict_flag("home", self.home)
+        strict_integer("retries", self.retries, lo=0)
         lo, hi = self.travel_mm
         for name, x in self.commanded_positions().items():
             if not lo <= x <= hi:
@@ -322,21 +322,52 @@ def fit_linearity(
 # Dynamics
 # --------------------------------------------------------------------------------------
 def trapezoid_position(
-    t_s: np.ndarray, distance_mm: float, v_mm_s: float, a_mm_s2: float, t0_s: float = 0.0
+    t_s: np.ndarray,
+    distance_mm: float,
+    v_mm_s: float,
+    a_mm_s2: float,
+    t0_s: float = 0.0,
+    floor_mm_s: float = 0.0,
 ) -> np.ndarray:
     """Travelled distance (mm) at times ``t_s`` (s) of a rest-to-rest trapezoid from ``t0_s``.
 
     Peak speed ``v_mm_s`` (lowered to ``sqrt(a D)`` for a triangular move), acceleration
-    and deceleration ``a_mm_s2``: :func:`vsibf.core.motion.trapezoid_distance`.
+    and deceleration ``a_mm_s2``: :func:`vsibf.core.motion.trapezoid_distance`.  With
+    ``floor_mm_s`` > 0 the move is GRBL's execution of it: no step slower than the floor
+    (AMASS, :func:`vsibf.hardware.numerics.grbl_min_speed_mm_s`), so each ramp's part below
+    it runs at the floor, in half its time (the move ends ``floor / a`` earlier).
     """
     u = np.asarray(t_s, dtype=float) - t0_s
-    return trapezoid_distance(u, distance_mm, v_mm_s, a_mm_s2)
+    D, a, vf = float(distance_mm), float(a_mm_s2), float(floor_mm_s)
+    peak = min(float(v_mm_s), math.sqrt(a * abs(D)))
+    if vf <= 0 or peak <= vf:
+        if vf > 0:  # the whole move at the floor
+            return np.clip(vf * u, 0.0, abs(D))
+        return trapezoid_distance(u, distance_mm, v_mm_s, a_mm_s2)
+    delta, d_f = vf / (2 * a), vf * vf / (2 * a)
+    T = float(trapezoid_duration_s(D, v_mm_s, a))
+    mid = trapezoid_distance(u + delta, distance_mm, v_mm_s, a_mm_s2)
+    end_start = T - vf / a - delta  # exec time where the final ramp reaches the floor
+    return np.where(
+        u < delta,
+        np.clip(vf * u, 0.0, None),
+        np.where(u <= end_start, mid, np.minimum(abs(D) - d_f + vf * (u - end_start), abs(D))),
+    )
 
 
 def fit_trapezoid(
-    t_s: np.ndarray, travelled_mm: np.ndarray, distance_mm: float, v0_mm_s: float, a0_mm_s2: float
+    t_s: np.ndarray,
+    travelled_mm: np.ndarray,
+    distance_mm: float,
+    v0_mm_s: float,
+    a0_mm_s2: float,
+    floor_mm_s: float = 0.0,
 ) -> dict[str, float]:
-    """Fit latency, peak speed and acceleration of a rest-to-rest move to sampled positions."""
+    """Fit latency, peak speed and acceleration of a rest-to-rest move to sampled positions.
+
+    ``floor_mm_s``: GRBL's slowest step rate in mm/s (:func:`trapezoid_position`); without it
+    the floor's early start shows as a negative latency (about ``-floor / (2 a)``).
+    """
     from scipy.optimize import least_squares
 
     t = as_float_array("t_s", t_s, ndim=1)
@@ -347,10 +378,12 @@ def fit_trapezoid(
             f"{s.size}"
         )
     for name, v in (("distance_mm", distance_mm), ("v0_mm_s", v0_mm_s), ("a0_mm_s2", a0_mm_s2)):
-        _checks.real(name, v, lo=0, lo_open=True)
+        strict_real(name, v, lo=0, lo_open=True)
+
+    floor = strict_real("floor_mm_s", floor_mm_s, unit="mm/s", lo=0)
 
     def resid(p):
-        return trapezoid_position(t, distance_mm, p[1], p[2], p[0]) - s
+        return trapezoid_position(t, distance_mm, p[1], p[2], p[0], floor) - s
 
     r = least_squares(
         resid,
@@ -414,6 +447,43 @@ def _append(path: Path, fields: Sequence[str], row: dict, *, fsync: bool = True)
             os.fsync(f.fileno())
 
 
+#: Largest position (mm) a reading may hold: a diaphragm axis and its reference gauge
+#: measure millimetres; a value beyond this is a corrupted or edited log, not a reading.
+MAX_READING_MM = 1e4
+
+
+def _bad_reading(vals: dict[str, float]) -> str:
+    """Why a parsed readings row is impossible ('' if it is not)."""
+    for name in ("target_mm", "grbl_mm", "reference_mm"):
+        if not (math.isfinite(vals[name]) and abs(vals[name]) <= MAX_READING_MM):
+            return f"{name}={vals[name]!r} is not a position within +-{MAX_READING_MM:g} mm"
+    if not (math.isfinite(vals["t_s"]) and vals["t_s"] >= 0):
+        return f"t_s={vals['t_s']!r} is not a time >= 0 s"
+    for name in ("seq", "cycle", "target_index"):
+        if not (math.isfinite(vals[name]) and vals[name] >= 0 and vals[name] == int(vals[name])):
+            return f"{name}={vals[name]!r} is not an integer >= 0"
+    if vals["direction"] not in (-1.0, 1.0):
+        return f"direction={vals['direction']!r} is not -1 or +1"
+    return ""
+
+
+def _read_json(path: Path, keys: Sequence[str]) -> dict:
+    """A JSON object from ``path`` holding ``keys``; a clear ``ValueError`` if it does not."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(
+            f"{path} is not valid JSON ({exc}); the working files were edited or corrupted: "
+            "restore it or start over with resume=False"
+        ) from None
+    if not isinstance(data, dict) or any(k not in data for k in keys):
+        raise ValueError(
+            f"{path} must be a JSON object with the keys {list(keys)}, got {data!r:.200}; "
+            "restore it or start over with resume=False"
+        )
+    return data
+
+
 def read_readings(workdir: str | Path) -> pd.DataFrame:
     """Readings taken so far (empty frame if none).
 
@@ -439,9 +509,11 @@ def read_readings(workdir: str | Path) -> pd.DataFrame:
         bad = len(r) != len(READING_FIELDS)
         if not bad:
             try:
-                [float(v) for v in r]
+                vals = dict(zip(READING_FIELDS, (float(v) for v in r)))
             except ValueError:
                 bad = True
+            else:
+                bad = _bad_reading(vals)
         if bad:
             raise ValueError(
                 f"{p} line {k} is malformed ({','.join(r)!r}); the log was edited or "
@@ -456,7 +528,7 @@ def _prepare_workdir(workdir: Path, meta: dict, resume: bool) -> tuple[pd.DataFr
     meta_path = workdir / "traverse.json"
     files = [workdir / "readings.csv", workdir / "dynamics.csv", workdir / "datum.json", meta_path]
     if resume and meta_path.exists():
-        old = json.loads(meta_path.read_text())
+        old = _read_json(meta_path, ("config", "port", "reference"))
         if old != meta:
             diff = sorted(k for k in set(old) | set(meta) if old.get(k) != meta.get(k))
             raise ValueError(
@@ -595,7 +667,7 @@ def run_traverse(
             "reference must be 'emulator', 'grbl', 'manual' or a callable returning mm, "
             f"got {reference!r}"
         )
-    resume = _checks.flag("resume", resume)
+    resume = strict_flag("resume", resume)
     if progress is not None and not callable(progress):
         raise ValueError(f"progress must be a callable taking a str, or None, got {progress!r}")
     lo, hi = config.travel_mm
@@ -636,7 +708,16 @@ def run_traverse(
                 )
         datum_path = workdir / "datum.json"
         if resumed_from and datum_path.exists():
-            datum = json.loads(datum_path.read_text())["reference_mm"]
+            datum = _read_json(datum_path, ("reference_mm",))["reference_mm"]
+            if (
+                isinstance(datum, bool)
+                or not isinstance(datum, (int, float))
+                or not (math.isfinite(datum) and abs(datum) <= MAX_READING_MM)
+            ):
+                raise ValueError(
+                    f"{datum_path}: reference_mm={datum!r} is not a position within "
+                    f"+-{MAX_READING_MM:g} mm; restore it or start over with resume=False"
+                )
         else:
             _approach(motor, config, targets[0], +1, pre_position=True)
             motor.clock.sleep(config.dwell_s)
@@ -791,10 +872,11 @@ def analyse(
             x0 = x_dyn[sel][0]
             D = config.dynamics_distance_mm
             trav = (x_dyn[sel] - x0) * run
-            f = fit_trapezoid(t_dyn[sel], trav, D, v_nom, a_nom)
+            vf = grbl_min_speed_mm_s(spm) if spm > 0 else 0.0  # GRBL steps no slower (AMASS)
+            f = fit_trapezoid(t_dyn[sel], trav, D, v_nom, a_nom, vf)
             fits.append(f)
             fit_dyn[sel] = x0 + run * trapezoid_position(
-                t_dyn[sel], D, f["v_mm_s"], f["a_mm_s2"], f["latency_s"]
+                t_dyn[sel], D, f["v_mm_s"], f["a_mm_s2"], f["latency_s"], vf
             )
         dyn_fit = {k: float(np.mean([f[k] for f in fits])) for k in fits[0]}
 

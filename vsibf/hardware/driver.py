@@ -56,13 +56,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import serial
 
-from ..core.motion import (
-    MotorProgram,
-    block_duration_s,
-    block_speed_for_duration,
-    trapezoid_duration_s,
-)
-from . import _checks
+from ..core.motion import MotorProgram, trapezoid_duration_s, trapezoid_phases
+from ..core.validation import strict_flag, strict_integer, strict_pair, strict_real
 from .clock import WallClock
 from .codes import (
     INTEGER_SETTINGS,
@@ -75,8 +70,11 @@ from .codes import (
     alarm_text,
     error_text,
 )
+from .gcode import TravelLimitError, program_to_gcode
 from .numerics import (
     COORD_DECIMALS_MM,
+    decimal_text,
+    grbl_min_speed_mm_s,
     parse_number,
     step_text,
     steps_of_text,
@@ -150,10 +148,6 @@ class GrblDisconnected(GrblError):
 
 class GrblPositionError(GrblError):
     """GRBL reports a position different from the one commanded."""
-
-
-class TravelLimitError(ValueError):
-    """A commanded position lies outside the configured travel (nothing was sent)."""
 
 
 class GrblSettingsRestored(UserWarning):
@@ -315,266 +309,6 @@ def parse_status(
 
 
 # --------------------------------------------------------------------------------------
-# Motor programs -> G-code
-# --------------------------------------------------------------------------------------
-def _fmt(x: float, decimals: int = 4) -> str:
-    s = f"{x:.{decimals}f}".rstrip("0").rstrip(".")
-    return "0" if s in ("-0", "") else s
-
-
-def grbl_block_times(
-    length_mm: np.ndarray, nominal_mm_s: np.ndarray, accel_mm_s2: float, joined: np.ndarray
-) -> np.ndarray:
-    """Durations (s) GRBL's planner gives a chain of single-axis blocks (full look-ahead).
-
-    ``joined[j]`` is True when block ``j`` continues block ``j-1`` in the same direction
-    (junction speed ``min`` of the two nominal speeds); otherwise the junction speed is 0
-    (reversal, dwell, start).  The chain starts and ends at rest.  The junction speeds
-    come from GRBL's backward and forward passes; each block's profile from
-    :func:`vsibf.core.motion.block_duration_s`.
-    """
-    L = np.asarray(length_mm, dtype=float)
-    c = np.asarray(nominal_mm_s, dtype=float)
-    a = float(accel_mm_s2)
-    n = L.size
-    entry = np.zeros(n + 1)
-    emax = np.where(joined, np.minimum(c, np.r_[0.0, c[:-1]]), 0.0)
-    nxt = 0.0
-    for j in range(n - 1, -1, -1):  # backward pass: able to stop at the end
-        nxt = min(emax[j], math.sqrt(nxt * nxt + 2 * a * L[j]))
-        entry[j] = nxt
-    entry[0] = 0.0
-    for j in range(n):  # forward pass: reachable by accelerating
-        entry[j + 1] = min(entry[j + 1], math.sqrt(entry[j] ** 2 + 2 * a * L[j]))
-    return block_duration_s(L, entry[:-1], entry[1:], c, a)
-
-
-def _ramp_speed(L: float, dt: float, c_prev: float, a: float, vmax: float) -> float:
-    """Nominal speed of a ramp block entered (or left) at ``c_prev`` lasting ``dt``.
-
-    Inside a ramp the neighbour on the far side is faster, so GRBL's junction rule makes
-    the block leave (or enter) at its own nominal speed ``c``, which must be reachable
-    within the block: ``c <= c_reach = sqrt(c_prev^2 + 2 a L)``.  Handing
-    :func:`vsibf.core.motion.block_speed_for_duration` the exit speed ``c_reach`` and the
-    limit ``min(vmax, c_reach)`` gives exactly that profile (``min(c_reach, c) = c``).
-    """
-    c_reach = math.sqrt(c_prev * c_prev + 2.0 * a * L)
-    c = block_speed_for_duration(L, dt, c_prev, c_reach, a, min(vmax, c_reach))
-    return float(min(max(c, L / dt), vmax))
-
-
-def _move_speeds(
-    L: np.ndarray, dt: np.ndarray, kinds: list[str], a: float, vmax: float
-) -> np.ndarray:
-    """Nominal speeds (mm/s) for one rest-to-rest move's blocks so each lasts ``dt``.
-
-    Acceleration blocks are solved forward from rest, deceleration blocks backward from
-    rest (each enters/leaves at its neighbour's nominal speed, GRBL's junction
-    ``min`` rule), the cruise block last; every per-block root comes from
-    :func:`vsibf.core.motion.block_speed_for_duration`.  Exact when the move ramps at ``a``
-    (then every nominal speed is the program's peak speed in its segment).
-    """
-    n = L.size
-    c = np.zeros(n)
-    prev = 0.0
-    for j in range(n):
-        if kinds[j] == "acc":
-            c[j] = prev = _ramp_speed(L[j], dt[j], prev, a, vmax)
-    nxt = 0.0
-    for j in range(n - 1, -1, -1):
-        if kinds[j] == "dec":
-            c[j] = nxt = _ramp_speed(L[j], dt[j], nxt, a, vmax)
-    for j in range(n):
-        if kinds[j] == "cru":
-            e = c[j - 1] if j > 0 else 0.0
-            x = c[j + 1] if j + 1 < n else 0.0
-            c[j] = block_speed_for_duration(L[j], dt[j], e, x, a, vmax)
-    # Gauss-Seidel refinement with GRBL's junction rule (entry min(c_prev, c), exit
-    # min(c, c_next), which block_duration_s applies); a block's duration decreases with
-    # its own nominal speed.  Kept only where the full planner model (with reachability)
-    # says it helps.
-    joined = np.r_[False, np.ones(n - 1, dtype=bool)]
-
-    def err(cc: np.ndarray) -> float:
-        T = grbl_block_times(L, cc, a, joined)
-        return float(np.max(np.abs(np.cumsum(T) - np.cumsum(dt))))
-
-    best, best_err = c.copy(), err(c)
-    for _ in range(30):
-        if best_err < 1e-6:
-            break
-        for j in range(n):
-            cp = c[j - 1] if j > 0 else 0.0
-            cn = c[j + 1] if j + 1 < n else 0.0
-            c[j] = block_speed_for_duration(L[j], dt[j], cp, cn, a, vmax)
-        e = err(c)
-        if e < best_err:
-            best, best_err = c.copy(), e
-    return best
-
-
-def program_to_gcode(
-    program: MotorProgram,
-    steps_per_mm: float,
-    *,
-    sample_dt_s: float = 1.0,
-    max_rate_mm_min: float | None = None,
-    accel_mm_s2: float | None = None,
-    travel_mm: tuple[float, float] | None = None,
-    planner_blocks: int = 15,
-    compensate: bool = True,
-) -> list[str]:
-    """G-code streaming a trapezoid chain as a timed position list (G93 inverse time).
-
-    GRBL has one acceleration (``$120``) and plans every line as its own trapezoid, so a
-    chain of trapezoids with their own accelerations cannot be sent as one ``G1`` per
-    move.  Instead the program is sampled with :meth:`MotorProgram.sample` at every
-    phase boundary of every move (start, end of acceleration, end of cruise, end) and
-    every ``sample_dt_s`` inside the ramps; each sample ``x_j`` (rounded to a step)
-    becomes ``G1 X<x_j> F<f_j>`` in G93 inverse-time mode, where ``F`` is 1/minutes, so
-    GRBL gives the block the nominal speed ``c_j = f_j L_j / 60`` mm/s.  GRBL blends
-    same-direction blocks at junction speed ``min(c_{j-1}, c_j)``, stops at reversals and
-    dwells, and ramps at ``$120`` in between; it never exceeds ``$120`` or ``$110``, so the
-    acceleration limit is respected by construction (``a_u`` = ``$120``).
-
-    With ``f_j = 60/dt_j`` (``compensate=False``) GRBL makes each speed change at ``$120``
-    within the segment and the motion falls behind the samples in the ramps.  With
-    ``compensate=True`` the ``c_j`` are chosen with GRBL's planner rules (full look-ahead,
-    :func:`grbl_block_times`) so that every block lasts exactly ``dt_j``: the axis is at
-    ``x_j`` at ``t_j``.  When the program ramps at ``a = $120`` this makes ``c_j`` the
-    program's peak speed in segment ``j`` and GRBL reproduces the trapezoids exactly.
-    Rests inside the program become ``G4 P<s>``.
-
-    Parameters
-    ----------
-    program : MotorProgram
-        Moves in steps, steps/s, steps/s^2 (what the 1-D optimiser returns).
-    steps_per_mm : float
-        ``$100``, steps/mm (positions are sent in mm = steps / ``steps_per_mm``).
-    sample_dt_s : float
-        Longest segment inside a ramp, s.  A ramp is split into at most
-        ``planner_blocks - 2`` segments, so that GRBL, which plans only ``planner_blocks``
-        lines ahead and must be able to stop within them, always sees the whole of the
-        deceleration that follows; a ``ValueError`` says so if the look-ahead would
-        still be too short.
-    max_rate_mm_min : float, optional
-        ``$110``; a segment faster than this raises ``ValueError``.
-    accel_mm_s2 : float, optional
-        ``$120``; needed for ``compensate`` and for the look-ahead check.
-    travel_mm : (float, float), optional
-        Allowed positions, mm; samples outside raise ``TravelLimitError``.
-    planner_blocks : int
-        GRBL's planner size (15 on an ATmega328p).
-    compensate : bool
-        Match GRBL's planned block durations to the sample intervals (see above).
-
-    Returns
-    -------
-    list of str
-        ``["G90 G93", "G1 X.. F..", ..., "G94"]`` (no line endings).
-    """
-    if not isinstance(program, MotorProgram) or not program.moves:
-        raise ValueError(f"program must be a non-empty MotorProgram, got {program!r}")
-    steps_per_mm = _checks.real("steps_per_mm", steps_per_mm, unit="steps/mm", lo=0, lo_open=True)
-    sample_dt_s = _checks.real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
-    if max_rate_mm_min is not None:
-        _checks.real("max_rate_mm_min", max_rate_mm_min, unit="mm/min", lo=0, lo_open=True)
-    if accel_mm_s2 is not None:
-        _checks.real("accel_mm_s2", accel_mm_s2, unit="mm/s^2", lo=0, lo_open=True)
-    if travel_mm is not None:
-        travel_mm = _checks.pair("travel_mm", travel_mm, unit="mm")
-    planner_blocks = _checks.integer("planner_blocks", planner_blocks, lo=3)
-    compensate = _checks.flag("compensate", compensate)
-    if compensate and accel_mm_s2 is None:
-        raise ValueError("accel_mm_s2 ($120) must be given (> 0 mm/s^2) to compensate, got None")
-    vmax = (max_rate_mm_min if max_rate_mm_min else math.inf) / 60.0
-    spm = float(steps_per_mm)
-    lines = ["G90 G93"]
-    prev_dir = 0
-    x_prev = float(np.round(program.moves[0].x0_steps)) / spm
-    for i, m in enumerate(program.moves):
-        if m.distance_steps != 0:
-            direction = 1 if m.distance_steps > 0 else -1
-            if direction == prev_dir:
-                lines.append("G4 P0")  # keep the program rest-to-rest: no blending across moves
-            prev_dir = direction
-            bounds = [
-                m.t0_s,
-                m.t0_s + m.t_accel_s,
-                m.t0_s + m.t_accel_s + m.t_cruise_s,
-                m.t0_s + m.move_time_s,
-            ]
-            times, kinds = [bounds[0]], []
-            for k, kind in enumerate(("acc", "cru", "dec")):
-                dur = bounds[k + 1] - bounds[k]
-                if dur <= 1e-9:
-                    continue
-                n = (
-                    1
-                    if kind == "cru"
-                    else min(
-                        max(1, math.ceil(dur / sample_dt_s - 1e-9)), max(planner_blocks - 2, 1)
-                    )
-                )
-                times += list(bounds[k] + dur * np.arange(1, n + 1) / n)
-                kinds += [kind] * n
-            t = np.array(times)
-            # Sample positions on the step grid; their times from the move's own law, so
-            # that every segment is exactly consistent with the trapezoid.
-            x_steps, _, _ = program.sample(t)
-            x_steps[-1] = m.x1_steps
-            x_grid = np.round(x_steps)
-            x_grid[0] = round(x_prev * spm)
-            keep = [0] + [j for j in range(1, len(t)) if x_grid[j] != x_grid[j - 1]]
-            if keep[-1] != len(t) - 1:
-                keep[-1] = len(t) - 1
-            x_grid = x_grid[keep]
-            kinds = [kinds[j - 1] for j in keep[1:]]
-            t = m.time_at_s(direction * (x_grid - m.x0_steps))
-            t[0], t[-1] = m.t0_s, m.t0_s + m.move_time_s
-            x_mm = x_grid / spm
-            L = np.abs(np.diff(x_mm))
-            dts = np.diff(t)
-            if travel_mm is not None:
-                bad = (x_mm < travel_mm[0] - 1e-9) | (x_mm > travel_mm[1] + 1e-9)
-                if bad.any():
-                    raise TravelLimitError(
-                        f"move {i}: position {x_mm[bad][0]!r} mm outside travel {travel_mm} mm"
-                    )
-            v = L / dts
-            if np.any(v > vmax * (1 + 1e-6)):
-                j = int(np.argmax(v))
-                raise ValueError(
-                    f"move {i}: segment at t={t[j]:.6g} s needs {60 * v[j]:.6g} mm/min > "
-                    f"max_rate_mm_min={max_rate_mm_min!r} ($110)"
-                )
-            if accel_mm_s2:
-                stop = v * v / (2 * accel_mm_s2)
-                ahead = np.array([L[j : j + planner_blocks].sum() for j in range(L.size)])
-                rest = np.array([L[j:].sum() for j in range(L.size)])
-                bad = np.flatnonzero((ahead < stop * (1 - 1e-6)) & (ahead < rest - 1e-12))
-                if bad.size:
-                    j = int(bad[0])
-                    raise ValueError(
-                        f"move {i}: {planner_blocks} segments cover {ahead[j]:.4g} mm, less than "
-                        "the stopping "
-                        f"distance {stop[j]:.4g} mm at {v[j]:.4g} mm/s: GRBL's planner would slow "
-                        "down; "
-                        f"increase sample_dt_s (now {sample_dt_s!r} s)"
-                    )
-            c = _move_speeds(L, dts, kinds, accel_mm_s2, vmax) if compensate else L / dts
-            for nj, Lj, cj in zip(x_grid[1:], L, c):
-                lines.append(f"G1 X{step_text(int(nj), spm)} F{60.0 * cj / Lj:.6g}")
-            x_prev = float(x_mm[-1])
-        hold = m.hold_s if m.distance_steps != 0 else m.duration_s
-        if hold > 1e-6:
-            lines.append(f"G4 P{_fmt(hold, 3)}")
-            prev_dir = 0
-    lines.append("G94")
-    return lines
-
-
-# --------------------------------------------------------------------------------------
 # Driver
 # --------------------------------------------------------------------------------------
 _DWELL = re.compile(r"G0*4(?![0-9.]).*?P([0-9.]+)")
@@ -690,18 +424,18 @@ class GrblMotor:
         # every argument is checked before the port is opened (which resets the board)
         if not isinstance(port, str) or not port:
             raise ValueError(f"port must be a non-empty serial port name or URL, got {port!r}")
-        baudrate = _checks.integer("baudrate", baudrate, lo=1)
-        timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
-        poll_interval_s = _checks.real(
+        baudrate = strict_integer("baudrate", baudrate, lo=1)
+        timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        poll_interval_s = strict_real(
             "poll_interval_s", poll_interval_s, unit="s", lo=0, lo_open=True
         )
-        startup_timeout_s = _checks.real(
+        startup_timeout_s = strict_real(
             "startup_timeout_s", startup_timeout_s, unit="s", lo=0, lo_open=True
         )
-        lo, hi = _checks.pair("travel_mm", travel_mm, unit="mm")
-        rx_buffer_bytes = _checks.integer("rx_buffer_bytes", rx_buffer_bytes, lo=82)
-        self.line_attempts = _checks.integer("line_attempts", line_attempts, lo=1)
-        self.strict = _checks.flag("strict", strict)
+        lo, hi = strict_pair("travel_mm", travel_mm, unit="mm")
+        rx_buffer_bytes = strict_integer("rx_buffer_bytes", rx_buffer_bytes, lo=82)
+        self.line_attempts = strict_integer("line_attempts", line_attempts, lo=1)
+        self.strict = strict_flag("strict", strict)
         if clock is not None and not (hasattr(clock, "now") and hasattr(clock, "sleep")):
             raise ValueError(f"clock must have now() and sleep(dt_s), got {clock!r}")
         self.port = port
@@ -1006,9 +740,17 @@ class GrblMotor:
         if not isinstance(line, str):
             raise ValueError(f"line must be a str (one G-code or '$' line), got {line!r}")
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         if retry is not None:
-            _checks.flag("retry", retry)
+            strict_flag("retry", retry)
+        nbytes = len(line.encode("utf-8", "replace")) + 1
+        if nbytes > self.rx_buffer_bytes - 1:
+            raise ValueError(
+                f"line must be at most {self.rx_buffer_bytes - 2} characters "
+                f"(GRBL's {self.rx_buffer_bytes}-byte receive buffer holds it with its line end), "
+                f"got {nbytes - 1} characters: {line[:60]!r}..."
+            )
+        self._check_travel_of(line)
         again = resendable(line) if retry is None else retry
         attempts = self.line_attempts if again else 1
         if re.search(r"[XYZ]", line.upper()):
@@ -1041,11 +783,38 @@ class GrblMotor:
             return extra
         raise AssertionError("unreachable")  # pragma: no cover
 
+    def _check_travel_of(self, line: str) -> None:
+        """Refuse a raw motion line whose X target is outside ``travel_mm``, before sending.
+
+        The target is the X word for absolute lines (``G90``, ``G53``, or no distance word:
+        the driver keeps GRBL in ``G90``) and the current position plus X for ``G91``.
+        """
+        text = line.upper().replace(" ", "")
+        body = text[3:] if text.startswith("$J=") else text
+        if body.startswith("$") or "X" not in body:
+            return
+        gs = {int(g) for g in _G_WORD.findall(body)}
+        if gs & {4, 10, 28, 30, 92}:
+            return  # dwell or coordinate setting: X is not a target of the axis
+        m = re.search(r"X([-+]?[0-9]*\.?[0-9]*)", body)
+        try:
+            x = float(m.group(1)) if m else math.nan
+        except ValueError:
+            return  # not a number: GRBL rejects it (error:2) without moving
+        if 20 in gs:
+            x *= 25.4
+        target = self.position_mm() + x if 91 in gs else x
+        if not math.isfinite(target) or self._outside_travel(target):
+            raise TravelLimitError(
+                f"line {line!r} targets X={target:.4f} mm, outside the configured travel "
+                f"[{self.travel_mm[0]}, {self.travel_mm[1]}] mm; not sent"
+            )
+
     def status(self, *, timeout_s: float | None = None, retries: int = 2) -> GrblStatus:
         """Ask for a status report (``?``) and return it (re-asks ``retries`` times)."""
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
-        retries = _checks.integer("retries", retries, lo=0)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        retries = strict_integer("retries", retries, lo=0)
         per_try = min(self.timeout_s, 0.5) if timeout_s is None else timeout_s
         self._drain()
         for _ in range(retries + 1):
@@ -1073,7 +842,7 @@ class GrblMotor:
         The listing is read until two consecutive ones agree and contain ``$100``,
         ``$110`` and ``$120`` (a garbled digit would otherwise go unnoticed).
         """
-        attempts = _checks.integer("attempts", attempts, lo=2)
+        attempts = strict_integer("attempts", attempts, lo=2)
         previous = None
         for _ in range(attempts):
             self._setting_lines = []
@@ -1102,12 +871,12 @@ class GrblMotor:
                 f"number must be a GRBL 1.1 setting in {sorted(SETTING_CODES)}, got {number!r}"
             )
         number = int(number)
-        value = _checks.real(f"value for ${number} ({SETTING_CODES[number][0]})", value, lo=0)
+        value = strict_real(f"value for ${number} ({SETTING_CODES[number][0]})", value, lo=0)
         if number in (100, 101, 102, 110, 111, 112, 120, 121, 122) and value <= 0:
             raise ValueError(
                 f"value for ${number} ({SETTING_CODES[number][0]}) must be > 0, got {value!r}"
             )
-        text = str(int(value)) if number in INTEGER_SETTINGS else _fmt(float(value), 6)
+        text = str(int(value)) if number in INTEGER_SETTINGS else decimal_text(float(value), 6)
         self.command(f"${number}={text}", timeout_s=max(self.timeout_s, 1.0))
         # what GRBL now holds: the integer, or its float32 reading of the text
         self._settings[number] = (
@@ -1134,7 +903,7 @@ class GrblMotor:
     # ---------------------------------------------------------------- motion
     def check_target(self, x_mm: float, name: str = "x_mm") -> float:
         """``x_mm`` as float if inside ``travel_mm``; else ``TravelLimitError``."""
-        x_mm = _checks.real(name, x_mm, unit="mm")
+        x_mm = strict_real(name, x_mm, unit="mm")
         lo, hi = self.travel_mm
         if not lo - 1e-9 <= x_mm <= hi + 1e-9:
             raise TravelLimitError(
@@ -1145,7 +914,7 @@ class GrblMotor:
     def _check_feed(self, feed_mm_min: float | None) -> float | None:
         if feed_mm_min is None:
             return None
-        _checks.real("feed_mm_min", feed_mm_min, unit="mm/min", lo=0, lo_open=True)
+        strict_real("feed_mm_min", feed_mm_min, unit="mm/min", lo=0, lo_open=True)
         if feed_mm_min > self.max_rate_mm_min * (1 + 1e-9):
             raise ValueError(
                 f"feed_mm_min={feed_mm_min!r} exceeds the axis' maximum rate "
@@ -1154,10 +923,22 @@ class GrblMotor:
         return float(feed_mm_min)
 
     def move_time_s(self, distance_mm: float, feed_mm_min: float | None = None) -> float:
-        """Rest-to-rest duration GRBL needs for ``distance_mm`` at ``feed`` and ``$120``, s."""
-        distance_mm = _checks.real("distance_mm", distance_mm, unit="mm")
+        """Rest-to-rest duration GRBL needs for ``distance_mm`` at ``feed`` and ``$120``, s.
+
+        The ``$120`` trapezoid, less what the step generator's floor saves: GRBL steps no
+        slower than :data:`~vsibf.hardware.numerics.GRBL_MIN_STEP_RATE_HZ`, so each ramp's
+        part below it takes half its planned time (``v_floor / (2 a)`` saved per ramp).
+        """
+        distance_mm = strict_real("distance_mm", distance_mm, unit="mm")
         feed = self._check_feed(feed_mm_min) or self.max_rate_mm_min
-        return float(trapezoid_duration_s(distance_mm, feed / 60.0, self.accel_mm_s2))
+        a = self.accel_mm_s2
+        v, _, _, _ = trapezoid_phases(distance_mm, feed / 60.0, a)
+        vf = max(grbl_min_speed_mm_s(self.steps_per_mm), 0.0)
+        if distance_mm == 0:
+            return 0.0
+        if float(v) < vf:
+            return abs(distance_mm) / vf
+        return float(trapezoid_duration_s(distance_mm, feed / 60.0, a)) - vf / a
 
     def _motion_timeout(self, distance_mm: float, feed: float | None) -> float:
         return 1.25 * self.move_time_s(distance_mm, feed) + 2 * self.timeout_s + 1.0
@@ -1170,9 +951,9 @@ class GrblMotor:
         float32 product with ``$100``, ``lround`` (half a step away from zero).  A step just
         outside ``travel_mm`` (a travel end between two steps) is moved one step inwards.
         """
-        x = _checks.real("x_mm", x_mm, unit="mm")
+        x = strict_real("x_mm", x_mm, unit="mm")
         spm = self.steps_per_mm
-        n = steps_of_text(_fmt(x, 6), spm, build="avr")
+        n = steps_of_text(decimal_text(x, 6), spm, build="avr")
         lo, hi = self.travel_mm
         if n / spm > hi + 1e-9:
             n -= 1
@@ -1196,7 +977,7 @@ class GrblMotor:
         ``status`` is a report to check (default: a fresh one); returns the report that
         agreed.
         """
-        x = _checks.real("x_mm", x_mm, unit="mm")
+        x = strict_real("x_mm", x_mm, unit="mm")
         return self._verify(self.status() if status is None else status, self.target_step(x), x)
 
     def _verify(self, st: GrblStatus, steps: int, target_mm: float) -> GrblStatus:
@@ -1239,12 +1020,12 @@ class GrblMotor:
         """
         x = self.check_target(x_mm)
         feed = self._check_feed(feed_mm_min)
-        wait = _checks.flag("wait", wait)
+        wait = strict_flag("wait", wait)
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         text, n = self._plan_absolute(x)
         start = self.status().x_mm if wait else x
-        motion = f"G1 X{text} F{_fmt(feed)}" if feed else f"G0 X{text}"
+        motion = f"G1 X{text} F{decimal_text(feed)}" if feed else f"G0 X{text}"
         self.command(f"G90 G94 {motion}", retry=True)
         self._gc_mm = parse_number(text)
         if not wait:
@@ -1267,22 +1048,22 @@ class GrblMotor:
         after the move.  The relative line is sent once: it is never re-sent after an
         error reply (only the following ``G90`` is).
         """
-        dx_mm = _checks.real("dx_mm", dx_mm, unit="mm")
+        dx_mm = strict_real("dx_mm", dx_mm, unit="mm")
         feed = self._check_feed(feed_mm_min)
-        wait = _checks.flag("wait", wait)
+        wait = strict_flag("wait", wait)
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         spm = self.steps_per_mm
         st = self.status()
         gc = self._gc_mm
         if gc is None:  # GRBL synced its parser to the step counter (reset, homing, alarm)
             gc = steps_to_mpos(round(st.x_mm * spm), spm)
-        dn = steps_of_text(_fmt(dx_mm, 6), spm, build="avr")
+        dn = steps_of_text(decimal_text(dx_mm, 6), spm, build="avr")
         dtext = step_text(dn, spm)
         gc_new = np.float32(gc + parse_number(dtext))
         n = target_steps(gc_new, spm)
         self.check_target(n / spm, name="position + dx_mm")
-        motion = f"G1 X{dtext} F{_fmt(feed)}" if feed else f"G0 X{dtext}"
+        motion = f"G1 X{dtext} F{decimal_text(feed)}" if feed else f"G0 X{dtext}"
         self.command(f"G91 G94 {motion}", retry=False)
         self._gc_mm = gc_new
         self.command("G90")
@@ -1303,12 +1084,12 @@ class GrblMotor:
         if feed_mm_min is None:
             raise ValueError("feed_mm_min is required for a jog (GRBL's $J= needs F), got None")
         feed = self._check_feed(feed_mm_min)
-        wait = _checks.flag("wait", wait)
+        wait = strict_flag("wait", wait)
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         text, n = self._plan_absolute(x)
         start = self.status().x_mm if wait else x
-        self.command(f"$J=G90 G21 X{text} F{_fmt(feed)}", retry=True)
+        self.command(f"$J=G90 G21 X{text} F{decimal_text(feed)}", retry=True)
         self._gc_mm = parse_number(text)
         self._jogging = True
         if not wait:
@@ -1338,7 +1119,7 @@ class GrblMotor:
     def _wait(self, timeout_s: float, move: tuple[float, float] | None) -> GrblStatus:
         """:meth:`wait_until_idle`; with ``move = (start_mm, end_mm)`` of the one move the
         driver just sent, an axis that runs on past ``end_mm`` is stopped as a runaway."""
-        timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._drain()
         deadline = self.clock.now() + timeout_s
         sync = None if self._jogging else self._send("G4 P0")
@@ -1439,8 +1220,8 @@ class GrblMotor:
 
     def sample_motion(self, duration_s: float, interval_s: float = 0.02) -> list[GrblStatus]:
         """Poll ``?`` each ``interval_s`` for ``duration_s`` (or until Idle); return the reports."""
-        duration_s = _checks.real("duration_s", duration_s, unit="s", lo=0, lo_open=True)
-        interval_s = _checks.real("interval_s", interval_s, unit="s", lo=0, lo_open=True)
+        duration_s = strict_real("duration_s", duration_s, unit="s", lo=0, lo_open=True)
+        interval_s = strict_real("interval_s", interval_s, unit="s", lo=0, lo_open=True)
         out: list[GrblStatus] = []
         t_end = self.clock.now() + duration_s
         while self.clock.now() < t_end:
@@ -1472,7 +1253,7 @@ class GrblMotor:
     def soft_reset(self, *, timeout_s: float | None = None) -> GrblStatus:
         """Realtime ``0x18``: reset GRBL (``ALARM:3`` if it was moving), wait for the banner."""
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._expect_banner = True
         self._write(RT_SOFT_RESET)
         try:
@@ -1499,7 +1280,7 @@ class GrblMotor:
         ``$H`` is re-sent after a transmission-error reply (GRBL did not start homing).
         """
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         if timeout_s is None:
             s = self._settings
             seek = min(s.get(25, 500.0), s.get(110, 500.0)) / 60.0
@@ -1518,7 +1299,7 @@ class GrblMotor:
         alarm and keeps the position.  Returns the final status.
         """
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         self._write(RT_FEED_HOLD + RT_JOG_CANCEL)
         self._jogging = False
         a = self._settings.get(120, 10.0)
@@ -1553,7 +1334,7 @@ class GrblMotor:
         if isinstance(lines, (str, bytes)) or not isinstance(lines, Iterable):
             raise ValueError(f"lines must be an iterable of str lines, got {lines!r}")
         queue = deque(lines)
-        timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+        timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         for ln in queue:
             if not isinstance(ln, str):
                 raise ValueError(f"lines must contain str lines, got {ln!r}")
@@ -1629,10 +1410,10 @@ class GrblMotor:
         """
         if not isinstance(program, MotorProgram) or not program.moves:
             raise ValueError(f"program must be a non-empty MotorProgram, got {program!r}")
-        sample_dt_s = _checks.real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
-        wait = _checks.flag("wait", wait)
+        sample_dt_s = strict_real("sample_dt_s", sample_dt_s, unit="s", lo=0, lo_open=True)
+        wait = strict_flag("wait", wait)
         if timeout_s is not None:
-            timeout_s = _checks.real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
+            timeout_s = strict_real("timeout_s", timeout_s, unit="s", lo=0, lo_open=True)
         lines = program_to_gcode(
             program,
             self.steps_per_mm,
@@ -1667,9 +1448,6 @@ __all__ = [
     "GrblSettingsRestored",
     "GrblStatus",
     "GrblTimeout",
-    "TravelLimitError",
-    "grbl_block_times",
     "parse_status",
-    "program_to_gcode",
     "resendable",
 ]
