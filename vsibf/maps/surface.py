@@ -232,22 +232,9 @@ def random_rough_surface(
     xarray.DataArray
         ``height_nm`` over ``(x1, x2)`` cell-centred coordinates in mm, zero mean.
     """
-    n = check_int("n", n, lo=8)
-    length_mm = check_scalar("length_mm", length_mm, lo=0, lo_open=True)
-    rms_nm = check_scalar("rms_nm", rms_nm, lo=0, lo_open=True)
-    corr_length_mm = check_scalar("corr_length_mm", corr_length_mm, lo=0, lo_open=True)
-    seed = check_int("seed", seed, lo=0)
-    if pv_nm is not None:
-        pv_nm = check_scalar("pv_nm", pv_nm, lo=0, lo_open=True)
-        if pv_nm <= 2 * rms_nm:
-            raise ValueError(
-                f"pv_nm must exceed 2*rms_nm={2 * rms_nm!r} for a surface, got {pv_nm!r}"
-            )
-    dx = length_mm / n
-    if corr_length_mm < dx:
-        raise ValueError(
-            f"corr_length_mm must be >= the cell size {dx!r} mm, got {corr_length_mm!r}"
-        )
+    n, length_mm, rms_nm, corr_length_mm, seed, pv_nm = _check_recipe(
+        n, length_mm, rms_nm, corr_length_mm, seed, pv_nm
+    )
 
     rng = np.random.default_rng(seed)
     z = _rsg_field(n, length_mm, corr_length_mm, rng)
