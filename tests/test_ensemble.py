@@ -271,9 +271,10 @@ def test_quick_claims_ledger(quick_outputs):
 
 
 def test_committed_ensemble_reproduces_table2():
-    """The seed-3 / 50 mm members are notebook 07's Table 2 rows, number for number."""
+    """The Gaussian seed-3 / 50 mm members are notebook 07's Table 2 rows, number for number."""
     t = REPO / "paper_tables"
     rows = pd.read_csv(t / "table2_ensemble.csv", dtype=str)
+    rows = rows[rows.get("surface_family", "gaussian") == "gaussian"]
     t2 = pd.read_csv(t / "table2_three_cases.csv", dtype=str).set_index("case")
     mine = rows[(rows["seed"] == "3") & (rows["corr_length_mm"].astype(float) == 50.0)]
     assert set(mine["case"]) <= set(t2.index) and len(mine) >= 4

@@ -43,7 +43,7 @@ def params(name: str) -> dict:
 
 def test_line_quality_table_matches_the_committed_one():
     from vsibf.core import TABLE1
-    from vsibf.line import demo_quality_table
+    from vsibf.line import DivisionOptions, demo_quality_table
 
     p = params("05_trajectory_optimisation")
     s = np.arange(0.0, p["length_mm"] + p["ds_mm"] / 2, p["ds_mm"])
@@ -53,8 +53,9 @@ def test_line_quality_table_matches_the_committed_one():
         limits=TABLE1.limits,
         r=p["r"],
         max_iter=p["max_iter"],
-        shift_divisions=p["shift_divisions"],
-        shoulder_slope_ratio=p["shoulder_slope_ratio"],
+        division=DivisionOptions(
+            shift_divisions=p["shift_divisions"], shoulder_slope_ratio=p["shoulder_slope_ratio"]
+        ),
         method=p["method"],
     ).set_index("target")
     ref = pd.read_csv(TABLES / "line_optimisation_quality.csv").set_index("target")

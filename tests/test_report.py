@@ -278,11 +278,9 @@ def test_ledger_verdicts_are_colour_and_text(committed, tmp_path):
         r"<td class='verdict (v-[a-z-]+)'><span aria-hidden='true'>.</span> ([^<]+)<", ledger
     )
     assert [v for _, v in cells] == [r["verdict"] for r in rows]
-    assert {c: v for c, v in cells} == {
-        "v-reproduced": "reproduced",
-        "v-partly": "partly",
-        "v-not-reproduced": "not reproduced",
-    }
+    classes = {c: v for c, v in cells}
+    assert classes == {rpt._verdict_class(v): v for v in {r["verdict"] for r in rows}}
+    assert "v-other" not in classes  # every verdict of the ledger has its own colour
     sections = re.findall(r"data-sections='([^']*)'", ledger)
     assert sections[0].split("|") == [t.strip() for t in rows[0]["section"].split(",")]
 
@@ -316,7 +314,9 @@ def test_figure_captions_hold_the_papers_caption_and_numbers(committed, tmp_path
             assert f"href='#claim-{cid}'" in fig, (stem, cid)
     assert sorted(c.paper_figure for c in CAPTIONS.values() if c.paper_figure) == list(range(1, 12))
     fig07 = index[index.index("<figure id='out-figures-fig07_error_maps-png'") :]
-    assert "0.910</td><td class='num'>0.726</td>" in fig07[: fig07.index("</figure>")]
+    c01 = next(r for r in _claims_rows() if r["claim_id"] == "C01")
+    want = f"{float(c01['paper_value']):.3f}</td><td class='num'>{float(c01['ours']):.3f}</td>"
+    assert want in fig07[: fig07.index("</figure>")]
 
 
 # ----------------------------------------------------------------------------- hostile input
@@ -522,7 +522,8 @@ def test_committed_report_first_screen_in_headless_chromium(browser, committed, 
             """() => Object.fromEntries(Array.from(document.querySelectorAll('#ledger td.verdict'))
                  .map(td => [td.textContent.trim(), getComputedStyle(td).backgroundColor]))"""
         )
-        assert len(set(colours.values())) == len(colours) == 3, colours
+        verdicts = {r["verdict"] for r in _claims_rows()}
+        assert len(set(colours.values())) == len(colours) == len(verdicts), colours
         # The section filter: 5.2.2 leaves exactly the ledger's 5.2.2 rows.
         page.select_option("#ledger-section", "5.2.2")
         shown = page.evaluate(

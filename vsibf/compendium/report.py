@@ -81,7 +81,15 @@ COMMITTED_LABEL = "committed outputs, not re-run on this machine"
 KEY_CLAIMS = ("C31", "C25", "C32")
 
 #: Verdicts of the ledger, in tally order, with a symbol shown next to the text label.
-VERDICTS = {"reproduced": "\u2714", "partly": "\u25d0", "not reproduced": "\u2718"}
+#: The ledger's verdicts (``vsibf.judge.claims.VERDICTS``) and their symbols (decoration: the
+#: words are the label).
+VERDICTS = {
+    "reproduced": "\u2714",
+    "partly": "\u25d0",
+    "not reproduced": "\u2718",
+    "undecided": "?",
+    "not testable": "\u2013",
+}
 
 
 class ReportError(RuntimeError):
@@ -451,6 +459,8 @@ code { background: #f6f6f6; padding: 0 .2em; }
 .v-reproduced { background: #d8f0d8; color: #14532d; }
 .v-partly { background: #fdf0c4; color: #713f12; }
 .v-not-reproduced { background: #f9d4d4; color: #7f1d1d; }
+.v-undecided { background: #dbe4f3; color: #1e3a8a; }
+.v-not-testable { background: #eeeeee; color: #333; }
 .v-other { background: #e5e7eb; color: #111; }
 .filters { display: flex; gap: 1.2em; align-items: center; font-size: .9em; }
 table.table2 td, table.table2 th { text-align: center; }
