@@ -245,7 +245,6 @@ def random_rough_surface(
         u, beta = _stretch_to_ratio(u, pv_nm / rms_nm)
         u = (u - u.mean()) / u.std()
     h = u * rms_nm
-    x = grid_coords(n, length_mm)
     attrs = {
         "long_name": "surface height",
         "units": "nm",
@@ -258,16 +257,7 @@ def random_rough_surface(
     }
     if pv_nm is not None:
         attrs["pv_nm"] = pv_nm
-    return xr.DataArray(
-        h,
-        dims=("x1", "x2"),
-        coords={
-            "x1": ("x1", x, {"units": "mm", "long_name": "x1"}),
-            "x2": ("x2", x, {"units": "mm", "long_name": "x2"}),
-        },
-        name="height_nm",
-        attrs=attrs,
-    )
+    return _map(h, n, length_mm, attrs)
 
 
 def masked_rough_surface(
