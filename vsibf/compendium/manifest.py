@@ -212,7 +212,7 @@ class NotebookEntry:
     inputs : tuple of str
         Files written by earlier notebooks that this one reads, relative to the output root.
     est_minutes : float
-        Typical full-run time on the reference machine (2 cores), minutes.
+        Full-run time measured on a 2-core AMD EPYC host (pinned kernels), minutes.
     optional : bool
         Hardware notebook: runs on the emulator unless its ``port`` is changed.
     ranges : mapping of str to Range
@@ -357,7 +357,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             shoulder_slope_ratio=_r(0, 100, lo_open=True),
         ),
-        est_minutes=0.25,
+        est_minutes=0.8,
     ),
     NotebookEntry(
         name="06_scan_path_programming",
@@ -384,7 +384,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             widths_mm=APERTURE_MM,
             layers_list=LAYERS,
         ),
-        est_minutes=0.1,
+        est_minutes=0.4,
     ),
     NotebookEntry(
         name="07_figuring_2d",
@@ -425,7 +425,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             regularization=_r(0, 1e3),
             workers=WORKERS,
         ),
-        est_minutes=0.3,
+        est_minutes=1.1,
     ),
     NotebookEntry(
         name="08_etch_rate_tuning",
@@ -490,7 +490,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
-        est_minutes=7.0,
+        est_minutes=15.0,
     ),
     NotebookEntry(
         name="11_measured_surface",
@@ -541,7 +541,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
-        est_minutes=10.0,
+        est_minutes=1.7,
         file_parameters={"surface_file": SURFACE_FILE},
     ),
     NotebookEntry(
@@ -588,7 +588,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             round_phi0_mm=_r(0, 1e3, "mm", lo_open=True),
             workers=WORKERS,
         ),
-        est_minutes=0.8,
+        est_minutes=4.8,
     ),
     NotebookEntry(
         name="13_claims_ledger",
