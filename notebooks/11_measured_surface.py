@@ -63,6 +63,9 @@ synthetic_tilt_x2_urad = -0.1
 phi_min_mm = 1.0
 phi_max_mm = 20.0
 full_range_s = 0.45
+# The diaphragm's gear (steps per mm of aperture). GRBL 1.1h steps at most 30 kHz: the
+# NUDT device's full range in 0.45 s (63 mm/s) needs at most 473 steps/mm.
+diaphragm_steps_per_mm = 400.0
 phi0_mm = 8.0
 r_etch_nm_s = 1.0
 stage_v_max_mm_s = 20.0
@@ -75,6 +78,13 @@ plan_layers = [2]
 prune = "best"
 max_iter = 240
 workers = 0
+# The lab job of the first part's best plan (G-code per line, stage path, manifest) goes to
+# build/lab_job/; one line of it is run on this controller ("emulator://?seed=1": the
+# emulated GRBL 1.1h; a serial port such as "/dev/ttyUSB0" for a real board, whose settings
+# must already be the job's) and its executed removal set beside the planned one.
+motor_url = "emulator://?seed=1"
+executed_line = None  # 0-based in machining order; None: the line with the most moves
+status_poll_s = 0.5
 
 # %%
 from pathlib import Path
@@ -85,7 +95,12 @@ from IPython.display import display
 import vsibf
 from vsibf.core import Machine, full_range_time_s, limits_full_range_in, write_netcdf, write_table
 from vsibf.figures import save_figure
-from vsibf.figures.measured import fig15_measured_surface, fig15b_plan_pareto
+from vsibf.figures.measured import (
+    fig15_measured_surface,
+    fig15b_plan_pareto,
+    fig15c_executed_line,
+)
+from vsibf.hardware import GrblMotor, busiest_line, lab_job, run_job_line, write_lab_job
 from vsibf.judge import plan_part
 from vsibf.maps import read_surface, write_mat_surface
 from vsibf.pipeline import (
@@ -98,7 +113,9 @@ from vsibf.pipeline import (
 )
 
 machine = Machine(
-    diaphragm=limits_full_range_in(full_range_s, phi_min_mm, phi_max_mm),
+    diaphragm=limits_full_range_in(
+        full_range_s, phi_min_mm, phi_max_mm, mm_per_step=1.0 / diaphragm_steps_per_mm
+    ),
     phi0_mm=phi0_mm,
     peak_rate_nm_s=r_etch_nm_s,
     stage_v_max_mm_s=stage_v_max_mm_s,
@@ -241,3 +258,63 @@ write_table(
 )
 write_table(moves_table(first), "measured_surface_moves", tables_dir, formats=("csv",))
 display(programs.head())
+
+# %% [markdown]
+# ## The lab job of the first part's best plan: G-code per line, stage path, manifest
+#
+# Every line's diaphragm program as GRBL 1.1h G-code (`$1/$100/$110/$120` from the machine,
+# checked before anything is written; moves slower than the firmware's 30.52 steps/s run as
+# bursts and dwells), the stage's scan and line changes on the same clock, and the manifest
+# (`vsibf.hardware.job`). Files: `build/lab_job/<part>/line_NNNN.nc`, `lines.csv`,
+# `manifest.json`; the manifest as a table: `measured_surface_job.csv`.
+
+# %%
+job = lab_job(
+    first,
+    step_speed_mm_s=stage_v_max_mm_s,
+    step_accel_mm_s2=stage_a_max_mm_s2,
+    machine_name=f"{phi_min_mm:g}-{phi_max_mm:g} mm in {full_range_s:g} s, phi0 {phi0_mm:g} mm",
+)
+slug = "".join(ch if ch.isalnum() else "_" for ch in label).strip("_")
+manifest = write_lab_job(job, build_dir / "lab_job" / slug)
+n_gcode = sum(len(ln.gcode) for ln in job.lines)
+setup = ", ".join(job.settings.lines())
+print(f"{len(job.lines)} lines, {n_gcode} G-code lines, process {job.process_s / 60:.1f} min")
+print(f"GRBL settings {setup}; manifest {manifest}")
+write_table(
+    job.table(),
+    "measured_surface_job",
+    tables_dir,
+    float_decimals=4,
+    caption="Lab job of the best plan: per line in machining order its G-code file, stage "
+    "start/end (mm, workpiece frame), scan speed (mm/s) and time (s), start/end aperture "
+    "(mm), motor moves, G-code lines, program duration (s) and the line change before it (s)",
+)
+
+# %% [markdown]
+# ## Close the loop: one line as the controller executed it
+#
+# The line runs on `motor_url` from its start aperture; the driver's status log gives the
+# executed aperture, and the paper's eq. 4 gives the etching time (and removal) of the
+# executed and of the planned aperture on the same beam path
+# (`vsibf.hardware.run_job_line`).
+
+# %%
+k = busiest_line(job) if executed_line is None else int(executed_line)
+emulated = motor_url.startswith("emulator://")
+with GrblMotor(motor_url, poll_interval_s=0.25) as motor:
+    executed = run_job_line(job, first, k, motor, configure=emulated, poll_interval_s=status_poll_s)
+row = {"surface": label, "controller": "emulated GRBL 1.1h" if emulated else motor_url,
+       **executed.summary(), "program_s": job.lines[k].program_s}  # fmt: skip
+write_table(
+    pd.DataFrame([row]),
+    "measured_surface_executed",
+    tables_dir,
+    float_decimals=4,
+    caption="One line of the best plan as executed: aperture deviation from the plan (mm, "
+    "RMS and max over the status log), last step against the plan's end (s), and the "
+    "removal the executed aperture gives against the planned (nm)",
+)
+display(pd.DataFrame([row]))
+fig = fig15c_executed_line(executed, f"{label}: line {k + 1} of {len(job.lines)}")
+save_figure(fig, "fig15c_executed_line", figures_dir)

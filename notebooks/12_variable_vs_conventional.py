@@ -63,7 +63,7 @@ import pandas as pd
 from IPython.display import display
 
 from vsibf.conventional import StageLimits, conventional_rows, spot_peak_rate_nm_s
-from vsibf.core import NUDT_2025, write_table
+from vsibf.core import NUDT_2025_MACHINE, PAPER_MACHINE, Machine, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.judge import fig16_vs_conventional
 from vsibf.judge import COLUMNS, ensemble_surface, median_verdicts, variable_spot_rows, verdicts
@@ -79,7 +79,9 @@ from vsibf.pipeline import case as f2
 
 stages = [StageLimits(v, a) for v, a in zip(stages_v_max_mm_s, stages_a_max_mm_s2)]
 opt = {} if max_iter is None else {"max_iter": max_iter}
-paper_settings = f2.FiguringSettings(centre_size_mm=centre_size_mm, **opt)
+paper_settings = f2.FiguringSettings.for_machine(
+    PAPER_MACHINE, centre_size_mm=centre_size_mm, **opt
+)
 known = paper_cases(margin_mm) + improved_cases(margin_mm)
 specs = [case_by_name(c, known) for c in cases]
 families = [("gaussian", "", seeds), ("power-law", ", power-law", power_law_seeds)]
@@ -100,9 +102,8 @@ maps = [
     for seed in family_seeds
 ]
 if round_part:
-    round_settings = f2.FiguringSettings(
-        limits=NUDT_2025, phi0_mm=round_phi0_mm, pad_mm=round_width_mm, **opt
-    )
+    round_machine = Machine(diaphragm=NUDT_2025_MACHINE, phi0_mm=round_phi0_mm)
+    round_settings = f2.FiguringSettings.for_machine(round_machine, pad_mm=round_width_mm, **opt)
     part = synthetic_measured_map(round_seed)
     round_specs = [
         f2.CaseSpec(

@@ -26,7 +26,8 @@ ALLOWED: dict[str, set[str]] = {
     "conventional": {"core", "maps"},
     "pipeline": {"core", "maps", "programming", "line", "prediction"},
     "judge": {"core", "maps", "programming", "line", "prediction", "pipeline", "conventional"},
-    "hardware": {"core"},
+    # a lab job is compiled from a finished plan (vsibf.hardware.job)
+    "hardware": {"core", "maps", "programming", "line", "prediction", "pipeline"},
     "figures": {
         "core",
         "maps",

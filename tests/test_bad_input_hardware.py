@@ -577,19 +577,21 @@ def test_corrupt_working_file_is_a_clear_error_on_resume(
     forget_device("hostile")
 
 
-def test_a_move_slower_than_the_firmware_can_step_is_refused_up_front():
+def test_a_move_slower_than_the_firmware_can_step_runs_as_bursts_at_its_floor():
     from vsibf.core.motion import timed_move
 
-    # 100 steps in 10 s: cruise 10.3 steps/s, below AMASS's 30.52 steps/s at $100=1000
+    # 100 steps in 10 s: cruise 10.3 steps/s, below AMASS's 30.52 steps/s at $100=1000: GRBL
+    # would run one block faster than planned, so the move goes as 0.1 mm bursts at the floor
     slow = MotorProgram((timed_move(0.0, 5000, 100, 10.0, 30.0, 30.0),))
-    with pytest.raises(
-        ValueError, match=r"move 0: peak speed 0.6214\d* mm/min is below GRBL's slowest"
-    ):
-        program_to_gcode(slow, 1000, max_rate_mm_min=36, accel_mm_s2=0.03)
+    lines = program_to_gcode(slow, 1000, max_rate_mm_min=36, accel_mm_s2=0.03)
+    assert [ln for ln in lines if ln.startswith("G94 G1")] == ["G94 G1 X5.1 F1.831083"]
     # the same at $100=100 (0.01 mm/step): 10.4 steps/s = 6.2 mm/min, above MINIMUM_FEED_RATE
-    # (1 mm/min) but below AMASS's 30.52 steps/s = 18.3 mm/min: still refused
-    with pytest.raises(ValueError, match=r"slowest motion 18.31\d* mm/min at steps_per_mm=100"):
-        program_to_gcode(slow, 100, max_rate_mm_min=360, accel_mm_s2=0.3)
+    # (1 mm/min) but below AMASS's 30.52 steps/s = 18.3 mm/min: bursts of 10 steps at 18.31
+    lines = program_to_gcode(slow, 100, max_rate_mm_min=360, accel_mm_s2=0.3)
+    bursts = [ln for ln in lines if ln.startswith("G94 G1")]
+    assert len(bursts) == 10 and all(ln.endswith("F18.31083") for ln in bursts)
+    with pytest.raises(ValueError, match=r"stair_step_mm must be"):
+        program_to_gcode(slow, 1000, max_rate_mm_min=36, accel_mm_s2=0.03, stair_step_mm=0.0)
 
 
 def test_firmware_time_limits():

@@ -221,12 +221,18 @@ def _(t):
 @file_case("mat-vector-lengths", ValueError, "must match the columns")
 def _(t):
     f = _mat(t, Z=IMG, x=np.arange(12.0), y=np.arange(16.0))
-    read_surface(f, z="Z", x="x", y="y", units="nm")
+    read_surface(f, z="Z", x="x", y="y", units="nm", lateral_units="mm")
 
 
 @file_case("mat-non-uniform", ValueError, "not uniformly spaced")
 def _(t):
     f = _mat(t, Z=IMG, x=np.arange(16.0) ** 1.5, y=np.arange(12.0))
+    read_surface(f, z="Z", x="x", y="y", units="nm", lateral_units="mm")
+
+
+@file_case("mat-no-lateral-units", ValueError, r"give lateral_units=.*never taken from the height")
+def _(t):
+    f = _mat(t, Z=IMG, x=np.arange(16.0), y=np.arange(12.0))
     read_surface(f, z="Z", x="x", y="y", units="nm")
 
 
@@ -303,12 +309,17 @@ def _(t):
 
 @file_case("xyz-duplicate", ValueError, "appears twice")
 def _(t):
-    read_surface(_text(t, "0 0 1\n1 0 2\n0 1 3\n0 0 4\n"), units="nm")
+    read_surface(_text(t, "0 0 1\n1 0 2\n0 1 3\n0 0 4\n"), units="nm", lateral_units="mm")
 
 
 @file_case("xyz-non-uniform", ValueError, "not on a uniform grid")
 def _(t):
-    read_surface(_text(t, "0 0 1\n1 0 2\n2.5 0 3\n0 1 4\n"), units="nm")
+    read_surface(_text(t, "0 0 1\n1 0 2\n2.5 0 3\n0 1 4\n"), units="nm", lateral_units="mm")
+
+
+@file_case("xyz-no-lateral-units", ValueError, r"needs lateral_units=.*never taken from the height")
+def _(t):
+    read_surface(_text(t, "0 0 1\n1 0 2\n0 1 3\n1 1 4\n"), units="nm")
 
 
 @file_case("zygo-ascii", ValueError, "Zygo ASCII")

@@ -51,18 +51,22 @@ def _gcode(program: MotorProgram) -> list[str]:
     )
 
 
+def run_on_firmware(firmware, prog: MotorProgram, workdir, timeout_s: float = 900.0):
+    """``prog``'s G-code (:func:`_gcode`) on a fresh board in ``workdir``; its step log."""
+    return run(
+        firmware,
+        _gcode(prog),
+        workdir,
+        settings=SETTINGS,
+        start_mm=prog.moves[0].x0_steps / SETTINGS[100],
+        timeout_s=timeout_s,
+    )
+
+
 @pytest.fixture(scope="module")
 def firmware_log(firmware, tmp_path_factory):
     prog = _short_program()
-    log = run(
-        firmware,
-        _gcode(prog),
-        tmp_path_factory.mktemp("grbl_run"),
-        settings=SETTINGS,
-        start_mm=prog.moves[0].x0_steps / SETTINGS[100],
-        timeout_s=600.0,
-    )
-    return prog, log
+    return prog, run_on_firmware(firmware, prog, tmp_path_factory.mktemp("grbl_run"), 600.0)
 
 
 def test_firmware_follows_the_plan(firmware_log):
@@ -106,3 +110,31 @@ def test_emulator_agrees_with_the_firmware_on_the_same_gcode(firmware_log):
         abs((t_emu[np.flatnonzero(np.diff(x))[-1] + 1]) - log.last_step_s() + log.first_step_s())
         < 0.3
     )
+
+
+def _slow_program() -> MotorProgram:
+    # 10 steps/s, a third of GRBL's slowest step rate: the compiler sends bursts and dwells
+    m1 = timed_move(0.0, 10000, 150, 15.0, 30.0, 30.0)
+    m2 = timed_move(m1.t1_s, 10150, -60, 14.0, 0.8, 30.0)  # a creeping ramp, then a stop
+    return MotorProgram((m1, m2))
+
+
+@pytest.fixture(scope="module")
+def slow_log(firmware, tmp_path_factory):
+    prog = _slow_program()
+    return prog, run_on_firmware(firmware, prog, tmp_path_factory.mktemp("grbl_slow"))
+
+
+def test_firmware_follows_a_plan_slower_than_it_can_step(slow_log):
+    prog, log = slow_log
+    lines = _gcode(prog)
+    assert sum(ln.startswith("G94 G1") for ln in lines) == 3  # 0.1 mm bursts, not slow blocks
+    answers = log.replies.split("Grbl 1.1h", 1)[1]
+    assert "error" not in answers and "ALARM" not in answers
+    final_mm = float(answers.rsplit("MPos:", 1)[1].split(",")[0])
+    assert final_mm * SETTINGS[100] == pytest.approx(prog.moves[-1].x1_steps - 10000, abs=1e-6)
+    r = compare(log, prog, lines, final_steps=final_mm * SETTINGS[100])
+    print(f"firmware vs plan (bursts): {r}")
+    assert r["rms_steps"] / SETTINGS[100] < 0.05  # mm
+    assert r["max_steps"] / SETTINGS[100] < 0.15  # mm
+    assert abs(r["lag_s"]) < 0.5

@@ -386,14 +386,14 @@ def _text(tmp, body: str, name="map.txt", encoding="utf-8") -> Path:
 
 def test_bom_text_keeps_its_first_data_line(tmp_path):
     body = "0,0,1.5\n1,0,2.5\n0,1,3.5\n1,1,4.5\n"
-    d = read_surface(_text(tmp_path, "\ufeff" + body, "m.csv"), units="nm")
+    d = read_surface(_text(tmp_path, "\ufeff" + body, "m.csv"), units="nm", lateral_units="nm")
     assert np.nansum(d.values) == pytest.approx(12.0, abs=1e-9)
     assert np.isfinite(d.values).all()
 
 
 def test_bom_text_with_header_drops_only_the_header(tmp_path):
     body = "\ufeffx,y,z\n0,0,1\n1,0,2\n0,1,3\n1,1,4\n"
-    d = read_surface(_text(tmp_path, body, "m.csv"), units="nm")
+    d = read_surface(_text(tmp_path, body, "m.csv"), units="nm", lateral_units="nm")
     assert np.nansum(d.values) == pytest.approx(10.0, abs=1e-9)
 
 
@@ -419,12 +419,16 @@ def test_xyz_with_a_tiny_step_is_refused_not_a_huge_grid(tmp_path):
 )
 def test_xyz_sparse_points_are_refused(tmp_path, body):
     with pytest.raises(ValueError, match="not on one uniform grid"):
-        read_surface(_text(tmp_path, body), units="nm")
+        read_surface(_text(tmp_path, body), units="nm", lateral_units="nm")
 
 
 def test_xyz_with_a_few_missing_points_still_reads(tmp_path):
     pts = [(i, j, i + 10 * j) for i in range(4) for j in range(4) if (i, j) != (3, 3)]
-    d = read_surface(_text(tmp_path, "".join(f"{a} {b} {c}\n" for a, b, c in pts)), units="nm")
+    d = read_surface(
+        _text(tmp_path, "".join(f"{a} {b} {c}\n" for a, b, c in pts)),
+        units="nm",
+        lateral_units="nm",
+    )
     assert d.shape == (4, 4)
     assert int(np.isnan(d.values).sum()) == 1
 
@@ -561,4 +565,4 @@ def test_read_surface_of_a_non_path(path):
 )
 def test_xyz_with_an_absurd_span_is_refused_before_any_grid(tmp_path, body):
     with pytest.raises(ValueError, match="not on one uniform grid"):
-        read_surface(_text(tmp_path, body), units="nm")
+        read_surface(_text(tmp_path, body), units="nm", lateral_units="nm")

@@ -115,7 +115,7 @@ def test_mat_v5_meshgrid_in_metres_rows_top_down(tmp_path, image_nm):
     X, Y = np.meshgrid(x, y)
     f = tmp_path / "map.mat"
     scipy.io.savemat(f, {"Zca": image_nm * 1e-9, "Xca": X, "Yca": Y})
-    d = read_surface(f, z="Zca", x="Xca", y="Yca", units="m")
+    d = read_surface(f, z="Zca", x="Xca", y="Yca", units="m", lateral_units="m")
     check_map(d, image_nm, 1e-9, 0.25, 0.25, origin=(-4.625, y[-1] * 1e3 - 0.125))
     assert d.attrs["original_units"] == "m"
 
@@ -140,7 +140,7 @@ def test_mat_v73_is_read_transposed_back(tmp_path, image_nm):
     X, Y = np.meshgrid(x, y)
     f = tmp_path / "big.mat"
     write_mat73(f, {"Zca": image_nm * 1e-9, "Xca": X, "Yca": Y})
-    d = read_surface(f, z="Zca", x="Xca", y="Yca", units="m")
+    d = read_surface(f, z="Zca", x="Xca", y="Yca", units="m", lateral_units="m")
     check_map(d, image_nm, 1e-9, 0.4, 0.4, origin=(-0.2, -0.2))
     assert d.attrs["source_format"] == "matlab-v7.3"
 

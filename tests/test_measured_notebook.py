@@ -84,3 +84,28 @@ def test_own_zygo_dat_file_runs_in_one_command(tmp_path):
     assert int(df["aperture_cells"].iloc[0]) == int(np.isfinite(z.values).sum())
     assert (df["rms_residual_nm"] < df["rms_initial_nm"]).all()
     assert (out / "figures" / "fig15_measured_surface.png").stat().st_size > 0
+
+
+def test_measured_surface_job_and_executed_line(quick_outputs):
+    import json
+
+    progs = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface_programs.csv")
+    job = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface_job.csv")
+    assert len(job) == len(progs) and list(job["order"]) == list(range(1, len(job) + 1))
+    # the job's start apertures and scan times are the plan's
+    assert np.allclose(job["phi1_start_mm"], progs["phi1_start_mm"], atol=1e-4)
+    assert np.allclose(job["scan_s"], progs["duration_s"], rtol=1e-4)
+    (folder,) = (quick_outputs / "build" / "lab_job").iterdir()
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["n_lines"] == len(job)
+    assert manifest["grbl"]["setup_lines"][1] == "$100=400"  # the notebook's gear
+    for name in job["file"]:
+        lines = (folder / name).read_text().splitlines()
+        assert lines[0] == "G90 G93" and lines[-1] == "G94"
+    ex = pd.read_csv(quick_outputs / "paper_tables" / "measured_surface_executed.csv")
+    r = ex.iloc[0]
+    # the goal for the executed motion: 0.05 mm RMS, 0.15 mm max, end within 0.5 s
+    assert r["aperture_rms_dev_mm"] < 0.05 and r["aperture_max_dev_mm"] < 0.15
+    assert abs(r["last_step_lag_s"]) < 0.5
+    assert 0 <= r["removal_rms_diff_nm"] < 0.1 * r["removal_planned_pv_nm"]
+    assert (quick_outputs / "figures" / "fig15c_executed_line.png").stat().st_size > 0

@@ -497,7 +497,9 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         description="The engineer's notebook: the part planner on a real map and a round "
         "stand-in (NUDT 2025 device, 8 mm beam): every variable-spot candidate and the "
         "conventional raster (table, Pareto fig. 15b), the best plan's maps (fig. 15), "
-        "before/after table, diaphragm programs",
+        "before/after table, diaphragm programs, the lab job (G-code per line, stage path, "
+        "manifest) and one line run on the (emulated) controller with its executed removal "
+        "(fig. 15c)",
         outputs=(
             "figures/fig15_measured_surface.png",
             "figures/fig15b_plan_pareto.png",
@@ -512,6 +514,13 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             "paper_tables/measured_surface_programs.md",
             "paper_tables/measured_surface_programs.tex",
             "paper_tables/measured_surface_moves.csv",
+            "figures/fig15c_executed_line.png",
+            "paper_tables/measured_surface_job.csv",
+            "paper_tables/measured_surface_job.md",
+            "paper_tables/measured_surface_job.tex",
+            "paper_tables/measured_surface_executed.csv",
+            "paper_tables/measured_surface_executed.md",
+            "paper_tables/measured_surface_executed.tex",
         ),
         quick={
             "surface_file": "",
@@ -536,6 +545,8 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             r_etch_nm_s=ETCH_NM_S,
             stage_v_max_mm_s=_r(0, 1e4, "mm/s", lo_open=True),
             stage_a_max_mm_s2=_r(0, 1e5, "mm/s^2", lo_open=True),
+            diaphragm_steps_per_mm=_r(0, 1e5, "steps/mm", lo_open=True),
+            status_poll_s=_r(0, 1.0, "s", lo_open=True),
             max_process_time_min=_r(0, 1e6, "min", lo_open=True),
             plan_layers=LAYERS,
             max_iter=ITERATIONS,

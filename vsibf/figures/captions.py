@@ -237,6 +237,29 @@ CAPTIONS: dict[str, FigureCaption] = {
             columns=("case", "rms_initial_nm", "rms_residual_nm", "pv_residual_nm"),
         ),
         FigureCaption(
+            "fig15b_plan_pareto",
+            "Ours only: the part planner's candidates on the measured strip, CA RMS after "
+            "figuring (nm) against process time (min), variable spot and conventional.",
+            table="paper_tables/measured_surface_plan.csv",
+            where={"status": "run"},
+            columns=(
+                "surface",
+                "process",
+                "width_mm",
+                "crossed",
+                "method",
+                "rms_ca_nm",
+                "process_time_min",
+                "pareto",
+            ),  # fmt: skip
+        ),
+        FigureCaption(
+            "fig15c_executed_line",
+            "Ours only: one line of the best plan run by the controller (emulated GRBL 1.1h by "
+            "default): planned and executed aperture, and the removal each gives.",
+            table="paper_tables/measured_surface_executed.csv",
+        ),
+        FigureCaption(
             "fig16_vs_conventional",
             "Ours only: variable spot against conventional dwell-time IBF in 2-D on the same "
             "maps, residual RMS (nm) against process time for three stages.",

@@ -108,4 +108,41 @@ def fig15b_plan_pareto(table: pd.DataFrame, initial: dict, title: str = "") -> F
     return fig
 
 
-__all__ = ["fig15_measured_surface", "fig15b_plan_pareto"]
+def fig15c_executed_line(executed, title: str = "") -> Figure:
+    """One line of the plan as the controller executed it: aperture over time, removal along it.
+
+    Parameters
+    ----------
+    executed : vsibf.hardware.ExecutedJobLine
+        :func:`vsibf.hardware.run_job_line`'s record (status log, plan, etching times).
+    title : str
+        Figure title.
+    """
+    for name in ("t_s", "x_mm", "planned_mm", "line", "rate_nm_s"):
+        if not hasattr(executed, name):
+            raise ValueError(f"executed must be an ExecutedJobLine (no {name!r})")
+    ln = executed.line
+    rate = float(executed.rate_nm_s)
+    with style_context():
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 5.6))
+        a1.plot(executed.t_s, executed.planned_mm, color="0.3", lw=1.2, label="planned")
+        a1.plot(executed.t_s, executed.x_mm, color="C0", lw=0.8, ls="--", label="executed")
+        a1.set_xlabel("time from the start of the line (s)")
+        a1.set_ylabel("aperture phi1 (mm)")
+        a1.legend(fontsize=8)
+        a2.plot(ln.s_mm, rate * ln.planned_s, color="0.3", lw=1.2, label="planned removal")
+        a2.plot(ln.s_mm, rate * ln.executed_s, color="C0", lw=0.8, ls="--",
+                label="removal from the executed aperture")  # fmt: skip
+        a2.set_xlabel("position along the line (mm)")
+        a2.set_ylabel("removal (nm)")
+        d = a2.twinx()
+        d.plot(ln.s_mm, rate * (ln.executed_s - ln.planned_s), color="C3", lw=0.8)
+        d.set_ylabel("executed - planned (nm)", color="C3")
+        a2.legend(fontsize=8, loc="upper left")
+        if title:
+            fig.suptitle(title)
+        fig.tight_layout()
+    return fig
+
+
+__all__ = ["fig15_measured_surface", "fig15b_plan_pareto", "fig15c_executed_line"]

@@ -5,7 +5,8 @@
 to an emulated GRBL 1.1h controller and plant (:mod:`vsibf.hardware.emulator`), and
 ``GrblMotor("/dev/ttyUSB0")`` to the real one.  Modules: :mod:`~vsibf.hardware.gcode` (motor
 programs -> G-code), :mod:`~vsibf.hardware.driver` (the serial driver),
-:mod:`~vsibf.hardware.emulator` (controller and plant), :mod:`~vsibf.hardware.calibration`.
+:mod:`~vsibf.hardware.emulator` (controller and plant), :mod:`~vsibf.hardware.calibration`,
+:mod:`~vsibf.hardware.job` (a plan as a lab job: G-code per line, stage path, manifest).
 Units: mm on the axis (GRBL), steps via ``$100`` (steps/mm); the aperture is ``phi = k * D``
 with ``k = 1/$100`` mm/step.
 GRBL's own float32 number handling and step rounding: :mod:`vsibf.hardware.numerics`.
@@ -36,11 +37,25 @@ from .driver import (
 )
 from .executed import ExecutedLine, executed_etching_time  # noqa: E402
 from .gcode import TravelLimitError, program_to_gcode  # noqa: E402
+from .job import (  # noqa: E402
+    ExecutedJobLine,
+    GrblSettings,
+    JobLine,
+    LabJob,
+    busiest_line,
+    grbl_settings,
+    lab_job,
+    run_job_line,
+    write_lab_job,
+)
 
 __all__ = [
     "ALARM_CODES",
     "ERROR_CODES",
+    "ExecutedJobLine",
     "ExecutedLine",
+    "JobLine",
+    "LabJob",
     "SETTING_CODES",
     "GrblAlarm",
     "GrblDisconnected",
@@ -51,6 +66,7 @@ __all__ = [
     "GrblProtocolError",
     "GrblResetDetected",
     "GrblSettingsRestored",
+    "GrblSettings",
     "GrblStatus",
     "GrblTimeout",
     "ScaledClock",
@@ -58,6 +74,11 @@ __all__ = [
     "VirtualClock",
     "WallClock",
     "executed_etching_time",
+    "busiest_line",
+    "grbl_settings",
+    "lab_job",
+    "run_job_line",
+    "write_lab_job",
     "parse_status",
     "program_to_gcode",
 ]

@@ -900,6 +900,12 @@ class GrblMotor:
         """``$120``, mm/s^2."""
         return self._settings[120]
 
+    @property
+    def idle_lock_s(self) -> float:
+        """``$1`` in s: how long the stepper holds after a stop (255: always on, 0 s)."""
+        ms = float(self._settings.get(1, 25.0))
+        return 0.0 if ms == 255 else ms / 1000.0
+
     # ---------------------------------------------------------------- motion
     def check_target(self, x_mm: float, name: str = "x_mm") -> float:
         """``x_mm`` as float if inside ``travel_mm``; else ``TravelLimitError``."""
@@ -1421,6 +1427,7 @@ class GrblMotor:
             max_rate_mm_min=self.max_rate_mm_min,
             accel_mm_s2=self.accel_mm_s2,
             travel_mm=self.travel_mm,
+            idle_lock_s=self.idle_lock_s,
         )
         x0 = program.moves[0].x0_steps / self.steps_per_mm
         self.move_to(x0)

@@ -57,6 +57,7 @@ from .clock import ScaledClock, VirtualClock
 from .codes import GRBL_DEFAULTS, INTEGER_SETTINGS, SETTING_CODES
 from .numerics import (
     BUILDS,
+    GRBL_MAX_STEP_RATE_HZ,
     GRBL_MIN_FEED_MM_MIN,
     GRBL_MIN_STEP_RATE_HZ,
     grbl_dwell_s,
@@ -72,7 +73,9 @@ BANNER = f"Grbl {GRBL_VERSION} ['$' for help]"
 RX_BUFFER_SIZE = 128
 LINE_BUFFER_SIZE = 80
 BLOCK_BUFFER_SIZE = 15  # usable planner blocks (16-slot ring buffer)
-MAX_STEP_RATE_HZ = 30000.0
+#: Shortest time step between motion events, s (representable next to t ~ 1e5 s).
+MIN_EVENT_S = 1e-9
+MAX_STEP_RATE_HZ = GRBL_MAX_STEP_RATE_HZ
 EPS = 1e-12
 
 
@@ -265,8 +268,12 @@ class MotionEngine:
         self._classify()
         ph = self.phases[0]
         if ph[2] and ph[0] > 0:  # clamped to the step-rate floor
-            return self._phase_distance(ph[0], ph[1]) / self._floor_mm_s()
-        return ph[0]
+            te = self._phase_distance(ph[0], ph[1]) / self._floor_mm_s()
+        else:
+            te = ph[0]
+        # A phase of a picosecond (round-off at a junction) would end at t + te == t hours
+        # into a run: wait at least MIN_EVENT_S so that advance() can finish it.
+        return max(te, MIN_EVENT_S)
 
     # -- the step generator's floor (AMASS) -------------------------------------------
     def _floor_mm_s(self) -> float:
@@ -855,8 +862,15 @@ class Firmware:
             self.state = "Idle"
             # st_go_idle(): the stepper ISR holds the motor locked for $1 ms (unless $1=255)
             # before the cycle stops, so what waits for the stop (a dwell) starts that late
+            # after the ISR finds the buffer empty, one step period after the last step (at
+            # the floor rate a stop ends with).  Measured on GRBL 1.1h's grbl-sim with $1=25:
+            # a dwell starts 56 ms after the last step of a burst at 30.52 steps/s (modelled
+            # 25 + 32.8 ms); with $1=255 (no lock) it was not measured and is not modelled.
             lock_ms = float(self.settings.get(1, 25.0))
-            self.idle_lock_until = self.t + (lock_ms / 1000.0 if lock_ms != 255 else 0.0)
+            lock_s = (
+                0.0 if lock_ms == 255 else lock_ms / 1000.0 + 1.0 / self.engine.min_step_rate_hz
+            )
+            self.idle_lock_until = self.t + lock_s
         if self.state == "Hold" and eng.stopped() and not self.hold_complete:
             self.hold_complete = True
             if self.jog_cancel:

@@ -3,7 +3,9 @@
 :func:`program_to_gcode` turns a :class:`vsibf.core.MotorProgram` (steps, s) into the lines a
 GRBL 1.1h board runs: a move that ramps at ``$120`` both ways becomes one ``G94 G1`` block (GRBL's
 own trapezoid); any other move a chain of ``G93`` inverse-time blocks whose nominal speeds GRBL's
-planner joins into the move's profile (:func:`grbl_block_times` is that planner's model).  The
+planner joins into the move's profile (:func:`grbl_block_times` is that planner's model); a move
+slower than the firmware can step (or whose chain would need a block below its floor) a staircase
+of bursts at the floor rate with ``G4`` dwells between them, each centred on the plan.  The
 firmware's limits are respected and compensated: no block below the slowest motion
 (``MINIMUM_FEED_RATE``, AMASS's 30.52 steps/s), ``G4 P`` dwells on the 50 ms grid, and the time the
 step generator's floor saves at each ramp end made up by the dwells
@@ -111,16 +113,19 @@ def _move_speeds(
         return float(np.max(np.abs(np.cumsum(T) - np.cumsum(dt))))
 
     best, best_err = c.copy(), err(c)
+    stale = 0
     for _ in range(30):
-        if best_err < 1e-6:
+        if best_err < 1e-6 or stale >= 3:  # converged, or three sweeps without progress
             break
         for j in range(n):
             cp = c[j - 1] if j > 0 else 0.0
             cn = c[j + 1] if j + 1 < n else 0.0
             c[j] = block_speed_for_duration(L[j], dt[j], cp, cn, a, vmax)
         e = err(c)
-        if e < best_err:
-            best, best_err = c.copy(), e
+        if e < best_err * (1 - 1e-9):
+            best, best_err, stale = c.copy(), e, 0
+        else:
+            stale += 1
     return best
 
 
@@ -214,6 +219,7 @@ def program_to_gcode(
     compensate: bool = True,
     single_block: bool = True,
     idle_lock_s: float = 0.025,
+    stair_step_mm: float = 0.1,
 ) -> list[str]:
     """G-code streaming a trapezoid chain as a timed position list (G93 inverse time).
 
@@ -265,6 +271,14 @@ def program_to_gcode(
         ``$1`` in s (GRBL's default 25 ms; 0 for ``$1=255``): after a move the stepper ISR
         holds this long before the cycle stops, so each dwell between moves is that much
         shorter.
+    stair_step_mm : float
+        A move slower than the firmware's floor (``MINIMUM_FEED_RATE``, AMASS's 30.52
+        steps/s: GRBL would run it faster than planned), or whose ``G93`` chain would need a
+        block below it, is sent as a staircase: bursts of ``stair_step_mm`` (mm, rounded to
+        whole steps; more where the plan leaves no room for the stop between bursts) at the
+        floor rate, each centred on the plan's time at its middle step, with ``G4`` dwells
+        between them.  The axis stays within half a burst of the plan (0.05 mm by default,
+        about 0.03 mm RMS) with few lines, so the per-burst timing residue stays small.
 
     Returns
     -------
@@ -296,6 +310,8 @@ def program_to_gcode(
     saved_s = GRBL_MIN_STEP_RATE_HZ / spm / (2.0 * a_fw) if compensate else 0.0
     single_block = strict_flag("single_block", single_block)
     idle_lock_s = strict_real("idle_lock_s", idle_lock_s, unit="s", lo=0, hi=0.255)
+    stair_step_mm = strict_real("stair_step_mm", stair_step_mm, unit="mm", lo=0, lo_open=True)
+    burst_steps = max(1, round(stair_step_mm * steps_per_mm))
     lines = ["G90 G93"]
     mode = 93
     dwell = _DwellClock()
@@ -310,27 +326,39 @@ def program_to_gcode(
                 m.distance_steps, m.v_cruise_steps_s, m.accel_steps_s2, m.decel_steps_s2
             )[0]
             peak_mm_s = float(peak_steps_s) / spm
-            if compensate and peak_mm_s < floor_mm_s * (1 + 1e-9):
-                raise ValueError(
-                    f"move {i}: peak speed {60 * peak_mm_s:.6g} mm/min is below GRBL's slowest "
-                    f"motion {60 * floor_mm_s:.6g} mm/min at steps_per_mm={spm!r} "
-                    f"(MINIMUM_FEED_RATE 1 mm/min, AMASS {GRBL_MIN_STEP_RATE_HZ:.4g} steps/s): "
-                    "the firmware would run it faster than planned"
-                )
+            late = idle_lock_s if (compensate and i > 0 and moved) else 0.0
+            slow = compensate and peak_mm_s < floor_mm_s * (1 + 1e-9)
+            chain: tuple[list[str], float] | None = None  # a G93 chain's lines and end (mm)
+            if not slow and not (compensate and _at_120(m, spm, a_fw, single_block)):
+                # A G93 chain whose ramps cannot stay above the floor runs as a staircase.
+                trial: list[str] = []
+                try:
+                    end_mm = _multi_block_move(
+                        trial, program, m, i, direction, spm, x_prev, sample_dt_s,
+                        planner_blocks, compensate, floor_mm_s, accel_mm_s2, vmax,
+                        max_rate_mm_min, travel_mm,
+                    )  # fmt: skip
+                    chain = (trial, end_mm)
+                except _BelowFloor:
+                    slow = True
+            if slow:
+                x_prev, pending_s = _staircase_move(
+                    lines, dwell, m, i, direction, spm, x_prev, pending_s, late,
+                    floor_mm_s, idle_lock_s, burst_steps, travel_mm,
+                )  # fmt: skip
+                mode, prev_dir, moved = 94, direction, True
+                hold = m.hold_s
+                if hold > 1e-6:
+                    pending_s += hold
+                    prev_dir = 0
+                continue
             if compensate or direction == prev_dir or pending_s > 0:
                 # after a move GRBL's dwell starts $1 (idle_lock_s) late: st_go_idle() holds
                 # the stepper ISR that long before the cycle stops
-                late = idle_lock_s if (compensate and i > 0 and moved) else 0.0
                 lines.append(dwell.line(max(pending_s + saved_s - late, 0.0)))
             pending_s = 0.0
             prev_dir = direction
-            at_120 = (
-                compensate
-                and single_block
-                and math.isclose(m.accel_steps_s2 / spm, a_fw, rel_tol=1e-6)
-                and math.isclose(m.decel_steps_s2 / spm, a_fw, rel_tol=1e-6)
-            )
-            if at_120:
+            if compensate and _at_120(m, spm, a_fw, single_block):
                 # GRBL's own trapezoid: one G94 block at the move's peak speed ramps at $120
                 # both ways, exactly the move (the planner has nothing to join it with).
                 x1 = round(m.x1_steps)
@@ -356,23 +384,9 @@ def program_to_gcode(
                     lines.append("G93")
                     mode = 93
                 moved = True
-                x_prev = _multi_block_move(
-                    lines,
-                    program,
-                    m,
-                    i,
-                    direction,
-                    spm,
-                    x_prev,
-                    sample_dt_s,
-                    planner_blocks,
-                    compensate,
-                    floor_mm_s,
-                    accel_mm_s2,
-                    vmax,
-                    max_rate_mm_min,
-                    travel_mm,
-                )
+                assert chain is not None  # compiled above
+                lines.extend(chain[0])
+                x_prev = chain[1]
                 pending_s = saved_s
         hold = m.hold_s if m.distance_steps != 0 else m.duration_s
         if hold > 1e-6:
@@ -382,6 +396,115 @@ def program_to_gcode(
         lines.append(dwell.line(pending_s))
     lines.append("G94")
     return lines
+
+
+class _BelowFloor(ValueError):
+    """A G93 chain of this move would need a block slower than the firmware's floor."""
+
+
+def _staircase_bursts(
+    m,
+    direction: int,
+    x_start_steps: float,
+    rate_steps_s: float,
+    overhead_s: float,
+    burst_steps: int,
+) -> list[tuple[float, int]]:
+    """Bursts ``(start_s, target_steps)`` that follow a move slower than the firmware's floor.
+
+    GRBL cannot step slower than ``rate_steps_s`` (AMASS's 30.52 steps/s, or
+    ``MINIMUM_FEED_RATE``), so a slower move runs as bursts at that rate with dwells between
+    them: ``n`` steps every ``n / v`` s at the local planned speed ``v``.  A burst's ``k``-th
+    step comes ``k / rate`` after its start and the cycle stops one step period after its
+    last step, then holds ``$1``: ``overhead_s`` (s) in all.  Each burst is centred on the
+    plan's time at its middle step, so the axis leads the plan by at most ``n / 2`` steps
+    before and lags as much after; the last burst ends with the move (it lags by at most
+    ``n`` steps).  ``n = burst_steps``, or more where the plan is too fast
+    to leave room for the overhead (``n (1/v - 1/rate) >= overhead_s``).  Times absolute (s).
+    """
+    total = abs(float(m.distance_steps))
+    x0 = float(m.x0_steps)
+    end = round(float(m.x1_steps))
+    bursts: list[tuple[float, int]] = []
+    pos = round(x_start_steps)
+    one = MotorProgram((m,))
+    while pos != end:
+        done = min(abs(pos - x0), total)
+        t_here = float(m.time_at_s(done))
+        # the fastest planned speed over the next burst decides the room it leaves
+        t_next = float(m.time_at_s(min(done + burst_steps, total)))
+        v = max(float(np.max(np.abs(one.sample(np.linspace(t_here, t_next, 5))[1]))), 1e-9)
+        gap = 1.0 / v - 1.0 / rate_steps_s
+        n = burst_steps if gap <= 0 else max(burst_steps, math.ceil(overhead_s / gap))
+        target = pos + direction * n
+        if direction * (end - target) <= 0:
+            target = end
+        n = abs(target - pos)
+        if target == end:  # the last burst's last step lands at the move's end
+            start = m.t0_s + m.move_time_s - n / rate_steps_s
+        else:
+            mid = abs((pos + target) / 2.0 - x0)
+            start = float(m.time_at_s(min(mid, total))) - 0.5 * (n + 1) / rate_steps_s
+        bursts.append((start, int(target)))
+        pos = target
+    return bursts
+
+
+def _at_120(m, spm: float, a_fw: float, single_block: bool) -> bool:
+    """The move ramps at ``$120`` both ways: one ``G94`` block is GRBL's own trapezoid."""
+    return (
+        single_block
+        and math.isclose(m.accel_steps_s2 / spm, a_fw, rel_tol=1e-6)
+        and math.isclose(m.decel_steps_s2 / spm, a_fw, rel_tol=1e-6)
+    )
+
+
+def _staircase_move(
+    lines: list[str],
+    dwell: _DwellClock,
+    m,
+    i: int,
+    direction: int,
+    spm: float,
+    x_prev: float,
+    pending_s: float,
+    late_s: float,
+    floor_mm_s: float,
+    lock_s: float,
+    burst_steps: int,
+    travel_mm: tuple[float, float] | None,
+) -> tuple[float, float]:
+    """Append a slow move as bursts and dwells; its end position (mm) and the rest owed (s).
+
+    The firmware's clock is modelled as measured on GRBL 1.1h (grbl-sim): a burst of ``n``
+    steps at the floor rate ``r`` stops ``(n + 1) / r`` after it starts, the cycle then holds
+    ``lock_s`` ($1) before the next ``G4`` counts, and each dwell's 50 ms rounding is carried
+    to the next one.
+    """
+    rate = floor_mm_s * spm  # steps/s of a block at the slowest speed
+    feed = 60.0 * floor_mm_s
+    bursts = _staircase_bursts(m, direction, x_prev * spm, rate, lock_s + 1.0 / rate, burst_steps)
+    end_fw = None  # modelled firmware time when the last burst's cycle stopped (before $1)
+    pos = round(x_prev * spm)
+    for start, target in bursts:
+        x_mm = target / spm
+        if travel_mm is not None and not (travel_mm[0] - 1e-9 <= x_mm <= travel_mm[1] + 1e-9):
+            raise TravelLimitError(f"move {i}: position {x_mm!r} mm outside travel {travel_mm} mm")
+        if end_fw is None:  # from the move's start, where the rest owed ends
+            begin = m.t0_s - pending_s + late_s
+        else:
+            begin = end_fw + lock_s
+        want = max(start - begin, 0.0)
+        carry = dwell.carry_s
+        lines.append(dwell.line(want))
+        actual = want + carry - dwell.carry_s  # the dwell the firmware runs (50 ms grid)
+        lines.append(f"G94 G1 X{step_text(int(target), spm)} F{feed:.7g}")
+        end_fw = begin + actual + (abs(target - pos) + 1) / rate
+        pos = target
+    if end_fw is None:
+        return x_prev, pending_s + m.move_time_s
+    # The next dwell subtracts $1 itself; the stop came one step period after the last step.
+    return pos / spm, (m.t0_s + m.move_time_s) - end_fw
 
 
 def _multi_block_move(
@@ -443,7 +566,7 @@ def _multi_block_move(
     dts = np.diff(t)
     if compensate and float(np.min(c)) < floor_mm_s * (1 + 1e-9):
         j = int(np.argmin(c))
-        raise ValueError(
+        raise _BelowFloor(
             f"move {i}: segment at t={t[j]:.6g} s needs {60 * c[j]:.6g} mm/min, below "
             f"GRBL's slowest motion {60 * floor_mm_s:.6g} mm/min at steps_per_mm={spm!r}"
         )

@@ -242,6 +242,9 @@ GRBL_F_CPU_HZ = 16e6
 #: ticks and a tick is at most 0xffff CPU cycles (stepper.c, ``st_prep_buffer``); a segment
 #: planned slower runs at this rate.
 GRBL_MIN_STEP_RATE_HZ = GRBL_F_CPU_HZ / (8 * 0xFFFF)
+#: ``MAX_STEP_RATE_HZ`` (config.h): the fastest step rate a ``$100 x $110`` setting may ask for
+#: (steps/s); a faster one is refused with ``error:11`` (settings.c).
+GRBL_MAX_STEP_RATE_HZ = 30000.0
 #: ``MINIMUM_FEED_RATE`` (config.h), mm/min: no block's nominal speed is slower.
 GRBL_MIN_FEED_MM_MIN = 1.0
 #: ``DWELL_TIME_STEP`` (config.h), s: ``G4 P<s>`` waits ``ceil(s / 0.05)`` steps of 50 ms.

@@ -626,7 +626,7 @@ def _read_mat(path, z, x, y, units, lateral_units, pixel_mm) -> xr.DataArray:
             f"{path.name}: units is required for .mat files (the unit of {z!r}: nm, um, mm, m)"
         )
     zs = unit_scale_nm(units)
-    lu = units if lateral_units is None else lateral_units
+    lu = lateral_units
     Z = _grid_2d(vars_[z], path, z) * zs
     if (x is None) != (y is None):
         raise ValueError(f"{path.name}: give both x= and y= coordinate variables, or neither")
@@ -637,6 +637,11 @@ def _read_mat(path, z, x, y, units, lateral_units, pixel_mm) -> xr.DataArray:
             )
         p = _check_pixel(pixel_mm)
         return _image(Z, p, p, path, fmt, units, "mm", {"z_variable": z})
+    if lu is None:
+        raise ValueError(
+            f"{path.name}: give lateral_units= (the unit of the coordinates {x!r}, {y!r}: nm, "
+            "um, mm, m) or pixel_mm=; it is never taken from the height unit"
+        )
     ls = unit_scale_nm(lu, "lateral_units") * 1e-6  # -> mm
     X = np.squeeze(np.asarray(vars_[x], dtype=float))
     Y = np.squeeze(np.asarray(vars_[y], dtype=float))
@@ -829,7 +834,12 @@ def _read_text(path, units, lateral_units, pixel_mm) -> xr.DataArray:
         raise ValueError(f"{path.name}: units is required for text files (the heights' unit)")
     zs = unit_scale_nm(units)
     if a.shape[1] == 3 and pixel_mm is None:
-        return _xyz(a, path, units, lateral_units if lateral_units is not None else units)
+        if lateral_units is None:
+            raise ValueError(
+                f"{path.name}: x y z text needs lateral_units= (the unit of x and y: nm, um, "
+                "mm, m); it is never taken from the height unit"
+            )
+        return _xyz(a, path, units, lateral_units)
     if pixel_mm is None:
         raise ValueError(f"{path.name}: a text grid needs pixel_mm= (the pitch in mm)")
     if lateral_units is not None:
@@ -910,8 +920,9 @@ def read_surface(
         Unit of the heights (``.mat`` and text: required; ``.nc``: when the variable has
         no ``units`` attribute).  Interferometer files carry their own.
     lateral_units : str, optional
-        Unit of the ``x``/``y`` coordinates (default: ``units`` for ``.mat`` and x y z
-        text; the coordinates' ``units`` attributes for ``.nc``).
+        Unit of the ``x``/``y`` coordinates: required for a ``.mat`` with ``x``/``y`` and
+        for x y z text (never taken from the height unit); ``.nc``: the coordinates'
+        ``units`` attributes unless given.
     pixel_mm : float, optional
         Pixel pitch, mm, for files without coordinates (a text grid, a ``.mat`` without
         ``x``/``y``) or without lateral calibration; overrides an interferometer file's.
@@ -1015,7 +1026,7 @@ def write_mat_surface(
     -------
     dict
         The keyword arguments that read it back with :func:`read_surface`
-        (``z``, ``x``, ``y``, ``units``).
+        (``z``, ``x``, ``y``, ``units``, ``lateral_units``).
     """
     import scipy.io
 
@@ -1025,7 +1036,7 @@ def write_mat_surface(
     Z = np.asarray(da.transpose("x1", "x2").values, float).T * s
     with atomic_path(path) as tmp:
         scipy.io.savemat(tmp, {z: Z, x: x1 * ls, y: x2 * ls}, do_compression=True)
-    return {"z": z, "x": x, "y": y, "units": units}
+    return {"z": z, "x": x, "y": y, "units": units, "lateral_units": units}
 
 
 __all__ = ["check_hdf5_safe", "coords_to_mm", "read_surface", "unit_scale_nm", "write_mat_surface"]

@@ -22,7 +22,15 @@ from .measured import (
     programs_table,
     synthetic_measured_map,
 )
-from .process import DEFAULT_STEP_ACCEL_MM_S2, add_time_columns, process_time, time_columns
+from .process import (
+    DEFAULT_STEP_ACCEL_MM_S2,
+    ScheduledLine,
+    add_time_columns,
+    line_schedule,
+    process_time,
+    result_limits,
+    time_columns,
+)
 
 __all__ = [
     "CaseResult",
@@ -30,12 +38,14 @@ __all__ = [
     "DEFAULT_STEP_ACCEL_MM_S2",
     "FiguringSettings",
     "PAPER_SURFACE",
+    "ScheduledLine",
     "TABLE2_COLUMNS",
     "add_time_columns",
     "case_by_name",
     "default_executor",
     "desired_depth",
     "improved_cases",
+    "line_schedule",
     "load_unit_maps",
     "measured_maps",
     "measured_table",
@@ -44,6 +54,7 @@ __all__ = [
     "process_time",
     "programming_rmsd_grid",
     "programs_table",
+    "result_limits",
     "run_cases",
     "save_case_maps",
     "synthetic_measured_map",

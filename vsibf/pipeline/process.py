@@ -98,6 +98,87 @@ def _workpiece_point(x1: float, x2: float, rotated: bool, lo1: float, hi1: float
     return np.array([(lo1 + hi1) - x2, x1]) if rotated else np.array([x1, x2])
 
 
+@dataclass(frozen=True)
+class ScheduledLine:
+    """One line of a case in machining order, in the workpiece frame.
+
+    Attributes
+    ----------
+    order : int
+        Position in machining order (0 first).
+    programming : int
+        1, or 2 for the crossed (quarter-turned) programming.
+    rotated : bool
+        The programming's frame is turned a quarter turn from the workpiece's.
+    line : int
+        The line's index in its programming's raster.
+    start_mm, end_mm : numpy.ndarray
+        Beam centre ``(x1, x2)`` at the line's start and end, mm (workpiece frame).
+    phi1_start_mm, phi1_end_mm : float
+        The planned aperture at the start and end of the line, mm.
+    v_scan_mm_s : float
+        The stage's constant scan speed along the line, mm/s.
+    trajectory : object
+        The line's trajectory (``t_s``, ``center_mm``, ``phi1_mm``, ``program``, ...).
+    """
+
+    order: int
+    programming: int
+    rotated: bool
+    line: int
+    start_mm: np.ndarray
+    end_mm: np.ndarray
+    phi1_start_mm: float
+    phi1_end_mm: float
+    v_scan_mm_s: float
+    trajectory: object
+
+    @property
+    def scan_s(self) -> float:
+        """Duration of the constant-speed scan, s."""
+        return float(np.linalg.norm(self.end_mm - self.start_mm)) / self.v_scan_mm_s
+
+
+def line_schedule(result) -> list[ScheduledLine]:
+    """Every line of a :class:`vsibf.pipeline.case.CaseResult` in machining order.
+
+    Programming by programming, each in raster order (boustrophedon); positions in the
+    workpiece frame (mm), so consecutive lines give the stage's line-change moves.
+    """
+    x1, _ = map_coords(result.desired)
+    lo1, hi1 = part_extent(x1)
+    out = []
+    for pi, (prog, trajs, speeds) in enumerate(
+        zip(result.programmings, result.trajectories, result.v_scan_mm_s), 1
+    ):
+        for ln, tr, v in zip(prog.path.lines, trajs, speeds):
+            out.append(
+                ScheduledLine(
+                    order=len(out),
+                    programming=pi,
+                    rotated=bool(prog.rotated),
+                    line=int(ln.index),
+                    start_mm=_workpiece_point(ln.start_mm, ln.center_mm, prog.rotated, lo1, hi1),
+                    end_mm=_workpiece_point(ln.end_mm, ln.center_mm, prog.rotated, lo1, hi1),
+                    phi1_start_mm=float(tr.phi1_mm[0]),
+                    phi1_end_mm=float(tr.phi1_mm[-1]),
+                    v_scan_mm_s=float(v),
+                    trajectory=tr,
+                )
+            )
+    return out
+
+
+def result_limits(result):
+    """The diaphragm's :class:`vsibf.core.MachineLimits` a case was optimised with."""
+    limits = result.limits or getattr(result.trajectories[0][0], "limits", None)
+    if limits is None:
+        raise ValueError(
+            "result carries no MachineLimits (result.limits): cannot time the diaphragm"
+        )
+    return limits
+
+
 def process_time(
     result,
     *,
@@ -118,20 +199,11 @@ def process_time(
     if step_speed_mm_s is not None:
         check_scalar("step_speed_mm_s", step_speed_mm_s, lo=0, lo_open=True)
     check_scalar("step_accel_mm_s2", step_accel_mm_s2, lo=0, lo_open=True)
-    limits = result.limits or getattr(result.trajectories[0][0], "limits", None)
-    if limits is None:
-        raise ValueError(
-            "result carries no MachineLimits (result.limits): cannot time the diaphragm"
-        )
-    x1, _ = map_coords(result.desired)
-    lo1, hi1 = part_extent(x1)
-    # Lines in machining order: programming by programming, each in raster order.
-    order = []
-    for prog, trajs, speeds in zip(result.programmings, result.trajectories, result.v_scan_mm_s):
-        for ln, tr, v in zip(prog.path.lines, trajs, speeds):
-            start = _workpiece_point(ln.start_mm, ln.center_mm, prog.rotated, lo1, hi1)
-            end = _workpiece_point(ln.end_mm, ln.center_mm, prog.rotated, lo1, hi1)
-            order.append((start, end, float(tr.phi1_mm[0]), float(tr.phi1_mm[-1]), float(v)))
+    limits = result_limits(result)
+    order = [
+        (ln.start_mm, ln.end_mm, ln.phi1_start_mm, ln.phi1_end_mm, ln.v_scan_mm_s)
+        for ln in line_schedule(result)
+    ]
     scan = float(sum(np.linalg.norm(e - s) / v for s, e, _, _, v in order))
     step, dia = [], []
     for (_, end, _, phi_end, _), (start, _, phi_start, _, v_next) in zip(order[:-1], order[1:]):
@@ -184,11 +256,7 @@ def line_change_removal(
         check_scalar("step_speed_mm_s", step_speed_mm_s, lo=0, lo_open=True)
     check_scalar("step_accel_mm_s2", step_accel_mm_s2, lo=0, lo_open=True)
     check_scalar("dt_s", dt_s, lo=0, lo_open=True, hi=1.0)
-    limits = result.limits or getattr(result.trajectories[0][0], "limits", None)
-    if limits is None:
-        raise ValueError(
-            "result carries no MachineLimits (result.limits): cannot time the diaphragm"
-        )
+    limits = result_limits(result)
     phi0 = float(limits.phi_max_mm)
     total = None
     for prog, trajs, speeds, rate in zip(
