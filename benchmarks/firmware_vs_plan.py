@@ -1,9 +1,10 @@
 """Executed vs planned motion on the real GRBL 1.1h firmware (grbl-sim), for named programs.
 
 Each program is compiled with :func:`vsibf.hardware.program_to_gcode` (as the tests do),
-streamed to a freshly built and booted grbl-sim (``tests/grbl_oracle.py``: sources in ``../shared/oracles``; needs
-gcc, make, socat) and compared with its plan from the first step on the firmware's own clock
-(``grbl_oracle.compare``): RMS and max deviation (mm), last step against the plan's end (s).
+streamed to a freshly built and booted grbl-sim (``tests/grbl_oracle.py``: sources in
+``../shared/oracles``; needs gcc, make, socat) and compared with its plan from the first
+step on the firmware's own clock (``grbl_oracle.compare``): RMS and max deviation (mm), last
+step against the plan's end (s).
 The simulator runs at about 0.25x real time on a 2-core host, so ``six-move`` takes ~13 min.
 
     .venv/bin/python benchmarks/firmware_vs_plan.py [--program NAME ...] [--workdir DIR]
