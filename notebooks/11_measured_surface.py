@@ -79,10 +79,11 @@ prune = "best"
 max_iter = 240
 workers = 0
 # The lab job of the first part's best plan (G-code per line, stage path, manifest) goes to
-# build/lab_job/; one line of it is run on this controller ("emulator://?seed=1": the
-# emulated GRBL 1.1h; a serial port such as "/dev/ttyUSB0" for a real board, whose settings
-# must already be the job's) and its executed removal set beside the planned one.
-motor_url = "emulator://?seed=1"
+# build/lab_job/; one line of it is run on this controller ("emulator": the emulated GRBL
+# 1.1h, emulator://?seed=1; any emulator:// URL; a serial port such as "/dev/ttyUSB0" for a
+# real board, whose settings must already be the job's) and its executed removal set beside
+# the planned one.
+motor_url = "emulator"
 executed_line = None  # 0-based in machining order; None: the line with the most moves
 status_poll_s = 0.5
 
@@ -301,10 +302,11 @@ write_table(
 
 # %%
 k = busiest_line(job) if executed_line is None else int(executed_line)
-emulated = motor_url.startswith("emulator://")
-with GrblMotor(motor_url, poll_interval_s=0.25) as motor:
+url = "emulator://?seed=1" if motor_url == "emulator" else motor_url
+emulated = url.startswith("emulator://")
+with GrblMotor(url, poll_interval_s=0.25) as motor:
     executed = run_job_line(job, first, k, motor, configure=emulated, poll_interval_s=status_poll_s)
-row = {"surface": label, "controller": "emulated GRBL 1.1h" if emulated else motor_url,
+row = {"surface": label, "controller": "emulated GRBL 1.1h" if emulated else url,
        **executed.summary(), "program_s": job.lines[k].program_s}  # fmt: skip
 write_table(
     pd.DataFrame([row]),
