@@ -477,7 +477,8 @@ def test_cli_report_refusal_is_one_line(committed, tmp_path, capsys):
     thesis = tmp_path / "thesis"
     thesis.mkdir()
     (thesis / "a.txt").write_text("keep")
-    assert cli.main(["report", "--build", str(committed), "--out", str(thesis)]) == 1
+    # a refused --out is a usage error (exit 2), not a failed build (1)
+    assert cli.main(["report", "--build", str(committed), "--out", str(thesis)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not made by the report" in err
     assert (thesis / "a.txt").read_text() == "keep"

@@ -193,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             try:
                 path = report.build_report(build=args.build, out=args.out)
+            except report.ReportOutRefused as exc:
+                print(f"error: {_one_line(exc)}", file=sys.stderr)
+                return EXIT_USAGE
             except report.ReportError as exc:
                 print(f"error: {_one_line(exc)}", file=sys.stderr)
                 return EXIT_FAILED

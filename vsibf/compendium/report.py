@@ -96,6 +96,10 @@ class ReportError(RuntimeError):
     """The report cannot be built (no executed notebooks, unreadable files, remote assets)."""
 
 
+class ReportOutRefused(ReportError):
+    """``--out`` names a folder the report may not write (a usage error: exit 2)."""
+
+
 @dataclass
 class Executed:
     """One executed notebook found for a manifest entry."""
@@ -149,30 +153,30 @@ def check_out(site: Path, roots: Iterable[Path], folders: Iterable[Path] = ()) -
 
     Raises
     ------
-    ReportError
+    ReportOutRefused
         Naming ``--out``, its value and what is allowed.
     """
     if site.is_symlink():
-        raise ReportError(f"--out {site}: a symbolic link; give a real folder")
+        raise ReportOutRefused(f"--out {site}: a symbolic link; give a real folder")
     site = site.resolve()
     folders = [f.resolve() for f in folders]
     for root in [*(r.resolve() for r in roots), *folders]:
         if site == root or root.is_relative_to(site):
-            raise ReportError(
+            raise ReportOutRefused(
                 f"--out {site}: is or holds an input of the report ({root}); give a new or "
                 "empty folder outside the run's inputs (e.g. the default build/report)"
             )
     for folder in folders:
         if site.is_relative_to(folder):
-            raise ReportError(
+            raise ReportOutRefused(
                 f"--out {site}: inside an input folder of the report ({folder}); give a new "
                 "or empty folder outside the run's inputs"
             )
     if site.exists():
         if not site.is_dir():
-            raise ReportError(f"--out {site}: is a file, not a folder")
+            raise ReportOutRefused(f"--out {site}: is a file, not a folder")
         if any(site.iterdir()) and not made_by_report(site):
-            raise ReportError(
+            raise ReportOutRefused(
                 f"--out {site}: not empty and not made by the report (no {MARKER} in it); "
                 "give a new or empty folder, the report never replaces other files"
             )
