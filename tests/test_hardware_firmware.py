@@ -89,6 +89,7 @@ def test_emulator_agrees_with_the_firmware_on_the_same_gcode(firmware_log):
     prog, log = firmware_log
     lines = _gcode(prog)
     with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        m.set_setting(1, 25)  # the firmware's board is fresh: GRBL's default $1
         m.move_to(prog.moves[0].x0_steps / SETTINGS[100])
         x0_mm = m.position_mm()
         m.status_log = []

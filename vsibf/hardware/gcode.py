@@ -270,7 +270,8 @@ def program_to_gcode(
     idle_lock_s : float
         ``$1`` in s (GRBL's default 25 ms; 0 for ``$1=255``): after a move the stepper ISR
         holds this long before the cycle stops, so each dwell between moves is that much
-        shorter.
+        shorter; between bursts (below) also the floor-rate step period after the last step
+        that the firmware takes to stop (measured with ``$1`` set; with 0 neither is allowed for).
     stair_step_mm : float
         A move slower than the firmware's floor (``MINIMUM_FEED_RATE``, AMASS's 30.52
         steps/s: GRBL would run it faster than planned), or whose ``G93`` chain would need a
@@ -311,6 +312,13 @@ def program_to_gcode(
     single_block = strict_flag("single_block", single_block)
     idle_lock_s = strict_real("idle_lock_s", idle_lock_s, unit="s", lo=0, hi=0.255)
     stair_step_mm = strict_real("stair_step_mm", stair_step_mm, unit="mm", lo=0, lo_open=True)
+    # What a stop costs before the next dwell counts: the ISR's last step period at the floor
+    # rate, then $1 (grbl-sim: 56 ms after the last step of a burst at $1=25; 25 + 32.8 ms
+    # modelled).  Where no dwell can absorb it (back-to-back moves), it is owed (debt_s) and
+    # made up by running the next G93 chains up to 15 % faster, or by later dwells.
+    tick_s = 1.0 / (floor_mm_s * spm) if idle_lock_s > 0 and compensate else 0.0
+    stop_s = idle_lock_s + tick_s
+    debt_s = 0.0
     burst_steps = max(1, round(stair_step_mm * steps_per_mm))
     lines = ["G90 G93"]
     mode = 93
@@ -326,26 +334,41 @@ def program_to_gcode(
                 m.distance_steps, m.v_cruise_steps_s, m.accel_steps_s2, m.decel_steps_s2
             )[0]
             peak_mm_s = float(peak_steps_s) / spm
-            late = idle_lock_s if (compensate and i > 0 and moved) else 0.0
+            late = stop_s if (compensate and i > 0 and moved) else 0.0
             slow = compensate and peak_mm_s < floor_mm_s * (1 + 1e-9)
+            # the dwell before this move (the rest owed, less the stop), and what stays owed
+            want = pending_s + saved_s - late
+            debt_after = debt_s + max(-want, 0.0)
+            want = max(want, 0.0)
+            absorbed = min(debt_after, want)
+            want, debt_after = want - absorbed, debt_after - absorbed
             chain: tuple[list[str], float] | None = None  # a G93 chain's lines and end (mm)
             if not slow and not (compensate and _at_120(m, spm, a_fw, single_block)):
                 # A G93 chain whose ramps cannot stay above the floor runs as a staircase.
-                trial: list[str] = []
-                try:
-                    end_mm = _multi_block_move(
-                        trial, program, m, i, direction, spm, x_prev, sample_dt_s,
-                        planner_blocks, compensate, floor_mm_s, accel_mm_s2, vmax,
-                        max_rate_mm_min, travel_mm,
-                    )  # fmt: skip
-                    chain = (trial, end_mm)
-                except _BelowFloor:
-                    slow = True
+                squeeze = min(debt_after, 0.15 * m.move_time_s) if compensate else 0.0
+                for sq in (squeeze, 0.0) if squeeze > 0 else (0.0,):
+                    trial: list[str] = []
+                    try:
+                        end_mm = _multi_block_move(
+                            trial, program, m, i, direction, spm, x_prev, sample_dt_s,
+                            planner_blocks, compensate, floor_mm_s, accel_mm_s2, vmax,
+                            max_rate_mm_min, travel_mm, sq,
+                        )  # fmt: skip
+                        chain = (trial, end_mm)
+                        debt_after -= sq
+                        break
+                    except _BelowFloor:
+                        slow = True
+                        break
+                    except ValueError:
+                        if sq == 0.0:
+                            raise
             if slow:
                 x_prev, pending_s = _staircase_move(
-                    lines, dwell, m, i, direction, spm, x_prev, pending_s, late,
-                    floor_mm_s, idle_lock_s, burst_steps, travel_mm,
+                    lines, dwell, m, i, direction, spm, x_prev, pending_s, late + debt_s,
+                    floor_mm_s, idle_lock_s, tick_s, burst_steps, travel_mm,
                 )  # fmt: skip
+                debt_s = 0.0  # the bursts' dwells took it up (or pending_s < 0 carries it)
                 mode, prev_dir, moved = 94, direction, True
                 hold = m.hold_s
                 if hold > 1e-6:
@@ -353,9 +376,10 @@ def program_to_gcode(
                     prev_dir = 0
                 continue
             if compensate or direction == prev_dir or pending_s > 0:
-                # after a move GRBL's dwell starts $1 (idle_lock_s) late: st_go_idle() holds
-                # the stepper ISR that long before the cycle stops
-                lines.append(dwell.line(max(pending_s + saved_s - late, 0.0)))
+                # after a move GRBL's dwell starts late: the ISR's last step period and $1
+                # (st_go_idle() holds the stepper ISR that long before the cycle stops)
+                lines.append(dwell.line(want))
+                debt_s = debt_after
             pending_s = 0.0
             prev_dir = direction
             if compensate and _at_120(m, spm, a_fw, single_block):
@@ -471,19 +495,21 @@ def _staircase_move(
     late_s: float,
     floor_mm_s: float,
     lock_s: float,
+    tick_s: float,
     burst_steps: int,
     travel_mm: tuple[float, float] | None,
 ) -> tuple[float, float]:
     """Append a slow move as bursts and dwells; its end position (mm) and the rest owed (s).
 
     The firmware's clock is modelled as measured on GRBL 1.1h (grbl-sim): a burst of ``n``
-    steps at the floor rate ``r`` stops ``(n + 1) / r`` after it starts, the cycle then holds
-    ``lock_s`` ($1) before the next ``G4`` counts, and each dwell's 50 ms rounding is carried
-    to the next one.
+    steps at the floor rate ``r`` stops ``n / r + tick_s`` after it starts (the ISR's last
+    step period), the cycle then holds ``lock_s`` ($1) before the next ``G4`` counts, and each
+    dwell's 50 ms rounding is carried to the next one.  The rest owed is counted from the
+    last step (the next dwell allows for the stop itself).
     """
     rate = floor_mm_s * spm  # steps/s of a block at the slowest speed
     feed = 60.0 * floor_mm_s
-    bursts = _staircase_bursts(m, direction, x_prev * spm, rate, lock_s + 1.0 / rate, burst_steps)
+    bursts = _staircase_bursts(m, direction, x_prev * spm, rate, lock_s + tick_s, burst_steps)
     end_fw = None  # modelled firmware time when the last burst's cycle stopped (before $1)
     pos = round(x_prev * spm)
     for start, target in bursts:
@@ -499,12 +525,12 @@ def _staircase_move(
         lines.append(dwell.line(want))
         actual = want + carry - dwell.carry_s  # the dwell the firmware runs (50 ms grid)
         lines.append(f"G94 G1 X{step_text(int(target), spm)} F{feed:.7g}")
-        end_fw = begin + actual + (abs(target - pos) + 1) / rate
+        end_fw = begin + actual + abs(target - pos) / rate + tick_s
         pos = target
     if end_fw is None:
         return x_prev, pending_s + m.move_time_s
-    # The next dwell subtracts $1 itself; the stop came one step period after the last step.
-    return pos / spm, (m.t0_s + m.move_time_s) - end_fw
+    # Counted from the last step: the next dwell subtracts the stop (step period and $1).
+    return pos / spm, (m.t0_s + m.move_time_s) - (end_fw - tick_s)
 
 
 def _multi_block_move(
@@ -523,8 +549,13 @@ def _multi_block_move(
     vmax: float,
     max_rate_mm_min: float | None,
     travel_mm: tuple[float, float] | None,
+    squeeze_s: float = 0.0,
 ) -> float:
-    """Append one move as G93 blocks (a timed position list); its end position, mm."""
+    """Append one move as G93 blocks (a timed position list); its end position, mm.
+
+    ``squeeze_s`` (s): finish that much sooner (every block proportionally shorter), to make
+    up time the firmware lost at earlier stops.
+    """
     # The slow end of each ramp is one block whose mean speed is above the floor; how
     # long it is decides whether GRBL's $120 transitions can meet every later sample.
     # Try a few lengths (and fewer, longer segments) and keep the closest plan.
@@ -542,6 +573,8 @@ def _multi_block_move(
                 floor_mm_s * spm,
                 factor,
             )
+            if squeeze_s > 0:
+                t = m.t0_s + (t - m.t0_s) * (1.0 - squeeze_s / m.move_time_s)
             x_mm = x_grid / spm
             L = np.abs(np.diff(x_mm))
             dts = np.diff(t)
