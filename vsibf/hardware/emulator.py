@@ -275,6 +275,20 @@ class MotionEngine:
         # into a run: wait at least MIN_EVENT_S so that advance() can finish it.
         return max(te, MIN_EVENT_S)
 
+    def stop_tick_s(self) -> float:
+        """The last step period of the stop just made, s: the ISR stops one period later.
+
+        The last block decelerates at its acceleration, so its last step comes at about
+        ``min(nominal, sqrt(2 a))`` steps/s, never below the floor (measured on grbl-sim for
+        a burst at the floor rate: 56 ms from the last step to the dwell with ``$1=25``).
+        """
+        b = getattr(self, "last_block", None)
+        if b is None:
+            return 1.0 / self.min_step_rate_hz
+        spm = b.steps_per_mm
+        v = min(b.nominal_mm_s * spm, math.sqrt(2.0 * b.accel_mm_s2 * spm))
+        return 1.0 / max(self.min_step_rate_hz, v)
+
     # -- the step generator's floor (AMASS) -------------------------------------------
     def _floor_mm_s(self) -> float:
         return self.min_step_rate_hz / self.blocks[0].steps_per_mm if self.blocks else 0.0
@@ -396,6 +410,7 @@ class MotionEngine:
             self.plant.apply_steps(end - self.steps, b.lost_fraction)
             self.steps = end
         self.blocks.popleft()
+        self.last_block = b
         self.block_start_steps = self.steps
         self.done_mm = 0.0
         if self.on_block_done is not None:
@@ -867,9 +882,7 @@ class Firmware:
             # a dwell starts 56 ms after the last step of a burst at 30.52 steps/s (modelled
             # 25 + 32.8 ms); with $1=255 (no lock) it was not measured and is not modelled.
             lock_ms = float(self.settings.get(1, 25.0))
-            lock_s = (
-                0.0 if lock_ms == 255 else lock_ms / 1000.0 + 1.0 / self.engine.min_step_rate_hz
-            )
+            lock_s = 0.0 if lock_ms == 255 else lock_ms / 1000.0 + self.engine.stop_tick_s()
             self.idle_lock_until = self.t + lock_s
         if self.state == "Hold" and eng.stopped() and not self.hold_complete:
             self.hold_complete = True

@@ -317,7 +317,20 @@ def program_to_gcode(
     # modelled).  Where no dwell can absorb it (back-to-back moves), it is owed (debt_s) and
     # made up by running the next G93 chains up to 15 % faster, or by later dwells.
     tick_s = 1.0 / (floor_mm_s * spm) if idle_lock_s > 0 and compensate else 0.0
-    stop_s = idle_lock_s + tick_s
+
+    def stop_tick(v_end_steps_s: float) -> float:
+        # The stop's last step period: a block ending at v decelerates at $120, so its last
+        # step comes at about min(v, sqrt(2 $120)) steps/s, never below the floor.
+        if not tick_s:
+            return 0.0
+        v = (
+            min(v_end_steps_s, math.sqrt(2.0 * a_fw * spm))
+            if math.isfinite(a_fw)
+            else v_end_steps_s
+        )
+        return 1.0 / max(floor_mm_s * spm, v)
+
+    prev_tick = tick_s  # the last stop's step period (s)
     debt_s = 0.0
     burst_steps = max(1, round(stair_step_mm * steps_per_mm))
     lines = ["G90 G93"]
@@ -334,7 +347,7 @@ def program_to_gcode(
                 m.distance_steps, m.v_cruise_steps_s, m.accel_steps_s2, m.decel_steps_s2
             )[0]
             peak_mm_s = float(peak_steps_s) / spm
-            late = stop_s if (compensate and i > 0 and moved) else 0.0
+            late = idle_lock_s + prev_tick if (compensate and i > 0 and moved) else 0.0
             slow = compensate and peak_mm_s < floor_mm_s * (1 + 1e-9)
             # the dwell before this move (the rest owed, less the stop), and what stays owed
             want = pending_s + saved_s - late
@@ -342,19 +355,20 @@ def program_to_gcode(
             want = max(want, 0.0)
             absorbed = min(debt_after, want)
             want, debt_after = want - absorbed, debt_after - absorbed
-            chain: tuple[list[str], float] | None = None  # a G93 chain's lines and end (mm)
+            # a G93 chain's lines, end (mm) and last block's speed (mm/s)
+            chain: tuple[list[str], float, float] | None = None
             if not slow and not (compensate and _at_120(m, spm, a_fw, single_block)):
                 # A G93 chain whose ramps cannot stay above the floor runs as a staircase.
                 squeeze = min(debt_after, 0.15 * m.move_time_s) if compensate else 0.0
                 for sq in (squeeze, 0.0) if squeeze > 0 else (0.0,):
                     trial: list[str] = []
                     try:
-                        end_mm = _multi_block_move(
+                        end_mm, c_last = _multi_block_move(
                             trial, program, m, i, direction, spm, x_prev, sample_dt_s,
                             planner_blocks, compensate, floor_mm_s, accel_mm_s2, vmax,
                             max_rate_mm_min, travel_mm, sq,
                         )  # fmt: skip
-                        chain = (trial, end_mm)
+                        chain = (trial, end_mm, c_last)
                         debt_after -= sq
                         break
                     except _BelowFloor:
@@ -369,7 +383,7 @@ def program_to_gcode(
                     floor_mm_s, idle_lock_s, tick_s, burst_steps, travel_mm,
                 )  # fmt: skip
                 debt_s = 0.0  # the bursts' dwells took it up (or pending_s < 0 carries it)
-                mode, prev_dir, moved = 94, direction, True
+                mode, prev_dir, moved, prev_tick = 94, direction, True, tick_s
                 hold = m.hold_s
                 if hold > 1e-6:
                     pending_s += hold
@@ -399,6 +413,7 @@ def program_to_gcode(
                         f"max_rate_mm_min={max_rate_mm_min!r} ($110)"
                     )
                 lines.append(f"G94 G1 X{step_text(int(x1), spm)} F{60.0 * peak_mm_s:.7g}")
+                prev_tick = stop_tick(float(peak_steps_s))
                 mode = 94
                 x_prev = x1_mm
                 pending_s = saved_s
@@ -411,6 +426,7 @@ def program_to_gcode(
                 assert chain is not None  # compiled above
                 lines.extend(chain[0])
                 x_prev = chain[1]
+                prev_tick = stop_tick(chain[2] * spm)
                 pending_s = saved_s
         hold = m.hold_s if m.distance_steps != 0 else m.duration_s
         if hold > 1e-6:
@@ -550,8 +566,8 @@ def _multi_block_move(
     max_rate_mm_min: float | None,
     travel_mm: tuple[float, float] | None,
     squeeze_s: float = 0.0,
-) -> float:
-    """Append one move as G93 blocks (a timed position list); its end position, mm.
+) -> tuple[float, float]:
+    """Append one move as G93 blocks; its end position (mm) and last block's speed (mm/s).
 
     ``squeeze_s`` (s): finish that much sooner (every block proportionally shorter), to make
     up time the firmware lost at earlier stops.
@@ -632,7 +648,7 @@ def _multi_block_move(
             )
     for nj, Lj, cj in zip(x_grid[1:], L, c):
         lines.append(f"G1 X{step_text(int(nj), spm)} F{60.0 * cj / Lj:.6g}")
-    return float(x_mm[-1])
+    return float(x_mm[-1]), float(c[-1])
 
 
 __all__ = [
