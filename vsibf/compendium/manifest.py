@@ -552,7 +552,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
-        est_minutes=2.6,
+        est_minutes=1.6,
         file_parameters={"surface_file": SURFACE_FILE},
     ),
     NotebookEntry(
