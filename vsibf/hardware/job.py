@@ -33,9 +33,14 @@ import numpy as np
 import pandas as pd
 
 from ..core.atomic import write_text
-from ..core.motion import MachineLimits, fastest_move, trapezoid_duration_s
+from ..core.motion import MachineLimits
 from ..core.validation import check_scalar
-from ..pipeline.process import DEFAULT_STEP_ACCEL_MM_S2, line_schedule, result_limits
+from ..pipeline.process import (
+    DEFAULT_STEP_ACCEL_MM_S2,
+    line_schedule,
+    process_time,
+    result_limits,
+)
 from .executed import ExecutedLine, executed_etching_time
 from .gcode import program_to_gcode
 from .numerics import GRBL_MAX_STEP_RATE_HZ, GRBL_MIN_STEP_RATE_HZ
@@ -237,8 +242,10 @@ def lab_job(
     limits = result_limits(result)
     settings = grbl_settings(limits)
     schedule = line_schedule(result)
+    changes = process_time(
+        result, step_speed_mm_s=step_speed_mm_s, step_accel_mm_s2=step_accel_mm_s2
+    ).change_s
     out = []
-    prev = None
     for ln in schedule:
         prog = getattr(ln.trajectory, "program", None)
         if prog is None or not prog.moves:
@@ -260,16 +267,8 @@ def lab_job(
             raise ValueError(
                 f"line {ln.order + 1} (programming {ln.programming}, line {ln.line}): {exc}"
             ) from exc
-        change = 0.0
-        if prev is not None:
-            # As vsibf.pipeline.process_time: the stage's step and the diaphragm's move at once.
-            speed = ln.v_scan_mm_s if step_speed_mm_s is None else float(step_speed_mm_s)
-            dist = float(np.linalg.norm(ln.start_mm - prev.end_mm))
-            t_step = float(trapezoid_duration_s(dist, speed, step_accel_mm_s2))
-            move = fastest_move(
-                0.0, 0.0, (ln.phi1_start_mm - prev.phi1_end_mm) / limits.mm_per_step, limits
-            )
-            change = max(t_step, float(move.move_time_s))
+        # the line change before it: the stage's step and the diaphragm's move at once
+        change = float(changes[ln.order - 1]) if ln.order else 0.0
         out.append(
             JobLine(
                 order=ln.order,
@@ -288,7 +287,6 @@ def lab_job(
                 gcode=tuple(gcode),
             )
         )
-        prev = ln
     spec = result.spec
     header = {
         "machine": {
