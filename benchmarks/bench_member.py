@@ -20,26 +20,13 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import concurrent.futures as cf  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
 from vsibf.judge import ensemble as en  # noqa: E402
+from vsibf.pipeline import InlineExecutor, improved_cases, paper_cases  # noqa: E402
 from vsibf.pipeline import case as f2  # noqa: E402
-from vsibf.pipeline import improved_cases, paper_cases  # noqa: E402
 from vsibf.pipeline.process import line_change_removal  # noqa: E402
-
-
-class SerialExecutor:
-    """Runs jobs in this process (the member's cost on one core)."""
-
-    def submit(self, fn, *args, **kwargs):
-        fut = cf.Future()
-        fut.set_result(fn(*args, **kwargs))
-        return fut
-
-    def shutdown(self, *a, **k):
-        pass
 
 
 def main() -> None:
@@ -63,7 +50,7 @@ def main() -> None:
     t0 = time.perf_counter()
     z = en.ensemble_surface(3, cl, family=args.family, **kw)
     t1 = time.perf_counter()
-    results = f2.run_cases(z, specs, settings, executor=SerialExecutor(), progress=False)
+    results = f2.run_cases(z, specs, settings, executor=InlineExecutor(), progress=False)
     t2 = time.perf_counter()
     for r in results:
         line_change_removal(r)

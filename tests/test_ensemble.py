@@ -12,7 +12,13 @@ from vsibf.core.paper import PAPER_TABLE2
 from vsibf.judge import ensemble as en
 from vsibf.judge.claims import CLAIM_COLUMNS, README_END, README_START, VERDICTS
 from vsibf.maps import pv, rms
-from vsibf.pipeline import PAPER_SURFACE, improved_cases, paper_cases, process_time
+from vsibf.pipeline import (
+    PAPER_SURFACE,
+    InlineExecutor,
+    improved_cases,
+    paper_cases,
+    process_time,
+)
 from vsibf.pipeline import case as f2
 
 pytestmark = pytest.mark.filterwarnings("ignore:target not reached")
@@ -21,18 +27,7 @@ SMALL = {"n_cells": 32, "length_mm": 96.0}
 SETTINGS = f2.FiguringSettings(max_iter=3, centre_size_mm=72.0)
 
 
-class SerialExecutor:
-    """A ``concurrent.futures`` stand-in that runs jobs in this process (fast, no pickling)."""
-
-    def submit(self, fn, *args, **kwargs):
-        import concurrent.futures as cf
-
-        fut = cf.Future()
-        fut.set_result(fn(*args, **kwargs))
-        return fut
-
-    def shutdown(self, *a, **k):
-        pass
+SerialExecutor = InlineExecutor  # runs jobs in this process (fast, no pickling)
 
 
 @pytest.fixture(scope="module")
@@ -380,3 +375,25 @@ def test_margin_time_table_over_the_surfaces():
     assert t.loc[15.0, "ratio_to_reference"] > 1.0  # case 3 (W = 12 mm) is slower than case 2
     with pytest.raises(ValueError, match="margins_mm"):
         en.margin_time_table([3], [16.0], c3, c2, SETTINGS, [-1.0], surface_kwargs=SMALL)
+
+
+def test_members_on_a_process_pool_match_the_inline_run(tmp_path):
+    """Whole members in worker processes give the rows of members run here, to the bit."""
+    import concurrent.futures as cf
+
+    specs = paper_cases(15.0)[1:2]
+    kw = {"surface_kwargs": SMALL, "progress": None}
+    inline = en.run_ensemble(
+        [3, 7],
+        [16.0],
+        specs,
+        SETTINGS,
+        log_path=tmp_path / "a.csv",
+        executor=SerialExecutor(),
+        **kw,
+    )
+    with cf.ProcessPoolExecutor(max_workers=2) as pool:
+        pooled = en.run_ensemble(
+            [3, 7], [16.0], specs, SETTINGS, log_path=tmp_path / "b.csv", executor=pool, **kw
+        )
+    pd.testing.assert_frame_equal(pooled, inline, check_exact=True)

@@ -9,6 +9,7 @@ aside with a counter; a corrupt log is a clear error that changes nothing.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -258,3 +259,56 @@ def test_symlinked_log_is_refused_and_its_target_untouched(tmp_path, fake, which
     with pytest.raises(en.EnsembleLogError, match="is a symbolic link"):
         _run(tmp_path / "rows.csv")
     assert victim.read_text() == "precious" and fake == []
+
+
+def test_members_on_a_pool_give_the_serial_rows(tmp_path, fake):
+    import concurrent.futures as cf
+
+    serial = _run(tmp_path / "serial.csv")
+    with cf.ThreadPoolExecutor(max_workers=2) as pool:
+        pooled = en.run_ensemble(
+            [3, 7],
+            [16.0, 24.0],
+            SPECS,
+            FakeSettings(),
+            log_path=tmp_path / "pool.csv",
+            executor=pool,
+            progress=None,
+        )
+    # The log holds members in the order they finished; the returned rows are sorted.
+    pd.testing.assert_frame_equal(pooled, serial)
+
+
+def test_a_failed_member_on_a_pool_keeps_the_finished_ones(tmp_path, fake, monkeypatch):
+    import concurrent.futures as cf
+
+    real = en.run_cases
+
+    def run_cases(z, specs, settings, **kw):
+        if len(fake) == 3:  # the third member to start fails
+            raise FloatingPointError("boom")
+        return real(z, specs, settings, **kw)
+
+    monkeypatch.setattr(en, "run_cases", run_cases)
+    log = tmp_path / "rows.csv"
+    with cf.ThreadPoolExecutor(max_workers=1) as pool:
+        with pytest.raises(en.EnsembleMemberError) as err:
+            en.run_ensemble(
+                [3, 7],
+                [16.0, 24.0],
+                SPECS,
+                FakeSettings(),
+                log_path=log,
+                executor=pool,
+                progress=None,
+            )
+    msg = str(err.value)
+    assert "seed 3" in msg and "24 mm" in msg and "FloatingPointError: boom" in msg
+    # The pool may start the fourth member before the failure is seen: the message counts
+    # what finished, and exactly those are logged; nothing else ran.
+    n = int(re.search(r"the (\d+) member\(s\) that finished", msg).group(1))
+    assert n in (2, 3) and str(log) in msg
+    assert len(_lines(log)) == 1 + n * len(CASES) and len(fake) == n + 1
+    monkeypatch.setattr(en, "run_cases", real)
+    rows = _run(log)
+    assert len(fake) == n + 1 + (4 - n) and len(rows) == 4 * len(CASES)

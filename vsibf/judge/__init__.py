@@ -5,12 +5,14 @@ head-to-head. Imports everything above, nothing of figures, hardware or compendi
 from .claims import build_claims, claims_by_surface, verdict_counts, verdict_flips
 from .ensemble import (
     EnsembleLogError,
+    EnsembleMemberError,
     best_matching,
     ensemble_surface,
     error_budget_table,
     margin_time_table,
     paper_consistency,
     run_ensemble,
+    run_member,
     same_surface_ratio,
     summarise,
 )
@@ -20,6 +22,7 @@ from .planner import PLAN_COLUMNS, PartPlan, candidate_specs, pareto_mask, plan_
 __all__ = [
     "COLUMNS",
     "EnsembleLogError",
+    "EnsembleMemberError",
     "PLAN_COLUMNS",
     "PartPlan",
     "best_matching",
@@ -34,6 +37,7 @@ __all__ = [
     "pareto_mask",
     "plan_part",
     "run_ensemble",
+    "run_member",
     "same_surface_ratio",
     "summarise",
     "variable_spot_rows",

@@ -26,6 +26,7 @@ ones Table 2 is judged on.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import json
 import math
 import os
@@ -54,6 +55,7 @@ from ..pipeline.case import (
     FiguringSettings,
     run_cases,
 )
+from ..pipeline.linejobs import InlineExecutor
 from ..pipeline.process import (
     DEFAULT_STEP_ACCEL_MM_S2,
     beam_on_metrics,
@@ -305,6 +307,68 @@ def complete_members(
     return {(str(f), float(c), int(s)) for (f, c, s), v in got.items() if want <= v}
 
 
+def run_member(
+    surface_family: str,
+    corr_length_mm: float,
+    seed: int,
+    specs: Sequence[CaseSpec],
+    settings: FiguringSettings,
+    surface_kwargs: dict,
+    line_executor=None,
+) -> list[dict]:
+    """One member's rows: its surface, every case (:func:`run_cases`), :func:`member_rows`.
+
+    ``line_executor`` runs the member's lines (default :class:`InlineExecutor`: in this
+    process, one after another, as a job of a pool of members).  Module level, so that a
+    process pool can pickle it.
+    """
+    z = ensemble_surface(seed, corr_length_mm, family=surface_family, **surface_kwargs)
+    lines = InlineExecutor() if line_executor is None else line_executor
+    results = run_cases(z, list(specs), settings, executor=lines, progress=False)
+    return member_rows(
+        results,
+        seed=seed,
+        corr_length_mm=corr_length_mm,
+        pv_method=z.attrs["pv_method"],
+        surface_family=surface_family,
+    )
+
+
+class EnsembleMemberError(RuntimeError):
+    """A member failed; the members that finished are in the log (a rerun resumes there)."""
+
+
+def _members_on(executor, todo, specs, settings, surface_kwargs, log, log_member) -> None:
+    """Whole members on ``executor``, each logged as it finishes (in completion order)."""
+    futures = {executor.submit(run_member, *m, specs, settings, surface_kwargs): m for m in todo}
+    done, failed = 0, None
+    try:
+        for fut in cf.as_completed(futures):
+            if fut.cancelled():
+                continue
+            exc = fut.exception()
+            if exc is not None:
+                if failed is None:
+                    failed = (futures[fut], exc)
+                    # Stop what has not started; what runs still finishes and is logged.
+                    for other in futures:
+                        other.cancel()
+                continue
+            done += 1
+            log_member(done, futures[fut], fut.result())
+    except KeyboardInterrupt:
+        for other in futures:
+            other.cancel()
+        raise
+    if failed is not None:
+        (f, c, s), exc = failed
+        raise EnsembleMemberError(
+            f"ensemble member {f} cl {c:g} mm seed {s} failed ({type(exc).__name__}: {exc}); "
+            f"the {done} member(s) that finished are in {log}, and a rerun with the same "
+            "parameters resumes from them"
+        ) from exc
+
+
 def run_ensemble(
     seeds: Sequence[int],
     corr_lengths_mm: Sequence[float],
@@ -383,21 +447,25 @@ def run_ensemble(
         partial -= have
         again = f" ({len(partial)} partial member(s) run again)" if partial else ""
         progress(f"resuming {log}: {len(have)} member(s) done, {len(todo)} to go{again}")
-    for k, (f, c, s) in enumerate(todo, 1):
-        z = ensemble_surface(s, c, family=f, **surface_kwargs)
-        results = run_cases(z, list(specs), settings, executor=executor, progress=False)
-        rows = member_rows(
-            results, seed=s, corr_length_mm=c, pv_method=z.attrs["pv_method"], surface_family=f
-        )
+
+    def log_member(k: int, member: tuple[str, float, int], rows: list[dict]) -> None:
         frame = pd.DataFrame(rows)
         header = not log.exists() or log.stat().st_size == 0
         with open(log, "a", encoding="utf-8") as fh:  # the write-as-you-go log
             frame.to_csv(fh, header=header, index=False, lineterminator="\n")
             fh.flush()
         if progress:
+            f, c, s = member
             c2 = {r["case"]: r["rms_centre_nm"] for r in rows}
             shown = ", ".join(f"{k2} {v:.3f}" for k2, v in c2.items())
             progress(f"[{k}/{len(todo)}] {f} cl {c:g} mm seed {s}: centre RMS {shown} nm")
+
+    if executor is None:
+        # Members here, one after another; each member's lines on run_cases' own pool.
+        for k, member in enumerate(todo, 1):
+            log_member(k, member, run_member(*member, specs, settings, surface_kwargs, None))
+    else:
+        _members_on(executor, todo, specs, settings, surface_kwargs, log, log_member)
     out = _read_log(log, meta_path)
     out["surface_family"] = out["surface_family"].fillna("gaussian")
     keep = out[

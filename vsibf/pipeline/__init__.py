@@ -14,7 +14,7 @@ from .case import (
 )
 from .casefiles import load_unit_maps, save_case_maps
 from .cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
-from .linejobs import default_executor
+from .linejobs import InlineExecutor, default_executor
 from .measured import (
     measured_maps,
     measured_table,
@@ -37,6 +37,7 @@ __all__ = [
     "CaseSpec",
     "DEFAULT_STEP_ACCEL_MM_S2",
     "FiguringSettings",
+    "InlineExecutor",
     "PAPER_SURFACE",
     "ScheduledLine",
     "TABLE2_COLUMNS",

@@ -196,6 +196,23 @@ def default_executor(max_workers: int | None = None) -> cf.Executor:
     return cf.ProcessPoolExecutor(max_workers=max_workers)
 
 
+class InlineExecutor(cf.Executor):
+    """Runs every job at once in the calling process (no pool, no pickling).
+
+    For work that is already one job of a pool: an ensemble member runs its lines here,
+    one after another, while the pool runs members side by side
+    (:func:`vsibf.judge.ensemble.run_ensemble`); and for tests.
+    """
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        fut: cf.Future = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # noqa: BLE001 - handed to the caller through the future
+            fut.set_exception(exc)
+        return fut
+
+
 class LineOptimizationError(RuntimeError):
     """A line's optimisation failed; finished lines were kept (see ``partial_path``)."""
 
@@ -286,6 +303,7 @@ def optimize_lines(
 
 
 __all__ = [
+    "InlineExecutor",
     "LineJob",
     "LineOptimizationError",
     "LineOptions",
