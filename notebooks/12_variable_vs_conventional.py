@@ -59,14 +59,13 @@ round_phi0_mm = 8.0
 workers = 0
 
 # %%
-import pandas as pd
 from IPython.display import display
 
-from vsibf.conventional import StageLimits, conventional_rows, spot_peak_rate_nm_s
+from vsibf.conventional import StageLimits
 from vsibf.core import NUDT_2025_MACHINE, PAPER_MACHINE, Machine, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.judge import fig16_vs_conventional
-from vsibf.judge import COLUMNS, ensemble_surface, median_verdicts, variable_spot_rows, verdicts
+from vsibf.judge import ensemble_surface, head_to_head, median_verdicts, verdicts
 from vsibf.pipeline import (
     PAPER_SURFACE,
     case_by_name,
@@ -126,27 +125,13 @@ if round_part:
         )
     )
 
-rows = []
 executor = default_executor(workers or None)
 try:
-    for label, z, sp, st in maps:
-        results = f2.run_cases(z, sp, st, executor=executor, progress=False)
-        for res in results:
-            rows += variable_spot_rows(res, stages, surface=label)
-        w = sp[0].width_mm  # the conventional spot: the variable-spot lines' width, fixed
-        rows += conventional_rows(
-            results[0].desired,
-            fwhm_mm=w,
-            peak_rate_nm_s=spot_peak_rate_nm_s(w, st.r_etch_nm_s, st.phi0_eff_mm),
-            stages=stages,
-            surface=label,
-            method=method,
-            dwell_floors_s=dwell_floors_s,
-            select="best",
-        )
+    table = head_to_head(
+        maps, stages, method=method, dwell_floors_s=dwell_floors_s, executor=executor
+    )
 finally:
     executor.shutdown()
-table = pd.DataFrame(rows)[list(COLUMNS)]
 write_table(table, "vs_conventional_2d", tables_dir, float_decimals=4)
 v = verdicts(table)
 write_table(v, "vs_conventional_2d_verdicts", tables_dir, float_decimals=4)

@@ -9,7 +9,14 @@ import pytest
 from test_ensemble import SMALL, SerialExecutor
 
 from vsibf.conventional import StageLimits
-from vsibf.judge import COLUMNS, ensemble_surface, median_verdicts, variable_spot_rows, verdicts
+from vsibf.judge import (
+    COLUMNS,
+    ensemble_surface,
+    head_to_head,
+    median_verdicts,
+    variable_spot_rows,
+    verdicts,
+)
 from vsibf.maps import rms
 from vsibf.pipeline import case as f2
 from vsibf.pipeline import paper_cases
@@ -90,3 +97,36 @@ def test_verdicts_pick_the_best_of_each_side():
     assert v.loc[2.0, "winner"] == "variable spot" and v.loc[2.0, "rms_ratio"] == 0.25
     assert v.loc[2.0, "time_ratio"] == pytest.approx(0.5)
     assert v.loc[200.0, "winner"] == "conventional" and v.loc[200.0, "rms_ratio"] == 2.0
+
+
+def _h2h_maps():
+    st = f2.FiguringSettings(max_iter=2, centre_size_mm=72.0)
+    sp = paper_cases(15.0)[1:2]
+    return [(f"s{seed}", ensemble_surface(seed, 16.0, **SMALL), sp, st) for seed in (3, 0)]
+
+
+def test_head_to_head_maps_on_a_process_pool_give_the_serial_rows():
+    """One map per worker: the same rows, to the bit, in the maps' order."""
+    import concurrent.futures as cf
+
+    warnings.simplefilter("ignore")
+    maps, stages = _h2h_maps(), [StageLimits(20.0, 2.0)]
+    here = head_to_head(maps, stages, dwell_floors_s=[0.0])
+    with cf.ProcessPoolExecutor(max_workers=2) as pool:
+        pooled = head_to_head(maps, stages, dwell_floors_s=[0.0], executor=pool)
+    pd.testing.assert_frame_equal(pooled, here, check_exact=True)
+    assert tuple(here.columns) == COLUMNS
+    assert list(dict.fromkeys(here["surface"])) == ["s3", "s0"]
+    assert {p.split(",")[0] for p in here["process"]} == {"variable spot", "conventional"}
+
+
+def test_a_failed_head_to_head_map_is_named():
+    maps = _h2h_maps()
+    label, z, sp, st = maps[1]
+    wide = [f2.CaseSpec("too wide", 2, 500.0, margin_mm=15.0)]
+    with pytest.raises(RuntimeError, match=r"map 's0' failed \(ValueError"):
+        head_to_head(
+            [maps[0][:1] + maps[0][1:], (label, z, wide, st)],
+            [StageLimits(20.0, 2.0)],
+            executor=SerialExecutor(),
+        )

@@ -599,7 +599,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             round_phi0_mm=_r(0, 1e3, "mm", lo_open=True),
             workers=WORKERS,
         ),
-        est_minutes=4.8,
+        est_minutes=2.2,
     ),
     NotebookEntry(
         name="13_claims_ledger",

@@ -16,7 +16,14 @@ from .ensemble import (
     same_surface_ratio,
     summarise,
 )
-from .headtohead import COLUMNS, median_verdicts, variable_spot_rows, verdicts
+from .headtohead import (
+    COLUMNS,
+    head_to_head,
+    median_verdicts,
+    surface_rows,
+    variable_spot_rows,
+    verdicts,
+)
 from .planner import PLAN_COLUMNS, PartPlan, candidate_specs, pareto_mask, plan_part
 
 __all__ = [
@@ -31,6 +38,7 @@ __all__ = [
     "claims_by_surface",
     "ensemble_surface",
     "error_budget_table",
+    "head_to_head",
     "margin_time_table",
     "median_verdicts",
     "paper_consistency",
@@ -40,6 +48,7 @@ __all__ = [
     "run_member",
     "same_surface_ratio",
     "summarise",
+    "surface_rows",
     "variable_spot_rows",
     "verdict_counts",
     "verdict_flips",

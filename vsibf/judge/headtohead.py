@@ -26,10 +26,12 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
+import xarray as xr
 
-from ..conventional.dwell2d import ROW_COLUMNS
+from ..conventional.dwell2d import ROW_COLUMNS, conventional_rows, spot_peak_rate_nm_s
 from ..maps.metrics import pv, rms
-from ..pipeline.case import CaseResult
+from ..pipeline.case import CaseResult, CaseSpec, FiguringSettings, run_cases
+from ..pipeline.linejobs import InlineExecutor
 from ..pipeline.process import line_change_removal, process_time
 from .ensemble import bootstrap_ci
 
@@ -77,6 +79,81 @@ def variable_spot_rows(
             }
         )
     return rows
+
+
+def surface_rows(
+    label: str,
+    surface: xr.DataArray,
+    specs: Sequence[CaseSpec],
+    settings: FiguringSettings,
+    stages: Sequence,
+    *,
+    method: str = "tikhonov",
+    dwell_floors_s: Sequence[float] = (0.0,),
+    line_executor=None,
+) -> list[dict]:
+    """Both processes on one map: the rows of every variable-spot case, then conventional's.
+
+    Variable spot: every spec of ``specs`` (:func:`vsibf.pipeline.case.run_cases`, lines on
+    ``line_executor``, default in this process), one row per stage
+    (:func:`variable_spot_rows`).  Conventional: the dwell map of the desired removal with a
+    fixed spot of the first spec's width (mm) and the peak rate (nm/s) that width gives on
+    ``settings``' machine, realised by every stage (:func:`vsibf.conventional.dwell2d.
+    conventional_rows` with ``method``, ``dwell_floors_s`` (s), ``select="best"``).  Module
+    level, so that a process pool can run one map per job (:func:`head_to_head`).
+    """
+    lines = InlineExecutor() if line_executor is None else line_executor
+    results = run_cases(surface, list(specs), settings, executor=lines, progress=False)
+    rows = []
+    for res in results:
+        rows += variable_spot_rows(res, stages, surface=label)
+    w = specs[0].width_mm  # the conventional spot: the variable-spot lines' width, fixed
+    rows += conventional_rows(
+        results[0].desired,
+        fwhm_mm=w,
+        peak_rate_nm_s=spot_peak_rate_nm_s(w, settings.r_etch_nm_s, settings.phi0_eff_mm),
+        stages=stages,
+        surface=label,
+        method=method,
+        dwell_floors_s=dwell_floors_s,
+        select="best",
+    )
+    return rows
+
+
+def head_to_head(
+    maps: Sequence[tuple[str, xr.DataArray, Sequence[CaseSpec], FiguringSettings]],
+    stages: Sequence,
+    *,
+    method: str = "tikhonov",
+    dwell_floors_s: Sequence[float] = (0.0,),
+    executor=None,
+) -> pd.DataFrame:
+    """:func:`surface_rows` of every ``(label, surface, specs, settings)`` map, in their order.
+
+    With ``executor`` each map is one job (its lines and its dwell solves in the worker):
+    a map's conventional side is one long serial computation, which a pool of lines would
+    leave to one core.  Without it the maps run here in turn.  A failed map raises a
+    ``RuntimeError`` naming it (the other maps' rows are not returned; nothing is written).
+    """
+    kw = {"method": method, "dwell_floors_s": list(dwell_floors_s)}
+    if executor is None:
+        jobs = [surface_rows(*m, stages, **kw) for m in maps]
+        return pd.DataFrame([r for rows in jobs for r in rows])[list(COLUMNS)]
+    futures = [executor.submit(surface_rows, *m, stages, **kw) for m in maps]
+    rows = []
+    try:
+        for m, fut in zip(maps, futures):
+            try:
+                rows += fut.result()
+            except Exception as exc:
+                raise RuntimeError(
+                    f"head-to-head map {m[0]!r} failed ({type(exc).__name__}: {exc})"
+                ) from exc
+    finally:
+        for fut in futures:
+            fut.cancel()
+    return pd.DataFrame(rows)[list(COLUMNS)]
 
 
 def verdicts(rows: pd.DataFrame) -> pd.DataFrame:
