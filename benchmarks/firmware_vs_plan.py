@@ -68,9 +68,7 @@ def main() -> None:
         lines = fw._gcode(prog)
         t0 = time.perf_counter()
         log = fw.run_on_firmware(exe, prog, work / name, timeout_s=4 * 3600)
-        answers = log.replies.split("Grbl 1.1h", 1)[1]
-        final_mm = float(answers.rsplit("MPos:", 1)[1].split(",")[0])
-        r = compare(log, prog, lines, final_steps=final_mm * SETTINGS[100])
+        r = compare(log, prog, lines, final_steps=log.final_mm * SETTINGS[100])
         spm = SETTINGS[100]
         print(
             f"{name:12s} {prog.t_end_s:8.1f} {r['rms_steps'] / spm:8.4f} "

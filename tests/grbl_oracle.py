@@ -6,8 +6,17 @@ of the firmware goes into the project: it is built in a scratch folder and every
 fresh board in its own folder (the simulator writes ``EEPROM.DAT`` into its working directory).
 
 The step log (``-s``) is the firmware's own record on its simulated AVR clock: ``SIM_TIME X, Y,
-Z, ...`` in steps, every 0.02 s of simulated time while a block runs.  Positions over that clock
-are what a board does, however slowly the simulator runs on the host.
+Z, ...`` in steps, every ``log_dt_s`` of simulated time while a block runs.  Positions over that
+clock are what a board does, however slowly the simulator runs on the host.
+
+Streaming: by default :func:`run` drives the simulator with vsibf's own driver
+(:class:`vsibf.hardware.GrblMotor`, character counting: GRBL's receive buffer is kept full, as
+a lab's host does), so what is measured is our driver and our G-code on the real firmware.
+``streaming="ok"`` uses ``../shared/oracles/grbl_sim_run.py`` instead, which sends a line only
+after the previous one's ``ok`` and reads each reply with a 0.1 s timeout: every line then
+waits about 0.1 s of host time (25-30 ms of the simulator's clock), and a line after a dwell
+starts that late (measured: 80 steps/s reversals separated by ``G4 P0`` repeat every
+518.8-540.1 ms that way, 527.1 ms every time with the driver).
 """
 
 from __future__ import annotations
@@ -18,6 +27,7 @@ import signal
 import subprocess
 import sys
 import tarfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -110,11 +120,13 @@ def _patch_sim_delays(path: Path) -> None:
 
 @dataclass(frozen=True)
 class StepLog:
-    """The firmware's step log: simulated time (s) and X position (steps), plus its replies."""
+    """The firmware's step log: simulated time (s) and X position (steps), its replies, and
+    the final position (mm) from its last status report."""
 
     t_s: np.ndarray
     x_steps: np.ndarray
     replies: str
+    final_mm: float
 
     def first_step_s(self) -> float:
         """Simulated time (s) of the first logged sample away from the start (0 steps)."""
@@ -153,13 +165,71 @@ def run(
     settings: dict[int, float],
     start_mm: float = 0.0,
     timeout_s: float = 1800.0,
+    streaming: str = "driver",
+    log_dt_s: float = 0.005,
 ) -> StepLog:
     """Boot a fresh board in ``workdir``, set ``settings``, stream ``lines``, return its step log.
 
     The axis starts at machine position 0; ``G92 X<start_mm>`` makes that the program's start
     so no positioning move runs first (the step log counts from 0 steps = ``start_mm``).
+    ``streaming``: ``"driver"`` (:class:`vsibf.hardware.GrblMotor`) or ``"ok"`` (the shared
+    send-and-wait script, whose step log is every 0.02 s); see the module docstring.
     """
     workdir.mkdir(parents=True, exist_ok=True)
+    if streaming == "ok":
+        return _run_ok_waiting(exe, lines, workdir, settings, start_mm, timeout_s)
+    if streaming != "driver":
+        raise ValueError(f"streaming must be 'driver' or 'ok', got {streaming!r}")
+    import warnings
+
+    import vsibf.hardware as hw
+
+    out = workdir / "out"
+    out.mkdir(exist_ok=True)
+    link = out / "tty"
+    sim = (
+        f"taskset -c 0 stdbuf -i0 -o0 {exe.resolve()} -n -t 1 -s {out.resolve()}/step.out "
+        f"-r {log_dt_s:g} -b /dev/null"
+    )
+    # Its own session, so that the end of the run stops socat and the simulator together.
+    proc = subprocess.Popen(
+        ["socat", f"PTY,raw,link={link},echo=0", f"EXEC:'{sim}',pty,raw,echo=0"],
+        cwd=out,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        for _ in range(400):
+            if link.exists():
+                break
+            time.sleep(0.05)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", hw.GrblSettingsRestored)  # a fresh board: error:7
+            # The simulator runs 3-20x slower than real time: timeouts in host seconds are long.
+            motor = hw.GrblMotor(
+                str(link),
+                timeout_s=120.0,
+                startup_timeout_s=60.0,
+                poll_interval_s=0.5,
+                travel_mm=(-1e4, 1e4),
+            )
+        with motor as m:
+            for n, v in settings.items():
+                m.set_setting(n, v)
+            m.stream([f"G92 X{start_mm:.4f}"], timeout_s=120.0)
+            m.wait_until_idle(120.0)
+            m.stream(list(lines), timeout_s=timeout_s)
+            final_mm = float(m.wait_until_idle(timeout_s).x_mm)
+            replies = "\n".join([*m.boot_output, *m.messages])
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)
+    t, x = read_step_log(out / "step.out")
+    return StepLog(t, x, replies, final_mm)
+
+
+def _run_ok_waiting(exe, lines, workdir, settings, start_mm, timeout_s) -> StepLog:
     prog = [f"${n}={v:g}" for n, v in settings.items()] + [f"G92 X{start_mm:.4f}", *lines]
     nc = workdir / "program.nc"
     nc.write_text("\n".join(prog) + "\n")
@@ -182,7 +252,11 @@ def run(
         raise RuntimeError(f"{RUNNER.name} failed ({proc.returncode}): {err.decode()[-500:]}")
     t, x = read_step_log(out / "step.out")
     replies = (out / "replies.txt").read_text(errors="replace")
-    return StepLog(t, x, replies)
+    answers = replies.split("Grbl 1.1h", 1)[-1]
+    if "error" in answers or "ALARM" in answers:
+        raise RuntimeError(f"the firmware refused a line: {answers[-500:]}")
+    final_mm = float(answers.rsplit("MPos:", 1)[1].split(",")[0])
+    return StepLog(t, x, replies, final_mm)
 
 
 def compare(

@@ -74,10 +74,9 @@ def firmware_log(firmware, tmp_path_factory):
 
 def test_firmware_follows_the_plan(firmware_log):
     prog, log = firmware_log
-    answers = log.replies.split("Grbl 1.1h", 1)[1]  # after the boot (a blank EEPROM: error:7)
-    assert "error" not in answers and "ALARM" not in answers
-    # the final status report (the step log stops with the last block, a few steps early)
-    final_mm = float(answers.rsplit("MPos:", 1)[1].split(",")[0])
+    # the final status report (the step log stops with the last block, a few steps early);
+    # a refused line or an alarm would have raised in the driver
+    final_mm = log.final_mm
     assert final_mm * SETTINGS[100] == pytest.approx(prog.moves[-1].x1_steps - 10000, abs=1e-6)
     r = compare(log, prog, _gcode(prog), final_steps=final_mm * SETTINGS[100])
     print(f"firmware vs plan: {r}")
@@ -138,12 +137,50 @@ def test_firmware_follows_a_plan_slower_than_it_can_step(slow_log):
     prog, log = slow_log
     lines = _gcode(prog)
     assert sum(ln.startswith("G94 G1") for ln in lines) == 3  # 0.1 mm bursts, not slow blocks
-    answers = log.replies.split("Grbl 1.1h", 1)[1]
-    assert "error" not in answers and "ALARM" not in answers
-    final_mm = float(answers.rsplit("MPos:", 1)[1].split(",")[0])
+    final_mm = log.final_mm
     assert final_mm * SETTINGS[100] == pytest.approx(prog.moves[-1].x1_steps - 10000, abs=1e-6)
     r = compare(log, prog, lines, final_steps=final_mm * SETTINGS[100])
     print(f"firmware vs plan (bursts): {r}")
     assert r["rms_steps"] / SETTINGS[100] < 0.05  # mm
     assert r["max_steps"] / SETTINGS[100] < 0.15  # mm
     assert abs(r["lag_s"]) < 0.5
+
+
+def _chain_starts(t: np.ndarray, x: np.ndarray, rest_s: float = 0.02) -> np.ndarray:
+    """Times (s) of the first step after each rest longer than ``rest_s``."""
+    moved = np.flatnonzero(np.diff(x) != 0)
+    starts = [t[moved[0] + 1]]
+    for a, b in zip(moved[:-1], moved[1:]):
+        if t[b + 1] - t[a + 1] > rest_s:
+            starts.append(t[b + 1])
+    return np.array(starts)
+
+
+def test_a_stop_costs_the_emulator_what_it_costs_the_firmware(firmware, tmp_path):
+    """Reversals separated by ``G4 P0`` (synchronised stops): the same period on both.
+
+    40 steps at 80 steps/s (0.5 s) then a stop, eight times, on the stand-in's gear
+    ($100=400, $120=422 mm/s^2, so the ramps take no time).  The firmware repeats every
+    527.1 ms (0.5 s + $1's 25 ms + 2.1 ms to start the next block); the emulator modelled
+    a further step period (12.5 ms) until the stop was measured this way.
+    """
+    settings = {1: 25, 100: 400.0, 110: 3800.0, 120: 422.2222222222222}
+    lines = ["G90 G93"]
+    for i in range(8):
+        lines += [f"G1 X{0.1 if i % 2 == 0 else 0.0:.3f} F120", "G4 P0"]
+    lines.append("G94")
+    log = run(firmware, lines, tmp_path / "fw", settings=settings, timeout_s=600.0)
+    fw = np.diff(_chain_starts(log.t_s, log.x_steps))[1:]  # the first start is from boot
+    assert fw.size == 6 and np.ptp(fw) < 0.001
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        for n, v in settings.items():
+            m.set_setting(n, v)
+        m.status_log = []
+        m.poll_interval_s = 0.001
+        m.stream(lines, timeout_s=100)
+        m.wait_until_idle(60)
+        t = np.array([s.t_s for s in m.status_log])
+        x = np.array([s.x_mm for s in m.status_log]) * settings[100]
+    emu = np.diff(_chain_starts(t, x))[1:]
+    print(f"period: firmware {1e3 * fw.mean():.1f} ms, emulator {1e3 * emu.mean():.1f} ms")
+    assert abs(emu.mean() - fw.mean()) < 0.003

@@ -60,6 +60,7 @@ from .numerics import (
     GRBL_MAX_STEP_RATE_HZ,
     GRBL_MIN_FEED_MM_MIN,
     GRBL_MIN_STEP_RATE_HZ,
+    GRBL_RESTART_S,
     grbl_dwell_s,
     mpos_text,
     print_float,
@@ -275,20 +276,6 @@ class MotionEngine:
         # into a run: wait at least MIN_EVENT_S so that advance() can finish it.
         return max(te, MIN_EVENT_S)
 
-    def stop_tick_s(self) -> float:
-        """The last step period of the stop just made, s: the ISR stops one period later.
-
-        The last block decelerates at its acceleration, so its last step comes at about
-        ``min(nominal, sqrt(2 a))`` steps/s, never below the floor (measured on grbl-sim for
-        a burst at the floor rate: 56 ms from the last step to the dwell with ``$1=25``).
-        """
-        b = getattr(self, "last_block", None)
-        if b is None:
-            return 1.0 / self.min_step_rate_hz
-        spm = b.steps_per_mm
-        v = min(b.nominal_mm_s * spm, math.sqrt(2.0 * b.accel_mm_s2 * spm))
-        return 1.0 / max(self.min_step_rate_hz, v)
-
     # -- the step generator's floor (AMASS) -------------------------------------------
     def _floor_mm_s(self) -> float:
         return self.min_step_rate_hz / self.blocks[0].steps_per_mm if self.blocks else 0.0
@@ -410,7 +397,6 @@ class MotionEngine:
             self.plant.apply_steps(end - self.steps, b.lost_fraction)
             self.steps = end
         self.blocks.popleft()
-        self.last_block = b
         self.block_start_steps = self.steps
         self.done_mm = 0.0
         if self.on_block_done is not None:
@@ -875,14 +861,12 @@ class Firmware:
         eng = self.engine
         if self.state in ("Run", "Jog") and eng.empty():
             self.state = "Idle"
-            # st_go_idle(): the stepper ISR holds the motor locked for $1 ms (unless $1=255)
-            # before the cycle stops, so what waits for the stop (a dwell) starts that late
-            # after the ISR finds the buffer empty, one step period after the last step (at
-            # the floor rate a stop ends with).  Measured on GRBL 1.1h's grbl-sim with $1=25:
-            # a dwell starts 56 ms after the last step of a burst at 30.52 steps/s (modelled
-            # 25 + 32.8 ms); with $1=255 (no lock) it was not measured and is not modelled.
+            # st_go_idle(): as the last segment ends the stepper ISR holds the motor locked
+            # for $1 ms (unless $1=255) before the cycle stops, so what waits for the stop (a
+            # dwell, the next line) starts that late, and the next block a little later still
+            # (GRBL_RESTART_S: parsing and planning it; measured on grbl-sim).
             lock_ms = float(self.settings.get(1, 25.0))
-            lock_s = 0.0 if lock_ms == 255 else lock_ms / 1000.0 + self.engine.stop_tick_s()
+            lock_s = (0.0 if lock_ms == 255 else lock_ms / 1000.0) + GRBL_RESTART_S
             self.idle_lock_until = self.t + lock_s
         if self.state == "Hold" and eng.stopped() and not self.hold_complete:
             self.hold_complete = True

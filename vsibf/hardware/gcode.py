@@ -23,6 +23,7 @@ from ..core.validation import strict_flag, strict_integer, strict_pair, strict_r
 from .numerics import (
     GRBL_DWELL_STEP_S,
     GRBL_MIN_STEP_RATE_HZ,
+    GRBL_RESTART_S,
     grbl_min_speed_mm_s,
     step_text,
 )
@@ -155,11 +156,14 @@ def _sample_move(
     cap: int,
     floor_steps_s: float = 0.0,
     slow_factor: float = 1.02,
+    chord_steps: float = math.inf,
 ) -> tuple[np.ndarray, list[str], np.ndarray]:
     """Step-grid samples of one move: positions (steps), segment kinds, times (s).
 
-    Sampled at its phase boundaries and every ``sample_dt_s`` inside the ramps, at most
-    ``cap`` segments per ramp; the times come from the move's own law at the rounded steps.
+    Sampled at its phase boundaries and inside the ramps every ``sample_dt_s``, or more
+    often where a ramp at ``a`` steps/s^2 would leave its chord more than ``chord_steps``
+    off the parabola (``a h^2 / 8``), at most ``cap`` segments per ramp; the times come from
+    the move's own law at the rounded steps.
     """
     bounds = [
         m.t0_s,
@@ -181,7 +185,8 @@ def _sample_move(
         a = m.accel_steps_s2 if kind == "acc" else m.decel_steps_s2
         slow = min(dur, slow_factor * 2.0 * floor_steps_s / a) if floor_steps_s > 0 else 0.0
         fast = dur - slow
-        n = min(max(1, math.ceil(fast / sample_dt_s - 1e-9)), max(cap - 1, 1)) if fast > 1e-9 else 0
+        h = min(sample_dt_s, math.sqrt(8.0 * chord_steps / a)) if a > 0 else sample_dt_s
+        n = min(max(1, math.ceil(fast / h - 1e-9)), max(cap - 1, 1)) if fast > 1e-9 else 0
         inner = list(dur * np.arange(1, n + 1) / max(n, 1) * (fast / dur)) if n else []
         if kind == "acc":
             rel = ([slow] if slow > 1e-9 else []) + [slow + u for u in inner]
@@ -220,6 +225,7 @@ def program_to_gcode(
     single_block: bool = True,
     idle_lock_s: float = 0.025,
     stair_step_mm: float = 0.1,
+    chord_mm: float = 0.02,
 ) -> list[str]:
     """G-code streaming a trapezoid chain as a timed position list (G93 inverse time).
 
@@ -249,7 +255,8 @@ def program_to_gcode(
     steps_per_mm : float
         ``$100``, steps/mm (positions are sent in mm = steps / ``steps_per_mm``).
     sample_dt_s : float
-        Longest segment inside a ramp, s.  A ramp is split into at most
+        Longest segment inside a ramp, s (shorter where ``chord_mm`` asks).  A ramp is split
+        into at most
         ``planner_blocks - 2`` segments, so that GRBL, which plans only ``planner_blocks``
         lines ahead and must be able to stop within them, always sees the whole of the
         deceleration that follows; a ``ValueError`` says so if the look-ahead would
@@ -269,9 +276,9 @@ def program_to_gcode(
         trapezoid, exact on the firmware) rather than as ``G93`` blocks.
     idle_lock_s : float
         ``$1`` in s (GRBL's default 25 ms; 0 for ``$1=255``): after a move the stepper ISR
-        holds this long before the cycle stops, so each dwell between moves is that much
-        shorter; between bursts (below) also the floor-rate step period after the last step
-        that the firmware takes to stop (measured with ``$1`` set; with 0 neither is allowed for).
+        holds this long before the cycle stops, so each dwell between moves (and between
+        bursts, below) is that much shorter, and shorter again by the next block's start
+        (:data:`vsibf.hardware.numerics.GRBL_RESTART_S`, measured).
     stair_step_mm : float
         A move slower than the firmware's floor (``MINIMUM_FEED_RATE``, AMASS's 30.52
         steps/s: GRBL would run it faster than planned), or whose ``G93`` chain would need a
@@ -280,6 +287,11 @@ def program_to_gcode(
         floor rate, each centred on the plan's time at its middle step, with ``G4`` dwells
         between them.  The axis stays within half a burst of the plan (0.05 mm by default,
         about 0.03 mm RMS) with few lines, so the per-burst timing residue stays small.
+    chord_mm : float
+        Largest gap (mm) between a ramp's parabola and the straight segments that sample it
+        (``a h^2 / 8`` for segments of ``h`` s at ``a``): fast ramps get shorter segments
+        than ``sample_dt_s`` (0.02 mm by default, a seventh of the 0.15 mm the executed
+        motion may be off the plan).
 
     Returns
     -------
@@ -312,25 +324,13 @@ def program_to_gcode(
     single_block = strict_flag("single_block", single_block)
     idle_lock_s = strict_real("idle_lock_s", idle_lock_s, unit="s", lo=0, hi=0.255)
     stair_step_mm = strict_real("stair_step_mm", stair_step_mm, unit="mm", lo=0, lo_open=True)
-    # What a stop costs before the next dwell counts: the ISR's last step period at the floor
-    # rate, then $1 (grbl-sim: 56 ms after the last step of a burst at $1=25; 25 + 32.8 ms
-    # modelled).  Where no dwell can absorb it (back-to-back moves), it is owed (debt_s) and
-    # made up by running the next G93 chains up to 15 % faster, or by later dwells.
-    tick_s = 1.0 / (floor_mm_s * spm) if idle_lock_s > 0 and compensate else 0.0
-
-    def stop_tick(v_end_steps_s: float) -> float:
-        # The stop's last step period: a block ending at v decelerates at $120, so its last
-        # step comes at about min(v, sqrt(2 $120)) steps/s, never below the floor.
-        if not tick_s:
-            return 0.0
-        v = (
-            min(v_end_steps_s, math.sqrt(2.0 * a_fw * spm))
-            if math.isfinite(a_fw)
-            else v_end_steps_s
-        )
-        return 1.0 / max(floor_mm_s * spm, v)
-
-    prev_tick = tick_s  # the last stop's step period (s)
+    chord_mm = strict_real("chord_mm", chord_mm, unit="mm", lo=0, lo_open=True)
+    # What a stop costs beyond the blocks' own time: $1 (the stepper ISR holds it as the last
+    # segment ends) and the next block's parsing and planning (GRBL_RESTART_S; measured on
+    # grbl-sim streamed by GrblMotor).  Where no dwell can absorb it (back-to-back moves),
+    # it is owed (debt_s) and made up by running the next G93 chains up to 15 % faster, or by
+    # later dwells.
+    stop_s = idle_lock_s + GRBL_RESTART_S if compensate else 0.0
     debt_s = 0.0
     burst_steps = max(1, round(stair_step_mm * steps_per_mm))
     lines = ["G90 G93"]
@@ -347,7 +347,7 @@ def program_to_gcode(
                 m.distance_steps, m.v_cruise_steps_s, m.accel_steps_s2, m.decel_steps_s2
             )[0]
             peak_mm_s = float(peak_steps_s) / spm
-            late = idle_lock_s + prev_tick if (compensate and i > 0 and moved) else 0.0
+            late = stop_s if (compensate and i > 0 and moved) else 0.0
             slow = compensate and peak_mm_s < floor_mm_s * (1 + 1e-9)
             # the dwell before this move (the rest owed, less the stop), and what stays owed
             want = pending_s + saved_s - late
@@ -366,7 +366,7 @@ def program_to_gcode(
                         end_mm, c_last = _multi_block_move(
                             trial, program, m, i, direction, spm, x_prev, sample_dt_s,
                             planner_blocks, compensate, floor_mm_s, accel_mm_s2, vmax,
-                            max_rate_mm_min, travel_mm, sq,
+                            max_rate_mm_min, travel_mm, sq, chord_mm * spm,
                         )  # fmt: skip
                         chain = (trial, end_mm, c_last)
                         debt_after -= sq
@@ -380,18 +380,18 @@ def program_to_gcode(
             if slow:
                 x_prev, pending_s = _staircase_move(
                     lines, dwell, m, i, direction, spm, x_prev, pending_s, late + debt_s,
-                    floor_mm_s, idle_lock_s, tick_s, burst_steps, travel_mm,
+                    floor_mm_s, stop_s, burst_steps, travel_mm,
                 )  # fmt: skip
                 debt_s = 0.0  # the bursts' dwells took it up (or pending_s < 0 carries it)
-                mode, prev_dir, moved, prev_tick = 94, direction, True, tick_s
+                mode, prev_dir, moved = 94, direction, True
                 hold = m.hold_s
                 if hold > 1e-6:
                     pending_s += hold
                     prev_dir = 0
                 continue
             if compensate or direction == prev_dir or pending_s > 0:
-                # after a move GRBL's dwell starts late: the ISR's last step period and $1
-                # (st_go_idle() holds the stepper ISR that long before the cycle stops)
+                # after a move GRBL's dwell starts late by $1 (st_go_idle() holds the
+                # stepper ISR that long before the cycle stops), the next block by its start
                 lines.append(dwell.line(want))
                 debt_s = debt_after
             pending_s = 0.0
@@ -413,7 +413,6 @@ def program_to_gcode(
                         f"max_rate_mm_min={max_rate_mm_min!r} ($110)"
                     )
                 lines.append(f"G94 G1 X{step_text(int(x1), spm)} F{60.0 * peak_mm_s:.7g}")
-                prev_tick = stop_tick(float(peak_steps_s))
                 mode = 94
                 x_prev = x1_mm
                 pending_s = saved_s
@@ -426,7 +425,6 @@ def program_to_gcode(
                 assert chain is not None  # compiled above
                 lines.extend(chain[0])
                 x_prev = chain[1]
-                prev_tick = stop_tick(chain[2] * spm)
                 pending_s = saved_s
         hold = m.hold_s if m.distance_steps != 0 else m.duration_s
         if hold > 1e-6:
@@ -455,8 +453,8 @@ def _staircase_bursts(
     GRBL cannot step slower than ``rate_steps_s`` (AMASS's 30.52 steps/s, or
     ``MINIMUM_FEED_RATE``), so a slower move runs as bursts at that rate with dwells between
     them: ``n`` steps every ``n / v`` s at the local planned speed ``v``.  A burst's ``k``-th
-    step comes ``k / rate`` after its start and the cycle stops one step period after its
-    last step, then holds ``$1``: ``overhead_s`` (s) in all.  Each burst is centred on the
+    step comes ``k / rate`` after its start; the cycle stops as it ends, holds ``$1`` and the
+    next block starts a little later: ``overhead_s`` (s) for the stop.  Each burst is centred on the
     plan's time at its middle step, so the axis leads the plan by at most ``n / 2`` steps
     before and lags as much after; the last burst ends with the move (it lags by at most
     ``n`` steps).  ``n = burst_steps``, or more where the plan is too fast
@@ -510,22 +508,21 @@ def _staircase_move(
     pending_s: float,
     late_s: float,
     floor_mm_s: float,
-    lock_s: float,
-    tick_s: float,
+    stop_s: float,
     burst_steps: int,
     travel_mm: tuple[float, float] | None,
 ) -> tuple[float, float]:
     """Append a slow move as bursts and dwells; its end position (mm) and the rest owed (s).
 
     The firmware's clock is modelled as measured on GRBL 1.1h (grbl-sim): a burst of ``n``
-    steps at the floor rate ``r`` stops ``n / r + tick_s`` after it starts (the ISR's last
-    step period), the cycle then holds ``lock_s`` ($1) before the next ``G4`` counts, and each
-    dwell's 50 ms rounding is carried to the next one.  The rest owed is counted from the
-    last step (the next dwell allows for the stop itself).
+    steps at the floor rate ``r`` lasts ``n / r``, the stop then costs ``stop_s`` ($1 and the
+    next block's start) before the next ``G4`` counts, and each dwell's 50 ms rounding is
+    carried to the next one.  The rest owed is counted from the burst's end (the next dwell
+    allows for the stop itself).
     """
     rate = floor_mm_s * spm  # steps/s of a block at the slowest speed
     feed = 60.0 * floor_mm_s
-    bursts = _staircase_bursts(m, direction, x_prev * spm, rate, lock_s + tick_s, burst_steps)
+    bursts = _staircase_bursts(m, direction, x_prev * spm, rate, stop_s, burst_steps)
     end_fw = None  # modelled firmware time when the last burst's cycle stopped (before $1)
     pos = round(x_prev * spm)
     for start, target in bursts:
@@ -535,18 +532,18 @@ def _staircase_move(
         if end_fw is None:  # from the move's start, where the rest owed ends
             begin = m.t0_s - pending_s + late_s
         else:
-            begin = end_fw + lock_s
+            begin = end_fw + stop_s
         want = max(start - begin, 0.0)
         carry = dwell.carry_s
         lines.append(dwell.line(want))
         actual = want + carry - dwell.carry_s  # the dwell the firmware runs (50 ms grid)
         lines.append(f"G94 G1 X{step_text(int(target), spm)} F{feed:.7g}")
-        end_fw = begin + actual + abs(target - pos) / rate + tick_s
+        end_fw = begin + actual + abs(target - pos) / rate
         pos = target
     if end_fw is None:
         return x_prev, pending_s + m.move_time_s
-    # Counted from the last step: the next dwell subtracts the stop (step period and $1).
-    return pos / spm, (m.t0_s + m.move_time_s) - (end_fw - tick_s)
+    # Counted from the burst's end: the next dwell subtracts the stop ($1 and the restart).
+    return pos / spm, (m.t0_s + m.move_time_s) - end_fw
 
 
 def _multi_block_move(
@@ -566,11 +563,12 @@ def _multi_block_move(
     max_rate_mm_min: float | None,
     travel_mm: tuple[float, float] | None,
     squeeze_s: float = 0.0,
+    chord_steps: float = math.inf,
 ) -> tuple[float, float]:
     """Append one move as G93 blocks; its end position (mm) and last block's speed (mm/s).
 
     ``squeeze_s`` (s): finish that much sooner (every block proportionally shorter), to make
-    up time the firmware lost at earlier stops.
+    up time the firmware lost at earlier stops; ``chord_steps``: see :func:`_sample_move`.
     """
     # The slow end of each ramp is one block whose mean speed is above the floor; how
     # long it is decides whether GRBL's $120 transitions can meet every later sample.
@@ -588,6 +586,7 @@ def _multi_block_move(
                 cap,
                 floor_mm_s * spm,
                 factor,
+                chord_steps,
             )
             if squeeze_s > 0:
                 t = m.t0_s + (t - m.t0_s) * (1.0 - squeeze_s / m.move_time_s)

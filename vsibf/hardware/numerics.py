@@ -217,6 +217,7 @@ __all__ = [
     "GRBL_F_CPU_HZ",
     "GRBL_MIN_FEED_MM_MIN",
     "GRBL_MIN_STEP_RATE_HZ",
+    "GRBL_RESTART_S",
     "decimal_text",
     "grbl_dwell_s",
     "grbl_min_speed_mm_s",
@@ -249,6 +250,13 @@ GRBL_MAX_STEP_RATE_HZ = 30000.0
 GRBL_MIN_FEED_MM_MIN = 1.0
 #: ``DWELL_TIME_STEP`` (config.h), s: ``G4 P<s>`` waits ``ceil(s / 0.05)`` steps of 50 ms.
 GRBL_DWELL_STEP_S = 0.05
+#: What a synchronised stop costs beyond ``$1`` (s): the stepper ISR stops as the last segment
+#: ends (no step period after it: AMASS steps at the half count, stepper.c), holds ``$1`` ms in
+#: ``st_go_idle``, and the next line is parsed and planned before its block starts.  Measured
+#: on GRBL 1.1h (grbl-sim, streamed by :class:`vsibf.hardware.GrblMotor`, character counting):
+#: block-to-block intervals exceed the blocks' own time plus ``$1`` by 2.1-2.4 ms with
+#: ``$1=25`` (30.5, 80 and 300 steps/s) and 2.5-3.9 ms with ``$1=255`` or ``0``.
+GRBL_RESTART_S = 0.0025
 
 
 def decimal_text(x: float, decimals: int = 4) -> str:
