@@ -159,8 +159,7 @@ for family in surface_families:
 budget = error_budget_table(rows, seed=reference_seed, corr_length_mm=reference_corr_length_mm)
 write_table(budget, "error_budget", tables_dir, float_decimals=3)
 save_figure(fig14_error_budget(budget), "fig14_error_budget", figures_dir)
-gaussian = summary[summary["surface_family"] == surface_families[0]]
-save_figure(fig13_robustness(gaussian, PAPER_TABLE2), "fig13_robustness", figures_dir)
+save_figure(fig13_robustness(summary, PAPER_TABLE2), "fig13_robustness", figures_dir)
 
 # %% [markdown]
 # ## The improved programming against the paper's method, on the same surfaces

@@ -9,7 +9,7 @@ entries in this order.  An entry is a :class:`NotebookEntry`::
         outputs=("figures/fig11_etch_rate_tuning.png", "paper_tables/etch_rate_optimum.csv"),
         inputs=("paper_tables/maps_case1.nc",),  # files an earlier entry writes
         quick={"n_rates": 21},                   # overrides for --quick (the tests)
-        est_minutes=0.2,                         # full-run time on 2 cores
+        est_minutes=0.1,                         # full-run time on 2 cores
     )
 
 Rules:
@@ -357,7 +357,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             shoulder_slope_ratio=_r(0, 100, lo_open=True),
         ),
-        est_minutes=0.8,
+        est_minutes=0.4,
     ),
     NotebookEntry(
         name="06_scan_path_programming",
@@ -384,7 +384,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             widths_mm=APERTURE_MM,
             layers_list=LAYERS,
         ),
-        est_minutes=0.4,
+        est_minutes=0.1,
     ),
     NotebookEntry(
         name="07_figuring_2d",
@@ -425,7 +425,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             regularization=_r(0, 1e3),
             workers=WORKERS,
         ),
-        est_minutes=1.1,
+        est_minutes=0.4,
     ),
     NotebookEntry(
         name="08_etch_rate_tuning",
@@ -490,7 +490,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
-        est_minutes=15.0,
+        est_minutes=8.5,
     ),
     NotebookEntry(
         name="11_measured_surface",
@@ -552,7 +552,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
-        est_minutes=1.6,
+        est_minutes=1.7,
         file_parameters={"surface_file": SURFACE_FILE},
     ),
     NotebookEntry(
@@ -649,7 +649,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             dynamics_distance_mm=_r(0, 1e3, "mm", lo_open=True),
             travel_mm=_r(0, 1e3, "mm"),
         ),
-        est_minutes=0.2,
+        est_minutes=0.1,
         optional=True,
     ),
 )

@@ -218,8 +218,9 @@ CAPTIONS: dict[str, FigureCaption] = {
         ),
         FigureCaption(
             "fig13_robustness",
-            "Ours only: Table 2's RMS over the ensemble of surfaces (10 seeds x 5 "
-            "correlation lengths) against the paper's values.",
+            "Ours only: Table 2's RMS over the ensemble of surfaces (notebook 10's seeds at "
+            "each correlation length, one row per surface family: Gaussian-correlated as in "
+            "the paper, then power-law) against the paper's values.",
             claims=("C23", "C25"),
         ),
         FigureCaption(

@@ -15,36 +15,55 @@ from ._style import style_context
 def fig13_robustness(summary: pd.DataFrame, paper: Mapping[str, Mapping[str, float]]) -> Figure:
     """Centre and whole-area RMS (nm) against correlation length: a 10-90 % band per case.
 
+    One row per surface family (``surface_family``; one row if the column is absent).
+
     Parameters
     ----------
     summary : pandas.DataFrame
         :func:`vsibf.judge.ensemble.summarise` output (``case, corr_length_mm, quantity, p10, p50,
-        p90``).
+        p90``, and ``surface_family``).
     paper : mapping
         The paper's Table 2 by case name (``rms_centre_nm``, ``rms_whole_nm``); drawn as
         dashed reference lines in the case's colour.
     """
     cases = list(dict.fromkeys(summary["case"]))
+    fams = (
+        list(dict.fromkeys(summary["surface_family"]))
+        if "surface_family" in summary.columns
+        else [None]
+    )
     with style_context():
-        fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), sharey=True, constrained_layout=True)
-        for ax, q, title in (
-            (axes[0], "rms_centre_nm", "centre (240 x 240 mm)"),
-            (axes[1], "rms_whole_nm", "whole area"),
-        ):
-            for i, case in enumerate(cases):
-                g = summary[(summary["case"] == case) & (summary["quantity"] == q)]
-                g = g.sort_values("corr_length_mm")
-                color = f"C{i}"
-                x = g["corr_length_mm"].to_numpy()
-                ax.fill_between(x, g["p10"], g["p90"], color=color, alpha=0.2, lw=0)
-                ax.plot(x, g["p50"], "o-", color=color, ms=3, label=f"{case} (median, 10-90 %)")
-                if case in paper:
-                    ax.axhline(paper[case][q], color=color, ls="--", lw=1)
-            ax.set_yscale("log")
-            ax.set_xlabel("correlation length of the surface (mm)")
-            ax.set_title(f"RMS residual, {title}; dashed: the paper")
-        axes[0].set_ylabel("RMS (nm)")
-        axes[1].legend(loc="best", fontsize=7)
+        fig, axes = plt.subplots(
+            len(fams),
+            2,
+            figsize=(9.0, 3.6 * len(fams)),
+            sharey=True,
+            squeeze=False,
+            constrained_layout=True,
+        )
+        for row, fam in zip(axes, fams):
+            part = summary if fam is None else summary[summary["surface_family"] == fam]
+            for ax, q, title in (
+                (row[0], "rms_centre_nm", "centre (240 x 240 mm)"),
+                (row[1], "rms_whole_nm", "whole area"),
+            ):
+                for i, case in enumerate(cases):
+                    g = part[(part["case"] == case) & (part["quantity"] == q)]
+                    g = g.sort_values("corr_length_mm")
+                    if g.empty:
+                        continue
+                    color = f"C{i}"
+                    x = g["corr_length_mm"].to_numpy()
+                    ax.fill_between(x, g["p10"], g["p90"], color=color, alpha=0.2, lw=0)
+                    ax.plot(x, g["p50"], "o-", color=color, ms=3, label=f"{case} (median, 10-90 %)")
+                    if case in paper:
+                        ax.axhline(paper[case][q], color=color, ls="--", lw=1)
+                ax.set_yscale("log")
+                ax.set_xlabel("correlation length of the surface (mm)")
+                surfaces = "" if fam is None else f"{fam} surfaces, "
+                ax.set_title(f"{surfaces}RMS, {title}; dashed: the paper", fontsize=9)
+            row[0].set_ylabel("RMS (nm)")
+        axes[0][1].legend(loc="best", fontsize=7)
     return fig
 
 
