@@ -86,26 +86,65 @@ def fig15b_plan_pareto(table: pd.DataFrame, initial: dict, title: str = "") -> F
         styles = {"variable spot": ("o", "C0"), "conventional": ("s", "C3")}
         for proc, (marker, colour) in styles.items():
             d = t[t["process"] == proc]
-            if d.empty:
-                continue
-            ax.scatter(
-                d["process_time_min"], d["rms_ca_nm"], marker=marker, color=colour, label=proc
-            )
-            for _, r in d.iterrows():
-                ax.annotate(f"W={r['width_mm']:g}", (r["process_time_min"], r["rms_ca_nm"]),
-                            fontsize=7, xytext=(3, 3), textcoords="offset points")  # fmt: skip
+            if not d.empty:
+                ax.scatter(
+                    d["process_time_min"], d["rms_ca_nm"], marker=marker, color=colour, label=proc
+                )
         front = t[t["pareto"]].sort_values("process_time_min")
         if len(front):
             ax.plot(front["process_time_min"], front["rms_ca_nm"], "k--", lw=0.8, label="Pareto")
         ax.axhline(float(initial["rms_ca_nm"]), color="0.5", lw=0.8, label="initial")
+        # Residuals span from the initial map's RMS down to a few per cent of it: log axes.
         ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.margins(x=0.15, y=0.1)
         ax.set_xlabel("process time (min)")
         ax.set_ylabel("CA RMS after figuring (nm)")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="center right")
         if title:
             ax.set_title(title)
         fig.tight_layout()
+        _label_candidates(ax, t)
     return fig
+
+
+def _label_candidates(ax, t: pd.DataFrame) -> None:
+    """Label each candidate (W; for variable spot 2n, "x" if crossed, the programming's first
+    five letters) where its text does not cover another label.
+
+    Labels are placed by hand (no library here places point labels): each takes the first
+    of four offsets around its point whose box (in display pixels) misses the labels
+    already placed; candidates with equal numbers share a point and one label.
+    """
+    placed: list = []
+    fig = ax.figure
+    fig.canvas.draw()  # the renderer sizes the text
+    renderer = fig.canvas.get_renderer()
+    seen = set()
+    offsets = ((4, 4), (4, -11), (-4, 4), (-4, -11))
+    for _, r in t.sort_values("process_time_min").iterrows():
+        text = f"W={r['width_mm']:g}"
+        if r["process"] == "variable spot":
+            if "layers" in r and np.isfinite(r["layers"]):
+                text += f", 2n={int(r['layers'])}"
+            if "crossed" in r and str(r["crossed"]) == "True":
+                text += ", x"
+            if "method" in r and isinstance(r["method"], str):
+                text += f", {r['method'][:5]}"
+        xy = (float(r["process_time_min"]), float(r["rms_ca_nm"]))
+        if (text, xy) in seen:
+            continue
+        seen.add((text, xy))
+        for dx, dy in offsets:
+            ann = ax.annotate(
+                text, xy, fontsize=7, xytext=(dx, dy), textcoords="offset points",
+                ha="left" if dx > 0 else "right",
+            )  # fmt: skip
+            box = ann.get_window_extent(renderer)
+            if not any(box.overlaps(b) for b in placed) or (dx, dy) == offsets[-1]:
+                placed.append(box)
+                break
+            ann.remove()
 
 
 def fig15c_executed_line(executed, title: str = "") -> Figure:
