@@ -72,6 +72,8 @@ benchmark: $(STAMP)
 	$(PY) benchmarks/bench_2d.py
 	$(PY) benchmarks/bench_aperture.py
 	$(PY) benchmarks/bench_dwell2d.py
+	$(PY) benchmarks/bench_ensemble.py
+	$(PY) benchmarks/bench_headtohead.py
 
 clean:
 	rm -rf build .pytest_cache
