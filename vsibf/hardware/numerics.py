@@ -255,7 +255,8 @@ GRBL_DWELL_STEP_S = 0.05
 #: ``st_go_idle``, and the next line is parsed and planned before its block starts.  Measured
 #: on GRBL 1.1h (grbl-sim, streamed by :class:`vsibf.hardware.GrblMotor`, character counting):
 #: block-to-block intervals exceed the blocks' own time plus ``$1`` by 2.1-2.4 ms with
-#: ``$1=25`` (30.5, 80 and 300 steps/s) and 2.5-3.9 ms with ``$1=255`` or ``0``.
+#: ``$1=25`` (30.5, 80 and 300 steps/s) and 1.3-3.9 ms with ``$1=255`` or ``0`` (80 and 300
+#: steps/s).
 GRBL_RESTART_S = 0.0025
 
 
