@@ -35,11 +35,12 @@
 # the paper's RMS and PV (column `surface_family`).
 #
 # Size: the first `n_seeds` of `seeds` at every correlation length and family. A member
-# costs ~30 s on a slow 2-core host (95 % of it in the line optimisations, profiled); 4
-# seeds x 5 lengths x 2 families = 40 members (the earlier Gaussian-only ensemble had 50)
-# keep `make reproduce` within its budget there. The 16 seeds (160 members, 4x
-# the time): `python -m vsibf reproduce --only 10_robustness --only 13_claims_ledger
-# -p n_seeds=16`; the log resumes, so it can run in pieces, and
+# costs about 21 s on one core (95 % of it in the line optimisations, profiled:
+# `benchmarks/bench_member.py`); members run whole on the pool, two at a time on two cores
+# (`benchmarks/bench_ensemble.py`). 4 seeds x 5 lengths x 2 families = 40 members keep
+# `make reproduce` within its 15-minute budget. The 16 seeds (160 members, 4x the
+# time): `python -m vsibf reproduce --only 10_robustness -p n_seeds=16`, then `--only
+# 13_claims_ledger`; the log resumes, so it can run in pieces, and
 # `vsibf.judge.ensemble.run_ensemble` takes any `concurrent.futures` executor (e.g. a
 # dask.distributed client's) to run it on a cluster. The ledger's bootstrap intervals show
 # what 4 seeds can and cannot decide (`undecided`).
