@@ -21,10 +21,10 @@ import warnings  # noqa: E402
 
 import pandas as pd  # noqa: E402
 
-from vsibf.conventional import StageLimits, conventional_rows, spot_peak_rate_nm_s  # noqa: E402
+from vsibf.conventional import StageLimits  # noqa: E402
 from vsibf.core import PAPER_MACHINE  # noqa: E402
-from vsibf.judge import ensemble_surface, head_to_head, variable_spot_rows  # noqa: E402
-from vsibf.judge.headtohead import COLUMNS  # noqa: E402
+from vsibf.judge import ensemble_surface, head_to_head, surface_rows, variable_spot_rows  # noqa: E402
+from vsibf.judge.headtohead import COLUMNS, conventional_side  # noqa: E402
 from vsibf.pipeline import (  # noqa: E402
     PAPER_SURFACE,
     InlineExecutor,
@@ -53,46 +53,24 @@ def main() -> None:
         for s in seeds
     ]
     print(f"{len(maps)} maps (paper recipe, {len(specs)} cases, {len(STAGES)} stages)")
+    kw = {"dwell_floors_s": FLOORS}
     for label, z, sp, settings in maps:
         t0 = time.perf_counter()
         res = f2.run_cases(z, sp, settings, executor=InlineExecutor(), progress=False)
         for r in res:
             variable_spot_rows(r, STAGES, surface=label)
         t1 = time.perf_counter()
-        w = sp[0].width_mm
-        conventional_rows(
-            res[0].desired,
-            fwhm_mm=w,
-            peak_rate_nm_s=spot_peak_rate_nm_s(w, settings.r_etch_nm_s, settings.phi0_eff_mm),
-            stages=STAGES,
-            surface=label,
-            dwell_floors_s=FLOORS,
-            select="best",
-        )
+        conventional_side(label, res[0].desired, sp[0].width_mm, settings, STAGES, **kw)
         t2 = time.perf_counter()
         print(f"  {label}: variable spot {t1 - t0:6.1f} s, conventional {t2 - t1:6.1f} s (1 core)")
-    kw = {"dwell_floors_s": FLOORS}
     t0 = time.perf_counter()
     rows = []
     for m in maps:  # maps in turn, each map's lines on a pool (notebook 12 before issue 19)
         ex = default_executor()
         try:
-            label, z, sp, settings = m
-            res = f2.run_cases(z, sp, settings, executor=ex, progress=False)
+            rows += surface_rows(*m, STAGES, line_executor=ex, **kw)
         finally:
             ex.shutdown()
-        for r in res:
-            rows += variable_spot_rows(r, STAGES, surface=label)
-        w = sp[0].width_mm
-        rows += conventional_rows(
-            res[0].desired,
-            fwhm_mm=w,
-            peak_rate_nm_s=spot_peak_rate_nm_s(w, settings.r_etch_nm_s, settings.phi0_eff_mm),
-            stages=STAGES,
-            surface=label,
-            dwell_floors_s=FLOORS,
-            select="best",
-        )
     turn = pd.DataFrame(rows)[list(COLUMNS)]
     t1 = time.perf_counter()
     ex = default_executor()

@@ -221,9 +221,9 @@ def test_stream_motor_program_g93_compensated(motor):
     lines, dev, t_end, rx_free, rms = _stream_and_compare(motor, prog, compensate=True)
     assert lines[0] == "G90 G93" and lines[-1] == "G94"
     # dwells on GRBL's 50 ms grid (the middle of a step): the 5 s rest plus the two ramp ends
-    # the AMASS floor shortens (2 x 0.509 s), less the stop (one floor step period, 32.8 ms,
-    # then GRBL's $1 = 25 ms stepper lock) -> 5.96 s, sent as P5.925 (6 s less 50 ms: the 9 ms
-    # rounding is carried to the next dwell); between moves ~1.0 s
+    # the AMASS floor shortens (2 x 0.509 s), less the stop (GRBL's $1 = 25 ms stepper lock and
+    # the 2.5 ms restart, GRBL_RESTART_S) -> about 5.99 s, sent as P5.925 with the rounding
+    # carried from the earlier dwells; between moves ~1.0 s
     assert "G4 P5.925" in lines and lines[1] == "G4 P0.475"
     assert all(len(ln) < 80 for ln in lines)
     # mm, over a 190 s program with 6 moves (the goal on the firmware); the largest

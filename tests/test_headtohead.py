@@ -126,7 +126,7 @@ def test_a_failed_head_to_head_map_is_named():
     wide = [f2.CaseSpec("too wide", 2, 500.0, margin_mm=15.0)]
     with pytest.raises(RuntimeError, match=r"map 's0' failed \(ValueError"):
         head_to_head(
-            [maps[0][:1] + maps[0][1:], (label, z, wide, st)],
+            [maps[0], (label, z, wide, st)],
             [StageLimits(20.0, 2.0)],
             executor=SerialExecutor(),
         )

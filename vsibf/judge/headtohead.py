@@ -107,18 +107,44 @@ def surface_rows(
     rows = []
     for res in results:
         rows += variable_spot_rows(res, stages, surface=label)
-    w = specs[0].width_mm  # the conventional spot: the variable-spot lines' width, fixed
-    rows += conventional_rows(
+    # the conventional spot: the variable-spot lines' width, fixed
+    return rows + conventional_side(
+        label,
         results[0].desired,
-        fwhm_mm=w,
-        peak_rate_nm_s=spot_peak_rate_nm_s(w, settings.r_etch_nm_s, settings.phi0_eff_mm),
+        specs[0].width_mm,
+        settings,
+        stages,
+        method=method,
+        dwell_floors_s=dwell_floors_s,
+    )
+
+
+def conventional_side(
+    label: str,
+    desired: xr.DataArray,
+    width_mm: float,
+    settings: FiguringSettings,
+    stages: Sequence,
+    *,
+    method: str = "tikhonov",
+    dwell_floors_s: Sequence[float] = (0.0,),
+) -> list[dict]:
+    """Conventional's rows on one map: a fixed spot of FWHM ``width_mm`` (mm).
+
+    The dwell map of ``desired`` (nm) with the peak rate (nm/s) that width gives on
+    ``settings``' machine, realised by every stage (:func:`vsibf.conventional.dwell2d.
+    conventional_rows`, ``select="best"``): the conventional half of :func:`surface_rows`.
+    """
+    return conventional_rows(
+        desired,
+        fwhm_mm=width_mm,
+        peak_rate_nm_s=spot_peak_rate_nm_s(width_mm, settings.r_etch_nm_s, settings.phi0_eff_mm),
         stages=stages,
         surface=label,
         method=method,
         dwell_floors_s=dwell_floors_s,
         select="best",
     )
-    return rows
 
 
 def head_to_head(
