@@ -156,14 +156,3 @@ def test_one_coarse_interval_gets_its_own_subdivision(monkeypatch):
     monkeypatch.setattr(etching, "MAX_NODES", 1_000)
     with pytest.raises(ValueError, match="quadrature nodes"):
         etching_time(s, t, c, 10.0, phi2=24.0, phi0=36.0)
-
-
-def test_dense_positions_are_summed_in_bounded_blocks(monkeypatch):
-    from vsibf.core import etching
-
-    s = np.linspace(-50.0, 150.0, 4001)
-    t = np.linspace(0.0, 100.0, 501)
-    ref = etching_time(s, t, t, 12.0 + 0.05 * t, phi2=24.0, phi0=36.0)
-    monkeypatch.setattr(etching, "MAX_BLOCK_PAIRS", 5_000)
-    got = etching_time(s, t, t, 12.0 + 0.05 * t, phi2=24.0, phi0=36.0)
-    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)

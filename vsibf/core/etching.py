@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .kernels import even_spacing, gaussian_window_sum
 from .removal import FOUR_LN2, GAUSS_AREA_PER_FWHM, check_apertures
 from .validation import as_float_array, check_increasing, check_same_length, check_scalar
 
@@ -39,8 +40,6 @@ def plateau_etching_time(phi1_mm: float, phi2_mm: float, phi0_mm: float, v_mm_s:
 
 #: Most quadrature nodes one etching-time evaluation may ask for (~0.5 GB of work arrays).
 MAX_NODES = 20_000_000
-#: Most (node, position) pairs evaluated at once by :func:`gaussian_track_sum`.
-MAX_BLOCK_PAIRS = 4_000_000
 
 
 def _refine(t: np.ndarray, c: np.ndarray, p: np.ndarray, max_step: float):
@@ -115,35 +114,27 @@ def gaussian_track_sum(
     fwhm: np.ndarray,
     weights: np.ndarray,
     cutoff_fwhm: float = 3.0,
-    block: int = 128,
 ) -> np.ndarray:
     """``sum_k weights[k] * exp(-4 ln2 ((s - centers[k])/fwhm[k])**2)`` on sorted ``s``.
 
-    Banded: nodes are sorted by centre and taken ``block`` at a time; each block is
-    evaluated densely (one ``exp`` and one matrix-vector product) on the positions
-    within ``cutoff_fwhm`` FWHMs of any of its nodes.  Contiguous blocks keep the
-    truncation's saving without the overhead of scattering single (node, position)
-    pairs.  This is the kernel of every etching-time evaluation (1-D lines, 2-D maps).
+    Banded: each node contributes within ``cutoff_fwhm`` of its own FWHM (mm).  Summed by
+    the compiled kernel :func:`vsibf.core.kernels.gaussian_window_sum`, node by node (no
+    (node, position) matrix, so memory stays that of ``s``).  This is the kernel of every
+    etching-time evaluation (1-D lines, 2-D maps).
     """
     out = np.zeros(s_sorted.size)
     if centers.size == 0 or s_sorted.size == 0:
         return out
-    order = np.argsort(centers, kind="stable")
-    c, w, p = centers[order], weights[order], fwhm[order]
-    coef = -FOUR_LN2 / p**2
-    reach = cutoff_fwhm * p
-    for k0 in range(0, c.size, block):
-        k1 = min(k0 + block, c.size)
-        j0 = int(np.searchsorted(s_sorted, np.min(c[k0:k1] - reach[k0:k1]), side="left"))
-        j1 = int(np.searchsorted(s_sorted, np.max(c[k0:k1] + reach[k0:k1]), side="right"))
-        if j1 <= j0:
-            continue
-        # Dense positions: fewer nodes at a time, so a block never exceeds MAX_BLOCK_PAIRS.
-        step = max(1, MAX_BLOCK_PAIRS // (j1 - j0))
-        for a in range(k0, k1, step):
-            b = min(a + step, k1)
-            d = s_sorted[None, j0:j1] - c[a:b, None]
-            out[j0:j1] += w[a:b] @ np.exp(coef[a:b, None] * (d * d))
+    j0, vals = gaussian_window_sum(
+        np.ascontiguousarray(s_sorted, dtype=float),
+        np.ascontiguousarray(centers, dtype=float),
+        np.ascontiguousarray(fwhm, dtype=float),
+        np.ascontiguousarray(weights, dtype=float),
+        float(cutoff_fwhm),
+        FOUR_LN2,
+        even_spacing(s_sorted),
+    )
+    out[j0 : j0 + vals.size] = vals
     return out
 
 

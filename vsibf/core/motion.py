@@ -13,6 +13,7 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -27,6 +28,59 @@ LIMIT_RTOL = 1e-9
 # G-code planner model, the calibration fit and the conventional stage all call these.
 # Units are generic: a length unit L (motor steps or mm), speeds in L/s, accelerations
 # in L/s^2, times in s.  Every function broadcasts numpy arrays.
+
+
+# The position law is compiled (numba) into numpy ufuncs: the line optimiser evaluates it
+# on small arrays tens of thousands of times, where a dozen numpy temporaries per call cost
+# more than the arithmetic.  Scalar code, the same operations in the same order as the
+# array formulas in the docstrings, no fast-math: bit for bit what numpy computes.
+_JIT = {"cache": True, "nogil": True, "fastmath": False}
+_UFUNC = {"cache": True, "fastmath": False}
+_F8 = numba.float64
+
+
+@numba.njit(**_JIT)
+def _phases_scalar(D, v_peak, a, d):
+    # v = min(v_peak, sqrt(2 D a d / (a + d))); ta = v/a; td = v/d; tc = (D - v (ta+td)/2)/v
+    if D == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    v = min(v_peak, math.sqrt(2.0 * D * a * d / (a + d)))
+    ta = v / a
+    td = v / d
+    # LLVM evaluates both sides of the D == 0 branch; a divisor of 1 where v is 0 keeps the
+    # discarded side from raising numpy's "invalid value" flag (the value is unchanged).
+    tc = max(0.0, (D - 0.5 * v * (ta + td)) / (v if v > 0.0 else 1.0))
+    return v, ta, tc, td
+
+
+@numba.njit(**_JIT)
+def _travel_scalar(u, D, v, ta, tc, td, a, d):
+    ua = min(max(u, 0.0), ta)
+    uc = min(max(u - ta, 0.0), tc)
+    ud = min(max(u - ta - tc, 0.0), td)
+    s = 0.5 * a * ua * ua + v * uc + v * ud - 0.5 * d * ud * ud
+    return min(s, D)
+
+
+@numba.guvectorize(
+    [(_F8, _F8, _F8, _F8, _F8[:], _F8[:], _F8[:], _F8[:])],
+    "(),(),(),()->(),(),(),()",
+    **_UFUNC,
+)
+def _phases_ufunc(D, v_peak, a, d, v, ta, tc, td):  # pragma: no cover - compiled
+    v[0], ta[0], tc[0], td[0] = _phases_scalar(abs(D), v_peak, a, d)
+
+
+@numba.vectorize([_F8(_F8, _F8, _F8, _F8, _F8)], **_UFUNC)
+def _travel_ufunc(u, distance, v_peak, a, d):  # pragma: no cover - compiled
+    D = abs(distance)
+    v, ta, tc, td = _phases_scalar(D, v_peak, a, d)
+    return _travel_scalar(u, D, v, ta, tc, td, a, d)
+
+
+#: Distance travelled at local time ``u`` given the phases (the one position law), ufunc of
+#: ``(u_s, D, v, ta, tc, td, a, d)``.
+_distance_in_phases = numba.vectorize([_F8(*([_F8] * 8))], **_UFUNC)(_travel_scalar.py_func)
 
 
 def trapezoid_phases(
@@ -47,18 +101,19 @@ def trapezoid_phases(
     Returns
     -------
     tuple of numpy.ndarray
-        Reached peak speed (L/s) and the durations of the three phases (s); all zero
-        for a zero distance.
+        Reached peak speed (L/s) and the durations of the three phases (s),
+        ``t_accel = v/accel``, ``t_decel = v/decel``,
+        ``t_cruise = max(0, (|D| - v (t_accel + t_decel)/2) / v)``; all zero for a zero
+        distance.
     """
-    D = np.abs(np.asarray(distance, dtype=float))
     a = np.asarray(accel, dtype=float)
     d = a if decel is None else np.asarray(decel, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = np.minimum(np.asarray(v_peak, dtype=float), np.sqrt(2.0 * D * a * d / (a + d)))
-        ta, td = v / a, v / d
-        tc = np.maximum(0.0, (D - 0.5 * v * (ta + td)) / v)
-    zero = D == 0
-    return tuple(np.where(zero, 0.0, x) for x in (v, ta, tc, td))  # type: ignore[return-value]
+    return tuple(
+        np.asarray(x)
+        for x in _phases_ufunc(
+            np.asarray(distance, dtype=float), np.asarray(v_peak, dtype=float), a, d
+        )
+    )  # type: ignore[return-value]
 
 
 def trapezoid_duration_s(
@@ -78,22 +133,16 @@ def trapezoid_distance(
 ) -> np.ndarray:
     """Unsigned distance travelled (L) at local time ``u_s`` (s from the start) of a trapezoid.
 
-    Times before the start give 0 and after the end ``|distance|``; arguments broadcast.
+    With the phases of :func:`trapezoid_phases` and ``u_a = clip(u, 0, t_a)``,
+    ``u_c = clip(u - t_a, 0, t_c)``, ``u_d = clip(u - t_a - t_c, 0, t_d)``:
+    ``min(|D|, a u_a^2/2 + v u_c + v u_d - d u_d^2/2)``.  Times before the start give 0 and
+    after the end ``|distance|``; arguments broadcast.
     """
     a = np.asarray(accel, dtype=float)
     d = a if decel is None else np.asarray(decel, dtype=float)
-    v, ta, tc, td = trapezoid_phases(distance, v_peak, a, d)
-    return _distance_in_phases(u_s, np.abs(np.asarray(distance, dtype=float)), v, ta, tc, td, a, d)
-
-
-def _distance_in_phases(u_s, D, v, ta, tc, td, a, d) -> np.ndarray:
-    """Distance travelled at local time ``u_s`` given the phases (the one position law)."""
-    u = np.asarray(u_s, dtype=float)
-    ua = np.clip(u, 0.0, ta)
-    uc = np.clip(u - ta, 0.0, tc)
-    ud = np.clip(u - ta - tc, 0.0, td)
-    s = 0.5 * a * ua * ua + v * uc + v * ud - 0.5 * d * ud * ud
-    return np.minimum(s, D)
+    return np.asarray(
+        _travel_ufunc(np.asarray(u_s, dtype=float), np.asarray(distance, dtype=float), v_peak, a, d)
+    )
 
 
 def trapezoid_velocity(
@@ -186,15 +235,49 @@ def ramp_sum_range(
     return np.full(s_max.shape, 2.0 / a_max), s_max
 
 
-def _ramp_sum_max(D: np.ndarray, T: np.ndarray, v_max: float) -> np.ndarray:
-    """``S_max`` of :func:`ramp_sum_range` for ``|D| > 0`` (huge, finite, for ``D = 0``)."""
-    triangle = T * T / (2.0 * np.maximum(D, 1e-12))
-    return np.where(2.0 * D <= v_max * T, triangle, 2.0 * (v_max * T - D) / v_max**2)
+@numba.njit(**_JIT)
+def _ramp_sum_max_scalar(D, T, v_max):
+    if 2.0 * D <= v_max * T:
+        return T * T / (2.0 * max(D, 1e-12))
+    return 2.0 * (v_max * T - D) / v_max**2
 
 
-def _cruise_small_root(D: np.ndarray, T: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """Small root of ``|D| = v T - v^2 S / 2`` (the cruise speed), stable form; no checks."""
-    return 2.0 * D / (T + np.sqrt(np.maximum(T * T - 2.0 * S * D, 0.0)))
+@numba.njit(**_JIT)
+def _cruise_small_root_scalar(D, T, S):
+    return 2.0 * D / (T + math.sqrt(max(T * T - 2.0 * S * D, 0.0)))
+
+
+#: ``S_max`` of :func:`ramp_sum_range` for ``|D| > 0`` (huge, finite, for ``D = 0``):
+#: ``T^2 / (2 |D|)`` while ``2 |D| <= v_max T``, else ``2 (v_max T - |D|) / v_max^2``.
+_ramp_sum_max = numba.vectorize([_F8(_F8, _F8, _F8)], **_UFUNC)(_ramp_sum_max_scalar.py_func)
+#: Small root of ``|D| = v T - v^2 S / 2`` (the cruise speed), stable form
+#: ``2 |D| / (T + sqrt(max(T^2 - 2 S |D|, 0)))``; no checks.
+_cruise_small_root = numba.vectorize([_F8(_F8, _F8, _F8)], **_UFUNC)(
+    _cruise_small_root_scalar.py_func
+)
+
+
+@numba.guvectorize(
+    [(_F8, _F8, _F8, _F8, _F8, _F8, _F8[:], _F8[:], _F8[:])],
+    "(),(),(),(),(),()->(),(),()",
+    **_UFUNC,
+)
+def _shaped_ufunc(distance, T, sigma, omega, v_max, a_max, v, acc, dec):  # pragma: no cover
+    D = abs(distance)
+    sg = min(max(sigma, 0.0), 1.0)
+    om = min(max(omega, 0.0), 1.0)
+    s_min = 2.0 / a_max
+    # A hair inside the range, so that the cruise speed's discriminant stays >= 0 after
+    # round-off (timed_move recomputes it from the ramps).
+    s_max = max(_ramp_sum_max_scalar(D, T, v_max) * (1 - 1e-9), s_min)
+    S = s_min + sg * (s_max - s_min)
+    inv_acc = 0.5 * s_min + om * (S - s_min)
+    if D == 0.0:
+        v[0], acc[0], dec[0] = 0.0, a_max, a_max
+    else:
+        v[0] = min(_cruise_small_root_scalar(D, T, S), v_max)
+        acc[0] = min(1.0 / inv_acc, a_max)
+        dec[0] = min(1.0 / (S - inv_acc), a_max)
 
 
 def shaped_trapezoid(
@@ -217,24 +300,15 @@ def shaped_trapezoid(
     ``0 < sigma``, one-to-one, so a bounded optimiser needs no barrier for the limits.
     For a zero distance the move is a hold; ``(0, a_max, a_max)`` is returned.
     """
-    D = np.abs(np.asarray(distance, dtype=float))
-    T = np.asarray(duration_s, dtype=float)
-    sg = np.clip(sigma, 0.0, 1.0)
-    om = np.clip(omega, 0.0, 1.0)
-    s_min = 2.0 / a_max
-    # A hair inside the range, so that the cruise speed's discriminant stays >= 0 after
-    # round-off (timed_move recomputes it from the ramps).
-    s_max = np.maximum(_ramp_sum_max(D, T, v_max) * (1 - 1e-9), s_min)
-    S = s_min + sg * (s_max - s_min)
-    inv_acc = 0.5 * s_min + om * (S - s_min)
-    acc, dec = 1.0 / inv_acc, 1.0 / (S - inv_acc)
-    hold = D == 0
-    v = np.where(hold, 0.0, np.minimum(_cruise_small_root(D, T, S), v_max))
-    return (
-        v,
-        np.where(hold, a_max, np.minimum(acc, a_max)),
-        np.where(hold, a_max, np.minimum(dec, a_max)),
+    out = _shaped_ufunc(
+        np.asarray(distance, dtype=float),
+        np.asarray(duration_s, dtype=float),
+        np.asarray(sigma, dtype=float),
+        np.asarray(omega, dtype=float),
+        float(v_max),
+        float(a_max),
     )
+    return tuple(np.asarray(z) for z in out)  # type: ignore[return-value]
 
 
 def trapezoid_shape(
@@ -282,20 +356,36 @@ def chain_positions(
     batch = np.broadcast_shapes(td.shape[:-1], xd.shape[:-1], v.shape[:-1])
     td = np.broadcast_to(td, batch + td.shape[-1:]).reshape(-1, td.shape[-1])
     xd = np.broadcast_to(xd, batch + xd.shape[-1:]).reshape(-1, xd.shape[-1])
-    v, a, d = (np.broadcast_to(z, batch + z.shape[-1:]).reshape(-1, z.shape[-1]) for z in (v, a, d))
-    # Move of every time: the number of interior division times at or before it.
-    idx = (t[None, None, :] >= td[:, 1:-1, None]).sum(axis=1)
-    n_b, m = v.shape
-    dist = np.diff(xd, axis=-1)
-    # Phases per move, then gathered per time in one take (cheaper than per time).
-    vp, ta, tc, tdec = trapezoid_phases(dist, v, a, d)
-    per_move = np.stack(
-        [td[:, :-1], xd[:, :-1], np.sign(dist), np.abs(dist), vp, ta, tc, tdec, a, d], axis=-1
+    v, a, d = (
+        np.ascontiguousarray(np.broadcast_to(z, batch + z.shape[-1:]).reshape(-1, z.shape[-1]))
+        for z in (v, a, d)
     )
-    g = per_move.reshape(n_b * m, -1)[np.arange(n_b)[:, None] * m + idx]
-    tt = np.clip(t[None, :], td[:, :1], td[:, -1:])
-    travelled = _distance_in_phases(tt - g[..., 0], *(g[..., k] for k in range(3, 10)))
-    return (g[..., 1] + g[..., 2] * travelled).reshape(batch + t.shape)
+    td, xd = np.ascontiguousarray(td), np.ascontiguousarray(xd)
+    out = np.empty((td.shape[0], t.size))
+    _chain_kernel(t.ravel(), td, xd, v, a, d, out)
+    return out.reshape(batch + t.shape)
+
+
+@numba.njit(**_JIT)
+def _chain_kernel(t, td, xd, v, a, d, out):  # pragma: no cover - compiled
+    # Per chain: the phases of its moves, then at each time the move it is in (the number
+    # of interior division times at or before it; they increase) and the position law.
+    n_b, m = v.shape
+    ph = np.empty((m, 4))
+    for b in range(n_b):
+        for i in range(m):
+            ph[i, 0], ph[i, 1], ph[i, 2], ph[i, 3] = _phases_scalar(
+                abs(xd[b, i + 1] - xd[b, i]), v[b, i], a[b, i], d[b, i]
+            )
+        for j in range(t.size):
+            i = np.searchsorted(td[b, 1:m], t[j], side="right")
+            tt = min(max(t[j], td[b, 0]), td[b, m])
+            dist = xd[b, i + 1] - xd[b, i]
+            sgn = 1.0 if dist > 0 else (-1.0 if dist < 0 else 0.0)
+            travelled = _travel_scalar(
+                tt - td[b, i], abs(dist), ph[i, 0], ph[i, 1], ph[i, 2], ph[i, 3], a[b, i], d[b, i]
+            )
+            out[b, j] = xd[b, i] + sgn * travelled
 
 
 def block_duration_s(

@@ -50,11 +50,13 @@ import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import BSpline
 
 from ..core.etching import beam_scanning_velocity, plateau_etching_time
+from ..core.kernels import even_spacing, gaussian_aperture_jacobian, gaussian_window_sum
 from ..core.motion import (
     MachineLimits,
     MotorProgram,
@@ -424,21 +426,14 @@ class LineProblem:
             * max_rest_to_rest_distance(tau, lim.v_max_steps_s, lim.a_max_steps_s2)
             * lim.mm_per_step
         )
-        A = np.clip(x[..., pat.aperture_slice], lim.phi_min_mm, lim.phi_max_mm)
-        # In scan order; touch only what must move: A[i] + (A[i+1] - A[i]) is not always
-        # A[i+1].  (Python floats for one pattern: numpy's per-call cost dominates there.)
-        if A.ndim == 1:
-            a_l, r_l = A.tolist(), reach.tolist()
-            for i, rch in enumerate(r_l):
-                if a_l[i + 1] - a_l[i] > rch:
-                    a_l[i + 1] = a_l[i] + rch
-                elif a_l[i + 1] - a_l[i] < -rch:
-                    a_l[i + 1] = a_l[i] - rch
-            A = np.array(a_l)
-        else:
-            for i in range(self.n_moves):
-                a, b, rch = A[..., i], A[..., i + 1], reach[..., i]
-                A[..., i + 1] = np.where(b - a > rch, a + rch, np.where(b - a < -rch, a - rch, b))
+        A = np.ascontiguousarray(
+            np.clip(x[..., pat.aperture_slice], lim.phi_min_mm, lim.phi_max_mm)
+        )
+        # In scan order, each step moved into its move's reach (compiled: a sequential loop;
+        # the reshape of a contiguous array is a view, so A is projected in place).
+        _project_steps(
+            A.reshape(-1, A.shape[-1]), np.ascontiguousarray(reach).reshape(-1, reach.shape[-1])
+        )
         v, acc, dec = shaped_trapezoid(
             np.diff(A, axis=-1) / lim.mm_per_step,
             tau,
@@ -536,6 +531,21 @@ class LineProblem:
         """Pattern ``x`` with its division apertures replaced (mm)."""
         p = self.pattern.unpack(x)
         return self.pattern.pack(aperture_mm, p.sigma, p.omega, p.shift_s)
+
+
+@numba.njit(cache=True, nogil=True)
+def _project_steps(A, reach):  # pragma: no cover - compiled
+    """Move ``A[b, i+1]`` (mm) within ``reach[b, i]`` of ``A[b, i]``, in scan order, in place.
+
+    Touches only what must move: ``A[i] + (A[i+1] - A[i])`` is not always ``A[i+1]``.
+    """
+    for b in range(A.shape[0]):
+        for i in range(reach.shape[1]):
+            step = A[b, i + 1] - A[b, i]
+            if step > reach[b, i]:
+                A[b, i + 1] = A[b, i] + reach[b, i]
+            elif step < -reach[b, i]:
+                A[b, i + 1] = A[b, i] - reach[b, i]
 
 
 def aperture_guess_mm(
@@ -828,9 +838,6 @@ class LineModel:
         Move contributions actually computed (cache misses).
     """
 
-    #: Nodes per block of the Gaussian kernel (each block covers its own positions).
-    BLOCK = 32
-
     def __init__(self, problem: LineProblem, cache_size: int = 20_000):
         self.problem = problem
         p = problem
@@ -846,11 +853,12 @@ class LineModel:
         self.c_nodes = p.center_mm(self.t_nodes)
         self.amp = p.phi2_mm / p.phi0_mm**2
         self.k = p.limits.mm_per_step
-        self._q_cut = FOUR_LN2 * p.cutoff_fwhm**2
+        # Node weight times the Gaussian's amplitude (s/mm); a node's weight is this x phi.
+        self.w_amp = self.w_nodes * self.amp
+        # Even spacing of the target grid (mm), or 0: the kernels' exponential recurrence.
+        self.h_mm = even_spacing(self.s)
         self._cache: OrderedDict[tuple, tuple[int, int, np.ndarray]] = OrderedDict()
         self._cache_size = cache_size
-        # The Gaussians of the moves computed last, for the Jacobian (not a result cache).
-        self._gauss: OrderedDict[tuple, tuple] = OrderedDict()
         self.n_evals = 0
         self.n_move_evals = 0
 
@@ -876,37 +884,6 @@ class LineModel:
         )
         return k0, k1
 
-    def _blocks(self, k0: int, k1: int, phi: np.ndarray) -> list[tuple]:
-        """Gaussians of nodes ``k0:k1`` with apertures ``phi`` (mm), in blocks of nodes.
-
-        Each block of :attr:`BLOCK` consecutive nodes covers the positions within
-        ``cutoff_fwhm`` of its largest aperture; returns ``(k0, k1, j0, j1, q, E)`` per block
-        with ``q = 4 ln2 (s_j - c_k)^2 / phi_k^2`` and ``E = exp(-q)``.
-        """
-        out = []
-        cut = self.problem.cutoff_fwhm
-        for b0 in range(k0, k1, self.BLOCK):
-            b1 = min(b0 + self.BLOCK, k1)
-            ph = phi[b0 - k0 : b1 - k0]
-            reach = cut * float(ph.max())
-            c0, c1 = self.c_nodes[b0], self.c_nodes[b1 - 1]
-            j0 = int(np.searchsorted(self.s, min(c0, c1) - reach, side="left"))
-            j1 = int(np.searchsorted(self.s, max(c0, c1) + reach, side="right"))
-            if j1 <= j0:
-                continue
-            # q = 4 ln2 (s - c)^2 / phi^2, built in place (this is the model's inner loop).
-            q = np.subtract.outer(self.c_nodes[b0:b1], self.s[j0:j1])
-            np.square(q, out=q)
-            q *= (FOUR_LN2 / (ph * ph))[:, None]
-            # Beyond cutoff_fwhm of a node's own aperture its Gaussian is held at its value
-            # there (~1e-11): negligible, and it never underflows to subnormal numbers,
-            # which would slow every later product (and the least-squares SVD) a hundredfold.
-            np.minimum(q, self._q_cut, out=q)
-            E = np.negative(q)
-            np.exp(E, out=E)
-            out.append((b0, b1, j0, j1, q, E))
-        return out
-
     def part(self, key: tuple) -> tuple[int, int, np.ndarray]:
         """Contribution ``(j0, j1, values)`` of one move to ``T[j0:j1]`` (s)."""
         hit = self._cache.get(key)
@@ -923,19 +900,17 @@ class LineModel:
             else:
                 travelled = trapezoid_distance(self.t_nodes[k0:k1] - t_a, dist, v, acc, dec)
                 phi = A_a + math.copysign(self.k, dist) * travelled
-            blocks = self._blocks(k0, k1, phi)
-            if blocks:
-                j0, j1 = min(b[2] for b in blocks), max(b[3] for b in blocks)
-                vals = np.zeros(j1 - j0)
-                for b0, b1, c0, c1, _, E in blocks:
-                    vals[c0 - j0 : c1 - j0] += (
-                        self.w_nodes[b0:b1] * phi[b0 - k0 : b1 - k0] * self.amp
-                    ) @ E
-                part = (j0, j1, vals)
-                # Kept for the Jacobian at this pattern (the step trf accepts next).
-                self._gauss[key] = blocks
-                if len(self._gauss) > 4 * self.m:
-                    self._gauss.popitem(last=False)
+            j0, vals = gaussian_window_sum(
+                self.s,
+                self.c_nodes[k0:k1],
+                phi,
+                self.w_amp[k0:k1] * phi,
+                self.problem.cutoff_fwhm,
+                FOUR_LN2,
+                self.h_mm,
+            )
+            if vals.size:
+                part = (j0, j0 + vals.size, vals)
         self.n_move_evals += 1
         self._cache[key] = part
         if len(self._cache) > self._cache_size:
@@ -978,7 +953,7 @@ class LineModel:
 
         Chain rule through the apertures at the nodes: ``dT_j/dphi_k`` is analytic,
         ``w_k (phi2/phi0^2) E_kj (1 + 8 ln2 d_kj^2 / phi_k^2)`` with the Gaussian ``E`` of
-        the node (one exponential per node and position, as one evaluation), and
+        the node (:func:`vsibf.core.kernels.gaussian_aperture_jacobian`), and
         ``dphi_k/dx`` is a forward difference of the kinematics alone (steps
         ``step * scale``, into the box at an upper bound), for all coordinates at once.
         """
@@ -992,19 +967,21 @@ class LineModel:
         phi = self.node_apertures(self.problem.moves(x[None, :] + np.vstack([0 * h, np.diag(h)])))
         dphi = (phi[1:] - phi[:1]) / h[:, None]
         self.n_evals += x.size
-        J = np.zeros((self.s.size, x.size))
-        for key in self.keys(mv):
-            blocks = self._gauss.get(key)
-            if blocks is None:  # not computed lately: compute it (and the part) now
-                self._cache.pop(key, None)
-                self.part(key)
-                blocks = self._gauss.get(key, [])
-            for k0, k1, j0, j1, q, E in blocks:
-                # sum_k w_k amp E_kj (1 + 2 q_kj) dphi_k: two products, no (k, j) temporaries
-                # but q * E (this loop is half the cost of a trf iteration).
-                D = (self.w_nodes[k0:k1] * self.amp)[:, None] * dphi[:, k0:k1].T
-                J[j0:j1] += E.T @ D + 2.0 * ((q * E).T @ D)
-        return J
+        Jt = np.zeros((x.size, self.s.size))
+        # The nodes the moves cover (as etching_time sums them: from the first move's start).
+        k0 = self._nodes_of(0, float(mv.t_s[0]), float(mv.t_s[1]))[0]
+        gaussian_aperture_jacobian(
+            self.s,
+            self.c_nodes[k0:],
+            np.ascontiguousarray(phi[0, k0:]),
+            self.w_amp[k0:],
+            np.ascontiguousarray(dphi[:, k0:]),
+            self.problem.cutoff_fwhm,
+            FOUR_LN2,
+            self.h_mm,
+            Jt,
+        )
+        return Jt.T
 
 
 __all__ = [
