@@ -23,6 +23,7 @@ _REACH_FRACTION = 1.0 - 1e-9
 #: Most (node, position) pairs evaluated at once by :func:`gaussian_track_sum`.
 MAX_BLOCK_PAIRS = 4_000_000
 
+
 def trapezoid_phases(
     distance: ArrayLike, v_peak: ArrayLike, accel: ArrayLike, decel: ArrayLike | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -55,7 +56,6 @@ def trapezoid_phases(
     return tuple(np.where(zero, 0.0, x) for x in (v, ta, tc, td))  # type: ignore[return-value]
 
 
-
 def trapezoid_distance(
     u_s: ArrayLike,
     distance: ArrayLike,
@@ -83,7 +83,6 @@ def _distance_in_phases(u_s, D, v, ta, tc, td, a, d) -> np.ndarray:
     return np.minimum(s, D)
 
 
-
 def _ramp_sum_max(D: np.ndarray, T: np.ndarray, v_max: float) -> np.ndarray:
     """``S_max`` of :func:`ramp_sum_range` for ``|D| > 0`` (huge, finite, for ``D = 0``)."""
     triangle = T * T / (2.0 * np.maximum(D, 1e-12))
@@ -93,7 +92,6 @@ def _ramp_sum_max(D: np.ndarray, T: np.ndarray, v_max: float) -> np.ndarray:
 def _cruise_small_root(D: np.ndarray, T: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Small root of ``|D| = v T - v^2 S / 2`` (the cruise speed), stable form; no checks."""
     return 2.0 * D / (T + np.sqrt(np.maximum(T * T - 2.0 * S * D, 0.0)))
-
 
 
 def shaped_trapezoid(
@@ -134,7 +132,6 @@ def shaped_trapezoid(
         np.where(hold, a_max, np.minimum(acc, a_max)),
         np.where(hold, a_max, np.minimum(dec, a_max)),
     )
-
 
 
 def chain_positions(
@@ -179,7 +176,6 @@ def chain_positions(
     return (g[..., 1] + g[..., 2] * travelled).reshape(batch + t.shape)
 
 
-
 def gaussian_track_sum(
     s_sorted: np.ndarray,
     centers: np.ndarray,
@@ -216,8 +212,6 @@ def gaussian_track_sum(
             d = s_sorted[None, j0:j1] - c[a:b, None]
             out[j0:j1] += w[a:b] @ np.exp(coef[a:b, None] * (d * d))
     return out
-
-
 
 
 class LegacyModel:
@@ -369,7 +363,6 @@ class LegacyModel:
         return J
 
 
-
 def _init_extra(model) -> None:
     model._q_cut = FOUR_LN2 * model.problem.cutoff_fwhm**2
     model._gauss = OrderedDict()
@@ -386,8 +379,15 @@ def install():
         saved.append((mod, name, getattr(mod, name, None)))
         setattr(mod, name, value)
 
-    for name in ("trapezoid_phases", "trapezoid_distance", "_distance_in_phases",
-                 "_ramp_sum_max", "_cruise_small_root", "shaped_trapezoid", "chain_positions"):
+    for name in (
+        "trapezoid_phases",
+        "trapezoid_distance",
+        "_distance_in_phases",
+        "_ramp_sum_max",
+        "_cruise_small_root",
+        "shaped_trapezoid",
+        "chain_positions",
+    ):
         put(motion, name, globals()[name])
     for name in ("trapezoid_distance", "shaped_trapezoid", "chain_positions"):
         put(problem, name, globals()[name])

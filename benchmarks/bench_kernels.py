@@ -22,10 +22,9 @@ import time  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import numpy as np  # noqa: E402
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _legacy_numpy_kernels as legacy  # noqa: E402
+from _compare import largest_relative_change  # noqa: E402
 
 from vsibf.judge import ensemble as en  # noqa: E402
 from vsibf.pipeline import InlineExecutor, improved_cases, paper_cases  # noqa: E402
@@ -64,15 +63,8 @@ def main() -> None:
     print(f"  numpy kernels (fa29521)  {t_old:8.2f} s")
     print(f"  compiled kernels         {t_new:8.2f} s")
     print(f"  ratio                    {t_old / t_new:8.2f}")
-    worst, where = 0.0, ""
-    for a, b in zip(rows_new, rows_old, strict=True):
-        for k, va in a.items():
-            vb = b[k]
-            if isinstance(va, float) and isinstance(vb, float) and np.isfinite(vb) and vb != 0:
-                rel = abs(va - vb) / abs(vb)
-                if rel > worst:
-                    worst, where = rel, f"{a.get('case')}: {k} {vb:.6g} -> {va:.6g}"
-    print(f"  largest relative change of a row value: {worst:.2e} ({where})")
+    change = largest_relative_change(rows_new, rows_old, label="case")
+    print(f"  largest relative change of a row value: {change}")
 
 
 if __name__ == "__main__":

@@ -97,12 +97,18 @@ def test_prediction_equals_an_independent_direct_sum():
     )
 
 
-def test_operator_matches_its_explicit_sparse_matrix():
+@pytest.mark.parametrize("kernels", ["dense", "sparse"])
+def test_operator_matches_its_explicit_sparse_matrix(kernels, monkeypatch):
+    from vsibf.conventional import dwell2d
+
+    if kernels == "sparse":  # the path of kernels too large to keep dense
+        monkeypatch.setattr(dwell2d, "DENSE_KERNEL_ENTRIES", 0)
     rng = np.random.default_rng(5)
     ca = np.ones((20, 14), bool)
     ca[:4, :5] = False  # an L-shaped aperture
     z = _map(np.where(ca, rng.normal(size=ca.shape), np.nan))
     op = removal_operator(z, fwhm_mm=F, peak_rate_nm_s=Q)
+    assert (op._dense is None) == (kernels == "sparse")
     C = op.matrix()
     t = rng.uniform(size=op.n_unknowns)
     r = rng.normal(size=op.n_rows)

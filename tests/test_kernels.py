@@ -179,9 +179,7 @@ def test_compiled_chain_positions_follow_each_move():
         i = int(np.clip(np.searchsorted(t_div[1:-1], tj, side="right"), 0, 2))
         dist = x_div[i + 1] - x_div[i]
         u = np.clip(tj, t_div[0], t_div[-1]) - t_div[i]
-        ref[j] = x_div[i] + np.sign(dist) * motion.trapezoid_distance(
-            u, dist, v[i], acc[i], dec[i]
-        )
+        ref[j] = x_div[i] + np.sign(dist) * motion.trapezoid_distance(u, dist, v[i], acc[i], dec[i])
     assert np.array_equal(x, ref)
     assert x[0] == 100.0 and x[-1] == 50.0  # clamped to the ends
     # A batch of chains (leading dimension) gives each chain's positions.

@@ -262,6 +262,10 @@ def _check_map(name: str, da) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
 # --------------------------------------------------------------------------- geometry
 
 
+#: Largest kernel matrix (entries) that :class:`RemovalOperator` also keeps dense (8 MB).
+DENSE_KERNEL_ENTRIES = 1_000_000
+
+
 @dataclass(frozen=True)
 class RemovalOperator:
     """Removal (nm) on the map's cells of dwell times (s) on the dwell grid: ``R = A1 T A2^T``.
@@ -291,11 +295,20 @@ class RemovalOperator:
     s2_mm: np.ndarray
     _a1t: sp.csr_array = field(init=False, repr=False, compare=False)
     _a2t: sp.csr_array = field(init=False, repr=False, compare=False)
+    _dense: tuple | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # Transposes kept in CSR: the adjoint runs once per solver iteration.
         object.__setattr__(self, "_a1t", sp.csr_array(self.a1.T))
         object.__setattr__(self, "_a2t", sp.csr_array(self.a2.T))
+        # A spot spans a good part of a map (a 24 mm FWHM reaches 144 of 300 cells): the
+        # kernels are banded but not sparse, and BLAS multiplies them as dense matrices ~10x
+        # faster than a sparse product (benchmarks/bench_removal_operator.py).  Kept while small.
+        small = max(self.a1.shape[0] * self.a1.shape[1], self.a2.shape[0] * self.a2.shape[1])
+        dense = None
+        if small <= DENSE_KERNEL_ENTRIES:
+            dense = (self.a1.toarray(), self.a2.toarray())
+        object.__setattr__(self, "_dense", dense)
 
     @property
     def n_rows(self) -> int:
@@ -307,10 +320,16 @@ class RemovalOperator:
 
     def apply(self, dwell_grid_s: np.ndarray) -> np.ndarray:
         """Removal map (nm, all map cells) of a full dwell-grid array (s)."""
+        if self._dense is not None:
+            a1, a2 = self._dense
+            return a1 @ np.asarray(dwell_grid_s, dtype=float) @ a2.T
         return np.asarray(self.a1 @ (self.a2 @ np.asarray(dwell_grid_s).T).T)
 
     def adjoint(self, map_nm: np.ndarray) -> np.ndarray:
         """Transpose: a map-cell array to the dwell grid."""
+        if self._dense is not None:
+            a1, a2 = self._dense
+            return a1.T @ np.asarray(map_nm, dtype=float) @ a2
         return np.asarray(self._a1t @ (self._a2t @ np.asarray(map_nm).T).T)
 
     def scatter(self, t: np.ndarray) -> np.ndarray:

@@ -56,6 +56,28 @@ def _window(s, c, r):
 
 
 @numba.njit(**_JIT)
+def _add_gaussians(s, a, b, c, f, h, wk, out, off):  # pragma: no cover - compiled
+    # out[j - off] += wk exp(-f (s_j - c)^2) for a <= j < b: the recurrence on an even grid
+    # (h > 0), re-seeded every RESEED positions, else one exponential per position.
+    # Unsigned indices: no negative-index wraparound test in the inner loops.
+    if h > 0.0:
+        G = math.exp(-2.0 * f * h * h)
+        for r0 in range(a, b, RESEED):
+            d = s[r0] - c
+            e = math.exp(-f * d * d)
+            R = math.exp(-f * (2.0 * d * h + h * h))
+            out[r0 - off] += wk * e
+            for j in range(numba.uint64(r0 + 1 - off), numba.uint64(min(r0 + RESEED, b) - off)):
+                e *= R
+                R *= G
+                out[j] += wk * e
+    else:
+        for j in range(numba.uint64(a), numba.uint64(b)):
+            d = s[j] - c
+            out[j - off] += wk * math.exp(-f * d * d)
+
+
+@numba.njit(**_JIT)
 def gaussian_window_sum(s, c, phi, w, cutoff, four_ln2, h):
     """``(j0, T)``: ``T[j - j0] = sum_k w_k exp(-q_kj)`` on the positions any node reaches.
 
@@ -63,36 +85,20 @@ def gaussian_window_sum(s, c, phi, w, cutoff, four_ln2, h):
     FWHMs, ``h`` the even spacing of ``s`` (mm) or 0 (then one exponential per pair).
     """
     n = c.size
+    if n == 0:
+        return 0, np.zeros(0)
     lo = np.inf
     hi = -np.inf
     for k in range(n):
         r = cutoff * phi[k]
         lo = min(lo, c[k] - r)
         hi = max(hi, c[k] + r)
-    if n == 0:
-        return 0, np.zeros(0)
     j0 = np.searchsorted(s, lo, side="left")
     j1 = np.searchsorted(s, hi, side="right")
     out = np.zeros(max(j1 - j0, 0))
     for k in range(n):
         a, b = _window(s, c[k], cutoff * phi[k])
-        f = four_ln2 / (phi[k] * phi[k])
-        wk = w[k]
-        if h > 0.0:
-            G = math.exp(-2.0 * f * h * h)
-            for r0 in range(a, b, RESEED):
-                d = s[r0] - c[k]
-                E = math.exp(-f * d * d)
-                R = math.exp(-f * (2.0 * d * h + h * h))
-                out[r0 - j0] += wk * E
-                for j in range(numba.uint64(r0 + 1 - j0), numba.uint64(min(r0 + RESEED, b) - j0)):
-                    E *= R
-                    R *= G
-                    out[j] += wk * E
-        else:
-            for j in range(a, b):
-                d = s[j] - c[k]
-                out[j - j0] += wk * math.exp(-f * d * d)
+        _add_gaussians(s, a, b, c[k], four_ln2 / (phi[k] * phi[k]), h, w[k], out, j0)
     return j0, out
 
 
@@ -108,7 +114,7 @@ def gaussian_aperture_jacobian(s, c, phi, w, dphi, cutoff, four_ln2, h, Jt):
     """
     n = c.size
     nx = dphi.shape[0]
-    g = np.empty(s.size)
+    E = np.empty(s.size)
     for k in range(n):
         any_nonzero = False
         for i in range(nx):
@@ -119,31 +125,17 @@ def gaussian_aperture_jacobian(s, c, phi, w, dphi, cutoff, four_ln2, h, Jt):
             continue
         a, b = _window(s, c[k], cutoff * phi[k])
         f = four_ln2 / (phi[k] * phi[k])
-        wk = w[k]
-        if h > 0.0:
-            G = math.exp(-2.0 * f * h * h)
-            for r0 in range(a, b, RESEED):
-                d = s[r0] - c[k]
-                E = math.exp(-f * d * d)
-                R = math.exp(-f * (2.0 * d * h + h * h))
-                g[r0] = wk * E * (1.0 + 2.0 * (f * d * d))
-                for j in range(numba.uint64(r0 + 1), numba.uint64(min(r0 + RESEED, b))):
-                    E *= R
-                    R *= G
-                    d = s[j] - c[k]
-                    g[j] = wk * E * (1.0 + 2.0 * (f * d * d))
-        else:
-            for j in range(a, b):
-                d = s[j] - c[k]
-                q = f * d * d
-                g[j] = wk * math.exp(-q) * (1.0 + 2.0 * q)
+        E[a:b] = 0.0
+        _add_gaussians(s, a, b, c[k], f, h, w[k], E, 0)
+        for j in range(numba.uint64(a), numba.uint64(b)):
+            d = s[j] - c[k]
+            E[j] *= 1.0 + 2.0 * (f * d * d)
         for i in range(nx):
             dk = dphi[i, k]
             if dk != 0.0:
                 row = Jt[i]
-                # Unsigned indices: no negative-index wraparound test, so LLVM vectorizes.
                 for j in range(numba.uint64(a), numba.uint64(b)):
-                    row[j] += g[j] * dk
+                    row[j] += E[j] * dk
 
 
 __all__ = [
