@@ -74,6 +74,8 @@ benchmark: $(STAMP)
 	$(PY) benchmarks/bench_dwell2d.py
 	$(PY) benchmarks/bench_ensemble.py
 	$(PY) benchmarks/bench_headtohead.py
+	$(PY) benchmarks/bench_kernels.py
+	$(PY) benchmarks/bench_removal_operator.py
 
 clean:
 	rm -rf build .pytest_cache
