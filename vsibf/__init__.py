@@ -3,8 +3,9 @@
 The subpackages follow the data flow; each imports only from those before it
 (``tests/test_architecture.py`` keeps it so):
 
-- :mod:`vsibf.core`: removal function, etching time (eq. 4), trapezoid kinematics, machines,
-  the paper's Table 1 and published numbers, validation, atomic outputs, tables;
+- :mod:`vsibf.core`: removal function, etching time (eq. 4) and its compiled Gaussian-sum
+  kernels, trapezoid kinematics, machines, the paper's Table 1 and published numbers,
+  validation, atomic outputs, tables;
 - :mod:`vsibf.maps`: map grids (mm), clear apertures, metrics, random surfaces, readers;
 - :mod:`vsibf.programming`: scan path programming (raster, layers, belts, superposition);
 - :mod:`vsibf.line`: one line's diaphragm trajectory (S-curves, the line problem, solvers);

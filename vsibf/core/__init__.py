@@ -1,5 +1,6 @@
-"""Core models and helpers used by every layer: removal function, etching time (eq. 4),
-trapezoid kinematics (the one motion model), machines, Table 1, the paper's published
+"""Core models and helpers used by every layer: removal function, etching time (eq. 4) and
+its compiled Gaussian-sum kernels (:mod:`vsibf.core.kernels`), trapezoid kinematics (the one
+motion model), machines, Table 1, the paper's published
 numbers, input validation, atomic outputs and tables. Imports nothing else of vsibf.
 """
 

@@ -35,8 +35,9 @@ The etching time is the trapezoid rule in time over nodes spaced ``node_spacing_
 scan path (default a third of the smallest aperture: the Gaussian integrand is resolved
 to ~1e-10, see :mod:`vsibf.core.etching`).  A move only changes the aperture at the nodes it
 spans, so each move's contribution (positions within ``cutoff_fwhm`` apertures of its
-nodes) is computed once per distinct set of move parameters and memoised; an
-evaluation sums the moves' parts.  The memo is a cache of a pure function: the value of
+nodes) is computed once per distinct set of move parameters and memoised (by the
+compiled kernel :func:`vsibf.core.kernels.gaussian_window_sum`); an evaluation sums the
+moves' parts.  The memo is a cache of a pure function: the value of
 a pattern does not depend on what was evaluated before.  The Jacobian
 (:meth:`LineModel.jacobian`) is the chain rule through the apertures at the nodes:
 analytic in the Gaussians, a forward difference of the kinematics alone.  The reported
