@@ -55,6 +55,7 @@ def _phases_scalar(D, v_peak, a, d):
 
 @numba.njit(**_JIT)
 def _travel_scalar(u, D, v, ta, tc, td, a, d):
+    # Distance travelled at local time u given the phases: the one position law.
     ua = min(max(u, 0.0), ta)
     uc = min(max(u - ta, 0.0), tc)
     ud = min(max(u - ta - tc, 0.0), td)
@@ -76,11 +77,6 @@ def _travel_ufunc(u, distance, v_peak, a, d):  # pragma: no cover - compiled
     D = abs(distance)
     v, ta, tc, td = _phases_scalar(D, v_peak, a, d)
     return _travel_scalar(u, D, v, ta, tc, td, a, d)
-
-
-#: Distance travelled at local time ``u`` given the phases (the one position law), ufunc of
-#: ``(u_s, D, v, ta, tc, td, a, d)``.
-_distance_in_phases = numba.vectorize([_F8(*([_F8] * 8))], **_UFUNC)(_travel_scalar.py_func)
 
 
 def trapezoid_phases(

@@ -858,6 +858,9 @@ class LineModel:
         self.w_amp = self.w_nodes * self.amp
         # Even spacing of the target grid (mm), or 0: the kernels' exponential recurrence.
         self.h_mm = even_spacing(self.s)
+        # The first node the moves cover (etching_time sums from the first move's start,
+        # the first division time, which no pattern shifts): where the Jacobian starts.
+        self._k_first = int(np.searchsorted(self.t_nodes, p.division_t_s[0], side="left"))
         self._cache: OrderedDict[tuple, tuple[int, int, np.ndarray]] = OrderedDict()
         self._cache_size = cache_size
         self.n_evals = 0
@@ -963,14 +966,12 @@ class LineModel:
         hi = pat.bounds()[1]
         h = step * pat.scale()
         h = np.where(x + h <= hi, h, -h)
-        mv = self.problem.moves(x)
         # The pattern and its perturbations in one batch (row 0 is x itself).
         phi = self.node_apertures(self.problem.moves(x[None, :] + np.vstack([0 * h, np.diag(h)])))
         dphi = (phi[1:] - phi[:1]) / h[:, None]
         self.n_evals += x.size
         Jt = np.zeros((x.size, self.s.size))
-        # The nodes the moves cover (as etching_time sums them: from the first move's start).
-        k0 = self._nodes_of(0, float(mv.t_s[0]), float(mv.t_s[1]))[0]
+        k0 = self._k_first
         gaussian_aperture_jacobian(
             self.s,
             self.c_nodes[k0:],
