@@ -76,6 +76,8 @@ benchmark: $(STAMP)
 	$(PY) benchmarks/bench_headtohead.py
 	$(PY) benchmarks/bench_kernels.py
 	$(PY) benchmarks/bench_removal_operator.py
+	$(PY) benchmarks/bench_line_paths.py
+	$(PY) benchmarks/bench_pool_threads.py
 
 clean:
 	rm -rf build .pytest_cache

@@ -3,8 +3,10 @@
 A member of notebook 10's ensemble (the paper's three cases and the improved row on one
 surface, paper size, one core) is run twice: with today's compiled kernels
 (:mod:`vsibf.core.kernels`, the numba ufuncs of :mod:`vsibf.core.motion`, the compiled
-projection of :meth:`vsibf.line.LineProblem.moves`) and with the numpy code of fa29521
-(``benchmarks/_legacy_numpy_kernels.py``, swapped in).  Prints both wall times, their
+:meth:`vsibf.line.LineProblem.moves`, and the fast paths of
+``benchmarks/bench_line_paths.py``) and with the numpy code of fa29521
+(``benchmarks/_legacy_numpy_kernels.py`` and ``benchmarks/_legacy_line_paths.py``,
+swapped in).  Prints both wall times, their
 ratio and the largest relative difference of the member's rows (the optimiser amplifies
 round-off: the kinematics are bit for bit the same, the Gaussian sums are not).
 
@@ -23,6 +25,7 @@ import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _legacy_line_paths as legacy_paths  # noqa: E402
 import _legacy_numpy_kernels as legacy  # noqa: E402
 from _compare import largest_relative_change  # noqa: E402
 
@@ -54,14 +57,18 @@ def main() -> None:
     # Compile (or load from numba's cache) before timing: a one-off cost per process.
     member(args.seed, args.cl, args.family)
     t_new, rows_new = member(args.seed, args.cl, args.family)
+    # fa29521 also predates the fast paths of benchmarks/_legacy_line_paths.py (today's
+    # least_squares model would bypass the numpy sums): both references go in.
+    restore_paths = legacy_paths.install()
     restore = legacy.install()
     try:
         t_old, rows_old = member(args.seed, args.cl, args.family)
     finally:
         restore()
+        restore_paths()
     print(f"member: {args.family}, seed {args.seed}, cl {args.cl:g} mm, 4 cases, 1 core")
-    print(f"  numpy kernels (fa29521)  {t_old:8.2f} s")
-    print(f"  compiled kernels         {t_new:8.2f} s")
+    print(f"  fa29521 (numpy kernels)  {t_old:8.2f} s")
+    print(f"  today (compiled, fast)   {t_new:8.2f} s")
     print(f"  ratio                    {t_old / t_new:8.2f}")
     change = largest_relative_change(rows_new, rows_old, label="case")
     print(f"  largest relative change of a row value: {change}")

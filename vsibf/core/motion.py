@@ -40,7 +40,8 @@ _F8 = numba.float64
 
 
 @numba.njit(**_JIT)
-def _phases_scalar(D, v_peak, a, d):
+def scalar_phases(D, v_peak, a, d):
+    """:func:`trapezoid_phases` of one move of ``D >= 0`` (compiled; callable from numba code)."""
     # v = min(v_peak, sqrt(2 D a d / (a + d))); ta = v/a; td = v/d; tc = (D - v (ta+td)/2)/v
     if D == 0.0:
         return 0.0, 0.0, 0.0, 0.0
@@ -54,7 +55,8 @@ def _phases_scalar(D, v_peak, a, d):
 
 
 @numba.njit(**_JIT)
-def _travel_scalar(u, D, v, ta, tc, td, a, d):
+def scalar_travel(u, D, v, ta, tc, td, a, d):
+    """:func:`trapezoid_distance` at one time from the phases (compiled; callable from numba)."""
     # Distance travelled at local time u given the phases: the one position law.
     ua = min(max(u, 0.0), ta)
     uc = min(max(u - ta, 0.0), tc)
@@ -69,14 +71,14 @@ def _travel_scalar(u, D, v, ta, tc, td, a, d):
     **_UFUNC,
 )
 def _phases_ufunc(D, v_peak, a, d, v, ta, tc, td):  # pragma: no cover - compiled
-    v[0], ta[0], tc[0], td[0] = _phases_scalar(abs(D), v_peak, a, d)
+    v[0], ta[0], tc[0], td[0] = scalar_phases(abs(D), v_peak, a, d)
 
 
 @numba.vectorize([_F8(_F8, _F8, _F8, _F8, _F8)], **_UFUNC)
 def _travel_ufunc(u, distance, v_peak, a, d):  # pragma: no cover - compiled
     D = abs(distance)
-    v, ta, tc, td = _phases_scalar(D, v_peak, a, d)
-    return _travel_scalar(u, D, v, ta, tc, td, a, d)
+    v, ta, tc, td = scalar_phases(D, v_peak, a, d)
+    return scalar_travel(u, D, v, ta, tc, td, a, d)
 
 
 def trapezoid_phases(
@@ -191,6 +193,15 @@ def max_rest_to_rest_distance(duration_s: ArrayLike, v_max: float, a_max: float)
     return np.where(T <= 2 * v_max / a_max, a_max * T * T / 4, v_max * (T - v_max / a_max))
 
 
+@numba.njit(**_JIT)
+def scalar_max_rest_to_rest(T, v_max, a_max):
+    """:func:`max_rest_to_rest_distance` of one duration (compiled; callable from numba)."""
+    # max_rest_to_rest_distance for one duration (the same operations in the same order).
+    if T <= 2 * v_max / a_max:
+        return a_max * T * T / 4
+    return v_max * (T - v_max / a_max)
+
+
 def fraction_trapezoid(
     distance: ArrayLike, duration_s: ArrayLike, p: ArrayLike, q: ArrayLike
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -253,12 +264,12 @@ _cruise_small_root = numba.vectorize([_F8(_F8, _F8, _F8)], **_UFUNC)(
 )
 
 
-@numba.guvectorize(
-    [(_F8, _F8, _F8, _F8, _F8, _F8, _F8[:], _F8[:], _F8[:])],
-    "(),(),(),(),(),()->(),(),()",
-    **_UFUNC,
-)
-def _shaped_ufunc(distance, T, sigma, omega, v_max, a_max, v, acc, dec):  # pragma: no cover
+@numba.njit(**_JIT)
+def scalar_shaped_trapezoid(distance, T, sigma, omega, v_max, a_max):
+    """:func:`shaped_trapezoid` of one move: ``(v, accel, decel)`` (compiled; callable from numba).
+
+    The scalar core of the ufunc, also called by the line problem's compiled moves.
+    """
     D = abs(distance)
     sg = min(max(sigma, 0.0), 1.0)
     om = min(max(omega, 0.0), 1.0)
@@ -269,11 +280,21 @@ def _shaped_ufunc(distance, T, sigma, omega, v_max, a_max, v, acc, dec):  # prag
     S = s_min + sg * (s_max - s_min)
     inv_acc = 0.5 * s_min + om * (S - s_min)
     if D == 0.0:
-        v[0], acc[0], dec[0] = 0.0, a_max, a_max
-    else:
-        v[0] = min(_cruise_small_root_scalar(D, T, S), v_max)
-        acc[0] = min(1.0 / inv_acc, a_max)
-        dec[0] = min(1.0 / (S - inv_acc), a_max)
+        return 0.0, a_max, a_max
+    return (
+        min(_cruise_small_root_scalar(D, T, S), v_max),
+        min(1.0 / inv_acc, a_max),
+        min(1.0 / (S - inv_acc), a_max),
+    )
+
+
+@numba.guvectorize(
+    [(_F8, _F8, _F8, _F8, _F8, _F8, _F8[:], _F8[:], _F8[:])],
+    "(),(),(),(),(),()->(),(),()",
+    **_UFUNC,
+)
+def _shaped_ufunc(distance, T, sigma, omega, v_max, a_max, v, acc, dec):  # pragma: no cover
+    v[0], acc[0], dec[0] = scalar_shaped_trapezoid(distance, T, sigma, omega, v_max, a_max)
 
 
 def shaped_trapezoid(
@@ -366,19 +387,37 @@ def chain_positions(
 def _chain_kernel(t, td, xd, v, a, d, out):  # pragma: no cover - compiled
     # Per chain: the phases of its moves, then at each time the move it is in (the number
     # of interior division times at or before it; they increase) and the position law.
+    # A move of a later chain that equals the first chain's (the same division times,
+    # positions and ramps, and the same chain ends) gives the first chain's positions bit
+    # for bit, so they are copied: a Jacobian's perturbed chains differ in a move or two.
     n_b, m = v.shape
     ph = np.empty((m, 4))
+    same = np.zeros(m, dtype=np.bool_)
     for b in range(n_b):
         for i in range(m):
-            ph[i, 0], ph[i, 1], ph[i, 2], ph[i, 3] = _phases_scalar(
+            ph[i, 0], ph[i, 1], ph[i, 2], ph[i, 3] = scalar_phases(
                 abs(xd[b, i + 1] - xd[b, i]), v[b, i], a[b, i], d[b, i]
             )
+            same[i] = (
+                b > 0
+                and td[b, i] == td[0, i]
+                and td[b, i + 1] == td[0, i + 1]
+                and xd[b, i] == xd[0, i]
+                and xd[b, i + 1] == xd[0, i + 1]
+                and v[b, i] == v[0, i]
+                and a[b, i] == a[0, i]
+                and d[b, i] == d[0, i]
+            )
+        ends = b > 0 and td[b, 0] == td[0, 0] and td[b, m] == td[0, m]
         for j in range(t.size):
             i = np.searchsorted(td[b, 1:m], t[j], side="right")
+            if ends and same[i]:
+                out[b, j] = out[0, j]
+                continue
             tt = min(max(t[j], td[b, 0]), td[b, m])
             dist = xd[b, i + 1] - xd[b, i]
             sgn = 1.0 if dist > 0 else (-1.0 if dist < 0 else 0.0)
-            travelled = _travel_scalar(
+            travelled = scalar_travel(
                 tt - td[b, i], abs(dist), ph[i, 0], ph[i, 1], ph[i, 2], ph[i, 3], a[b, i], d[b, i]
             )
             out[b, j] = xd[b, i] + sgn * travelled

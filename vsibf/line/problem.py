@@ -38,7 +38,11 @@ spans, so each move's contribution (positions within ``cutoff_fwhm`` apertures o
 nodes) is computed once per distinct set of move parameters and memoised (by the
 compiled kernel :func:`vsibf.core.kernels.gaussian_window_sum`); an evaluation sums the
 moves' parts.  The memo is a cache of a pure function: the value of
-a pattern does not depend on what was evaluated before.  The Jacobian
+a pattern does not depend on what was evaluated before.  Without a memo
+(``LineModel(problem, cache_size=0)``, what ``least_squares`` uses: its every step moves
+all coordinates, so nothing would be found in it) one compiled call sums the same parts in
+the same order, bit for bit.  The feasible moves of a pattern (:meth:`LineProblem.moves`)
+are compiled too, bit for bit the array formulas of :mod:`vsibf.core.motion`.  The Jacobian
 (:meth:`LineModel.jacobian`) is the chain rule through the apertures at the nodes:
 analytic in the Gaussians, a forward difference of the kinematics alone.  The reported
 etching time of a solution is recomputed independently with
@@ -47,6 +51,7 @@ etching time of a solution is recomputed independently with
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -63,8 +68,11 @@ from ..core.motion import (
     MotorProgram,
     chain_positions,
     fraction_trapezoid,
-    max_rest_to_rest_distance,
     program_from_waypoints,
+    scalar_max_rest_to_rest,
+    scalar_phases,
+    scalar_shaped_trapezoid,
+    scalar_travel,
     shaped_trapezoid,
     trapezoid_distance,
     trapezoid_shape,
@@ -383,6 +391,10 @@ class LineProblem:
     @property
     def division_t_s(self) -> np.ndarray:
         """Nominal times (s) at which the beam passes the division points."""
+        return self._division_t_s.copy()
+
+    @functools.cached_property
+    def _division_t_s(self) -> np.ndarray:
         return np.abs(self.division_center_mm - self.start_mm) / self.v_scan_mm_s
 
     @property
@@ -420,30 +432,34 @@ class LineProblem:
         pat = self.pattern
         if x.shape[-1:] != (pat.size,):
             raise ValueError(f"x must have {pat.size} entries in its last axis, got {x.shape}")
-        t = self.division_times(x)
-        tau = np.diff(t, axis=-1)
-        reach = (
-            _REACH_FRACTION
-            * max_rest_to_rest_distance(tau, lim.v_max_steps_s, lim.a_max_steps_s2)
-            * lim.mm_per_step
-        )
-        A = np.ascontiguousarray(
-            np.clip(x[..., pat.aperture_slice], lim.phi_min_mm, lim.phi_max_mm)
-        )
-        # In scan order, each step moved into its move's reach (compiled: a sequential loop;
-        # the reshape of a contiguous array is a view, so A is projected in place).
-        _project_steps(
-            A.reshape(-1, A.shape[-1]), np.ascontiguousarray(reach).reshape(-1, reach.shape[-1])
-        )
-        v, acc, dec = shaped_trapezoid(
-            np.diff(A, axis=-1) / lim.mm_per_step,
-            tau,
-            x[..., pat.sigma_slice],
-            x[..., pat.omega_slice],
+        batch, m = x.shape[:-1], pat.n_moves
+        xb = np.ascontiguousarray(x.reshape(-1, pat.size))
+        A, t = np.empty((xb.shape[0], m + 1)), np.empty((xb.shape[0], m + 1))
+        v, acc, dec = (np.empty((xb.shape[0], m)) for _ in range(3))
+        _moves_kernel(
+            xb,
+            self._division_t_s,
+            pat.shift_slice.start if pat.shifts else -1,
+            pat.sigma_slice.start,
+            pat.omega_slice.start,
+            lim.phi_min_mm,
+            lim.phi_max_mm,
+            lim.mm_per_step,
             lim.v_max_steps_s,
             lim.a_max_steps_s2,
+            A,
+            t,
+            v,
+            acc,
+            dec,
         )
-        return LineMoves(A, t, v, acc, dec)
+        return LineMoves(
+            A.reshape(batch + (m + 1,)),
+            t.reshape(batch + (m + 1,)),
+            v.reshape(batch + (m,)),
+            acc.reshape(batch + (m,)),
+            dec.reshape(batch + (m,)),
+        )
 
     def program(self, x: ArrayLike) -> MotorProgram:
         """The motor program (steps, s) of pattern ``x``."""
@@ -535,18 +551,82 @@ class LineProblem:
 
 
 @numba.njit(cache=True, nogil=True)
-def _project_steps(A, reach):  # pragma: no cover - compiled
-    """Move ``A[b, i+1]`` (mm) within ``reach[b, i]`` of ``A[b, i]``, in scan order, in place.
+def _moves_kernel(
+    x, t_nominal, shift0, sigma0, omega0, phi_min, phi_max, k, v_max, a_max, A, t, v, acc, dec
+):  # pragma: no cover - compiled
+    """:meth:`LineProblem.moves` of a batch ``x[b]`` into ``A, t, v, acc, dec`` (in place).
 
-    Touches only what must move: ``A[i] + (A[i+1] - A[i])`` is not always ``A[i+1]``.
+    Division times: nominal plus the shifts at ``x[b, shift0:]`` (``shift0 < 0``: none);
+    apertures clipped to the range and then, in scan order, each moved within its move's
+    reach (``_REACH_FRACTION`` of the longest rest-to-rest move, touching only what must
+    move: ``A[i] + (A[i+1] - A[i])`` is not always ``A[i+1]``); each move's trapezoid from
+    its shape numbers.  The operations and their order are those of the array formulas.
     """
-    for b in range(A.shape[0]):
-        for i in range(reach.shape[1]):
+    m = t_nominal.size - 1
+    for b in range(x.shape[0]):
+        for i in range(m + 1):
+            t[b, i] = t_nominal[i]
+            A[b, i] = min(max(x[b, i], phi_min), phi_max)
+        if shift0 >= 0:
+            for i in range(1, m):
+                t[b, i] += x[b, shift0 + i - 1]
+        for i in range(m):
+            reach = _REACH_FRACTION * scalar_max_rest_to_rest(t[b, i + 1] - t[b, i], v_max, a_max)
+            reach = reach * k
             step = A[b, i + 1] - A[b, i]
-            if step > reach[b, i]:
-                A[b, i + 1] = A[b, i] + reach[b, i]
-            elif step < -reach[b, i]:
-                A[b, i + 1] = A[b, i] - reach[b, i]
+            if step > reach:
+                A[b, i + 1] = A[b, i] + reach
+            elif step < -reach:
+                A[b, i + 1] = A[b, i] - reach
+        for i in range(m):
+            v[b, i], acc[b, i], dec[b, i] = scalar_shaped_trapezoid(
+                (A[b, i + 1] - A[b, i]) / k,
+                t[b, i + 1] - t[b, i],
+                x[b, sigma0 + i],
+                x[b, omega0 + i],
+                v_max,
+                a_max,
+            )
+
+
+@numba.njit(cache=True, nogil=True)
+def _moves_etching_time(
+    s, t_nodes, c_nodes, w_amp, A, t, v, acc, dec, k, cutoff, four_ln2, h, T
+):  # pragma: no cover - compiled
+    """Add every move's part (:meth:`LineModel.part`) to ``T`` (s), in move order.
+
+    The same operations in the same order as the memoised path (each part summed on its
+    own, then added): bit for bit.  Returns the number of parts computed.
+    """
+    m = v.size
+    n = t_nodes.size
+    count = 0
+    for i in range(m):
+        t_a = t[i]
+        k0 = np.searchsorted(t_nodes, t_a, side="left")
+        k1 = n if i == m - 1 else np.searchsorted(t_nodes, t[i + 1], side="left")
+        count += 1
+        if k1 <= k0:
+            continue
+        A_a = A[i]
+        dist = (A[i + 1] - A_a) / k
+        phi = np.empty(k1 - k0)
+        if dist == 0:
+            phi[:] = A_a
+        else:
+            D = abs(dist)
+            vp, ta, tc, td = scalar_phases(D, v[i], acc[i], dec[i])
+            sg = math.copysign(k, dist)
+            for q in range(k1 - k0):
+                phi[q] = A_a + sg * scalar_travel(
+                    t_nodes[k0 + q] - t_a, D, vp, ta, tc, td, acc[i], dec[i]
+                )
+        j0, vals = gaussian_window_sum(
+            s, c_nodes[k0:k1], phi, w_amp[k0:k1] * phi, cutoff, four_ln2, h
+        )
+        for q in range(vals.size):
+            T[j0 + q] += vals[q]
+    return count
 
 
 def aperture_guess_mm(
@@ -828,7 +908,8 @@ class LineModel:
     ----------
     problem : LineProblem
     cache_size : int
-        Move contributions kept (least recently used are dropped first).
+        Move contributions kept (least recently used are dropped first); 0: no memo, every
+        evaluation sums all moves in one compiled call (the same bits).
 
     Attributes
     ----------
@@ -861,6 +942,9 @@ class LineModel:
         # The first node the moves cover (etching_time sums from the first move's start,
         # the first division time, which no pattern shifts): where the Jacobian starts.
         self._k_first = int(np.searchsorted(self.t_nodes, p.division_t_s[0], side="left"))
+        # The box's upper bound and the coordinates' scale (the Jacobian's steps): fixed.
+        self._upper = p.pattern.bounds()[1]
+        self._scale = p.pattern.scale()
         self._cache: OrderedDict[tuple, tuple[int, int, np.ndarray]] = OrderedDict()
         self._cache_size = cache_size
         self.n_evals = 0
@@ -938,7 +1022,26 @@ class LineModel:
         """Etching time (s) on ``problem.s_mm`` for pattern ``x``."""
         self.n_evals += 1
         T = np.zeros(self.s.size)
-        for key in self.keys(self.problem.moves(x)):
+        mv = self.problem.moves(x)
+        if self._cache_size == 0:
+            self.n_move_evals += _moves_etching_time(
+                self.s,
+                self.t_nodes,
+                self.c_nodes,
+                self.w_amp,
+                mv.aperture_mm,
+                mv.t_s,
+                mv.v_steps_s,
+                mv.accel_steps_s2,
+                mv.decel_steps_s2,
+                self.k,
+                self.problem.cutoff_fwhm,
+                FOUR_LN2,
+                self.h_mm,
+                T,
+            )
+            return T
+        for key in self.keys(mv):
             j0, j1, vals = self.part(key)
             T[j0:j1] += vals
         return T
@@ -962,10 +1065,8 @@ class LineModel:
         ``step * scale``, into the box at an upper bound), for all coordinates at once.
         """
         x = np.asarray(x, dtype=float)
-        pat = self.problem.pattern
-        hi = pat.bounds()[1]
-        h = step * pat.scale()
-        h = np.where(x + h <= hi, h, -h)
+        h = step * self._scale
+        h = np.where(x + h <= self._upper, h, -h)
         # The pattern and its perturbations in one batch (row 0 is x itself).
         phi = self.node_apertures(self.problem.moves(x[None, :] + np.vstack([0 * h, np.diag(h)])))
         dphi = (phi[1:] - phi[:1]) / h[:, None]

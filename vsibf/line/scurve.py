@@ -13,13 +13,19 @@ between maxima and minima.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import BSpline, PPoly, make_smoothing_spline
+from scipy.linalg import solve_banded
 
 from ..core.validation import as_float_array, check_increasing, check_same_length, check_scalar
+
+#: Target grids whose natural-spline system :func:`target_spline` keeps (see there).
+SPLINE_SYSTEMS_KEPT = 16
+_SYSTEMS: OrderedDict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
 
 
 def target_spline(s_mm: ArrayLike, target_s: ArrayLike, smoothing: float | None = None) -> BSpline:
@@ -33,9 +39,81 @@ def target_spline(s_mm: ArrayLike, target_s: ArrayLike, smoothing: float | None 
     check_increasing("s_mm", s)
     if s.size < 5:
         raise ValueError(f"s_mm must hold at least 5 points for a cubic spline, got {s.size}")
-    if smoothing is not None:
-        smoothing = check_scalar("smoothing", smoothing, lo=0)
-    return make_smoothing_spline(s, T, lam=smoothing)
+    if smoothing is None:
+        return make_smoothing_spline(s, T)
+    smoothing = check_scalar("smoothing", smoothing, lo=0)
+    # With lam given, scipy's make_smoothing_spline solves (X + lam W^-1 E) c = y, where the
+    # banded X and E depend on the grid alone; building them (a Python loop over the grid)
+    # is most of its cost, and every line of a part shares one grid.  So they are built
+    # once per grid, by scipy's own steps (_natural_spline_system), and the rest is
+    # scipy's: the same operations in the same order, the same spline bit for bit
+    # (tests/test_scurve.py compares it with make_smoothing_spline).
+    X, wE, t = _natural_spline_system(s)
+    c = solve_banded((2, 2), X + smoothing * wE, T)
+    # Back from the natural-spline basis to the B-spline basis (scipy's eq. 2.2.10).
+    c_ = np.r_[
+        c[0:1] * (t[5] + t[4] - 2 * t[3]) + c[1:2],
+        c[0:1] * (t[5] - t[3]) + c[1:2],
+        c[1:-1],
+        c[-1:-2:-1] * (t[-4] - t[-6]) + c[-2:-3:-1],
+        c[-1:-2:-1] * (2 * t[-4] - t[-5] - t[-6]) + c[-2:-3:-1],
+    ]
+    return BSpline.construct_fast(t, c_, 3)
+
+
+def _coeff_of_divided_diff(x: np.ndarray) -> np.ndarray:
+    # Coefficients of the divided difference on x, in scipy's order of operations.
+    n = x.shape[0]
+    res = np.zeros(n)
+    for i in range(n):
+        pp = 1.0
+        for k in range(n):
+            if k != i:
+                pp *= x[i] - x[k]
+        res[i] = 1.0 / pp
+    return res
+
+
+def _natural_spline_system(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(X, 6 E, knots)`` of scipy's make_smoothing_spline on grid ``x`` (unit weights), kept.
+
+    The banded design matrix in the basis of natural cubic splines and the penalty
+    matrix, as ``scipy.interpolate.make_smoothing_spline`` builds them (scipy 1.17,
+    BSD-3-Clause: its refs. [4], eqs. 2.1.7); kept for the last
+    :data:`SPLINE_SYSTEMS_KEPT` grids (read-only arrays).
+    """
+    key = x.tobytes()
+    hit = _SYSTEMS.get(key)
+    if hit is not None:
+        _SYSTEMS.move_to_end(key)
+        return hit
+    n = x.shape[0]
+    t = np.r_[[x[0]] * 3, x, [x[-1]] * 3]
+    X_bspl = BSpline.design_matrix(x, t, 3)
+    X = np.zeros((5, n))
+    for i in range(1, 4):
+        X[i, 2:-2] = X_bspl[i : i - 4, 3:-3][np.diag_indices(n - 4)]
+    X[1, 1] = X_bspl[0, 0]
+    X[2, :2] = ((x[2] + x[1] - 2 * x[0]) * X_bspl[0, 0], X_bspl[1, 1] + X_bspl[1, 2])
+    X[3, :2] = ((x[2] - x[0]) * X_bspl[1, 1], X_bspl[2, 2])
+    X[1, -2:] = (X_bspl[-3, -3], (x[-1] - x[-3]) * X_bspl[-2, -2])
+    X[2, -2:] = (X_bspl[-2, -3] + X_bspl[-2, -2], (2 * x[-1] - x[-2] - x[-3]) * X_bspl[-1, -1])
+    X[3, -2] = X_bspl[-1, -1]
+    # Unit weights: scipy divides by them, which changes no bit.
+    wE = np.zeros((5, n))
+    wE[2:, 0] = _coeff_of_divided_diff(x[:3])
+    wE[1:, 1] = _coeff_of_divided_diff(x[:4])
+    for j in range(2, n - 2):
+        wE[:, j] = (x[j + 2] - x[j - 2]) * _coeff_of_divided_diff(x[j - 2 : j + 3])
+    wE[:-1, -2] = -_coeff_of_divided_diff(x[-4:])
+    wE[:-2, -1] = _coeff_of_divided_diff(x[-3:])
+    wE *= 6
+    for a in (X, wE, t):
+        a.setflags(write=False)
+    _SYSTEMS[key] = (X, wE, t)
+    if len(_SYSTEMS) > SPLINE_SYSTEMS_KEPT:
+        _SYSTEMS.popitem(last=False)
+    return X, wE, t
 
 
 @dataclass(frozen=True)

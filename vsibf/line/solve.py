@@ -599,7 +599,9 @@ def _solve_here(
     pat = problem.pattern
     lower, upper = pat.bounds()
     scale = pat.scale()
-    model = LineModel(problem)
+    # trf moves every coordinate at each step, so a memo of the moves' parts would never be
+    # hit: its model sums them in one compiled call instead (the same bits).
+    model = LineModel(problem, cache_size=0) if method == "trf" else LineModel(problem)
     if x0 is None:
         start = refine_start(model, problem.initial_pattern(), init_iterations)
     else:

@@ -34,7 +34,9 @@ folder is removed (the results are returned).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
 import os
+import pickle
 import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -186,14 +188,27 @@ def default_optimizer() -> Callable:
 
 
 def default_executor(max_workers: int | None = None) -> cf.Executor:
-    """A process pool on the available cores."""
+    """A process pool on the available cores, one BLAS thread per worker.
+
+    The workers fill the cores, so a BLAS call that starts a thread per core in each of
+    them asks for workers x cores threads, and OpenBLAS's threads spin while they wait
+    (``benchmarks/bench_pool_threads.py`` prints the wall time of ensemble members on a
+    plain pool and on this one).
+    """
     if max_workers is None:
         max_workers = (
             len(os.sched_getaffinity(0))
             if hasattr(os, "sched_getaffinity")
             else (os.cpu_count() or 1)
         )
-    return cf.ProcessPoolExecutor(max_workers=max_workers)
+    return cf.ProcessPoolExecutor(max_workers=max_workers, initializer=_one_blas_thread)
+
+
+def _one_blas_thread() -> None:
+    """Pool initializer: one thread for the BLAS/OpenMP libraries of this worker process."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
 
 
 class InlineExecutor(cf.Executor):
@@ -228,6 +243,20 @@ def lines_folder(partial_path: str | Path) -> Path:
     return p.with_name(p.stem + ".lines")
 
 
+def _same_lines(jobs: Sequence[LineJob]) -> dict[tuple, list[LineJob]]:
+    """``{key of the first job of a kind: every job of that kind}``, in the jobs' order.
+
+    Two jobs are of a kind when they pickle to the same bytes but for their keys: the
+    same arrays, scan and options, bit for bit.
+    """
+    first: dict[bytes, tuple] = {}
+    same: dict[tuple, list[LineJob]] = {}
+    for j in jobs:
+        k = first.setdefault(pickle.dumps(dataclasses.replace(j, key=(0, 0))), j.key)
+        same.setdefault(k, []).append(j)
+    return same
+
+
 def optimize_lines(
     jobs: Sequence[LineJob],
     *,
@@ -239,11 +268,14 @@ def optimize_lines(
 ) -> dict:
     """Optimise every line on an executor; returns ``{job.key: trajectory}``.
 
-    Results are collected as they complete (tqdm progress bar).  If lines fail, the
-    others still finish.  With ``partial_path`` (netCDF), finished lines are streamed to
-    :func:`lines_folder` as they complete, and gathered into ``partial_path`` when a line
-    fails or the run is interrupted; :class:`LineOptimizationError` names the failed
-    lines and the file (see the module doc).
+    Results are collected as they complete (tqdm progress bar).  Jobs that describe the
+    same line (equal but for their key: the mirrored lines of a map's padding, say) are
+    optimised once and share the result (the optimiser must be a pure function of the
+    job, as the default is).  If lines fail, the others still finish.  With
+    ``partial_path`` (netCDF), finished lines are streamed to :func:`lines_folder` as they
+    complete, and gathered into ``partial_path`` when a line fails or the run is
+    interrupted; :class:`LineOptimizationError` names the failed lines and the file (see
+    the module doc).
     """
     from tqdm import tqdm
 
@@ -259,18 +291,19 @@ def optimize_lines(
         if folder is not None:
             save_trajectories([job], results, folder / f"p{job.key[0]}_l{job.key[1]}.nc")
 
+    same = _same_lines(jobs)
     try:
-        futures = {ex.submit(run_line_job, optimizer, j): j for j in jobs}
-        with tqdm(total=len(futures), desc=desc, disable=not progress, mininterval=2.0) as bar:
+        futures = {ex.submit(run_line_job, optimizer, j): j for j in jobs if j.key in same}
+        with tqdm(total=len(jobs), desc=desc, disable=not progress, mininterval=2.0) as bar:
             for fut in cf.as_completed(futures):
-                j = futures[fut]
-                try:
-                    results[j.key] = fut.result()
-                except Exception as exc:  # noqa: BLE001 - report every failed line, keep the rest
-                    failed[j.key] = f"{type(exc).__name__}: {exc}"
-                else:
-                    stream(j)
-                bar.update(1)
+                for j in same[futures[fut].key]:
+                    try:
+                        results[j.key] = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - report every failed line, keep the rest
+                        failed[j.key] = f"{type(exc).__name__}: {exc}"
+                    else:
+                        stream(j)
+                    bar.update(1)
     except KeyboardInterrupt:
         # Ctrl-C: keep what finished, say where, then stop.
         for f in futures:
