@@ -47,13 +47,19 @@ def member(seed: int, cl: float, family: str):
     return time.perf_counter() - t0, rows
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def member_args(doc: str) -> argparse.Namespace:
+    """``--family``, ``--seed``, ``--cl`` of a one-member benchmark (warnings silenced)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--family", default="gaussian", choices=("gaussian", "power-law"))
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--cl", type=float, default=50.0, help="correlation length, mm")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
+    return args
+
+
+def main() -> None:
+    args = member_args(__doc__)
     # Compile (or load from numba's cache) before timing: a one-off cost per process.
     member(args.seed, args.cl, args.family)
     t_new, rows_new = member(args.seed, args.cl, args.family)

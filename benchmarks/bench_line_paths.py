@@ -17,15 +17,13 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
 import sys  # noqa: E402
-import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _legacy_line_paths as legacy  # noqa: E402
 from _compare import largest_relative_change  # noqa: E402
-from bench_kernels import member  # noqa: E402
+from bench_kernels import member, member_args  # noqa: E402
 
 
 def identical(new: list[dict], old: list[dict]) -> bool:
@@ -37,12 +35,7 @@ def identical(new: list[dict], old: list[dict]) -> bool:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--family", default="gaussian", choices=("gaussian", "power-law"))
-    ap.add_argument("--seed", type=int, default=3)
-    ap.add_argument("--cl", type=float, default=50.0, help="correlation length, mm")
-    args = ap.parse_args()
-    warnings.simplefilter("ignore")
+    args = member_args(__doc__)
     # Compile (or load from numba's cache) both before timing: a one-off cost per process.
     member(args.seed, args.cl, args.family)
     restore = legacy.install()

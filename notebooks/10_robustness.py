@@ -35,16 +35,18 @@
 # the paper's RMS and PV (column `surface_family`).
 #
 # Size: the first `n_seeds` of `seeds` at every correlation length and family. A member
-# costs about 11 s on one core (seed 3, 50 mm; `benchmarks/bench_member.py`), 2.3x less
-# than with the numpy kernels it had (`benchmarks/bench_kernels.py`); members run whole on
-# the pool, two at a time on two cores (`benchmarks/bench_ensemble.py`): 80 members took
-# 541-590 s here. 6 seeds x 5 lengths x 2 families = 60 members keep `make reproduce`
-# within its 15-minute budget. The 16 seeds (160 members):
+# costs 7-9 s on one core here (seed 3, 50 mm; `benchmarks/bench_member.py`; this host's
+# speed drifts by up to 30 %), 1.44x less than before the line optimiser's fast paths
+# (`benchmarks/bench_line_paths.py`, the same bits) and 3.6x less than with the numpy
+# kernels (`benchmarks/bench_kernels.py`); members run whole on the pool, two at a time on
+# two cores (`benchmarks/bench_ensemble.py`). In a fresh clone 100 members (10 seeds) took
+# 596 s and put `make reproduce` at 16 min 32 s, over its 15-minute budget; 8 seeds x 5
+# lengths x 2 families = 80 members keep it within. The 16 seeds (160 members):
 # `python -m vsibf reproduce --only 10_robustness -p n_seeds=16`, then `--only
 # 13_claims_ledger`; the log resumes, so it can run in pieces, and
 # `vsibf.judge.ensemble.run_ensemble` takes any `concurrent.futures` executor (e.g. a
 # dask.distributed client's) to run it on a cluster. The ledger's bootstrap intervals show
-# what 6 seeds can and cannot decide (`undecided`).
+# what 8 seeds can and cannot decide (`undecided`).
 #
 # Line changes with the beam on: every member row also carries the residual with the
 # removal of the beam during the line changes (`*_beam_on_nm`, `line_change_peak_nm`;
@@ -60,7 +62,7 @@
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 seeds = [3, 0, 1, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]
-n_seeds = 10
+n_seeds = 8
 surface_families = ["gaussian", "power-law"]
 corr_lengths_mm = [30.0, 50.0, 75.0, 100.0, 150.0]
 case3_margins_mm = [20.0, 30.0]

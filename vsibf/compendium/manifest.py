@@ -490,7 +490,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
-        est_minutes=7.4,
+        est_minutes=8.0,
     ),
     NotebookEntry(
         name="11_measured_surface",
@@ -599,7 +599,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             round_phi0_mm=_r(0, 1e3, "mm", lo_open=True),
             workers=WORKERS,
         ),
-        est_minutes=1.7,
+        est_minutes=1.8,
     ),
     NotebookEntry(
         name="13_claims_ledger",
