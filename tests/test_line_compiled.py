@@ -145,3 +145,38 @@ def test_repeated_line_jobs_are_optimised_once_and_share_the_result():
     )
     assert len(calls) == 3
     assert out == {(0, 0): 10.0, (0, 1): 20.0, (0, 2): 10.0, (0, 3): 11.0}
+
+
+def test_target_spline_keeps_a_bounded_number_of_systems_and_is_thread_safe():
+    import concurrent.futures as cf
+
+    from vsibf.line import scurve
+
+    rng = np.random.default_rng(7)
+    grids = [np.linspace(0.0, 100.0 + k, 40 + k) for k in range(scurve.SPLINE_SYSTEMS_KEPT + 9)]
+    ys = [rng.normal(size=g.size) for g in grids]
+    want = [make_smoothing_spline(g, y, lam=3.0).c for g, y in zip(grids, ys)]
+    with cf.ThreadPoolExecutor(4) as ex:  # more grids than are kept, on threads, twice
+        got = list(
+            ex.map(lambda gy: target_spline(gy[0], gy[1], 3.0).c, zip(grids + grids, ys + ys))
+        )
+    assert all(np.array_equal(a, b) for a, b in zip(got, want + want))
+    assert len(scurve._SYSTEMS) <= scurve.SPLINE_SYSTEMS_KEPT
+
+
+def test_chain_positions_copy_nothing_across_moved_division_times():
+    # Row 1 moves the first interior division time only: its moves have the first row's
+    # positions and ramps, but other times (the first move, still under way at 10 s, goes on
+    # to 12 s), so nodes change move and must be recomputed; row 2 moves the chain's end.
+    t = np.linspace(-1.0, 31.0, 641)
+    td = np.array([[0.0, 10.0, 20.0, 30.0], [0.0, 12.0, 20.0, 30.0], [0.0, 10.0, 20.0, 31.0]])
+    xd = np.array([100.0, 400.0, 400.0, 50.0])
+    v, acc, dec = (
+        np.array([28.0, 0.0, 40.0]),
+        np.array([30.0, 30.0, 20.0]),
+        np.array([15.0, 30.0, 20.0]),
+    )
+    together = motion.chain_positions(t, td, xd, v, acc, dec)
+    for b in range(td.shape[0]):
+        assert np.array_equal(together[b], motion.chain_positions(t, td[b], xd, v, acc, dec)), b
+    assert not np.array_equal(together[1], together[0])

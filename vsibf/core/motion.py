@@ -388,7 +388,7 @@ def _chain_kernel(t, td, xd, v, a, d, out):  # pragma: no cover - compiled
     # Per chain: the phases of its moves, then at each time the move it is in (the number
     # of interior division times at or before it; they increase) and the position law.
     # A move of a later chain that equals the first chain's (the same division times,
-    # positions and ramps, and the same chain ends) gives the first chain's positions bit
+    # positions and ramps) gives the first chain's positions bit
     # for bit, so they are copied: a Jacobian's perturbed chains differ in a move or two.
     n_b, m = v.shape
     ph = np.empty((m, 4))
@@ -408,10 +408,11 @@ def _chain_kernel(t, td, xd, v, a, d, out):  # pragma: no cover - compiled
                 and a[b, i] == a[0, i]
                 and d[b, i] == d[0, i]
             )
-        ends = b > 0 and td[b, 0] == td[0, 0] and td[b, m] == td[0, m]
         for j in range(t.size):
             i = np.searchsorted(td[b, 1:m], t[j], side="right")
-            if ends and same[i]:
+            # (Clamping to the chain's ends uses td[b, 0] or td[b, m] only in the first or
+            # the last move, whose sameness includes them.)
+            if same[i]:
                 out[b, j] = out[0, j]
                 continue
             tt = min(max(t[j], td[b, 0]), td[b, m])

@@ -13,6 +13,7 @@ between maxima and minima.
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -26,6 +27,7 @@ from ..core.validation import as_float_array, check_increasing, check_same_lengt
 #: Target grids whose natural-spline system :func:`target_spline` keeps (see there).
 SPLINE_SYSTEMS_KEPT = 16
 _SYSTEMS: OrderedDict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
+_SYSTEMS_LOCK = threading.Lock()  # lines may be optimised on threads (a dask worker's, say)
 
 
 def target_spline(s_mm: ArrayLike, target_s: ArrayLike, smoothing: float | None = None) -> BSpline:
@@ -83,10 +85,11 @@ def _natural_spline_system(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     :data:`SPLINE_SYSTEMS_KEPT` grids (read-only arrays).
     """
     key = x.tobytes()
-    hit = _SYSTEMS.get(key)
-    if hit is not None:
-        _SYSTEMS.move_to_end(key)
-        return hit
+    with _SYSTEMS_LOCK:
+        hit = _SYSTEMS.get(key)
+        if hit is not None:
+            _SYSTEMS.move_to_end(key)
+            return hit
     n = x.shape[0]
     t = np.r_[[x[0]] * 3, x, [x[-1]] * 3]
     X_bspl = BSpline.design_matrix(x, t, 3)
@@ -110,9 +113,10 @@ def _natural_spline_system(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     wE *= 6
     for a in (X, wE, t):
         a.setflags(write=False)
-    _SYSTEMS[key] = (X, wE, t)
-    if len(_SYSTEMS) > SPLINE_SYSTEMS_KEPT:
-        _SYSTEMS.popitem(last=False)
+    with _SYSTEMS_LOCK:
+        _SYSTEMS[key] = (X, wE, t)
+        if len(_SYSTEMS) > SPLINE_SYSTEMS_KEPT:
+            _SYSTEMS.popitem(last=False)
     return X, wE, t
 
 
