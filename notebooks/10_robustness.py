@@ -35,7 +35,7 @@
 # the paper's RMS and PV (column `surface_family`).
 #
 # Size: the first `n_seeds` of `seeds` at every correlation length and family. A member
-# costs 7-9 s on one core here (seed 3, 50 mm; `benchmarks/bench_member.py`; this host's
+# costs 7-10 s on one core here (seed 3, 50 mm; `benchmarks/bench_member.py`; this host's
 # speed drifts by up to 30 %), 1.44x less than before the line optimiser's fast paths
 # (`benchmarks/bench_line_paths.py`, the same bits) and 3.6x less than with the numpy
 # kernels (`benchmarks/bench_kernels.py`); members run whole on the pool, two at a time on
