@@ -96,7 +96,7 @@ def target_spline(s_mm, target_s, smoothing=None):
 
 
 def _same_lines(jobs):
-    return {j.key: [j] for j in jobs}
+    return [[j] for j in jobs]
 
 
 class _MemoisedModel(problem.LineModel):

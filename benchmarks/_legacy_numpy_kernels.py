@@ -294,6 +294,16 @@ class LegacyModel:
             out.append((b0, b1, j0, j1, q, E))
         return out
 
+    def _nodes_of(self, i: int, t_a: float, t_b: float) -> tuple[int, int]:
+        """Nodes ``t_a <= t < t_b`` of move ``i`` (the last move keeps the end node)."""
+        k0 = int(np.searchsorted(self.t_nodes, t_a, side="left"))
+        k1 = (
+            self.t_nodes.size
+            if i == self.m - 1
+            else int(np.searchsorted(self.t_nodes, t_b, side="left"))
+        )
+        return k0, k1
+
     def part(self, key: tuple) -> tuple[int, int, np.ndarray]:
         """Contribution ``(j0, j1, values)`` of one move to ``T[j0:j1]`` (s)."""
         hit = self._cache.get(key)
@@ -399,7 +409,7 @@ def install():
         _init_extra(self)
 
     put(problem.LineModel, "__init__", legacy_init)
-    for name in ("BLOCK", "_blocks", "part", "jacobian"):
+    for name in ("BLOCK", "_blocks", "_nodes_of", "part", "jacobian"):
         put(problem.LineModel, name, getattr(LegacyModel, name))
     put(problem.LineProblem, "moves", LegacyModel.moves)
 

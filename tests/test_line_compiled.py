@@ -46,11 +46,11 @@ def _moves_reference(p, x) -> LineMoves:
     if pat.shifts:
         t[..., 1:-1] += x[..., pat.shift_slice]
     tau = np.diff(t, axis=-1)
-    reach = (
-        _REACH_FRACTION
-        * motion.max_rest_to_rest_distance(tau, lim.v_max_steps_s, lim.a_max_steps_s2)
-        * lim.mm_per_step
+    v_max, a_max = lim.v_max_steps_s, lim.a_max_steps_s2
+    longest = np.where(
+        tau <= 2 * v_max / a_max, a_max * tau * tau / 4, v_max * (tau - v_max / a_max)
     )
+    reach = _REACH_FRACTION * longest * lim.mm_per_step
     A = np.clip(x[..., pat.aperture_slice], lim.phi_min_mm, lim.phi_max_mm).copy()
     for i in range(pat.n_moves):  # in scan order, each step into its move's reach
         step = A[..., i + 1] - A[..., i]

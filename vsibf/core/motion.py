@@ -56,8 +56,8 @@ def scalar_phases(D, v_peak, a, d):
 
 @numba.njit(**_JIT)
 def scalar_travel(u, D, v, ta, tc, td, a, d):
-    """:func:`trapezoid_distance` at one time from the phases (compiled; callable from numba)."""
-    # Distance travelled at local time u given the phases: the one position law.
+    """:func:`trapezoid_distance` at one time from the phases: the one position law (compiled;
+    callable from numba)."""
     ua = min(max(u, 0.0), ta)
     uc = min(max(u - ta, 0.0), tc)
     ud = min(max(u - ta - tc, 0.0), td)
@@ -187,19 +187,21 @@ def trapezoid_time_s(
     return np.where(D == 0, 0.0, out)
 
 
-def max_rest_to_rest_distance(duration_s: ArrayLike, v_max: float, a_max: float) -> np.ndarray:
-    """Longest rest-to-rest move (L) that fits in ``duration_s`` at ``v_max`` (L/s), ``a_max``."""
-    T = np.asarray(duration_s, dtype=float)
-    return np.where(T <= 2 * v_max / a_max, a_max * T * T / 4, v_max * (T - v_max / a_max))
-
-
 @numba.njit(**_JIT)
 def scalar_max_rest_to_rest(T, v_max, a_max):
     """:func:`max_rest_to_rest_distance` of one duration (compiled; callable from numba)."""
-    # max_rest_to_rest_distance for one duration (the same operations in the same order).
     if T <= 2 * v_max / a_max:
         return a_max * T * T / 4
     return v_max * (T - v_max / a_max)
+
+
+_max_rest_to_rest = numba.vectorize([_F8(_F8, _F8, _F8)], **_UFUNC)(scalar_max_rest_to_rest.py_func)
+
+
+def max_rest_to_rest_distance(duration_s: ArrayLike, v_max: float, a_max: float) -> np.ndarray:
+    """Longest rest-to-rest move (L) that fits in ``duration_s`` at ``v_max`` (L/s), ``a_max``:
+    ``a_max T^2 / 4`` while ``T <= 2 v_max / a_max``, else ``v_max (T - v_max / a_max)``."""
+    return np.asarray(_max_rest_to_rest(np.asarray(duration_s, dtype=float), v_max, a_max))
 
 
 def fraction_trapezoid(

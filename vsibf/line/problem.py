@@ -590,43 +590,61 @@ def _moves_kernel(
 
 
 @numba.njit(cache=True, nogil=True)
+def _move_part(
+    s, t_nodes, c_nodes, w_amp, last, A_a, A_b, v, acc, dec, t_a, t_b, k, cutoff, four_ln2, h
+):  # pragma: no cover - compiled
+    """``(j0, values)``: move ``A_a -> A_b`` (mm) from ``t_a`` to ``t_b`` (s) on the nodes it
+    covers (``t_a <= t < t_b``; the ``last`` move keeps the end node), as the Gaussian sum's
+    ``T[j0:j0 + values.size]`` (s); empty where it covers no node.  A hold (``A_a == A_b``)
+    ignores its ramps.
+    """
+    k0 = np.searchsorted(t_nodes, t_a, side="left")
+    k1 = t_nodes.size if last else np.searchsorted(t_nodes, t_b, side="left")
+    if k1 <= k0:
+        return 0, np.zeros(0)
+    dist = (A_b - A_a) / k
+    phi = np.empty(k1 - k0)
+    if dist == 0:
+        phi[:] = A_a
+    else:
+        D = abs(dist)
+        vp, ta, tc, td = scalar_phases(D, v, acc, dec)
+        sg = math.copysign(k, dist)
+        for q in range(k1 - k0):
+            phi[q] = A_a + sg * scalar_travel(t_nodes[k0 + q] - t_a, D, vp, ta, tc, td, acc, dec)
+    return gaussian_window_sum(s, c_nodes[k0:k1], phi, w_amp[k0:k1] * phi, cutoff, four_ln2, h)
+
+
+@numba.njit(cache=True, nogil=True)
 def _moves_etching_time(
     s, t_nodes, c_nodes, w_amp, A, t, v, acc, dec, k, cutoff, four_ln2, h, T
 ):  # pragma: no cover - compiled
-    """Add every move's part (:meth:`LineModel.part`) to ``T`` (s), in move order.
-
-    The same operations in the same order as the memoised path (each part summed on its
-    own, then added): bit for bit.  Returns the number of parts computed.
-    """
+    """Add every move's part (:func:`_move_part`) to ``T`` (s), in move order, each summed on
+    its own and then added, as the memoised path does: bit for bit.  Returns the number of
+    moves (every part is computed)."""
     m = v.size
-    n = t_nodes.size
-    count = 0
     for i in range(m):
-        t_a = t[i]
-        k0 = np.searchsorted(t_nodes, t_a, side="left")
-        k1 = n if i == m - 1 else np.searchsorted(t_nodes, t[i + 1], side="left")
-        count += 1
-        if k1 <= k0:
-            continue
-        A_a = A[i]
-        dist = (A[i + 1] - A_a) / k
-        phi = np.empty(k1 - k0)
-        if dist == 0:
-            phi[:] = A_a
-        else:
-            D = abs(dist)
-            vp, ta, tc, td = scalar_phases(D, v[i], acc[i], dec[i])
-            sg = math.copysign(k, dist)
-            for q in range(k1 - k0):
-                phi[q] = A_a + sg * scalar_travel(
-                    t_nodes[k0 + q] - t_a, D, vp, ta, tc, td, acc[i], dec[i]
-                )
-        j0, vals = gaussian_window_sum(
-            s, c_nodes[k0:k1], phi, w_amp[k0:k1] * phi, cutoff, four_ln2, h
+        j0, vals = _move_part(
+            s,
+            t_nodes,
+            c_nodes,
+            w_amp,
+            i == m - 1,
+            A[i],
+            A[i + 1],
+            v[i],
+            acc[i],
+            dec[i],
+            t[i],
+            t[i + 1],
+            k,
+            cutoff,
+            four_ln2,
+            h,
         )
         for q in range(vals.size):
             T[j0 + q] += vals[q]
-    return count
+    return m
 
 
 def aperture_guess_mm(
@@ -962,16 +980,6 @@ class LineModel:
             for i in range(self.m)
         ]
 
-    def _nodes_of(self, i: int, t_a: float, t_b: float) -> tuple[int, int]:
-        """Nodes ``t_a <= t < t_b`` of move ``i`` (the last move keeps the end node)."""
-        k0 = int(np.searchsorted(self.t_nodes, t_a, side="left"))
-        k1 = (
-            self.t_nodes.size
-            if i == self.m - 1
-            else int(np.searchsorted(self.t_nodes, t_b, side="left"))
-        )
-        return k0, k1
-
     def part(self, key: tuple) -> tuple[int, int, np.ndarray]:
         """Contribution ``(j0, j1, values)`` of one move to ``T[j0:j1]`` (s)."""
         hit = self._cache.get(key)
@@ -979,26 +987,25 @@ class LineModel:
             self._cache.move_to_end(key)
             return hit
         i, A_a, A_b, v, acc, dec, t_a, t_b = key
-        k0, k1 = self._nodes_of(i, t_a, t_b)
-        part = (0, 0, np.zeros(0))
-        if k1 > k0:
-            dist = (A_b - A_a) / self.k
-            if dist == 0:
-                phi = np.full(k1 - k0, A_a)
-            else:
-                travelled = trapezoid_distance(self.t_nodes[k0:k1] - t_a, dist, v, acc, dec)
-                phi = A_a + math.copysign(self.k, dist) * travelled
-            j0, vals = gaussian_window_sum(
-                self.s,
-                self.c_nodes[k0:k1],
-                phi,
-                self.w_amp[k0:k1] * phi,
-                self.problem.cutoff_fwhm,
-                FOUR_LN2,
-                self.h_mm,
-            )
-            if vals.size:
-                part = (j0, j0 + vals.size, vals)
+        j0, vals = _move_part(
+            self.s,
+            self.t_nodes,
+            self.c_nodes,
+            self.w_amp,
+            i == self.m - 1,
+            A_a,
+            A_b,
+            v,
+            acc,
+            dec,
+            t_a,
+            t_b,
+            self.k,
+            self.problem.cutoff_fwhm,
+            FOUR_LN2,
+            self.h_mm,
+        )
+        part = (j0, j0 + vals.size, vals) if vals.size else (0, 0, np.zeros(0))
         self.n_move_evals += 1
         self._cache[key] = part
         if len(self._cache) > self._cache_size:

@@ -49,7 +49,7 @@ def target_spline(s_mm: ArrayLike, target_s: ArrayLike, smoothing: float | None 
     # is most of its cost, and every line of a part shares one grid.  So they are built
     # once per grid, by scipy's own steps (_natural_spline_system), and the rest is
     # scipy's: the same operations in the same order, the same spline bit for bit
-    # (tests/test_scurve.py compares it with make_smoothing_spline).
+    # (tests/test_line_compiled.py compares it with make_smoothing_spline).
     X, wE, t = _natural_spline_system(s)
     c = solve_banded((2, 2), X + smoothing * wE, T)
     # Back from the natural-spline basis to the B-spline basis (scipy's eq. 2.2.10).

@@ -243,18 +243,16 @@ def lines_folder(partial_path: str | Path) -> Path:
     return p.with_name(p.stem + ".lines")
 
 
-def _same_lines(jobs: Sequence[LineJob]) -> dict[tuple, list[LineJob]]:
-    """``{key of the first job of a kind: every job of that kind}``, in the jobs' order.
+def _same_lines(jobs: Sequence[LineJob]) -> list[list[LineJob]]:
+    """The jobs in groups of a kind, in the jobs' order (each group's first job leads it).
 
     Two jobs are of a kind when they pickle to the same bytes but for their keys: the
     same arrays, scan and options, bit for bit.
     """
-    first: dict[bytes, tuple] = {}
-    same: dict[tuple, list[LineJob]] = {}
+    groups: dict[bytes, list[LineJob]] = {}
     for j in jobs:
-        k = first.setdefault(pickle.dumps(dataclasses.replace(j, key=(0, 0))), j.key)
-        same.setdefault(k, []).append(j)
-    return same
+        groups.setdefault(pickle.dumps(dataclasses.replace(j, key=(0, 0))), []).append(j)
+    return list(groups.values())
 
 
 def optimize_lines(
@@ -291,19 +289,20 @@ def optimize_lines(
         if folder is not None:
             save_trajectories([job], results, folder / f"p{job.key[0]}_l{job.key[1]}.nc")
 
-    same = _same_lines(jobs)
     try:
-        futures = {ex.submit(run_line_job, optimizer, j): j for j in jobs if j.key in same}
+        futures = {ex.submit(run_line_job, optimizer, g[0]): g for g in _same_lines(jobs)}
         with tqdm(total=len(jobs), desc=desc, disable=not progress, mininterval=2.0) as bar:
             for fut in cf.as_completed(futures):
-                for j in same[futures[fut].key]:
-                    try:
-                        results[j.key] = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - report every failed line, keep the rest
-                        failed[j.key] = f"{type(exc).__name__}: {exc}"
-                    else:
+                group = futures[fut]
+                try:
+                    value = fut.result()
+                except Exception as exc:  # noqa: BLE001 - report every failed line, keep the rest
+                    failed |= {j.key: f"{type(exc).__name__}: {exc}" for j in group}
+                else:
+                    for j in group:
+                        results[j.key] = value
                         stream(j)
-                    bar.update(1)
+                bar.update(len(group))
     except KeyboardInterrupt:
         # Ctrl-C: keep what finished, say where, then stop.
         for f in futures:
