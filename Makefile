@@ -21,9 +21,17 @@ REPORTSTAMP := $(VENV)/.vsibf-report-installed
 $(PY):
 	$(PYTHON) -m venv $(VENV)
 
-$(STAMP): $(PY) pyproject.toml $(CONSTRAINTS)
-	$(PY) -m pip install --quiet --disable-pip-version-check --upgrade "pip>=24"
-	$(PY) -m pip install --quiet --disable-pip-version-check -c $(CONSTRAINTS) -e ".[test]"
+# uv (pinned in the constraints) installs the pins: the same versions as pip (`pip freeze`
+# of both venvs compared), 13 s against pip's 93 s on a 2-core host (`time`, same mirror).
+UV := $(VENV)/bin/uv
+INSTALL := $(UV) pip install --quiet --python $(PY) -c $(CONSTRAINTS)
+
+$(UV): $(PY) $(CONSTRAINTS)
+	$(PY) -m pip install --quiet --disable-pip-version-check -c $(CONSTRAINTS) uv
+	@touch $(UV)
+
+$(STAMP): $(UV) pyproject.toml
+	$(INSTALL) -e ".[test]"
 	@touch $(STAMP)
 
 venv: $(STAMP)
@@ -39,10 +47,9 @@ verify: $(STAMP)
 # the build backend's chatter goes to a log, shown only if the install fails.  Works on a
 # fresh clone at once: with no run, the report shows the committed figures and tables.
 REPORTLOG := $(VENV)/report-install.log
-$(REPORTSTAMP): $(PY) pyproject.toml $(CONSTRAINTS)
+$(REPORTSTAMP): $(UV) pyproject.toml
 	@echo "make report: installing vsibf[report] into $(VENV) (log: $(REPORTLOG))"
-	@{ $(PY) -m pip install --quiet --disable-pip-version-check --upgrade "pip>=24" && \
-	   $(PY) -m pip install --quiet --disable-pip-version-check -c $(CONSTRAINTS) -e ".[report]"; \
+	@{ $(INSTALL) -e ".[report]"; \
 	 } > $(REPORTLOG) 2>&1 || { tail -n 30 $(REPORTLOG); \
 	   echo "make report: install failed, see $(REPORTLOG)"; exit 1; }
 	@touch $(REPORTSTAMP)
@@ -57,7 +64,7 @@ test: $(STAMP)
 	$(PY) -m pytest $(ARGS)
 
 $(LABSTAMP): $(STAMP)
-	$(PY) -m pip install --quiet --disable-pip-version-check -c $(CONSTRAINTS) -e ".[test,lab]"
+	$(INSTALL) -e ".[test,lab]"
 	@touch $(LABSTAMP)
 
 # Jupyter refuses to run as root unless told; containers often run as root.

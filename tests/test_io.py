@@ -134,6 +134,31 @@ def test_mat_v5_vectors_ndgrid_and_pixel(tmp_path, image_nm):
     check_map(c, image_nm, 1e-12, 0.5, 0.5)
 
 
+def test_written_mat_is_byte_stable_and_reads_back(tmp_path, monkeypatch):
+    # scipy stamps the v5 header with time.asctime(); two writes at "different times"
+    # must still give the same bytes, and scipy must still read the file.
+    import time
+
+    from vsibf.maps.io import write_mat_surface
+
+    x = np.linspace(-20.0, 20.0, 9)
+    da = xr.DataArray(
+        np.outer(np.cos(x / 10), np.sin(x / 7)),
+        dims=("x1", "x2"),
+        coords={"x1": x, "x2": x},
+    )
+    paths = []
+    for i, stamp in enumerate(("Mon Jan  1 00:00:00 2001", "Tue Feb  2 11:11:11 2022")):
+        monkeypatch.setattr(time, "asctime", lambda *a, s=stamp: s)
+        paths.append(tmp_path / f"m{i}.mat")
+        kw = write_mat_surface(paths[-1], da)
+    a, b = (p.read_bytes() for p in paths)
+    assert a == b
+    assert b"Created on" not in a[:116] and a.startswith(b"MATLAB 5.0 MAT-file")
+    back = read_surface(paths[0], **kw)
+    np.testing.assert_allclose(back.transpose("x1", "x2").values, da.values, rtol=1e-12)
+
+
 def test_mat_v73_is_read_transposed_back(tmp_path, image_nm):
     x = 1e-3 * 0.4 * np.arange(NX)
     y = 1e-3 * 0.4 * np.arange(NY)[::-1]

@@ -391,6 +391,139 @@ def test_real_sigint_stops_the_run_and_the_kernel(tiny_notebook, tmp_path):
         pytest.fail("the kernel outlived the interrupted runner")
 
 
+# ----------------------------------------------------------------------------- side by side
+
+STAMP = (
+    "import time\nfrom pathlib import Path\nt0 = time.time()\ntime.sleep({sleep})\n"
+    "_ = Path(tables_dir, '{name}.txt').write_text(f'{{t0}} {{time.time()}}')\n"
+)
+
+
+def _span(out: Path, name: str) -> tuple[float, float]:
+    t0, t1 = (out / "paper_tables" / f"{name}.txt").read_text().split()
+    return float(t0), float(t1)
+
+
+def _three(make, *, fail_a: bool = False):
+    # a and b are independent; c reads a's output, so it must wait for a.
+    a = make(
+        "a",
+        "",
+        STAMP.format(sleep=3, name="a") + ("raise ValueError('planted')" if fail_a else ""),
+        outputs=("paper_tables/a.txt",),
+    )
+    b = make("b", "", STAMP.format(sleep=0, name="b"), outputs=("paper_tables/b.txt",))
+    c = make(
+        "c",
+        "",
+        STAMP.format(sleep=0, name="c"),
+        outputs=("paper_tables/c.txt",),
+        inputs=("paper_tables/a.txt",),
+    )
+    return a, b, c
+
+
+def test_side_by_side_runs_a_reader_after_its_writer(tiny_notebook, tmp_path):
+    entries = _three(tiny_notebook)
+    devnull = open(os.devnull, "w")
+    two = rp.reproduce(manifest=entries, out=tmp_path / "two", jobs=2, stream=devnull)
+    assert [r.name for r in two] == ["a", "b", "c"]  # manifest order, whatever finished first
+    a, b, c = (_span(tmp_path / "two", n) for n in "abc")
+    assert b[0] < a[1]  # b ran while a slept: two at once
+    assert c[0] >= a[1]  # c started only after a had written what it reads
+    log = rp.read_run_log(tmp_path / "two")["notebooks"]
+    assert sorted(log) == ["a", "b", "c"]
+    # One by one gives the same executed notebooks, byte for byte.
+    rp.reproduce(manifest=entries, out=tmp_path / "one", jobs=1, stream=devnull)
+    for e in entries:
+        assert (
+            rp.executed_path(e, tmp_path / "one").read_bytes()
+            == rp.executed_path(e, tmp_path / "two").read_bytes()
+        )
+
+
+def test_side_by_side_failure_lets_the_others_finish(tiny_notebook, tmp_path):
+    entries = _three(tiny_notebook, fail_a=True)
+    with pytest.raises(rp.ReproduceError) as err:
+        rp.reproduce(manifest=entries, out=tmp_path, jobs=2, stream=open(os.devnull, "w"))
+    msg = str(err.value)
+    assert "notebook 'a' failed" in msg and "ValueError: planted" in msg
+    assert "notebooks completed: b (their outputs are kept); not started: c" in msg
+    assert (tmp_path / "paper_tables" / "a.txt").exists()  # written before the failure
+    assert (tmp_path / "paper_tables" / "b.txt").exists()
+    assert not (tmp_path / "paper_tables" / "c.txt").exists()
+
+
+@pytest.mark.parametrize("jobs", [0, -1, 1.5, True, "2"])
+def test_jobs_must_be_a_whole_number_at_least_one(jobs, tmp_path):
+    with pytest.raises(rp.RunnerInputError, match=f"jobs={jobs!r}: must be a whole number"):
+        rp.reproduce(only=["02"], out=tmp_path, jobs=jobs)
+    assert not (tmp_path / "figures").exists()  # refused before anything ran
+
+
+@pytest.mark.parametrize("text", ["0", "-2", "two"])
+def test_cli_jobs_must_be_at_least_one(text, capsys):
+    assert cli.main(["reproduce", "--jobs", text]) == cli.EXIT_USAGE
+    assert f"{text!r}: must be a whole number >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_real_sigint_stops_notebooks_running_side_by_side(tiny_notebook, tmp_path):
+    long = (
+        "import os, time\nfrom pathlib import Path\n"
+        "Path(tables_dir, '{n}.pid').write_text(str(os.getpid()))\ntime.sleep(120)"
+    )
+    entries = [
+        tiny_notebook(n, "", long.format(n=n), outputs=(f"paper_tables/{n}.pid",)) for n in "xy"
+    ]
+    out = tmp_path / "out"
+    script = tmp_path / "drive.py"
+    specs = ", ".join(f"manifest.NotebookEntry({e.name!r}, 'long', {e.outputs!r})" for e in entries)
+    script.write_text(
+        textwrap.dedent(
+            f"""\
+            import sys
+            from pathlib import Path
+            from vsibf.compendium import cli, manifest, reproduce
+            manifest.NOTEBOOK_DIR = Path({str(entries[0].path.parent)!r})
+            reproduce.MANIFEST = ({specs},)
+            sys.exit(cli.main(["reproduce", "--out", {str(out)!r}, "--jobs", "2"]))
+            """
+        )
+    )
+    proc = subprocess.Popen(
+        [sys.executable, str(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    pids = [out / "paper_tables" / f"{n}.pid" for n in "xy"]
+    for _ in range(900):
+        if all(p.exists() and p.read_text() for p in pids):
+            break
+        time.sleep(0.1)
+    else:
+        proc.kill()
+        pytest.fail("the notebooks never both started")
+    kernels = [int(p.read_text()) for p in pids]
+    proc.send_signal(signal.SIGINT)  # the runner only: it passes the interrupt on
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "interrupted" in err and "'x'" in err and "'y'" in err
+    for pid in kernels:  # each kernel goes with its notebook
+        for _ in range(100):
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            os.kill(pid, signal.SIGKILL)  # the kernel this test started
+            pytest.fail("a kernel outlived the interrupted runner")
+
+
 # ----------------------------------------------------------------------------- input files
 
 

@@ -1,7 +1,7 @@
 """Command line of the compendium.
 
 ``python -m vsibf reproduce [--quick] [--only NAME]... [-p NAME=VALUE]... [--out DIR]
-[--cell-timeout S] [--list]`` runs the notebooks (:mod:`vsibf.compendium.reproduce`);
+[--cell-timeout S] [--jobs N] [--list]`` runs the notebooks (:mod:`vsibf.compendium.reproduce`);
 ``python -m vsibf report [--build DIR] [--out DIR]`` builds the static report
 (:mod:`vsibf.compendium.report`).
 
@@ -39,6 +39,16 @@ def _positive_seconds(text: str) -> float:
         value = math.nan
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"{text!r}: must be a positive number of seconds")
+    return value
+
+
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a whole number >= 1")
     return value
 
 
@@ -85,11 +95,20 @@ def _parser() -> _Parser:
         "--list", action="store_true", help="list the notebooks and their outputs, then exit"
     )
     rep.add_argument(
+        "-j",
+        "--jobs",
+        type=_at_least_one,
+        default=reproduce.DEFAULT_JOBS,
+        metavar="N",
+        help=f"notebooks run at once, each after those it reads (default "
+        f"{reproduce.DEFAULT_JOBS}; 1: one by one in manifest order)",
+    )
+    rep.add_argument(
         "--cell-timeout",
         type=_positive_seconds,
-        default=1800.0,
+        default=reproduce.DEFAULT_CELL_TIMEOUT_S,
         metavar="S",
-        help="per-cell timeout, s (default 1800)",
+        help=f"per-cell timeout, s (default {reproduce.DEFAULT_CELL_TIMEOUT_S:g})",
     )
     rpt = sub.add_parser(
         "report",
@@ -189,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
                 out=args.out,
                 parameters=reproduce.parse_assignments(args.parameters),
                 cell_timeout_s=args.cell_timeout,
+                jobs=args.jobs,
             )
         else:
             try:

@@ -39,7 +39,6 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any
 
 from ..core.parameters import TABLE1
@@ -160,8 +159,31 @@ _CASE_MAP = {
 }
 
 
+class _ReadOnly(Mapping):
+    """A read-only mapping that pickles (a ``MappingProxyType`` does not): the runner
+    sends entries to the child processes that run notebooks side by side."""
+
+    def __init__(self, items: Mapping) -> None:
+        self._items = dict(items)
+
+    def __getitem__(self, key):
+        return self._items[key]
+
+    def __iter__(self):
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self._items!r})"
+
+    def __reduce__(self):
+        return (type(self), (self._items,))
+
+
 def _ranges(**kw: Range) -> Mapping[str, Range]:
-    return MappingProxyType(dict(kw))
+    return _ReadOnly(kw)
 
 
 @dataclass(frozen=True)

@@ -13,14 +13,17 @@ Before anything runs, the runner checks everything it can (:func:`preflight`):
   files are read in full with xarray/scipy, so a truncated file is caught here) and, when
   the run log says which run wrote it, is the file that run wrote (not stale).
 
-Then, for each manifest entry in order, it executes the notebook with papermill (kernel
+Then, for each manifest entry, it executes the notebook with papermill (kernel
 ``python3``, the output root as working directory, the relative ``figures_dir`` and
 ``tables_dir`` as the only runner parameters, a per-cell timeout), normalises the
 executed copy so two runs give the same bytes (:func:`normalise_executed`), writes it
 atomically to ``<out>/build/notebooks/NAME.ipynb`` (``NAME.quick.ipynb`` for ``--quick``),
 checks that every declared output was rewritten by this run, and records the run in
 ``<out>/build/run-log.json`` (parameters, output checksums; written atomically, no
-timestamps).  The kernel's own stderr goes to ``build/notebooks/NAME.log``.
+timestamps).  The kernel's own stderr goes to ``build/notebooks/NAME.log``.  Up to
+``jobs`` notebooks (default :data:`DEFAULT_JOBS`) run at once, each in a child process and
+each only after the notebooks whose outputs it reads; ``jobs=1`` runs them one by one in
+manifest order in this process.
 
 A full run passes no parameter but ``figures_dir``/``tables_dir`` and the user's ``-p``:
 the defaults are those of the notebook's parameters cell, so an edit there is what runs.
@@ -40,8 +43,10 @@ import functools
 import hashlib
 import json
 import math
+import multiprocessing
 import os
 import re
+import signal
 import sys
 import tempfile
 import time
@@ -53,6 +58,7 @@ from typing import Any, TextIO
 from .. import platform_pins
 from ..core import atomic as _atomic
 from ..core.paths import confined as _confined
+from . import manifest as _manifest
 from .manifest import MANIFEST, REPO_ROOT, NotebookEntry
 
 #: Parameters every notebook takes; set by the runner from ``--out``, never by ``-p``.
@@ -67,6 +73,13 @@ RUN_LOG = Path("build") / "run-log.json"
 EXECUTED_DIR = Path("build") / "notebooks"
 #: Default per-cell timeout, s.
 DEFAULT_CELL_TIMEOUT_S = 1800.0
+#: Notebooks run at once by default, each in its own process (:func:`reproduce`).  Two
+#: fill the core that a one-core notebook (papermill's kernel, most of the manifest)
+#: leaves idle; the ensemble notebooks use every core through their pools anyway, so more
+#: would only add memory.
+DEFAULT_JOBS = 2
+#: Seconds the runner waits, after Ctrl-C, for the notebooks still running to stop.
+INTERRUPT_GRACE_S = 120.0
 #: Types a ``-p`` value may have (what papermill writes as a Python literal and JSON keeps).
 _LITERAL_TYPES = (type(None), bool, int, float, str, list, dict)
 
@@ -1065,6 +1078,178 @@ def preflight(
         made_here.update(e.outputs)
 
 
+def _check_jobs(jobs: Any) -> int:
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise RunnerInputError(f"jobs={jobs!r}: must be a whole number of notebooks >= 1")
+    return jobs
+
+
+def _dependencies(
+    entries: Sequence[NotebookEntry], manifest: Sequence[NotebookEntry]
+) -> dict[str, set[str]]:
+    """For each selected entry, the selected entries that write one of its inputs."""
+    chosen = {e.name for e in entries}
+    deps: dict[str, set[str]] = {}
+    for e in entries:
+        producers = (_producer(rel, manifest) for rel in e.inputs)
+        deps[e.name] = {p.name for p in producers if p is not None and p.name in chosen}
+    return deps
+
+
+def _child(job: dict, conn) -> None:
+    """Run one notebook for :func:`_run_parallel`; send ``("ok", RunResult)`` or
+    ``("error", class name, message)`` through ``conn``."""
+    # A session of its own: a Ctrl-C at the terminal reaches the parent only, which passes
+    # exactly one SIGINT on to each running child (a second one would cut its cleanup).
+    with contextlib.suppress(OSError):
+        os.setsid()
+    name = job["e"].name
+    # The parent's notebook folder (tests point it elsewhere).
+    _manifest.NOTEBOOK_DIR = job.pop("notebook_dir")
+    try:
+        outcome: tuple = ("ok", run_notebook(**job))
+    except ReproduceError as exc:  # RunnerInputError, RunInterrupted included
+        outcome = ("error", type(exc).__name__, str(exc))
+    except KeyboardInterrupt:
+        outcome = ("error", "RunInterrupted", f"interrupted (Ctrl-C) at notebook {name!r}")
+    except Exception as exc:  # reported by the parent, in one line
+        outcome = ("error", "ReproduceError", f"notebook {name!r}: {type(exc).__name__}: {exc}")
+    conn.send(outcome)
+    conn.close()
+
+
+def _context():
+    """Where the children come from: a fork of this process on Linux (it has imported vsibf
+    and papermill already; a fresh interpreter would import them again for every notebook,
+    about 4 s each, and would re-run a calling script that lacks a ``__main__`` guard);
+    spawn elsewhere (macOS, Windows), where forking a process with system frameworks loaded
+    is not safe."""
+    return multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+
+
+class _Child:
+    """One notebook running in a child process, and its outcome once it has ended."""
+
+    def __init__(self, ctx, job: dict, number: int) -> None:
+        self.number = number
+        self.name = job["e"].name
+        self._recv, send = ctx.Pipe(duplex=False)
+        self.proc = ctx.Process(target=_child, args=(job, send), name=f"vsibf-{self.name}")
+        self.proc.start()
+        send.close()
+        self.outcome: tuple | None = None
+
+    def _read(self) -> None:
+        if self.outcome is None and self._recv.poll():
+            with contextlib.suppress(EOFError, OSError):
+                self.outcome = self._recv.recv()
+
+    def ended(self) -> bool:
+        self._read()
+        return self.proc.exitcode is not None
+
+    def result(self) -> tuple:
+        self.proc.join()
+        self._read()
+        self._recv.close()
+        if self.outcome is not None:
+            return self.outcome
+        code = self.proc.exitcode
+        why = f"its process ended with code {code} and no result"
+        if code is not None and code < 0:
+            why += f" (signal {-code})"
+        return ("error", "ReproduceError", f"notebook {self.name!r}: {why}")
+
+
+_ERRORS = {c.__name__: c for c in (ReproduceError, RunnerInputError, RunInterrupted)}
+
+
+def _run_parallel(
+    entries: Sequence[NotebookEntry],
+    jobs: int,
+    common: dict,
+    stream: TextIO,
+    t_start: float,
+) -> list[RunResult]:
+    """Run ``entries`` in up to ``jobs`` child processes, each after the notebooks it reads.
+
+    Of the notebooks that may start, the longest (``est_minutes``) goes first.  After a
+    failure no notebook starts; those running finish (their outputs are kept) and the first
+    failure is raised with what completed.
+    """
+    deps = _dependencies(entries, common["manifest"])
+    order = {e.name: i for i, e in enumerate(entries)}
+    waiting = sorted(entries, key=lambda e: (-e.est_minutes, order[e.name]))
+    ctx = _context()
+    running: dict[str, _Child] = {}
+    results: list[RunResult] = []
+    failures: list[tuple[str, str, str]] = []
+    interrupted = False
+    n = len(entries)
+    started = 0
+
+    def finished(child: _Child) -> None:
+        name, number, outcome = child.name, child.number, child.result()
+        if outcome[0] == "ok":
+            r = outcome[1]
+            results.append(r)
+            print(
+                f"      [{number}/{n}] {name}: done in {r.seconds:.1f} s (elapsed "
+                f"{time.monotonic() - t_start:.1f} s); wrote {len(r.outputs)} file(s)",
+                file=stream,
+                flush=True,
+            )
+        else:
+            failures.append((name, outcome[1], outcome[2]))
+            what = "stopped" if interrupted else "failed"
+            print(f"      [{number}/{n}] {name}: {what}", file=stream, flush=True)
+
+    try:
+        while waiting or running:
+            done_names = {r.name for r in results}
+            while not failures and not interrupted and len(running) < jobs:
+                ready = [e for e in waiting if deps[e.name] <= done_names]
+                if not ready:
+                    break
+                e = ready[0]
+                waiting.remove(e)
+                started += 1
+                print(f"[{started}/{n}] {e.name}: {e.description} ...", file=stream, flush=True)
+                job = dict(common, e=e, notebook_dir=_manifest.NOTEBOOK_DIR)
+                running[e.name] = _Child(ctx, job, started)
+            if not running:
+                break  # a failure stopped the rest
+            for name, child in list(running.items()):
+                if child.ended():
+                    del running[name]
+                    finished(child)
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        interrupted = True
+        for child in running.values():
+            if child.proc.pid is not None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(child.proc.pid, signal.SIGINT)
+        deadline = time.monotonic() + INTERRUPT_GRACE_S
+        for child in running.values():
+            child.proc.join(timeout=max(0.1, deadline - time.monotonic()))
+            if child.proc.exitcode is None:
+                child.proc.kill()
+            finished(child)
+        running.clear()
+    done = ", ".join(r.name for r in sorted(results, key=lambda r: order[r.name])) or "none"
+    not_run = ", ".join(e.name for e in waiting) or "none"
+    tail = f"notebooks completed: {done} (their outputs are kept); not started: {not_run}"
+    if interrupted:  # each child's message says where it was interrupted
+        stopped = "; ".join(msg for _, _, msg in failures) or "interrupted (Ctrl-C)"
+        raise RunInterrupted(f"{stopped}; {tail}")
+    if failures:
+        name, kind, message = failures[0]
+        more = "".join(f"; also {m}" for _, _, m in failures[1:])
+        raise _ERRORS.get(kind, ReproduceError)(f"{message}{more}; {tail}")
+    return sorted(results, key=lambda r: order[r.name])
+
+
 def reproduce(
     *,
     quick: bool = False,
@@ -1074,8 +1259,9 @@ def reproduce(
     cell_timeout_s: float = DEFAULT_CELL_TIMEOUT_S,
     manifest: Sequence[NotebookEntry] | None = None,
     stream: TextIO = sys.stdout,
+    jobs: int = DEFAULT_JOBS,
 ) -> list[RunResult]:
-    """Run the selected notebooks in manifest order; print progress and a summary.
+    """Run the selected notebooks; print progress and a summary.
 
     Parameters
     ----------
@@ -1092,7 +1278,13 @@ def reproduce(
         Per-cell timeout, s (> 0).
     manifest : sequence of NotebookEntry, optional
         The entries to choose from (default :data:`vsibf.compendium.manifest.MANIFEST`).
+    jobs : int
+        Notebooks run at once (>= 1, default :data:`DEFAULT_JOBS`).  With 1 they run in
+        manifest order in this process; with more, each runs in a child process once the
+        notebooks whose outputs it reads are done (:func:`_run_parallel`).  The outputs are
+        the same either way.
     """
+    jobs = _check_jobs(jobs)
     # Kernels and their pool workers inherit the pins (what the user set is kept).
     platform_pins.pin_environment()
     manifest = MANIFEST if manifest is None else tuple(manifest)
@@ -1120,6 +1312,17 @@ def reproduce(
     )
     results: list[RunResult] = []
     t_start = time.monotonic()
+    if jobs > 1 and len(entries) > 1:
+        common = {
+            "out_root": out_root,
+            "quick": quick,
+            "parameters": parameters,
+            "cell_timeout_s": cell_timeout_s,
+            "manifest": manifest,
+            "platform": platform,
+        }
+        results = _run_parallel(entries, jobs, common, stream, t_start)
+        entries = []  # all run
     for i, e in enumerate(entries, 1):
         print(f"[{i}/{len(entries)}] {e.name}: {e.description} ...", file=stream, flush=True)
         done = ", ".join(x.name for x in results) or "none"
@@ -1144,8 +1347,8 @@ def reproduce(
             ) from None
         results.append(r)
         print(
-            f"      done in {r.seconds:.1f} s (elapsed {time.monotonic() - t_start:.1f} s); "
-            f"wrote {len(r.outputs)} file(s)",
+            f"      [{i}/{len(entries)}] {e.name}: done in {r.seconds:.1f} s (elapsed "
+            f"{time.monotonic() - t_start:.1f} s); wrote {len(r.outputs)} file(s)",
             file=stream,
             flush=True,
         )
@@ -1158,8 +1361,9 @@ def reproduce(
                 f"  {_relative_to(p, out_root)}  ({p.stat().st_size} bytes)  [{r.name}]",
                 file=stream,
             )
+    at_once = f", up to {jobs} at once" if jobs > 1 and len(results) > 1 else ""
     print(
-        f"Total: {len(results)} notebook(s) in {time.monotonic() - t_start:.1f} s; "
+        f"Total: {len(results)} notebook(s) in {time.monotonic() - t_start:.1f} s{at_once}; "
         f"executed notebooks in {out_root / EXECUTED_DIR}",
         file=stream,
         flush=True,

@@ -1006,6 +1006,10 @@ def coords_to_mm(da: xr.DataArray) -> xr.DataArray:
     return out
 
 
+#: The descriptive text of the MAT v5 header :func:`write_mat_surface` writes (116 bytes).
+_MAT_HEADER_TEXT = b"MATLAB 5.0 MAT-file, Platform: posix, written by vsibf".ljust(116)
+
+
 def write_mat_surface(
     path: str | Path,
     da: xr.DataArray,
@@ -1020,7 +1024,8 @@ def write_mat_surface(
     Heights and coordinate vectors in ``units`` (default metres, as the NSLS-II codes
     store ``Zca``, ``Xca``, ``Yca``), ``z`` as MATLAB's ``Z(y, x)`` (rows along
     ``x2``), NaN outside the clear aperture.  Written atomically with
-    ``scipy.io.savemat``.
+    ``scipy.io.savemat``; its header's "Created on" date is replaced by fixed text (the
+    same map gives the same bytes).
 
     Returns
     -------
@@ -1036,6 +1041,8 @@ def write_mat_surface(
     Z = np.asarray(da.transpose("x1", "x2").values, float).T * s
     with atomic_path(path) as tmp:
         scipy.io.savemat(tmp, {z: Z, x: x1 * ls, y: x2 * ls}, do_compression=True)
+        with open(tmp, "r+b") as fh:  # the 116-byte text of a v5 header: no timestamp
+            fh.write(_MAT_HEADER_TEXT)
     return {"z": z, "x": x, "y": y, "units": units, "lateral_units": units}
 
 
