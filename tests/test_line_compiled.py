@@ -180,3 +180,31 @@ def test_chain_positions_copy_nothing_across_moved_division_times():
     for b in range(td.shape[0]):
         assert np.array_equal(together[b], motion.chain_positions(t, td[b], xd, v, acc, dec)), b
     assert not np.array_equal(together[1], together[0])
+
+
+def _late_first_warns(s_mm, target, **kw):
+    # The first line finishes last; each line warns with its target level.
+    import time
+    import warnings
+
+    level = float(target[0])
+    time.sleep(0.6 if level == 1.0 else 0.0)
+    warnings.warn(f"line at level {level:g}", UserWarning, stacklevel=1)
+    return level
+
+
+def test_line_warnings_are_shown_in_job_order_whatever_finishes_first():
+    import concurrent.futures as cf
+    import multiprocessing
+    import warnings
+
+    s = np.arange(10.0)
+    base = dict(phi2_mm=24.0, v_scan_mm_s=2.0, end_mm=10.0, direction=1, start_mm=0.0)
+    jobs = [LineJob((0, i), s, np.full(10, float(i + 1)), **base) for i in range(3)]
+    ctx = multiprocessing.get_context("fork")
+    with cf.ProcessPoolExecutor(2, mp_context=ctx) as ex, warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        out = optimize_lines(jobs, optimizer=_late_first_warns, executor=ex, progress=False)
+    assert out == {(0, 0): 1.0, (0, 1): 2.0, (0, 2): 3.0}
+    shown = [str(x.message) for x in w if x.category is UserWarning]
+    assert shown == ["line at level 1", "line at level 2", "line at level 3"]

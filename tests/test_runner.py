@@ -454,6 +454,27 @@ def test_side_by_side_failure_lets_the_others_finish(tiny_notebook, tmp_path):
     assert not (tmp_path / "paper_tables" / "c.txt").exists()
 
 
+def test_pool_notebooks_run_alone_in_a_full_run(tiny_notebook, tmp_path):
+    import dataclasses
+
+    p, q = (
+        dataclasses.replace(
+            tiny_notebook(n, "", STAMP.format(sleep=2, name=n), outputs=(f"paper_tables/{n}.txt",)),
+            pool=True,
+        )
+        for n in "pq"
+    )
+    s = tiny_notebook("s", "", STAMP.format(sleep=0, name="s"), outputs=("paper_tables/s.txt",))
+    devnull = open(os.devnull, "w")
+    rp.reproduce(manifest=[p, q, s], out=tmp_path / "full", jobs=2, stream=devnull)
+    spans = sorted(_span(tmp_path / "full", n) for n in "pqs")
+    assert all(later[0] >= earlier[1] for earlier, later in zip(spans, spans[1:]))  # one by one
+    # A quick run is small: the same notebooks pair up.
+    rp.reproduce(manifest=[p, q, s], out=tmp_path / "quick", quick=True, jobs=2, stream=devnull)
+    (p0, p1), (q0, q1) = (_span(tmp_path / "quick", n) for n in "pq")
+    assert q0 < p1 and p0 < q1
+
+
 @pytest.mark.parametrize("jobs", [0, -1, 1.5, True, "2"])
 def test_jobs_must_be_a_whole_number_at_least_one(jobs, tmp_path):
     with pytest.raises(rp.RunnerInputError, match=f"jobs={jobs!r}: must be a whole number"):

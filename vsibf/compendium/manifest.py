@@ -235,6 +235,10 @@ class NotebookEntry:
         Files written by earlier notebooks that this one reads, relative to the output root.
     est_minutes : float
         Full-run time measured on a 2-core AMD EPYC host (pinned kernels), minutes.
+    pool : bool
+        A full run keeps every core busy with a process pool: when notebooks run side by
+        side (``reproduce --jobs``) it runs alone, since a second notebook beside it would
+        only share its cores (quick runs are small: they pair like the others).
     optional : bool
         Hardware notebook: runs on the emulator unless its ``port`` is changed.
     ranges : mapping of str to Range
@@ -249,6 +253,7 @@ class NotebookEntry:
     quick: dict = field(default_factory=dict)
     inputs: tuple[str, ...] = ()
     est_minutes: float = 0.2
+    pool: bool = False
     optional: bool = False
     ranges: Mapping[str, Range] = field(default_factory=dict)
 
@@ -513,6 +518,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             workers=WORKERS,
         ),
         est_minutes=8.0,
+        pool=True,
     ),
     NotebookEntry(
         name="11_measured_surface",
@@ -575,6 +581,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             workers=WORKERS,
         ),
         est_minutes=1.4,
+        pool=True,
         file_parameters={"surface_file": SURFACE_FILE},
     ),
     NotebookEntry(
@@ -622,6 +629,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             workers=WORKERS,
         ),
         est_minutes=1.8,
+        pool=True,
     ),
     NotebookEntry(
         name="13_claims_ledger",

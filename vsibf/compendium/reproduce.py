@@ -1173,7 +1173,8 @@ def _run_parallel(
 ) -> list[RunResult]:
     """Run ``entries`` in up to ``jobs`` child processes, each after the notebooks it reads.
 
-    Of the notebooks that may start, the longest (``est_minutes``) goes first.  After a
+    Of the notebooks that may start, the longest (``est_minutes``) goes first; in a full
+    run a pool notebook (:attr:`NotebookEntry.pool`) runs alone.  After a
     failure no notebook starts; those running finish (their outputs are kept) and the first
     failure is raised with what completed.
     """
@@ -1181,6 +1182,7 @@ def _run_parallel(
     order = {e.name: i for i, e in enumerate(entries)}
     waiting = sorted(entries, key=lambda e: (-e.est_minutes, order[e.name]))
     ctx = _context()
+    entry_of = {e.name: e for e in entries}
     running: dict[str, _Child] = {}
     results: list[RunResult] = []
     failures: list[tuple[str, str, str]] = []
@@ -1209,6 +1211,10 @@ def _run_parallel(
             done_names = {r.name for r in results}
             while not failures and not interrupted and len(running) < jobs:
                 ready = [e for e in waiting if deps[e.name] <= done_names]
+                if not common["quick"]:  # a pool notebook runs alone (NotebookEntry.pool)
+                    if any(entry_of[name].pool for name in running):
+                        break
+                    ready = [e for e in ready if not (e.pool and running)]
                 if not ready:
                     break
                 e = ready[0]

@@ -38,6 +38,7 @@ import dataclasses
 import os
 import pickle
 import shutil
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,6 +139,23 @@ class LineJob:
 def run_line_job(optimizer: Callable, job: LineJob) -> Any:
     """Call the line optimiser on one job (module level, so process pools can pickle it)."""
     return optimizer(job.s_mm, job.target_etching_time_s, **job.kwargs())
+
+
+def _run_recording(optimizer: Callable, job: LineJob) -> tuple[Any, list[tuple]]:
+    """:func:`run_line_job` and the warnings it raised (message, category, file, line).
+
+    A pool worker's warnings would reach the notebook in the order the workers happen to
+    print them; :func:`optimize_lines` shows them in job order instead, so two runs print
+    the same output.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        value = run_line_job(optimizer, job)
+    return value, [(str(w.message), w.category, w.filename, w.lineno) for w in caught]
+
+
+def _show(recorded: Sequence[tuple]) -> None:
+    for message, category, filename, lineno in recorded:
+        warnings.warn_explicit(message, category, filename, lineno)
 
 
 def optimize_line_job(
@@ -266,7 +284,9 @@ def optimize_lines(
 ) -> dict:
     """Optimise every line on an executor; returns ``{job.key: trajectory}``.
 
-    Results are collected as they complete (tqdm progress bar).  Jobs that describe the
+    Results are collected as they complete (tqdm progress bar); the warnings the lines
+    raise are shown after, in job order (not in the order pool workers print them).  Jobs
+    that describe the
     same line (equal but for their key: the mirrored lines of a map's padding, say) are
     optimised once and share the result (the optimiser must be a pure function of the
     job, as the default is).  If lines fail, the others still finish.  With
@@ -289,13 +309,15 @@ def optimize_lines(
         if folder is not None:
             save_trajectories([job], results, folder / f"p{job.key[0]}_l{job.key[1]}.nc")
 
+    groups = _same_lines(jobs)
+    recorded: list[list[tuple]] = [[] for _ in groups]
     try:
-        futures = {ex.submit(run_line_job, optimizer, g[0]): g for g in _same_lines(jobs)}
+        futures = {ex.submit(_run_recording, optimizer, g[0]): i for i, g in enumerate(groups)}
         with tqdm(total=len(jobs), desc=desc, disable=not progress, mininterval=2.0) as bar:
             for fut in cf.as_completed(futures):
-                group = futures[fut]
+                group = groups[futures[fut]]
                 try:
-                    value = fut.result()
+                    value, recorded[futures[fut]] = fut.result()
                 except Exception as exc:  # noqa: BLE001 - report every failed line, keep the rest
                     failed |= {j.key: f"{type(exc).__name__}: {exc}" for j in group}
                 else:
@@ -303,6 +325,7 @@ def optimize_lines(
                         results[j.key] = value
                         stream(j)
                 bar.update(len(group))
+        _show([w for ws in recorded for w in ws])
     except KeyboardInterrupt:
         # Ctrl-C: keep what finished, say where, then stop.
         for f in futures:
