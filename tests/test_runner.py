@@ -250,6 +250,36 @@ def test_normalise_makes_missing_and_repeated_ids_deterministic(tmp_path):
     assert [c["id"] for c in nb.cells][1] == "cell-1"
 
 
+def test_normalise_drops_progress_bars_and_keeps_the_rest(tmp_path):
+    import nbformat
+
+    def executed(rate: str, updates: int):
+        nb = nbformat.v4.new_notebook()
+        cell = nbformat.v4.new_code_cell("run()")
+        cell["id"] = "c1"
+        bars = [
+            nbformat.v4.new_output(
+                "stream", name="stderr", text=f"\rcase 1: {k}/3 [00:0{k}<00:00, {rate}it/s]"
+            )
+            for k in range(updates)
+        ]
+        cell.outputs = [
+            *bars,
+            nbformat.v4.new_output(
+                "stream", name="stderr", text="\rdone 3/3 [00:02]\nwarning: x\n"
+            ),
+            nbformat.v4.new_output("stream", name="stdout", text="\rkept on stdout\n"),
+        ]
+        nb.cells = [cell]
+        return rp.normalise_executed(
+            nb, source=tmp_path / "x.ipynb", executed=tmp_path / "y", out_root=tmp_path
+        )
+
+    fast, slow = executed("36.41", 1), executed("19.42", 3)
+    assert nbformat.writes(fast) == nbformat.writes(slow)
+    assert [o["text"] for o in fast.cells[0].outputs] == ["\nwarning: x\n", "\rkept on stdout\n"]
+
+
 # ----------------------------------------------------------------------------- failures
 
 

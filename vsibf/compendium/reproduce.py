@@ -437,6 +437,9 @@ def check_cell_timeout(cell_timeout_s: float) -> float:
 # ----------------------------------------------------------------------------- normalising
 
 _KERNEL_TMP = re.compile(r"[^\s'\"()]*ipykernel_\d+[/\\]")
+#: A progress bar's update on stderr (tqdm redraws its line after a carriage return); it
+#: carries elapsed times and rates, and how many updates land depends on the speed.
+_PROGRESS = re.compile(r"\r[^\r\n]*")
 
 
 def _relative_to(path: Path, root: Path) -> str:
@@ -454,7 +457,9 @@ def normalise_executed(nb, *, source: Path, executed: Path, out_root: Path):
     - cells: ids from the source notebook, the injected cell ``injected-parameters``,
       missing or repeated ids ``cell-<index>``; no per-cell timing;
     - text outputs: the output root and repository prefixes removed, ipykernel's per-PID
-      cell file names (``/tmp/ipykernel_1234/``) replaced by ``ipykernel/``.
+      cell file names (``/tmp/ipykernel_1234/``) replaced by ``ipykernel/``;
+    - progress bars (carriage-return lines on stderr: times, rates) removed, and a stderr
+      output left empty by that dropped.
     """
     pm = nb.metadata.setdefault("papermill", {})
     for k in ("start_time", "end_time", "duration"):
@@ -484,7 +489,16 @@ def normalise_executed(nb, *, source: Path, executed: Path, out_root: Path):
         seen.add(cid)
         cell["id"] = cid
         if cell.get("cell_type") == "code":
-            for out in cell.get("outputs", []):
+            outputs = cell.get("outputs", [])
+            for out in outputs:
+                if out.get("output_type") == "stream" and out.get("name") == "stderr":
+                    out["text"] = _PROGRESS.sub("", out.get("text", ""))
+            cell["outputs"] = outputs = [
+                out
+                for out in outputs
+                if not (out.get("name") == "stderr" and not out.get("text", "").strip())
+            ]
+            for out in outputs:
                 if "text" in out:
                     out["text"] = clean(out["text"])
                 if "traceback" in out:
