@@ -505,6 +505,18 @@ def test_pool_notebooks_run_alone_in_a_full_run(tiny_notebook, tmp_path):
     assert q0 < p1 and p0 < q1
 
 
+def test_side_by_side_inputs_in_a_loop_are_refused_not_skipped(
+    tiny_notebook, tmp_path, monkeypatch
+):
+    # u reads v's output and v reads u's: neither can start; the run must say so, not
+    # return as if all had run.
+    u = tiny_notebook("u", "", "", outputs=("paper_tables/u.txt",), inputs=("paper_tables/v.txt",))
+    v = tiny_notebook("v", "", "", outputs=("paper_tables/v.txt",), inputs=("paper_tables/u.txt",))
+    monkeypatch.setattr(rp, "preflight", lambda *a, **k: None)  # it would refuse u first
+    with pytest.raises(rp.ReproduceError, match=r"\['u', 'v'\] could not start"):
+        rp.reproduce(manifest=[u, v], out=tmp_path, jobs=2, stream=open(os.devnull, "w"))
+
+
 @pytest.mark.parametrize("jobs", [0, -1, 1.5, True, "2"])
 def test_jobs_must_be_a_whole_number_at_least_one(jobs, tmp_path):
     with pytest.raises(rp.RunnerInputError, match=f"jobs={jobs!r}: must be a whole number"):

@@ -1267,6 +1267,11 @@ def _run_parallel(
         name, kind, message = failures[0]
         more = "".join(f"; also {m}" for _, _, m in failures[1:])
         raise _ERRORS.get(kind, ReproduceError)(f"{message}{more}; {tail}")
+    if waiting:  # inputs that no finished notebook wrote: a manifest whose inputs form a loop
+        raise ReproduceError(
+            f"notebooks {[e.name for e in waiting]} could not start: each reads an output of "
+            f"another that has not run; {tail}"
+        )
     return sorted(results, key=lambda r: order[r.name])
 
 
