@@ -376,26 +376,7 @@ def test_real_sigint_stops_the_run_and_the_kernel(tiny_notebook, tmp_path):
         outputs=("paper_tables/first.txt", "paper_tables/never.txt"),
     )
     out = tmp_path / "out"
-    script = tmp_path / "drive.py"
-    script.write_text(
-        textwrap.dedent(
-            f"""\
-            import sys
-            from pathlib import Path
-            from vsibf.compendium import cli, manifest, reproduce
-            manifest.NOTEBOOK_DIR = Path({str(e.path.parent)!r})
-            reproduce.MANIFEST = (manifest.NotebookEntry({e.name!r}, "long", {e.outputs!r}),)
-            sys.exit(cli.main(["reproduce", "--out", {str(out)!r}]))
-            """
-        )
-    )
-    proc = subprocess.Popen(
-        [sys.executable, str(script)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
+    proc = _drive(tmp_path, [e], ["reproduce", "--out", str(out)])
     first = out / "paper_tables" / "first.txt"
     for _ in range(600):
         if first.exists() and first.read_text():
@@ -410,15 +391,44 @@ def test_real_sigint_stops_the_run_and_the_kernel(tiny_notebook, tmp_path):
     assert proc.returncode == 130, err
     assert err.count("\n") == 1 and "'long'" in err and "kept: paper_tables/first.txt" in err
     assert "Traceback" not in err
-    for _ in range(100):  # the kernel goes with the runner
+    _gone(kernel_pid, "the kernel outlived the interrupted runner")  # it goes with the runner
+
+
+def _gone(pid: int, failure: str) -> None:
+    """Wait up to 10 s for process ``pid`` to end; else kill it (a kernel this test started)."""
+    for _ in range(100):
         try:
-            os.kill(kernel_pid, 0)
+            os.kill(pid, 0)
         except ProcessLookupError:
-            break
+            return
         time.sleep(0.1)
-    else:
-        os.kill(kernel_pid, signal.SIGKILL)  # the kernel this test started
-        pytest.fail("the kernel outlived the interrupted runner")
+    os.kill(pid, signal.SIGKILL)
+    pytest.fail(failure)
+
+
+def _drive(tmp_path: Path, entries, argv: list[str]) -> subprocess.Popen:
+    """Run ``cli.main(argv)`` on ``entries`` in a fresh process that takes SIGINT by default."""
+    script = tmp_path / "drive.py"
+    specs = ", ".join(f"manifest.NotebookEntry({e.name!r}, 'long', {e.outputs!r})" for e in entries)
+    script.write_text(
+        textwrap.dedent(
+            f"""\
+            import sys
+            from pathlib import Path
+            from vsibf.compendium import cli, manifest, reproduce
+            manifest.NOTEBOOK_DIR = Path({str(entries[0].path.parent)!r})
+            reproduce.MANIFEST = ({specs},)
+            sys.exit(cli.main({argv!r}))
+            """
+        )
+    )
+    return subprocess.Popen(
+        [sys.executable, str(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 # ----------------------------------------------------------------------------- side by side
@@ -540,27 +550,7 @@ def test_real_sigint_stops_notebooks_running_side_by_side(tiny_notebook, tmp_pat
         tiny_notebook(n, "", long.format(n=n), outputs=(f"paper_tables/{n}.pid",)) for n in "xy"
     ]
     out = tmp_path / "out"
-    script = tmp_path / "drive.py"
-    specs = ", ".join(f"manifest.NotebookEntry({e.name!r}, 'long', {e.outputs!r})" for e in entries)
-    script.write_text(
-        textwrap.dedent(
-            f"""\
-            import sys
-            from pathlib import Path
-            from vsibf.compendium import cli, manifest, reproduce
-            manifest.NOTEBOOK_DIR = Path({str(entries[0].path.parent)!r})
-            reproduce.MANIFEST = ({specs},)
-            sys.exit(cli.main(["reproduce", "--out", {str(out)!r}, "--jobs", "2"]))
-            """
-        )
-    )
-    proc = subprocess.Popen(
-        [sys.executable, str(script)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
+    proc = _drive(tmp_path, entries, ["reproduce", "--out", str(out), "--jobs", "2"])
     pids = [out / "paper_tables" / f"{n}.pid" for n in "xy"]
     for _ in range(900):
         if all(p.exists() and p.read_text() for p in pids):
@@ -576,15 +566,7 @@ def test_real_sigint_stops_notebooks_running_side_by_side(tiny_notebook, tmp_pat
     assert err.count("\n") == 1 and "Traceback" not in err
     assert "interrupted" in err and "'x'" in err and "'y'" in err
     for pid in kernels:  # each kernel goes with its notebook
-        for _ in range(100):
-            try:
-                os.kill(pid, 0)
-            except ProcessLookupError:
-                break
-            time.sleep(0.1)
-        else:
-            os.kill(pid, signal.SIGKILL)  # the kernel this test started
-            pytest.fail("a kernel outlived the interrupted runner")
+        _gone(pid, "a kernel outlived the interrupted runner")
 
 
 # ----------------------------------------------------------------------------- input files
