@@ -527,6 +527,21 @@ def test_side_by_side_inputs_in_a_loop_are_refused_not_skipped(
         rp.reproduce(manifest=[u, v], out=tmp_path, jobs=2, stream=open(os.devnull, "w"))
 
 
+def _sends_a_large_outcome(job, conn):
+    conn.send(("ok", "x" * 1_000_000))  # far more than a pipe holds: blocks until read
+    conn.close()
+
+
+@pytest.mark.deadline(20)
+def test_a_child_with_a_large_outcome_is_read_while_it_ends(monkeypatch, deadline):
+    from types import SimpleNamespace
+
+    monkeypatch.setattr(rp, "_child", _sends_a_large_outcome)  # forked: the child runs it
+    child = rp._Child(rp._context(), {"e": SimpleNamespace(name="big")}, 1)
+    assert child.result() == ("ok", "x" * 1_000_000)
+    assert child.proc.exitcode == 0
+
+
 @pytest.mark.parametrize("jobs", [0, -1, 1.5, True, "2"])
 def test_jobs_must_be_a_whole_number_at_least_one(jobs, tmp_path):
     with pytest.raises(rp.RunnerInputError, match=f"jobs={jobs!r}: must be a whole number"):

@@ -1162,7 +1162,18 @@ class _Child:
         self._read()
         return self.proc.exitcode is not None
 
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Wait for the child to end, reading its outcome meanwhile (a child blocked on a
+        full pipe would never end); ``True`` if it ended."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while not self.ended():
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+            self._recv.poll(0.1)
+        return True
+
     def result(self) -> tuple:
+        self.wait()
         self.proc.join()
         self._read()
         self._recv.close()
@@ -1251,8 +1262,12 @@ def _run_parallel(
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(child.proc.pid, signal.SIGINT)
         deadline = time.monotonic() + INTERRUPT_GRACE_S
+        try:
+            for child in running.values():
+                child.wait(max(0.1, deadline - time.monotonic()))
+        except KeyboardInterrupt:
+            pass  # a second Ctrl-C: stop now
         for child in running.values():
-            child.proc.join(timeout=max(0.1, deadline - time.monotonic()))
             if child.proc.exitcode is None:
                 child.proc.kill()
             finished(child)
