@@ -527,6 +527,34 @@ def test_side_by_side_inputs_in_a_loop_are_refused_not_skipped(
         rp.reproduce(manifest=[u, v], out=tmp_path, jobs=2, stream=open(os.devnull, "w"))
 
 
+@pytest.mark.slow
+def test_a_killed_runner_takes_its_notebooks_with_it(tiny_notebook, tmp_path):
+    long = (
+        "import os, time\nfrom pathlib import Path\n"
+        "Path(tables_dir, '{n}.pid').write_text(str(os.getpid()))\ntime.sleep(120)"
+    )
+    entries = [
+        tiny_notebook(n, "", long.format(n=n), outputs=(f"paper_tables/{n}.pid",)) for n in "vw"
+    ]
+    out = tmp_path / "out"
+    proc = _drive(tmp_path, entries, ["reproduce", "--out", str(out), "--jobs", "2"])
+    pids = [out / "paper_tables" / f"{n}.pid" for n in "vw"]
+    for _ in range(900):
+        if all(p.exists() and p.read_text() for p in pids):
+            break
+        time.sleep(0.1)
+    else:
+        proc.kill()
+        pytest.fail("the notebooks never both started")
+    kernels = [int(p.read_text()) for p in pids]
+    proc.kill()  # SIGKILL: no handler runs in the runner
+    proc.communicate(timeout=30)
+    for pid in kernels:
+        _gone(pid, "a kernel outlived its killed runner")
+    for n in "vw":  # each child stopped as on Ctrl-C: the partial notebook kept
+        assert (out / rp.EXECUTED_DIR / f"{n}.failed.ipynb").exists()
+
+
 def _sends_a_large_outcome(job, conn):
     conn.send(("ok", "x" * 1_000_000))  # far more than a pipe holds: blocks until read
     conn.close()

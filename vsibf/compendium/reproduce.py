@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import ast
 import contextlib
+import ctypes
 import difflib
 import functools
 import hashlib
@@ -78,6 +79,8 @@ DEFAULT_CELL_TIMEOUT_S = 1800.0
 #: leaves idle; the ensemble notebooks use every core through their pools anyway, so more
 #: would only add memory.
 DEFAULT_JOBS = 2
+#: ``prctl`` option: the signal a process gets when its parent dies (Linux).
+_PR_SET_PDEATHSIG = 1
 #: Seconds the runner waits, after Ctrl-C, for the notebooks still running to stop.
 INTERRUPT_GRACE_S = 120.0
 #: Types a ``-p`` value may have (what papermill writes as a Python literal and JSON keeps).
@@ -1117,9 +1120,18 @@ def _child(job: dict, conn) -> None:
     # exactly one SIGINT on to each running child (a second one would cut its cleanup).
     with contextlib.suppress(OSError):
         os.setsid()
+    # Out of the runner's session, the child would outlive a runner that is killed: on
+    # Linux it gets a SIGINT then (PR_SET_PDEATHSIG), stops as on Ctrl-C and keeps what
+    # its notebook wrote.
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
+        if os.getppid() != job["parent_pid"]:  # it died before the line above
+            os._exit(130)
     name = job["e"].name
     # The parent's notebook folder (tests point it elsewhere).
     _manifest.NOTEBOOK_DIR = job.pop("notebook_dir")
+    job.pop("parent_pid")
     try:
         outcome: tuple = ("ok", run_notebook(**job))
     except ReproduceError as exc:  # RunnerInputError, RunInterrupted included
@@ -1246,7 +1258,7 @@ def _run_parallel(
                 waiting.remove(e)
                 started += 1
                 print(f"[{started}/{n}] {e.name}: {e.description} ...", file=stream, flush=True)
-                job = dict(common, e=e, notebook_dir=_manifest.NOTEBOOK_DIR)
+                job = dict(common, e=e, notebook_dir=_manifest.NOTEBOOK_DIR, parent_pid=os.getpid())
                 running[e.name] = _Child(ctx, job, started)
             if not running:
                 break  # a failure stopped the rest
