@@ -527,18 +527,17 @@ def test_side_by_side_inputs_in_a_loop_are_refused_not_skipped(
         rp.reproduce(manifest=[u, v], out=tmp_path, jobs=2, stream=open(os.devnull, "w"))
 
 
-@pytest.mark.slow
-def test_a_killed_runner_takes_its_notebooks_with_it(tiny_notebook, tmp_path):
+def _two_running(make, tmp_path: Path, names: str) -> tuple[subprocess.Popen, Path, list[int]]:
+    """Two long notebooks started side by side by a runner in its own process: the runner,
+    the output root and the two kernels' PIDs, once both notebooks are running."""
     long = (
         "import os, time\nfrom pathlib import Path\n"
         "Path(tables_dir, '{n}.pid').write_text(str(os.getpid()))\ntime.sleep(120)"
     )
-    entries = [
-        tiny_notebook(n, "", long.format(n=n), outputs=(f"paper_tables/{n}.pid",)) for n in "vw"
-    ]
+    entries = [make(n, "", long.format(n=n), outputs=(f"paper_tables/{n}.pid",)) for n in names]
     out = tmp_path / "out"
     proc = _drive(tmp_path, entries, ["reproduce", "--out", str(out), "--jobs", "2"])
-    pids = [out / "paper_tables" / f"{n}.pid" for n in "vw"]
+    pids = [out / "paper_tables" / f"{n}.pid" for n in names]
     for _ in range(900):
         if all(p.exists() and p.read_text() for p in pids):
             break
@@ -546,7 +545,12 @@ def test_a_killed_runner_takes_its_notebooks_with_it(tiny_notebook, tmp_path):
     else:
         proc.kill()
         pytest.fail("the notebooks never both started")
-    kernels = [int(p.read_text()) for p in pids]
+    return proc, out, [int(p.read_text()) for p in pids]
+
+
+@pytest.mark.slow
+def test_a_killed_runner_takes_its_notebooks_with_it(tiny_notebook, tmp_path):
+    proc, out, kernels = _two_running(tiny_notebook, tmp_path, "vw")
     proc.kill()  # SIGKILL: no handler runs in the runner
     proc.communicate(timeout=30)
     for pid in kernels:
@@ -585,24 +589,7 @@ def test_cli_jobs_must_be_at_least_one(text, capsys):
 
 @pytest.mark.slow
 def test_real_sigint_stops_notebooks_running_side_by_side(tiny_notebook, tmp_path):
-    long = (
-        "import os, time\nfrom pathlib import Path\n"
-        "Path(tables_dir, '{n}.pid').write_text(str(os.getpid()))\ntime.sleep(120)"
-    )
-    entries = [
-        tiny_notebook(n, "", long.format(n=n), outputs=(f"paper_tables/{n}.pid",)) for n in "xy"
-    ]
-    out = tmp_path / "out"
-    proc = _drive(tmp_path, entries, ["reproduce", "--out", str(out), "--jobs", "2"])
-    pids = [out / "paper_tables" / f"{n}.pid" for n in "xy"]
-    for _ in range(900):
-        if all(p.exists() and p.read_text() for p in pids):
-            break
-        time.sleep(0.1)
-    else:
-        proc.kill()
-        pytest.fail("the notebooks never both started")
-    kernels = [int(p.read_text()) for p in pids]
+    proc, _, kernels = _two_running(tiny_notebook, tmp_path, "xy")
     proc.send_signal(signal.SIGINT)  # the runner only: it passes the interrupt on
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
