@@ -57,11 +57,14 @@ $(REPORTSTAMP): $(UV) pyproject.toml
 report: $(REPORTSTAMP)
 	@$(PY) -m vsibf report $(ARGS)
 
-# Style first (seconds), then the suite: ruff lint + format check, then pytest.
+# Style first (seconds), then the suite: ruff lint + format check, then pytest on one
+# pytest-xdist worker per core, each module whole on one worker (its module fixtures built
+# once; tests/conftest.py shares the quick run of every notebook between the workers).
+# 392 s against 657 s on one worker here (2 cores, the same hour).  ARGS='-n 0': one process.
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
-	$(PY) -m pytest $(ARGS)
+	$(PY) -m pytest -n auto --dist loadscope $(ARGS)
 
 $(LABSTAMP): $(STAMP)
 	$(INSTALL) -e ".[test,lab]"

@@ -39,11 +39,28 @@ def quick_outputs(tmp_path_factory):
 
     Returns the output root (``figures/``, ``paper_tables/``, ``build/notebooks/``,
     ``build/run-log.json``).
+
+    Under pytest-xdist (``make test`` runs ``-n auto``) the workers share one run: the
+    first to ask makes it under a lock in the session's common temporary folder, the
+    others wait for it and read the same files (a run that failed is retried by the next
+    worker, so each reports the failure).
     """
+    import os
+
+    from filelock import FileLock
+
     from vsibf.compendium.reproduce import reproduce
 
-    out = tmp_path_factory.mktemp("quick")
-    reproduce(quick=True, out=out)
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        out = tmp_path_factory.mktemp("quick")
+        reproduce(quick=True, out=out)
+        return out
+    common = tmp_path_factory.getbasetemp().parent  # the same folder for every worker
+    out, done = common / "quick", common / "quick.done"
+    with FileLock(common / "quick.lock"):
+        if not done.is_file():
+            reproduce(quick=True, out=out)
+            done.touch()
     return out
 
 

@@ -18,6 +18,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+import numpy as np
 import pytest
 from _browser import CHROMIUM_FLAGS, chromium_path
 
@@ -199,4 +200,4 @@ def test_widgets_render_and_redraw(lab):
     from PIL import Image
 
     im = Image.open(tmp / "lab.png").convert("RGB").resize((350, 250))
-    assert len(set(im.getdata())) > 50
+    assert len(np.unique(np.asarray(im).reshape(-1, 3), axis=0)) > 50
