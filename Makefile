@@ -59,12 +59,13 @@ report: $(REPORTSTAMP)
 
 # Style first (seconds), then the suite: ruff lint + format check, then pytest on one
 # pytest-xdist worker per core, each module whole on one worker (its module fixtures built
-# once; tests/conftest.py shares the quick run of every notebook between the workers).
+# once), the heavy modules first (tests/conftest.py orders them and shares the quick run of
+# every notebook between the workers).
 # 392 s against 657 s on one worker here (2 cores, the same hour).  ARGS='-n 0': one process.
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
-	$(PY) -m pytest -n auto --dist loadscope $(ARGS)
+	$(PY) -m pytest -n auto --dist loadscope --no-loadscope-reorder $(ARGS)
 
 $(LABSTAMP): $(STAMP)
 	$(INSTALL) -e ".[test,lab]"

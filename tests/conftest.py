@@ -11,6 +11,32 @@ matplotlib.use("Agg")
 import pytest  # noqa: E402  (after the backend is chosen)
 from _browser import browser  # noqa: E402,F401  (headless Chromium fixture, tests/_browser.py)
 
+#: Marks of tests that take tens of seconds (a notebook run, a browser, a firmware build).
+HEAVY_MARKS = ("slow", "browser", "notebooks")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Order the modules for ``make test``'s workers: the heavy ones first, then the larger.
+
+    pytest-xdist (``--dist loadscope --no-loadscope-reorder``) hands whole modules to the
+    workers in this order; a long module left to the end keeps one worker busy while the
+    other waits (the JupyterLab test, 80 s, came last when modules went by test count).
+    A module is heavy if a test in it has a mark of :data:`HEAVY_MARKS` or reads the quick
+    run of every notebook.  Tests keep their order within a module.
+    """
+    modules: dict[str, list] = {}
+    for item in items:
+        modules.setdefault(item.nodeid.split("::", 1)[0], []).append(item)
+
+    def heavy(tests) -> bool:
+        return any(
+            "quick_outputs" in t.fixturenames or any(t.get_closest_marker(m) for m in HEAVY_MARKS)
+            for t in tests
+        )
+
+    order = sorted(modules.values(), key=lambda tests: (not heavy(tests), -len(tests)))
+    items[:] = [t for tests in order for t in tests]
+
 
 @pytest.fixture
 def deadline(request):

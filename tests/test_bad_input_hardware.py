@@ -476,6 +476,7 @@ def test_bad_emulator_url_number_is_a_clear_error(query, message):
         hw.GrblMotor(f"emulator://?{query}")  # refused at open: no port, no hang
 
 
+@pytest.mark.slow  # about a minute of emulated time at 1 % speed
 def test_emulator_at_the_slowest_allowed_speedup_answers_in_time():
     with hw.GrblMotor("emulator://?speedup=0.01", poll_interval_s=0.25, timeout_s=5.0) as m:
         assert m.status().state == "Idle"

@@ -20,18 +20,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _browser import CHROMIUM_FLAGS, chromium_path
+from _browser import chromium_path
 
 CHROMIUM = chromium_path()
 REPO = Path(__file__).resolve().parents[1]
-# Playwright adds --headless itself.
-FLAGS = [f for f in CHROMIUM_FLAGS if f != "--headless"]
 
 pytestmark = [
     pytest.mark.skipif(
         CHROMIUM is None, reason="Chromium is missing (apt-get install -y chromium)"
     ),
     pytest.mark.deadline(240),
+    pytest.mark.browser,
 ]
 
 
@@ -90,12 +89,15 @@ def lab(tmp_path):
         log.close()
 
 
-def test_widgets_render_and_redraw(lab):
+def test_widgets_render_and_redraw(lab, browser):
+    # The session's browser (tests/_browser.py): a second sync_playwright() in the same
+    # process fails while that one runs ("Sync API inside the asyncio loop"), which it does
+    # once a report test has run first in this worker.
     sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is missing")
     base, token, tmp = lab
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+    try:
+        page = context.new_page()
         page.goto(f"{base}/lab/tree/00_explore.ipynb?token={token}")
         page.wait_for_selector(".jp-Notebook", timeout=60_000)
         # Wait for the kernel, then Run > Run All Cells (again if the kernel was not ready).
@@ -195,7 +197,8 @@ def test_widgets_render_and_redraw(lab):
         page.screenshot(path=str(tmp / "scan.png"), full_page=False)
         if os.environ.get("VSIBF_SCREENSHOT_DIR"):
             shutil.copy(tmp / "scan.png", Path(os.environ["VSIBF_SCREENSHOT_DIR"]) / "scan.png")
-        browser.close()
+    finally:
+        context.close()
     # The screenshot is not blank: many distinct colours (figure + widgets).
     from PIL import Image
 

@@ -28,7 +28,10 @@ SETTINGS = {
     120: 0.03,
 }  # Table 1's motor: 1000 steps/mm, 600 steps/s, 30/s^2
 
-pytestmark = pytest.mark.skipif(missing_reason() is not None, reason=str(missing_reason()))
+pytestmark = [
+    pytest.mark.skipif(missing_reason() is not None, reason=str(missing_reason())),
+    pytest.mark.slow,  # builds the firmware and streams to it in simulated real time
+]
 
 
 @pytest.fixture(scope="session")
