@@ -23,8 +23,11 @@ $(PY):
 
 # uv (pinned in the constraints) installs the pins: the same versions as pip (`pip freeze`
 # of both venvs compared), 13 s against pip's 93 s on a 2-core host (`time`, same mirror).
+# --compile-bytecode: write the .pyc files at install, as pip does; uv does not by default,
+# and where PYTHONDONTWRITEBYTECODE is set (many container images) every process would
+# then compile every module it imports (a notebook kernel's imports: 13 s instead of 6 s).
 UV := $(VENV)/bin/uv
-INSTALL := $(UV) pip install --quiet --python $(PY) -c $(CONSTRAINTS)
+INSTALL := $(UV) pip install --quiet --compile-bytecode --python $(PY) -c $(CONSTRAINTS)
 
 $(UV): $(PY) $(CONSTRAINTS)
 	$(PY) -m pip install --quiet --disable-pip-version-check -c $(CONSTRAINTS) uv
