@@ -11,6 +11,19 @@ matplotlib.use("Agg")
 import pytest  # noqa: E402  (after the backend is chosen)
 from _browser import browser  # noqa: E402,F401  (headless Chromium fixture, tests/_browser.py)
 
+
+def pytest_configure(config):
+    """Compile numba's cache once before pytest-xdist starts its workers.
+
+    Workers that import the kernels at the same moment on a fresh clone can corrupt the
+    cache (a CI run crashed so; :mod:`vsibf.compendium.compiled`).  A worker skips it.
+    """
+    if not hasattr(config, "workerinput"):
+        from vsibf.compendium.compiled import warm_in_subprocess
+
+        warm_in_subprocess()
+
+
 #: Marks of tests that take tens of seconds (a notebook run, a browser, a firmware build).
 HEAVY_MARKS = ("slow", "browser", "notebooks")
 

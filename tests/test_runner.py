@@ -6,6 +6,7 @@ real manifest's notebooks only where a check needs one (``-p`` on notebook 02).
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -676,3 +677,36 @@ def test_input_written_earlier_in_the_same_run_is_not_required_up_front(tmp_path
     rp.preflight(entries, tmp_path)
     with pytest.raises(rp.RunnerInputError, match="run 07_figuring_2d first"):
         rp.preflight(rp.select(["08_etch_rate_tuning"]), tmp_path)
+
+
+def test_side_by_side_compiles_numba_once_first_and_goes_on_if_that_fails(
+    tiny_notebook, tmp_path, monkeypatch
+):
+    # Notebooks that start together must find numba's cache compiled (compiled.py).
+    order = []
+    real_parallel = rp._run_parallel
+
+    def parallel(*args, **kw):
+        order.append("notebooks")
+        return real_parallel(*args, **kw)
+
+    monkeypatch.setattr(rp._compiled, "warm_in_subprocess", lambda: order.append("warm"))
+    monkeypatch.setattr(rp, "_run_parallel", parallel)
+    entries = _three(tiny_notebook)
+    log = io.StringIO()
+    rp.reproduce(manifest=entries, out=tmp_path / "two", jobs=2, stream=log)
+    assert order == ["warm", "notebooks"]
+    assert "numba kernels compiled or loaded from the cache" in log.getvalue()
+    # One by one nothing starts together: no warm-up.
+    rp.reproduce(manifest=entries, out=tmp_path / "one", jobs=1, stream=io.StringIO())
+    assert order == ["warm", "notebooks"]
+
+    def broken():
+        raise RuntimeError("compiling the numba kernels failed (exit code 1):\nplanted")
+
+    monkeypatch.setattr(rp._compiled, "warm_in_subprocess", broken)
+    log = io.StringIO()
+    results = rp.reproduce(manifest=entries, out=tmp_path / "again", jobs=2, stream=log)
+    assert [r.name for r in results] == ["a", "b", "c"]
+    assert "warning: compiling the numba kernels failed" in log.getvalue()
+    assert "planted; running the notebooks anyway" in log.getvalue()

@@ -48,6 +48,7 @@ import multiprocessing
 import os
 import re
 import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -59,6 +60,7 @@ from typing import Any, TextIO
 from .. import platform_pins
 from ..core import atomic as _atomic
 from ..core.paths import confined as _confined
+from . import compiled as _compiled
 from . import manifest as _manifest
 from .manifest import MANIFEST, REPO_ROOT, NotebookEntry
 
@@ -1365,6 +1367,20 @@ def reproduce(
     results: list[RunResult] = []
     t_start = time.monotonic()
     if jobs > 1 and len(entries) > 1:
+        # Kernels that start together must not compile numba's cache together (it can end
+        # up corrupt: vsibf.compendium.compiled); compile it once here first.
+        t_warm = time.monotonic()
+        try:
+            _compiled.warm_in_subprocess()
+        except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+            print(f"warning: {exc}; running the notebooks anyway", file=stream, flush=True)
+        else:
+            print(
+                f"numba kernels compiled or loaded from the cache "
+                f"({time.monotonic() - t_warm:.1f} s)",
+                file=stream,
+                flush=True,
+            )
         common = {
             "out_root": out_root,
             "quick": quick,

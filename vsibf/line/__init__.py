@@ -15,6 +15,7 @@ from .problem import DivisionOptions, LineProblem, line_problem
 from .scurve import division_points, target_spline
 from .solve import LineTrajectory, UnreachableTargetWarning, aperture_guess_mm, optimize_line
 from .targets import demo_quality_table, demo_targets, fig5_demo_target, planted_target
+from .warmup import warm_compiled_kernels
 
 __all__ = [
     "DivisionOptions",
@@ -38,4 +39,5 @@ __all__ = [
     "planted_target",
     "removal_until",
     "target_spline",
+    "warm_compiled_kernels",
 ]
