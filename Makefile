@@ -64,7 +64,7 @@ report: $(REPORTSTAMP)
 # pytest-xdist worker per core, each module whole on one worker (its module fixtures built
 # once), the heavy modules first (tests/conftest.py orders them and shares the quick run of
 # every notebook between the workers).
-# 392 s against 657 s on one worker here (2 cores, the same hour).  ARGS='-n 0': one process.
+# 367 s against 657 s in one process here (2 cores, within an hour).  ARGS='-n 0': one process.
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
