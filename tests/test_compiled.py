@@ -69,3 +69,23 @@ def test_a_failed_warm_up_says_why(tmp_path):
     env = {**os.environ, "PYTHONHOME": str(tmp_path / "nothing")}  # the child cannot start
     with pytest.raises(RuntimeError, match=r"compiling the numba kernels failed \(exit code 1\)"):
         warm_in_subprocess(env)
+
+
+def test_the_default_environment_is_warmed_once_per_process(monkeypatch):
+    from vsibf.compendium import compiled
+
+    calls = []
+
+    def run(*args, **kw):
+        calls.append(kw["env"].get("NUMBA_CACHE_DIR"))
+        return subprocess.CompletedProcess(args, 0, "", "")
+
+    monkeypatch.setattr(compiled, "_WARMED", set())
+    monkeypatch.setattr(compiled.subprocess, "run", run)
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    compiled.warm_in_subprocess()
+    compiled.warm_in_subprocess()  # the cache is complete: nothing to run
+    compiled.warm_in_subprocess({"NUMBA_CACHE_DIR": "elsewhere"})  # a given env always runs
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "other")
+    compiled.warm_in_subprocess()  # another folder
+    assert calls == [None, "elsewhere", "other"]

@@ -29,8 +29,17 @@ from collections.abc import Mapping
 _CHILD = "from vsibf.line import warm_compiled_kernels; warm_compiled_kernels()"
 
 
+#: The numba cache folders (``NUMBA_CACHE_DIR``, None: beside the modules) this process has
+#: filled with its own environment: a cache once complete stays so, and the runner may be
+#: called many times in one process.
+_WARMED: set[str | None] = set()
+
+
 def warm_in_subprocess(env: Mapping[str, str] | None = None, timeout_s: float = 600.0) -> None:
     """Run :func:`vsibf.line.warmup.warm_compiled_kernels` in a child (``sys.executable``).
+
+    With the default ``env``, once per numba cache folder and process: a later call returns
+    at once.  A given ``env`` always runs.
 
     Parameters
     ----------
@@ -42,20 +51,31 @@ def warm_in_subprocess(env: Mapping[str, str] | None = None, timeout_s: float = 
     Raises
     ------
     RuntimeError
-        The child failed; the message ends with its stderr.
+        The child failed, could not start or took longer than ``timeout_s``; the message
+        ends with its stderr.
     """
-    proc = subprocess.run(
-        [sys.executable, "-c", _CHILD],
-        env=dict(os.environ if env is None else env),
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-    )
+    own = env is None
+    env = dict(os.environ if own else env)
+    cache_dir = env.get("NUMBA_CACHE_DIR")
+    if own and cache_dir in _WARMED:
+        return
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-c", _CHILD],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+        )
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise RuntimeError(f"compiling the numba kernels failed: {exc}") from exc
     if proc.returncode != 0:
         tail = "\n".join(proc.stderr.strip().splitlines()[-15:])
         raise RuntimeError(
             f"compiling the numba kernels failed (exit code {proc.returncode}):\n{tail}"
         )
+    if own:
+        _WARMED.add(cache_dir)
 
 
 __all__ = ["warm_in_subprocess"]

@@ -48,7 +48,6 @@ import multiprocessing
 import os
 import re
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -1372,7 +1371,7 @@ def reproduce(
         t_warm = time.monotonic()
         try:
             _compiled.warm_in_subprocess()
-        except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+        except RuntimeError as exc:
             print(f"warning: {exc}; running the notebooks anyway", file=stream, flush=True)
         else:
             print(
