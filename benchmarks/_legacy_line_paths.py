@@ -70,7 +70,7 @@ def _project_steps(A, reach):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _chain_kernel(t, td, xd, v, a, d, out):  # pragma: no cover - compiled
+def chain_kernel(t, td, xd, v, a, d, out):  # pragma: no cover - compiled
     n_b, m = v.shape
     ph = np.empty((m, 4))
     for b in range(n_b):
@@ -118,14 +118,14 @@ def install():
         (problem, "target_spline", problem.target_spline),
         (scurve, "target_spline", scurve.target_spline),
         (solve, "LineModel", solve.LineModel),
-        (motion, "_chain_kernel", motion._chain_kernel),
+        (motion, "chain_kernel", motion.chain_kernel),
         (linejobs, "_same_lines", linejobs._same_lines),
     ]
     problem.LineProblem.moves = moves
     problem._project_steps_legacy = _project_steps
     problem.target_spline = scurve.target_spline = target_spline
     solve.LineModel = _MemoisedModel
-    motion._chain_kernel = _chain_kernel
+    motion.chain_kernel = chain_kernel
     linejobs._same_lines = _same_lines
 
     def restore():

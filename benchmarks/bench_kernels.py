@@ -1,8 +1,8 @@
 """The compiled kernels against the numpy code they replaced: one ensemble member, same process.
 
 A member of notebook 10's ensemble (the paper's three cases and the improved row on one
-surface, paper size, one core) is run twice: with today's compiled kernels
-(:mod:`vsibf.core.kernels`, the numba ufuncs of :mod:`vsibf.core.motion`, the compiled
+surface, paper size, one core, the line solver trf) is run twice: with today's compiled
+kernels (:mod:`vsibf.core.kernels`, the numba ufuncs of :mod:`vsibf.core.motion`, the compiled
 :meth:`vsibf.line.LineProblem.moves`, and the fast paths of
 ``benchmarks/bench_line_paths.py``) and with the numpy code of fa29521
 (``benchmarks/_legacy_numpy_kernels.py`` and ``benchmarks/_legacy_line_paths.py``,
@@ -34,12 +34,14 @@ from vsibf.pipeline import InlineExecutor, improved_cases, paper_cases  # noqa: 
 from vsibf.pipeline import case as f2  # noqa: E402
 
 
-def member(seed: int, cl: float, family: str):
+def member(seed: int, cl: float, family: str, method: str = "trf"):
+    """``(wall s, rows)`` of one member with line solver ``method`` (default: trf, whose
+    paths the legacy modules replace; the compiled ``"lm"`` calls the kernels directly)."""
     margin = 30.0
     specs = paper_cases(margin) + [
         s for s in improved_cases(margin) if s.name == "deconvolution 2n=2"
     ]
-    settings = f2.FiguringSettings(centre_size_mm=240.0)
+    settings = f2.FiguringSettings(centre_size_mm=240.0, optimizer_options={"method": method})
     z = en.ensemble_surface(seed, cl, family=family)
     t0 = time.perf_counter()
     results = f2.run_cases(z, specs, settings, executor=InlineExecutor(), progress=False)

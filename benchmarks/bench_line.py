@@ -5,7 +5,9 @@ target (notebook 05's targets, Table 1 limits, eq.-6 speed with r = 0.9); ``lega
 the optimiser as it was before issue 9 (``benchmarks/_legacy_trajectory.py``, 240
 pattern-search iterations), timed in the same process, and every time is also given as
 a ratio to it.  Peers at the default's evaluation budget: pattern search, Powell,
-Nelder-Mead and least squares with scipy's own finite differences (``trf 2-point``).
+Nelder-Mead and least squares with scipy's own finite differences (``trf 2-point``); and
+scipy's trf with the model's Jacobian, the default until issue 19 (the compiled ``lm`` took
+its place).
 Times are the best CPU time of ``--repeat`` calls of the whole one-line optimisation
 (problem set-up, optimisation, the returned trajectory; single-threaded), with that
 call's wall time; ratios use CPU time, which other processes on the shared machine
@@ -69,6 +71,7 @@ def main():
             (f"{tj.DEFAULT_METHOD} (default)", t_def, budget, r_def.rmsd_s),
         ]
         peers = [
+            ("trf (default before issue 19)", "trf", {}),
             ("gps (paper, 240 iterations)", "gps", {}),
             ("gps, same budget", "gps", {"max_evals": budget}),
             ("powell, same budget", "powell", {"max_evals": budget}),

@@ -1,10 +1,11 @@
 """The line optimiser's fast paths against the code they replaced: one member, same process.
 
 A member of notebook 10's ensemble (the paper's three cases and the improved row on one
-surface, paper size, one core) is run twice: with today's paths (compiled moves of a
-pattern, the memo-free etching time of ``least_squares``, chain positions that copy the
-moves a Jacobian's perturbation leaves alone, the target spline's system kept per grid,
-repeated line jobs optimised once) and with those of 72cfb87
+surface, paper size, one core; the line solver trf, whose paths these are) is run twice:
+with today's paths (compiled moves of a pattern, the memo-free etching time of
+``least_squares``, chain positions that copy the moves a Jacobian's perturbation leaves
+alone, the target spline's system kept per grid, repeated line jobs optimised once) and
+with those of 72cfb87
 (``benchmarks/_legacy_line_paths.py``, swapped in).  Prints both wall times, their ratio,
 and whether the member's rows are the same bits (they must be: every fast path repeats
 the same operations in the same order).

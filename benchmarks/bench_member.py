@@ -1,17 +1,16 @@
-"""Cost of one robustness-ensemble member (notebook 10), and what issue 19 added to it.
+"""Cost of one robustness-ensemble member (notebook 10) with the line solver before and after.
 
 One member = the paper's three cases and the improved row on one surface (seed 3, 50 mm, the
 paper's recipe; ``--family power-law`` for the other family), run serially in this process
-with one BLAS thread.  Prints the wall time of each part:
+with one BLAS thread, with scipy's trf (the line solver until issue 19) and with the
+compiled Levenberg-Marquardt iteration (``"lm"``, the default since), chosen through
+``FiguringSettings.optimizer_options``; alternating ``--repeat`` times after a first
+untimed member of each (numba's compile, the caches).  Prints every member time, the ratio
+trf / lm of the best ones, and how the rows compare (the two solvers reach different
+optima: lm's centre RMS over trf's, per case).  The ensemble's wall time is about
+members x member time / workers.
 
-* ``run_cases``: programming, the line optimisations, the prediction (today's member);
-* ``member_rows`` without the line-change removal (times, error budget, fine tuning);
-* the line-change removal with the beam on (:func:`vsibf.pipeline.process.line_change_removal`);
-
-and the ratio of the new member (all of it) to today's (everything but the line-change
-removal).  The ensemble's wall time is about members x member time / workers.
-
-    .venv/bin/python benchmarks/bench_member.py [--family power-law] [--quick]
+    .venv/bin/python benchmarks/bench_member.py [--family power-law] [--seed 3] [--cl 50]
 """
 
 import os
@@ -19,57 +18,42 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
-import time  # noqa: E402
-import warnings  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-from vsibf.judge import ensemble as en  # noqa: E402
-from vsibf.pipeline import InlineExecutor, improved_cases, paper_cases  # noqa: E402
-from vsibf.pipeline import case as f2  # noqa: E402
-from vsibf.pipeline.process import line_change_removal  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_kernels import member, member_args  # noqa: E402
+
+METHODS = ("trf", "lm")
+REPEAT = 2
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--family", default="gaussian", choices=("gaussian", "power-law"))
-    ap.add_argument("--quick", action="store_true", help="a 96 mm map at 3 mm cells")
-    args = ap.parse_args()
-    warnings.simplefilter("ignore")
-    if args.quick:
-        kw, margin, centre, it = {"n_cells": 32, "length_mm": 96.0}, 15.0, 72.0, 4
-        cl = 16.0
-    else:
-        kw, margin, centre, it = {}, 30.0, 240.0, None
-        cl = 50.0
-    settings = f2.FiguringSettings(
-        centre_size_mm=centre, **({} if it is None else {"max_iter": it})
-    )
-    specs = paper_cases(margin) + [
-        s for s in improved_cases(margin) if s.name == "deconvolution 2n=2"
-    ]
-    t0 = time.perf_counter()
-    z = en.ensemble_surface(3, cl, family=args.family, **kw)
-    t1 = time.perf_counter()
-    results = f2.run_cases(z, specs, settings, executor=InlineExecutor(), progress=False)
-    t2 = time.perf_counter()
-    for r in results:
-        line_change_removal(r)
-    t3 = time.perf_counter()
-    en.member_rows(results, seed=3, corr_length_mm=cl, surface_family=args.family)
-    t4 = time.perf_counter()
-    # member_rows computes the line-change removal once more; today's rows are the rest.
-    rows_today = (t4 - t3) - (t3 - t2)
-    today = (t1 - t0) + (t2 - t1) + rows_today
-    new = (t1 - t0) + (t2 - t1) + (t4 - t3)
-    print(f"member: {args.family} surface, seed 3, cl {cl:g} mm, {len(specs)} cases, 1 core")
-    print(f"  surface                 {t1 - t0:8.2f} s")
-    print(f"  run_cases               {t2 - t1:8.2f} s")
-    print(f"  line-change removal     {t3 - t2:8.2f} s")
-    print(f"  rest of member_rows     {rows_today:8.2f} s")
+    args = member_args(__doc__)
+    for m in METHODS:  # untimed: compile and fill the caches
+        member(args.seed, args.cl, args.family, m)
+    times: dict[str, list[float]] = {m: [] for m in METHODS}
+    rows = {}
+    for _ in range(REPEAT):
+        for m in METHODS:
+            t, rows[m] = member(args.seed, args.cl, args.family, m)
+            times[m].append(t)
     print(
-        f"today's member {today:.1f} s, with the beam-on removal {new:.1f} s: "
-        f"ratio {new / today:.3f}"
+        f"member: {args.family} surface, seed {args.seed}, cl {args.cl:g} mm, "
+        f"{len(rows['lm'])} cases, 1 core"
     )
+    for m in METHODS:
+        print(f"  {m:4s} " + "  ".join(f"{t:7.2f} s" for t in times[m]))
+    best = {m: min(times[m]) for m in METHODS}
+    print(
+        f"best member: trf {best['trf']:.2f} s, lm {best['lm']:.2f} s: "
+        f"ratio trf / lm {best['trf'] / best['lm']:.2f}"
+    )
+    for a, b in zip(rows["trf"], rows["lm"]):
+        print(
+            f"  {a['case']:24s} centre RMS trf {a['rms_centre_nm']:.4f} nm, "
+            f"lm {b['rms_centre_nm']:.4f} nm ({b['rms_centre_nm'] / a['rms_centre_nm']:.3f}x)"
+        )
 
 
 if __name__ == "__main__":

@@ -16,9 +16,10 @@
 # points into S-curves; each S-curve is matched by one trapezoidal velocity profile of the
 # diaphragm motor, and the optimiser adjusts the apertures at the division points and the
 # ramps of each trapezoid (the S-curve transformation, paper sec. 4.2). The paper used
-# generalized pattern search (`method = "gps"`); our default, bounded least squares on the
-# same pattern (`"trf"`), reaches a lower RMSD about ten times faster
-# (`benchmarks/bench_line.py`).
+# generalized pattern search (`method = "gps"`); our default, a compiled bounded
+# Levenberg-Marquardt iteration on the same pattern (`"lm"`), reaches a lower RMSD 20 to
+# 70 times faster on these targets, scipy's `least_squares` (`"trf"`, the default before
+# issue 19) about half as fast as `"lm"` (`benchmarks/bench_line.py`).
 # Parameters are Table 1's: $v_{scan}$ = 1.10 mm/s from eq. 6 with $r$ = 0.9,
 # $v_u$ = 600 steps/s, $a_u$ = 30 steps/s², $\Phi_0$ = 36 mm, $N_{iter,max}$ = 240.
 # Try a smaller `max_iter`; set `shift_divisions = False` and `shoulder_slope_ratio = 0.0` to
@@ -34,7 +35,7 @@ r = 0.9
 max_iter = 240
 shift_divisions = True
 shoulder_slope_ratio = 1.0
-method = "trf"
+method = "lm"
 
 # %%
 import numpy as np

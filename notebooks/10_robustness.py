@@ -62,7 +62,7 @@
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
 seeds = [3, 0, 1, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]
-n_seeds = 8
+n_seeds = 16
 surface_families = ["gaussian", "power-law"]
 corr_lengths_mm = [30.0, 50.0, 75.0, 100.0, 150.0]
 case3_margins_mm = [20.0, 30.0]

@@ -166,6 +166,43 @@ def _slow_program() -> MotorProgram:
     return MotorProgram((m1, m2, m3, m4))
 
 
+def test_a_move_cruising_above_the_floor_with_slow_ramps_keeps_up():
+    # Found with the compiled line solver (issue 19): 275 steps in 7.75 s at 400 steps/mm,
+    # ramps of 21.7 and 32.9 steps/s^2 from and to rest, cruise 46 steps/s. Its ramps dip
+    # below GRBL's floor, so it runs as bursts; at the floor rate (30.52 steps/s) they took
+    # 9.0 s and the axis fell 0.73 mm behind the plan. They now run a quarter faster than
+    # the move's peak.
+    from vsibf.core.motion import timed_move
+
+    m1 = timed_move(0.0, 1261.0, 275.0, 7.746, 21.7, 32.9)
+    prog = MotorProgram((m1, timed_move(m1.t1_s, 1536.0, -400.0, 4.0, 400.0, 400.0)))
+    peak = abs(m1.v_cruise_steps_s)
+    assert peak > 30.52  # it cruises above the floor
+    lines = hw.program_to_gcode(prog, 400.0, max_rate_mm_min=3800.0, accel_mm_s2=422.222,
+                                travel_mm=(0.0, 21.0))  # fmt: skip
+    feed = f"F{60 * 1.25 * peak / 400:.7g}"
+    bursts = [g for g in lines if g.startswith("G94 G1") and g.endswith(feed)]
+    assert len(bursts) >= 3
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        m.set_setting(1, 25)
+        m.set_setting(100, 400)
+        m.set_setting(110, 3800)
+        m.set_setting(120, 422.222)
+        m.move_to(prog.moves[0].x0_steps / 400)
+        m.status_log = []
+        t0 = m.clock.now()
+        m.poll_interval_s = 0.05
+        m.stream(lines, timeout_s=100)
+        m.wait_until_idle(100)
+        t = np.array([s.t_s for s in m.status_log]) - t0
+        x = np.array([s.x_mm for s in m.status_log])
+    dev = np.abs(x - prog.sample(t)[0] / 400)
+    # the executed-motion goal: 0.05 mm RMS, 0.15 mm at most, the end within 0.5 s
+    assert np.sqrt(np.mean(dev**2)) < 0.05 and dev.max() < 0.15
+    moving = np.flatnonzero(np.diff(x))
+    assert abs(t[moving[-1] + 1] - prog.t_end_s) < 0.5
+
+
 def test_slow_moves_run_as_bursts_that_follow_the_plan():
     from vsibf.hardware.numerics import GRBL_MIN_STEP_RATE_HZ
 

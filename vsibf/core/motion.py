@@ -381,12 +381,12 @@ def chain_positions(
     )
     td, xd = np.ascontiguousarray(td), np.ascontiguousarray(xd)
     out = np.empty((td.shape[0], t.size))
-    _chain_kernel(t.ravel(), td, xd, v, a, d, out)
+    chain_kernel(t.ravel(), td, xd, v, a, d, out)
     return out.reshape(batch + t.shape)
 
 
 @numba.njit(**_JIT)
-def _chain_kernel(t, td, xd, v, a, d, out):  # pragma: no cover - compiled
+def chain_kernel(t, td, xd, v, a, d, out):  # pragma: no cover - compiled
     # Per chain: the phases of its moves, then at each time the move it is in (the number
     # of interior division times at or before it; they increase) and the position law.
     # A move of a later chain that equals the first chain's (the same division times,

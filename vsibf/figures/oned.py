@@ -108,7 +108,11 @@ def fig05b_convergence(traj: LineTrajectory) -> Figure:
             ax2 = ax.twinx()
             ax2.semilogy(it, h["mesh_size"], "C1:", label="mesh size")
             ax2.set_ylabel("mesh size $\\Delta$", color="C1")
-        name = {"gps": "pattern search", "trf": "least squares (trf)"}.get(method, method)
+        name = {
+            "gps": "pattern search",
+            "trf": "least squares (trf)",
+            "lm": "Levenberg-Marquardt (lm)",
+        }.get(method, method)
         ax.set_title(
             f"{name}: {traj.search.n_evals} evaluations, {traj.search.message}",
             fontsize=7,

@@ -5,7 +5,8 @@ GRBL 1.1h board runs: a move that ramps at ``$120`` both ways becomes one ``G94 
 own trapezoid); any other move a chain of ``G93`` inverse-time blocks whose nominal speeds GRBL's
 planner joins into the move's profile (:func:`grbl_block_times` is that planner's model); a move
 slower than the firmware can step (or whose chain would need a block below its floor) a staircase
-of bursts at the floor rate with ``G4`` dwells between them, each centred on the plan.  The
+of bursts at the floor rate (a quarter above the move's peak for a move that cruises above the
+floor) with ``G4`` dwells between them, each centred on the plan.  The
 firmware's limits are respected and compensated: no block below the slowest motion
 (``MINIMUM_FEED_RATE``, AMASS's 30.52 steps/s), ``G4 P`` dwells on the 50 ms grid, and the time the
 step generator's floor saves at each ramp end made up by the dwells
@@ -284,9 +285,11 @@ def program_to_gcode(
         steps/s: GRBL would run it faster than planned), or whose ``G93`` chain would need a
         block below it, is sent as a staircase: bursts of ``stair_step_mm`` (mm, rounded to
         whole steps; more where the plan leaves no room for the stop between bursts) at the
-        floor rate, each centred on the plan's time at its middle step, with ``G4`` dwells
-        between them.  The axis stays within half a burst of the plan (0.05 mm by default,
-        about 0.03 mm RMS) with few lines, so the per-burst timing residue stays small.
+        floor rate (for a move that cruises above the floor, only its ramps below it: 1.25x
+        its peak speed, else it would fall behind), each centred on the plan's time at its
+        middle step, with ``G4`` dwells between them.  The axis stays within half a burst of
+        the plan (0.05 mm by default, about 0.03 mm RMS) with few lines, so the per-burst
+        timing residue stays small.
     chord_mm : float
         Largest gap (mm) between a ramp's parabola and the straight segments that sample it
         (``a h^2 / 8`` for segments of ``h`` s at ``a``): fast ramps get shorter segments
@@ -440,6 +443,10 @@ class _BelowFloor(ValueError):
     """A G93 chain of this move would need a block slower than the firmware's floor."""
 
 
+#: Bursts of a staircase that cruises above the floor run this much faster than its peak.
+_STAIR_HEADROOM = 1.25
+
+
 def _staircase_bursts(
     m,
     direction: int,
@@ -520,8 +527,15 @@ def _staircase_move(
     carried to the next one.  The rest owed is counted from the burst's end (the next dwell
     allows for the stop itself).
     """
-    rate = floor_mm_s * spm  # steps/s of a block at the slowest speed
-    feed = 60.0 * floor_mm_s
+    # Bursts at the floor; for a move that cruises above it (only its ramps dip below) a
+    # quarter faster than its peak: at the floor rate it would fall behind (275 steps in
+    # 7.75 s need 35.5 steps/s on average, more than AMASS's 30.52), and bursts at the peak
+    # itself would leave no room for the stops between them.
+    rate = floor_mm_s * spm
+    peak = abs(float(m.v_cruise_steps_s))
+    if peak > rate:
+        rate = _STAIR_HEADROOM * peak
+    feed = 60.0 * rate / spm
     bursts = _staircase_bursts(m, direction, x_prev * spm, rate, stop_s, burst_steps)
     end_fw = None  # modelled firmware time when the last burst's cycle stopped (before $1)
     pos = round(x_prev * spm)

@@ -45,6 +45,7 @@ from scipy.stats import bootstrap
 from ..core.atomic import write_text
 from ..core.paper import PAPER_TABLE2
 from ..core.validation import check_int, check_scalar
+from ..line import solve as line_solve
 from ..maps.grid import map_coords
 from ..maps.metrics import pv, rms, surface_metrics
 from ..maps.surface import SURFACE_FAMILIES, power_law_surface, random_rough_surface
@@ -421,6 +422,12 @@ def run_ensemble(
         "surface": {k: surface_kwargs[k] for k in sorted(surface_kwargs)},
         # Rows gained the beam-on columns (issue 19): an older log cannot be appended to.
         "row_columns": ROW_SCHEMA,
+        # The line solver a member's lines fall back to (issue 19 changed it: trf -> lm);
+        # rows from another solver are other numbers.
+        "line_solver": {
+            "method": line_solve.DEFAULT_METHOD,
+            "options": dict(line_solve.METHOD_OPTIONS[line_solve.DEFAULT_METHOD]),
+        },
     }
     done = None
     if log.exists():

@@ -436,7 +436,7 @@ class LineProblem:
         xb = np.ascontiguousarray(x.reshape(-1, pat.size))
         A, t = np.empty((xb.shape[0], m + 1)), np.empty((xb.shape[0], m + 1))
         v, acc, dec = (np.empty((xb.shape[0], m)) for _ in range(3))
-        _moves_kernel(
+        moves_kernel(
             xb,
             self._division_t_s,
             pat.shift_slice.start if pat.shifts else -1,
@@ -551,7 +551,7 @@ class LineProblem:
 
 
 @numba.njit(cache=True, nogil=True)
-def _moves_kernel(
+def moves_kernel(
     x, t_nominal, shift0, sigma0, omega0, phi_min, phi_max, k, v_max, a_max, A, t, v, acc, dec
 ):  # pragma: no cover - compiled
     """:meth:`LineProblem.moves` of a batch ``x[b]`` into ``A, t, v, acc, dec`` (in place).
@@ -616,7 +616,7 @@ def _move_part(
 
 
 @numba.njit(cache=True, nogil=True)
-def _moves_etching_time(
+def moves_etching_time(
     s, t_nodes, c_nodes, w_amp, A, t, v, acc, dec, k, cutoff, four_ln2, h, T
 ):  # pragma: no cover - compiled
     """Add every move's part (:func:`_move_part`) to ``T`` (s), in move order, each summed on
@@ -1031,7 +1031,7 @@ class LineModel:
         T = np.zeros(self.s.size)
         mv = self.problem.moves(x)
         if self._cache_size == 0:
-            self.n_move_evals += _moves_etching_time(
+            self.n_move_evals += moves_etching_time(
                 self.s,
                 self.t_nodes,
                 self.c_nodes,

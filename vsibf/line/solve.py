@@ -7,17 +7,26 @@ points, limits, speed, ends) and the pattern; :func:`solve` minimises the RMSD (
 between the computed and the target etching time over the pattern with one of
 :data:`METHODS`:
 
-``"trf"`` (default)
+``"lm"`` (default)
+    A bounded Levenberg-Marquardt iteration compiled whole (:mod:`vsibf.line.lm`): the
+    same residual vector, Jacobian, ridge, start and stopping rules as ``"trf"``, its
+    step from the eigendecomposition of the normal matrix within a trust region.  It
+    starts from the analytic start (the plateau inversion
+    ``T ~ 1.0645 phi1^2 phi2 / (phi0^2 v)`` along the path, refined at the division
+    points: :func:`refine_start`) and stops when the RMSD falls by less than
+    ``stall_tol`` over ``stall_iter`` iterations.  Chosen by measurement (issue 19):
+    ``benchmarks/bench_member.py`` prints a robustness member 1.6x cheaper than with
+    ``"trf"``, its rows 0.97-0.99x trf's centre RMS; ``benchmarks/bench_line.py`` prints
+    every method on the 1-D targets.
+``"trf"``
     :func:`scipy.optimize.least_squares` (trust-region reflective, bounded) on the
-    residual vector.  Its Jacobian is the chain rule through the apertures at the
-    quadrature nodes: analytic in the Gaussian, a forward difference of the kinematics
-    alone for all coordinates at once (:meth:`vsibf.line.problem.LineModel.jacobian`), so
-    one costs about two evaluations.  It starts from the analytic start (the plateau
-    inversion ``T ~ 1.0645 phi1^2 phi2 / (phi0^2 v)`` along the path, refined at the
-    division points: :func:`refine_start`) and stops when the RMSD falls by less than
-    ``stall_tol`` over ``stall_iter`` iterations.  Chosen by measurement:
-    ``benchmarks/bench_line.py`` prints it against the others (about ten times faster
-    than the pattern search before issue 9, at a lower RMSD on every 1-D target).
+    residual vector (the default until issue 19).  Its Jacobian is the chain rule
+    through the apertures at the quadrature nodes: analytic in the Gaussian, a forward
+    difference of the kinematics alone for all coordinates at once
+    (:meth:`vsibf.line.problem.LineModel.jacobian`), so one costs about two
+    evaluations.  About ten times faster than the pattern search before issue 9, at a
+    lower RMSD on every 1-D target; about half of its time is scipy's own iteration (an
+    SVD and Python per step), which ``"lm"`` compiles away.
 ``"gps"``
     The paper's generalized pattern search (:mod:`vsibf.line.patternsearch`), Table 1's
     ``N_iter,max = 240`` iterations.
@@ -48,6 +57,7 @@ from ..core.etching import etching_time
 from ..core.motion import MachineLimits, MotorProgram
 from ..core.parameters import TABLE1
 from ..core.validation import as_float_array, check_choice, check_int, check_scalar
+from .lm import ALL_HELD, NO_DECREASE, CompiledLine
 from .patternsearch import pattern_search
 from .problem import (
     MAX_LINE_SAMPLES,
@@ -60,9 +70,9 @@ from .problem import (
 )
 
 #: Optimisation methods of :func:`solve`.
-METHODS = ("trf", "gps", "powell", "nelder-mead")
+METHODS = ("trf", "lm", "gps", "powell", "nelder-mead")
 #: The default method (chosen by measurement, see ``benchmarks/bench_line.py``).
-DEFAULT_METHOD = "trf"
+DEFAULT_METHOD = "lm"
 
 #: Options of each method and their defaults (``max_iter``: Table 1's ``N_iter,max``).
 METHOD_OPTIONS: dict[str, dict] = {
@@ -82,6 +92,17 @@ METHOD_OPTIONS: dict[str, dict] = {
         "snap": 0.05,
         "max_rounds": 1,
         "jacobian": "model",
+    },
+    "lm": {
+        "max_iter": TABLE1.n_iter_max,
+        "max_evals": None,
+        "fd_step": 1e-6,
+        "bound_margin": 0.01,
+        "stall_iter": 5,
+        "stall_tol": 1e-2,
+        "rmsd_tol": 1e-3,
+        "ridge": 1e-4,
+        "max_trials": 10,
     },
     "gps": {
         "max_iter": TABLE1.n_iter_max,
@@ -272,6 +293,39 @@ class _Tracker:
         return {"fun": np.asarray(self.fun), "n_evals": np.asarray(self.n_evals)}
 
 
+def _nothing_asked(model, opts) -> bool:
+    """No iteration is allowed (``max_iter=0``, or ``max_evals`` already spent)."""
+    max_evals = opts["max_evals"]
+    return opts["max_iter"] == 0 or (max_evals is not None and model.n_evals >= max_evals)
+
+
+def _status(why: str) -> int:
+    """Status of a stop: 0 converged, 1 a limit reached, 2 stopped by the callback."""
+    return 2 if why == "stopped by callback" else (0 if why.startswith("converged") else 1)
+
+
+def _stop_reason(tr, model, opts, round_start=0):
+    """Why the trf or lm iteration should stop after this iteration (None: go on), and
+    whether it stalled (the shared rules of :func:`_run_trf` and :func:`_run_lm`)."""
+    it = len(tr.fun) - 1
+    since = len(tr.fun) - round_start
+    max_evals, max_iter = opts["max_evals"], opts["max_iter"]
+    stall_iter, stall_tol = opts["stall_iter"], opts["stall_tol"]
+    if tr.end_iteration():
+        return "stopped by callback", False
+    if max_iter is not None and it + 1 >= max_iter:
+        return f"reached max_iter={max_iter}", False
+    if max_evals is not None and model.n_evals >= max_evals:
+        return f"reached max_evals={max_evals}", False
+    if tr.best_f <= opts["rmsd_tol"] * _target_span(model.target):
+        return f"converged: RMSD below rmsd_tol={opts['rmsd_tol']:g} of the target's range", False
+    if since > stall_iter and tr.fun[-1] > (1 - stall_tol) * tr.fun[-1 - stall_iter]:
+        return (
+            f"converged: RMSD fell by less than {100 * stall_tol:g} % over {stall_iter} iterations"
+        ), True
+    return None, False
+
+
 def _run_trf(model, x0, lower, upper, scale, opts, callback):
     """Bounded least squares (trf), in one or more rounds.
 
@@ -292,36 +346,20 @@ def _run_trf(model, x0, lower, upper, scale, opts, callback):
     pad = opts["bound_margin"] * scale
     x = np.clip(x0, np.minimum(lower + pad, upper), np.maximum(upper - pad, lower))
     n = model.target.size
-    good_enough = opts["rmsd_tol"] * _target_span(model.target)
     state = {"why": None, "round_start": 0}
-    max_evals, max_iter = opts["max_evals"], opts["max_iter"]
-    stall_iter, stall_tol = opts["stall_iter"], opts["stall_tol"]
     ridge = opts["ridge"]
 
     def on_iteration(intermediate_result):
         # least_squares stops on StopIteration (a returned True is ignored).
-        it = len(tr.fun) - 1
-        since = len(tr.fun) - state["round_start"]
-        if tr.end_iteration():
-            state["why"] = "stopped by callback"
-        elif max_iter is not None and it + 1 >= max_iter:
-            state["why"] = f"reached max_iter={max_iter}"
-        elif max_evals is not None and model.n_evals >= max_evals:
-            state["why"] = f"reached max_evals={max_evals}"
-        elif tr.best_f <= good_enough:
-            state["why"] = (
-                f"converged: RMSD below rmsd_tol={opts['rmsd_tol']:g} of the target's range"
-            )
-        elif since > stall_iter and tr.fun[-1] > (1 - stall_tol) * tr.fun[-1 - stall_iter]:
-            state["stalled"] = (
-                f"converged: RMSD fell by less than {100 * stall_tol:g} % over "
-                f"{stall_iter} iterations"
-            )
+        why, stalled = _stop_reason(tr, model, opts, state["round_start"])
+        if stalled:
+            state["stalled"] = why
             raise StopIteration  # this round has stalled; snap to the bounds and go on
-        if state["why"] is not None:
+        if why is not None:
+            state["why"] = why
             raise StopIteration
 
-    if max_iter == 0 or (max_evals is not None and model.n_evals >= max_evals):
+    if _nothing_asked(model, opts):
         return tr, 1, "no iterations asked for (max_iter=0)"
     free = np.ones(x.size, dtype=bool)
     message = "converged"
@@ -387,9 +425,44 @@ def _run_trf(model, x0, lower, upper, scale, opts, callback):
         free &= ~(near_lo | near_hi)
     why = state["why"]
     if why is not None:
-        status = 2 if why == "stopped by callback" else (0 if why.startswith("converged") else 1)
-        return tr, status, why
+        return tr, _status(why), why
     return tr, 0, message
+
+
+def _run_lm(model, x0, lower, upper, scale, opts, callback):
+    """Bounded Levenberg-Marquardt, one compiled call per iteration (:mod:`vsibf.line.lm`).
+
+    The trf method's problem (offset from a start a hair inside the box, in units of the
+    pattern's scale, with the faint ridge) and stopping rules; the iteration is
+    :func:`vsibf.line.lm._iteration`, its first trust radius one unit (1 mm of aperture).
+    """
+    line = CompiledLine(model, opts["fd_step"])
+    tr = _Tracker(model, x0, model.rmsd(x0), callback)
+    if _nothing_asked(model, opts):
+        return tr, 1, "no iterations asked for (max_iter=0)"
+    pad = opts["bound_margin"] * scale
+    lo_in, hi_in = np.minimum(lower + pad, upper), np.maximum(upper - pad, lower)
+    base = np.clip(x0, lo_in, hi_in)
+    lz, uz = (lo_in - base) / scale, (hi_in - base) / scale
+    z = np.zeros(base.size)
+    r = line.residual(base)
+    n = r.size
+    state = np.array([float(np.dot(r, r)), 1.0, 0.0])
+    if math.sqrt(state[0] / n) < tr.best_f:
+        tr.best_x, tr.best_f = base.copy(), math.sqrt(state[0] / n)
+    ridge2 = float(opts["ridge"]) ** 2
+    while True:
+        code = line.iterate(z, r, state, base, scale, lz, uz, ridge2, opts["max_trials"])
+        f = math.sqrt(state[0] / n)
+        if f < tr.best_f:
+            tr.best_x, tr.best_f = base + z * scale, f
+        why, _ = _stop_reason(tr, model, opts)
+        if why is None and code == NO_DECREASE:
+            why = "converged: no trial step decreased the residual"
+        elif why is None and code == ALL_HELD:
+            why = "converged: every coordinate held at a bound by its gradient"
+        if why is not None:
+            return tr, _status(why), why
 
 
 def _run_minimize(model, x0, lower, upper, scale, opts, callback, method):
@@ -478,7 +551,12 @@ def _method_options(method: str, options: dict | None) -> dict:
     if "stall_iter" in opts:
         opts["stall_iter"] = check_int("stall_iter", opts["stall_iter"], lo=1)
         opts["stall_tol"] = check_scalar("stall_tol", opts["stall_tol"], lo=0, hi=1)
+    if "max_rounds" in opts:
         opts["max_rounds"] = check_int("max_rounds", opts["max_rounds"], lo=1)
+    if "max_trials" in opts:
+        opts["max_trials"] = check_int("max_trials", opts["max_trials"], lo=1)
+    if "ridge" in opts:
+        opts["ridge"] = check_scalar("ridge", opts["ridge"], lo=0)
     for k in (
         "ftol",
         "xtol",
@@ -522,17 +600,18 @@ def solve(
     options : dict, optional
         Method options, as scipy groups them (defaults in :data:`METHOD_OPTIONS`).  All
         methods take ``max_iter`` and ``max_evals`` (trajectories evaluated, Jacobian
-        columns included).  ``"trf"``: scipy's ``ftol``, ``xtol``, ``gtol``, ``x_scale``;
-        ``stall_iter``, ``stall_tol`` (stop when the RMSD falls by less than this
-        fraction over that many iterations); ``rmsd_tol`` (stop below this fraction of
-        the target's range); ``fd_step`` (kinematics difference step, in units of the
-        pattern's scale); ``bound_margin`` (start this far inside the box);
-        ``ridge`` (weight of the offset kept in the residuals, so that coordinates
-        without effect stay put); ``max_rounds`` and ``snap`` (rounds that fix
-        coordinates pressing on a bound: slower, a little better); ``jacobian``
-        (``"model"`` or scipy's ``"2-point"``).  ``"gps"``: ``search``,
-        ``poll_basis``, ``mesh_tol``, ``mesh_size``, ``max_mesh_size``.  ``"powell"``:
-        ``xtol``, ``ftol``.  ``"nelder-mead"``: ``xatol``, ``fatol``.
+        columns included).  ``"lm"`` and ``"trf"``: ``stall_iter``, ``stall_tol`` (stop
+        when the RMSD falls by less than this fraction over that many iterations);
+        ``rmsd_tol`` (stop below this fraction of the target's range); ``fd_step``
+        (kinematics difference step, in units of the pattern's scale); ``bound_margin``
+        (start this far inside the box); ``ridge`` (weight of the offset kept in the
+        residuals, so that coordinates without effect stay put).  ``"lm"`` only:
+        ``max_trials`` (trial steps per iteration).  ``"trf"`` only: ``max_rounds`` and
+        ``snap`` (rounds that fix coordinates pressing on a bound: slower, a little
+        better), ``jacobian`` (``"model"`` or scipy's ``"2-point"``), scipy's ``ftol``,
+        ``xtol``, ``gtol``, ``x_scale``.  ``"gps"``: ``search``, ``poll_basis``,
+        ``mesh_tol``, ``mesh_size``, ``max_mesh_size``.  ``"powell"``: ``xtol``,
+        ``ftol``.  ``"nelder-mead"``: ``xatol``, ``fatol``.
     x0 : array_like, optional
         Starting pattern (e.g. a neighbouring line's solution on the same layout);
         default: the plateau start (:meth:`LineProblem.initial_pattern`) refined by
@@ -601,7 +680,7 @@ def _solve_here(
     scale = pat.scale()
     # trf moves every coordinate at each step, so a memo of the moves' parts would never be
     # hit: its model sums them in one compiled call instead (the same bits).
-    model = LineModel(problem, cache_size=0) if method == "trf" else LineModel(problem)
+    model = LineModel(problem, cache_size=0) if method in ("trf", "lm") else LineModel(problem)
     if x0 is None:
         start = refine_start(model, problem.initial_pattern(), init_iterations)
     else:
@@ -619,6 +698,8 @@ def _solve_here(
     else:
         if method == "trf":
             tr, status, message = _run_trf(model, start, lower, upper, scale, opts, callback)
+        elif method == "lm":
+            tr, status, message = _run_lm(model, start, lower, upper, scale, opts, callback)
         else:
             tr, status, message = _run_minimize(
                 model, start, lower, upper, scale, opts, callback, method
