@@ -58,7 +58,11 @@ def test_lm_reaches_a_target_a_pattern_makes_and_keeps_the_box(problem):
     p = dataclasses.replace(problem, target_s=target)  # the same divisions, speed, box
     sol = solve(p, "lm")
     lo, hi = p.pattern.bounds()
-    assert np.all(sol.x >= lo) and np.all(sol.x <= hi)
+    # every iterate stays bound_margin (scale units) inside the box
+    pad = METHOD_OPTIONS["lm"]["bound_margin"] * p.pattern.scale()
+    tol = 1e-12 * (hi - lo)
+    assert np.all(sol.x >= np.minimum(lo + pad, hi) - tol)
+    assert np.all(sol.x <= np.maximum(hi - pad, lo) + tol)
     # Measured: 1.9-2.0 % of the start's RMSD when the stall rule stops it (trf: 1.7-1.9 %);
     # 5 % is the bar.
     assert sol.fun < 0.05 * sol.initial_fun

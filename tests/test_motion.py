@@ -186,3 +186,23 @@ def test_block_speed_for_duration_round_trip(entry, exit_):
     # Asking for less time than the fastest profile gives the fastest profile.
     c = block_speed_for_duration(L, 0.5 * fastest, entry, exit_, a, v_max=0.6)
     assert c <= 0.6 and float(block_duration_s(L, entry, exit_, c, a)) == pytest.approx(fastest)
+
+
+def test_waypoints_a_round_off_apart_are_a_hold():
+    # Found with the compiled line solver (issue 19): two equal apertures, converted to
+    # steps, 7.3e-11 steps apart, with the slowest ramps the shape numbers give for that
+    # distance; another rounding of the distance needed 91.9 s of the 90.9 s move.
+    from vsibf.core.motion import HOLD_STEPS, program_from_waypoints, timed_move
+
+    t = [0.0, 90.90092881300234, 100.0]
+    x = [1000.0, 1000.0 + 7.275957614183426e-11, 1500.0]
+    acc, dec = [1.7215437739630068e-11, 30.0], [1.7232670410050007e-14, 30.0]
+    with pytest.raises(ValueError, match="too short"):
+        timed_move(t[0], x[0], x[1] - x[0], t[1] - t[0], acc[0], dec[0])
+    prog = program_from_waypoints(t, x, acc, dec)
+    hold = prog.moves[0]
+    assert hold.distance_steps == 0.0 and hold.hold_s == pytest.approx(t[1], rel=1e-12)
+    assert prog.moves[1].x0_steps == x[1]
+    # A real move, however short, stays a move.
+    short = program_from_waypoints([0.0, 1.0], [0.0, 10 * HOLD_STEPS], [30.0], [30.0])
+    assert short.moves[0].distance_steps == pytest.approx(10 * HOLD_STEPS, rel=1e-12)

@@ -852,6 +852,11 @@ def finite_difference_kinematics(
     return tm, v, a
 
 
+#: Waypoints closer than this (steps) are one position: the move between them is a hold
+#: (a millionth of a step; :class:`MotorProgram` joins moves to 1e-6 steps).
+HOLD_STEPS = 1e-6
+
+
 def program_from_waypoints(
     times_s: Iterable[float],
     positions_steps: Iterable[float],
@@ -861,7 +866,8 @@ def program_from_waypoints(
     """Chain of timed rest-to-rest moves through ``positions_steps`` at ``times_s``.
 
     Move ``i`` goes from waypoint ``i`` to ``i+1`` in exactly
-    ``times_s[i+1] - times_s[i]`` with ramps ``accel[i]``, ``decel[i]``.
+    ``times_s[i+1] - times_s[i]`` with ramps ``accel[i]``, ``decel[i]``; waypoints less than
+    :data:`HOLD_STEPS` apart are joined by a hold.
     """
     t = np.asarray(list(times_s), dtype=float)
     x = np.asarray(list(positions_steps), dtype=float)
@@ -873,8 +879,13 @@ def program_from_waypoints(
             f"{acc.size} accelerations, {dec.size} decelerations"
         )
     check_increasing("times_s", t)
+    d = np.diff(x)
+    # A step shorter than HOLD_STEPS between two waypoints is a hold: the waypoints are two
+    # equal apertures up to round-off (mm -> steps), and ramps shaped for one rounding of
+    # the distance can be infeasible for another (7.3e-11 steps with ramps of 1.7e-11 and
+    # 1.7e-14 steps/s^2 needed 91.9 s of a 90.9 s move; found with the compiled line solver).
+    d[np.abs(d) < HOLD_STEPS] = 0.0
     moves = [
-        timed_move(t[i], x[i], x[i + 1] - x[i], t[i + 1] - t[i], acc[i], dec[i])
-        for i in range(t.size - 1)
+        timed_move(t[i], x[i], d[i], t[i + 1] - t[i], acc[i], dec[i]) for i in range(t.size - 1)
     ]
     return MotorProgram(tuple(moves))

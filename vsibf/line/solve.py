@@ -435,6 +435,9 @@ def _run_lm(model, x0, lower, upper, scale, opts, callback):
     The trf method's problem (offset from a start a hair inside the box, in units of the
     pattern's scale, with the faint ridge) and stopping rules; the iteration is
     :func:`vsibf.line.lm._iteration`, its first trust radius one unit (1 mm of aperture).
+    Its box is the pattern's shrunk by ``bound_margin`` (scale units) on every side, as
+    trf's strictly feasible iterates never reach a bound either; a projected step would
+    otherwise put coordinates exactly on one (a ramp at ``a_max``, a move without cruise).
     """
     line = CompiledLine(model, opts["fd_step"])
     tr = _Tracker(model, x0, model.rmsd(x0), callback)
@@ -604,8 +607,9 @@ def solve(
         when the RMSD falls by less than this fraction over that many iterations);
         ``rmsd_tol`` (stop below this fraction of the target's range); ``fd_step``
         (kinematics difference step, in units of the pattern's scale); ``bound_margin``
-        (start this far inside the box); ``ridge`` (weight of the offset kept in the
-        residuals, so that coordinates without effect stay put).  ``"lm"`` only:
+        (start this far inside the box; ``"lm"`` stays this far inside); ``ridge``
+        (weight of the offset kept in the residuals, so that coordinates without effect
+        stay put).  ``"lm"`` only:
         ``max_trials`` (trial steps per iteration).  ``"trf"`` only: ``max_rounds`` and
         ``snap`` (rounds that fix coordinates pressing on a bound: slower, a little
         better), ``jacobian`` (``"model"`` or scipy's ``"2-point"``), scipy's ``ftol``,
