@@ -452,6 +452,33 @@ def test_real_trajectory_is_a_sampled_trajectory():
         predicted_map([pg.make_map(np.ones((2, 2)), [0, 1], [0, 1], "m")], [1.0, 2.0])
 
 
+def test_prediction_reuses_a_lines_own_etching_time_only_when_it_is_the_same_call():
+    # A LineTrajectory carries eq. 4 on its grid; the prediction takes it (the same bits as
+    # computing it again) where grid, apertures and cutoff are the prediction's, else computes.
+    import dataclasses
+
+    from vsibf.line import line_problem, optimize_line
+    from vsibf.prediction.predict import _line_profile
+
+    s = np.arange(0.0, 60.5, 1.0)
+    tr = optimize_line(line_problem(s, np.full(s.size, 10.0), phi2_mm=24.0), max_iter=2)
+    line = SampledLine(tr.t_s, tr.center_mm, tr.phi1_mm)
+    fresh = line_etching_profile(line, s, 24.0, tr.phi0_mm)
+    assert np.array_equal(fresh, tr.etching_time_s)  # the same call: the same bits
+    assert np.array_equal(_line_profile(tr, s, 24.0, tr.phi0_mm), fresh)
+    # Marked: another grid, width, beam or an unknown cutoff is computed, not taken.
+    marked = dataclasses.replace(tr, etching_time_s=np.full(s.size, -1.0))
+    assert np.all(_line_profile(marked, s, 24.0, tr.phi0_mm) == -1.0)
+    for other in (
+        _line_profile(marked, s + 0.5, 24.0, tr.phi0_mm),
+        _line_profile(marked, s, 12.0, tr.phi0_mm),
+        _line_profile(marked, s, 24.0, 2 * tr.phi0_mm),
+        _line_profile(dataclasses.replace(marked, cutoff_fwhm=float("nan")), s, 24.0, tr.phi0_mm),
+        _line_profile(line, s, 24.0, tr.phi0_mm),
+    ):
+        assert np.all(other >= 0.0)
+
+
 def test_finished_lines_are_streamed_and_kept_on_failure(surface, tmp_path):
     from vsibf.pipeline.linejobs import lines_folder
 

@@ -26,6 +26,10 @@ from .kernels import even_spacing, gaussian_window_sum
 from .removal import FOUR_LN2, GAUSS_AREA_PER_FWHM, check_apertures
 from .validation import as_float_array, check_increasing, check_same_length, check_scalar
 
+#: Gaussians are summed within this many FWHMs of their centre (beyond: below 1e-10 of the
+#: peak); the default of every etching-time sum and of a line's forward model.
+DEFAULT_CUTOFF_FWHM = 3.0
+
 
 def plateau_etching_time(phi1_mm: float, phi2_mm: float, phi0_mm: float, v_mm_s: float) -> float:
     """Etching time (s) far from the ends of a constant-aperture, constant-speed pass.
@@ -113,7 +117,7 @@ def gaussian_track_sum(
     centers: np.ndarray,
     fwhm: np.ndarray,
     weights: np.ndarray,
-    cutoff_fwhm: float = 3.0,
+    cutoff_fwhm: float = DEFAULT_CUTOFF_FWHM,
 ) -> np.ndarray:
     """``sum_k weights[k] * exp(-4 ln2 ((s - centers[k])/fwhm[k])**2)`` on sorted ``s``.
 
@@ -146,7 +150,7 @@ def etching_time(
     *,
     phi2: float,
     phi0: float,
-    cutoff_fwhm: float = 3.0,
+    cutoff_fwhm: float = DEFAULT_CUTOFF_FWHM,
     max_step_fwhm: float = 0.35,
 ) -> np.ndarray:
     """Integral etching time ``T_etch(s)`` (s) of a sampled trajectory (paper eq. 4).

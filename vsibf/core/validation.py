@@ -68,6 +68,10 @@ def check_positive(name: str, value: Any, *, allow_zero: bool = False) -> np.nda
     return arr
 
 
+#: Integers up to this magnitude are exact floats (larger ones take the general path).
+_EXACT_INT = 2**53
+
+
 def check_scalar(
     name: str,
     value: Any,
@@ -78,9 +82,16 @@ def check_scalar(
     hi_open: bool = False,
 ) -> float:
     """A finite real scalar within the given (optionally open) bounds."""
-    if isinstance(value, bool) or np.ndim(value) != 0:
-        raise ValueError(f"{name} must be a real scalar, got {value!r}")
-    x = float(as_float_array(name, value))
+    # Fast path for the common case, a finite Python or numpy float or a Python int (the
+    # general path below costs ~20 us, and the motion model checks every move it builds).
+    if (isinstance(value, float) and math.isfinite(value)) or (
+        type(value) is int and -_EXACT_INT <= value <= _EXACT_INT
+    ):
+        x = float(value)
+    else:
+        if isinstance(value, bool) or np.ndim(value) != 0:
+            raise ValueError(f"{name} must be a real scalar, got {value!r}")
+        x = float(as_float_array(name, value))
     if lo is not None and (x < lo or (lo_open and x == lo)):
         raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo}, got {value!r}")
     if hi is not None and (x > hi or (hi_open and x == hi)):

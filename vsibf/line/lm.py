@@ -271,13 +271,16 @@ class CompiledLine:
         p = model.problem
         pat, lim = p.pattern, p.limits
         self.model = model
+        # Writable copies of the grid and the target (a case's lines come with read-only
+        # ones): numba compiles each kind of array apart, and the iteration is its largest
+        # compile, so it is compiled for one kind only.
         self.args = (
-            np.ascontiguousarray(model.s, dtype=float),
+            np.array(model.s, dtype=float),
             model.t_nodes,
             model.c_nodes,
             model.w_amp,
-            np.ascontiguousarray(model.target, dtype=float),
-            np.ascontiguousarray(p.division_t_s, dtype=float),
+            np.array(model.target, dtype=float),
+            np.array(p.division_t_s, dtype=float),
             np.array(
                 [
                     pat.shift_slice.start if pat.shifts else -1,

@@ -61,7 +61,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import BSpline
 
-from ..core.etching import beam_scanning_velocity, plateau_etching_time
+from ..core.etching import DEFAULT_CUTOFF_FWHM, beam_scanning_velocity, plateau_etching_time
 from ..core.kernels import even_spacing, gaussian_aperture_jacobian, gaussian_window_sum
 from ..core.motion import (
     MachineLimits,
@@ -771,7 +771,7 @@ def line_problem(
     margin_mm: float | None = None,
     division: DivisionOptions | None = None,
     node_spacing_mm: float | None = None,
-    cutoff_fwhm: float = 3.0,
+    cutoff_fwhm: float = DEFAULT_CUTOFF_FWHM,
     stacklevel: int = 2,
 ) -> LineProblem:
     """Describe one line: validate, fit the spline, place the division points.

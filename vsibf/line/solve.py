@@ -171,6 +171,8 @@ class LineTrajectory:
     stationary_s_mm : numpy.ndarray
         The target spline's division points (extrema, shoulders) that defined the S-curves,
         mm.
+    cutoff_fwhm : float
+        The Gaussian cutoff (apertures) ``etching_time_s`` was computed with (NaN: unknown).
     """
 
     s_mm: np.ndarray
@@ -195,6 +197,7 @@ class LineTrajectory:
     search: OptimizeResult = field(repr=False)
     initial_rmsd_s: float = float("nan")
     stationary_s_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cutoff_fwhm: float = float("nan")
 
     @property
     def path_length_mm(self) -> float:
@@ -786,6 +789,7 @@ def _trajectory(problem: LineProblem, record: LineSolution, dt_out_s: float) -> 
         search=record,
         initial_rmsd_s=record.initial_fun,
         stationary_s_mm=p.stationary_s_mm,
+        cutoff_fwhm=p.cutoff_fwhm,
     )
 
 

@@ -24,7 +24,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import xarray as xr
 
-from ..core.etching import etching_time
+from ..core.etching import DEFAULT_CUTOFF_FWHM, etching_time
 from ..core.validation import as_float_array, check_increasing, check_same_length
 from ..maps.grid import map_coords
 from ..programming.scan import Programming, superpose_lines
@@ -81,6 +81,23 @@ def line_etching_profile(
     return etching_time(s_mm, traj.t_s, traj.center_mm, traj.phi1_mm, phi2=phi2_mm, phi0=phi0_mm)
 
 
+def _line_profile(traj, s_mm: np.ndarray, phi2_mm: float, phi0_mm: float) -> np.ndarray:
+    """:func:`line_etching_profile`, or the one the trajectory carries when it was computed
+    by the same call: on the same grid with the same apertures and cutoff (a line's
+    :class:`vsibf.line.solve.LineTrajectory`; the equalities are of identical inputs, so
+    the values are the same bits; computing it again cost 7 % of an ensemble member)."""
+    own = getattr(traj, "etching_time_s", None)
+    if (
+        own is not None
+        and getattr(traj, "cutoff_fwhm", None) == DEFAULT_CUTOFF_FWHM
+        and getattr(traj, "phi2_mm", None) == phi2_mm
+        and getattr(traj, "phi0_mm", None) == phi0_mm
+        and np.array_equal(getattr(traj, "s_mm", ()), s_mm)
+    ):
+        return np.asarray(own, dtype=float)
+    return line_etching_profile(traj, s_mm, phi2_mm, phi0_mm)
+
+
 def predict_programming(
     prog: Programming, trajectories: Sequence[SampledTrajectory], phi0_mm: float
 ) -> xr.DataArray:
@@ -94,7 +111,7 @@ def predict_programming(
             f"need one trajectory per line ({len(prog.path.lines)}), got {len(trajectories)}"
         )
     x1, x2 = map_coords(prog.depth)
-    T = np.array([line_etching_profile(tr, x1, prog.path.width_mm, phi0_mm) for tr in trajectories])
+    T = np.array([_line_profile(tr, x1, prog.path.width_mm, phi0_mm) for tr in trajectories])
     return prog.to_workpiece(superpose_lines(T, x2, prog.path, 1.0), "removal_unit_rate_nm")
 
 
