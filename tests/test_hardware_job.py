@@ -166,6 +166,24 @@ def _slow_program() -> MotorProgram:
     return MotorProgram((m1, m2, m3, m4))
 
 
+def _on_emulator(prog, lines, steps_per_mm, settings, timeout_s):
+    """Stream ``lines`` on the emulator from the program's start (``$1=25``, GRBL's default,
+    as the G-code assumes, and ``settings``): status times (s), positions and |deviation|
+    from the plan (mm)."""
+    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
+        for key, value in {1: 25, **settings}.items():
+            m.set_setting(key, value)
+        m.move_to(prog.moves[0].x0_steps / steps_per_mm)
+        m.status_log = []
+        t0 = m.clock.now()
+        m.poll_interval_s = 0.05
+        m.stream(lines, timeout_s=timeout_s)
+        m.wait_until_idle(timeout_s)
+        t = np.array([s.t_s for s in m.status_log]) - t0
+        x = np.array([s.x_mm for s in m.status_log])
+    return t, x, np.abs(x - prog.sample(t)[0] / steps_per_mm)
+
+
 def test_a_move_cruising_above_the_floor_with_slow_ramps_keeps_up():
     # Found with the compiled line solver (issue 19): 275 steps in 7.75 s at 400 steps/mm,
     # ramps of 21.7 and 32.9 steps/s^2 from and to rest, cruise 46 steps/s. Its ramps dip
@@ -183,20 +201,7 @@ def test_a_move_cruising_above_the_floor_with_slow_ramps_keeps_up():
     feed = f"F{60 * 1.25 * peak / 400:.7g}"
     bursts = [g for g in lines if g.startswith("G94 G1") and g.endswith(feed)]
     assert len(bursts) >= 3
-    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
-        m.set_setting(1, 25)
-        m.set_setting(100, 400)
-        m.set_setting(110, 3800)
-        m.set_setting(120, 422.222)
-        m.move_to(prog.moves[0].x0_steps / 400)
-        m.status_log = []
-        t0 = m.clock.now()
-        m.poll_interval_s = 0.05
-        m.stream(lines, timeout_s=100)
-        m.wait_until_idle(100)
-        t = np.array([s.t_s for s in m.status_log]) - t0
-        x = np.array([s.x_mm for s in m.status_log])
-    dev = np.abs(x - prog.sample(t)[0] / 400)
+    t, x, dev = _on_emulator(prog, lines, 400.0, {100: 400, 110: 3800, 120: 422.222}, 100)
     # the executed-motion goal: 0.05 mm RMS, 0.15 mm at most, the end within 0.5 s
     assert np.sqrt(np.mean(dev**2)) < 0.05 and dev.max() < 0.15
     moving = np.flatnonzero(np.diff(x))
@@ -214,17 +219,7 @@ def test_slow_moves_run_as_bursts_that_follow_the_plan():
     assert len(bursts) >= 5 and all(
         g.endswith(f"F{60 * GRBL_MIN_STEP_RATE_HZ / 1000:.7g}") for g in bursts
     )
-    with hw.GrblMotor("emulator://?seed=1", poll_interval_s=0.25) as m:
-        m.set_setting(1, 25)  # GRBL's default $1, as the G-code assumes
-        m.move_to(prog.moves[0].x0_steps / 1000)
-        m.status_log = []
-        t0 = m.clock.now()
-        m.poll_interval_s = 0.05
-        m.stream(lines, timeout_s=400)
-        m.wait_until_idle(300)
-        t = np.array([s.t_s for s in m.status_log]) - t0
-        x = np.array([s.x_mm for s in m.status_log])
-    dev = np.abs(x - prog.sample(t)[0] / 1000)
+    t, x, dev = _on_emulator(prog, lines, 1000.0, {}, 400)
     # within half a burst (0.05 mm) of the plan, the last burst of a move up to a whole one
     assert np.sqrt(np.mean(dev**2)) < 0.03 and dev.max() < 0.105
     moving = np.flatnonzero(np.diff(x))

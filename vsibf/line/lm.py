@@ -55,15 +55,22 @@ _ON_BOUND = 1e-10
 STEP_TAKEN, NO_DECREASE, ALL_HELD = 0, 1, 2
 
 
+# The line's constants travel as two arrays: ``ints`` = (shift0, sigma0, omega0, k_first),
+# ``reals`` = (phi_min, phi_max, mm_per_step, v_max, a_max, cutoff, h_mm); named indices.
+_K_FIRST = 3
+_MM_PER_STEP, _CUTOFF, _H_MM = 2, 5, 6
+
+
 @numba.njit(cache=True, nogil=True)
-def _feasible(xb, t_nom, shift0, sigma0, omega0, phi_min, phi_max, k, v_max, a_max):
-    # pragma: no cover - compiled
+def _feasible(xb, t_nom, ints, reals):  # pragma: no cover - compiled
+    """The feasible moves of a batch of patterns (:meth:`LineProblem.moves`)."""
     nb, m = xb.shape[0], t_nom.size - 1
     A, t = np.empty((nb, m + 1)), np.empty((nb, m + 1))
     v, acc, dec = np.empty((nb, m)), np.empty((nb, m)), np.empty((nb, m))
     moves_kernel(
-        xb, t_nom, shift0, sigma0, omega0, phi_min, phi_max, k, v_max, a_max, A, t, v, acc, dec
-    )
+        xb, t_nom, ints[0], ints[1], ints[2], reals[0], reals[1], reals[2], reals[3], reals[4],
+        A, t, v, acc, dec,
+    )  # fmt: skip
     return A, t, v, acc, dec
 
 
@@ -72,25 +79,14 @@ def _residual(
     x, s, t_nodes, c_nodes, w_amp, target, t_nom, ints, reals
 ):  # pragma: no cover - compiled
     """Computed minus target etching time (s) of pattern ``x``, as ``LineModel.residual``."""
-    shift0, sigma0, omega0 = ints[0], ints[1], ints[2]
-    phi_min, phi_max, k, v_max, a_max, cutoff, h_mm = (
-        reals[0],
-        reals[1],
-        reals[2],
-        reals[3],
-        reals[4],
-        reals[5],
-        reals[6],
-    )
     xb = np.empty((1, x.size))
     xb[0] = x
-    A, t, v, acc, dec = _feasible(
-        xb, t_nom, shift0, sigma0, omega0, phi_min, phi_max, k, v_max, a_max
-    )
+    A, t, v, acc, dec = _feasible(xb, t_nom, ints, reals)
     T = np.zeros(s.size)
     moves_etching_time(
-        s, t_nodes, c_nodes, w_amp, A[0], t[0], v[0], acc[0], dec[0], k, cutoff, FOUR_LN2, h_mm, T
-    )
+        s, t_nodes, c_nodes, w_amp, A[0], t[0], v[0], acc[0], dec[0],
+        reals[_MM_PER_STEP], reals[_CUTOFF], FOUR_LN2, reals[_H_MM], T,
+    )  # fmt: skip
     return T - target
 
 
@@ -99,16 +95,7 @@ def _jacobian(
     x, s, t_nodes, c_nodes, w_amp, t_nom, ints, reals, upper, h0
 ):  # pragma: no cover - compiled
     """Jacobian of :func:`_residual`, transposed ``(n_x, n_s)``, as ``LineModel.jacobian``."""
-    shift0, sigma0, omega0, k_first = ints[0], ints[1], ints[2], ints[3]
-    phi_min, phi_max, k, v_max, a_max, cutoff, h_mm = (
-        reals[0],
-        reals[1],
-        reals[2],
-        reals[3],
-        reals[4],
-        reals[5],
-        reals[6],
-    )
+    k_first, k = ints[_K_FIRST], reals[_MM_PER_STEP]
     nx = x.size
     h = np.empty(nx)
     xb = np.empty((nx + 1, nx))
@@ -118,9 +105,7 @@ def _jacobian(
         h[i] = h0[i] if x[i] + h0[i] <= upper[i] else -h0[i]
         xb[i + 1] = x
         xb[i + 1, i] = x[i] + h[i]
-    A, t, v, acc, dec = _feasible(
-        xb, t_nom, shift0, sigma0, omega0, phi_min, phi_max, k, v_max, a_max
-    )
+    A, t, v, acc, dec = _feasible(xb, t_nom, ints, reals)
     pos = np.empty((nx + 1, t_nodes.size))
     chain_kernel(t_nodes, t, A / k, v, acc, dec, pos)
     n = t_nodes.size - k_first
@@ -138,9 +123,9 @@ def _jacobian(
         phi,
         np.ascontiguousarray(w_amp[k_first:]),
         dphi,
-        cutoff,
+        reals[_CUTOFF],
         FOUR_LN2,
-        h_mm,
+        reals[_H_MM],
         Jt,
     )
     return Jt

@@ -74,36 +74,31 @@ METHODS = ("trf", "lm", "gps", "powell", "nelder-mead")
 #: The default method (chosen by measurement, see ``benchmarks/bench_line.py``).
 DEFAULT_METHOD = "lm"
 
+#: The options ``"trf"`` and ``"lm"`` share (the same problem, start and stopping rules).
+_LEAST_SQUARES_OPTIONS: dict = {
+    "max_iter": TABLE1.n_iter_max,
+    "max_evals": None,
+    "fd_step": 1e-6,
+    "bound_margin": 0.01,
+    "stall_iter": 5,
+    "stall_tol": 1e-2,
+    "rmsd_tol": 1e-3,
+    "ridge": 1e-4,
+}
+
 #: Options of each method and their defaults (``max_iter``: Table 1's ``N_iter,max``).
 METHOD_OPTIONS: dict[str, dict] = {
     "trf": {
-        "max_iter": TABLE1.n_iter_max,
-        "max_evals": None,
+        **_LEAST_SQUARES_OPTIONS,
         "ftol": 1e-6,
         "xtol": 1e-6,
         "gtol": 1e-8,
-        "fd_step": 1e-6,
-        "bound_margin": 0.01,
-        "stall_iter": 5,
-        "stall_tol": 1e-2,
-        "rmsd_tol": 1e-3,
-        "ridge": 1e-4,
         "x_scale": 1.0,
         "snap": 0.05,
         "max_rounds": 1,
         "jacobian": "model",
     },
-    "lm": {
-        "max_iter": TABLE1.n_iter_max,
-        "max_evals": None,
-        "fd_step": 1e-6,
-        "bound_margin": 0.01,
-        "stall_iter": 5,
-        "stall_tol": 1e-2,
-        "rmsd_tol": 1e-3,
-        "ridge": 1e-4,
-        "max_trials": 10,
-    },
+    "lm": {**_LEAST_SQUARES_OPTIONS, "max_trials": 10},
     "gps": {
         "max_iter": TABLE1.n_iter_max,
         "max_evals": None,
