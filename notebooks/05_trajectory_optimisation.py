@@ -17,9 +17,11 @@
 # diaphragm motor, and the optimiser adjusts the apertures at the division points and the
 # ramps of each trapezoid (the S-curve transformation, paper sec. 4.2). The paper used
 # generalized pattern search (`method = "gps"`); our default, a compiled bounded
-# Levenberg-Marquardt iteration on the same pattern (`"lm"`), reaches a lower RMSD 20 to
-# 70 times faster on these targets, scipy's `least_squares` (`"trf"`, the default before
-# issue 19) about half as fast as `"lm"` (`benchmarks/bench_line.py`).
+# Levenberg-Marquardt iteration on the same pattern (`"lm"`), is 18-76 times faster on the
+# six targets below and reaches a lower RMSD on five (0.9 % higher on the Gaussian bump);
+# scipy's `least_squares` (`"trf"`, the default before issue 19) takes 1.6-2.2 times as
+# long as `"lm"`, its RMSD 0.9-3.2 % lower on four targets, the same on the ramp and 1.5x
+# higher on the planted chain (`benchmarks/bench_line.py`).
 # Parameters are Table 1's: $v_{scan}$ = 1.10 mm/s from eq. 6 with $r$ = 0.9,
 # $v_u$ = 600 steps/s, $a_u$ = 30 steps/s², $\Phi_0$ = 36 mm, $N_{iter,max}$ = 240.
 # Try a smaller `max_iter`; set `shift_divisions = False` and `shoulder_slope_ratio = 0.0` to

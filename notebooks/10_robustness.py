@@ -34,19 +34,16 @@
 # correlation length being its roll-off; `vsibf.maps.surface.power_law_surface`), both with
 # the paper's RMS and PV (column `surface_family`).
 #
-# Size: the first `n_seeds` of `seeds` at every correlation length and family. A member
-# costs 7-10 s on one core here (seed 3, 50 mm; `benchmarks/bench_member.py`; this host's
-# speed drifts by up to 30 %), 1.44x less than before the line optimiser's fast paths
-# (`benchmarks/bench_line_paths.py`, the same bits) and 3.6x less than with the numpy
-# kernels (`benchmarks/bench_kernels.py`); members run whole on the pool, two at a time on
-# two cores (`benchmarks/bench_ensemble.py`). In a fresh clone 100 members (10 seeds) took
-# 596 s and put `make reproduce` at 16 min 32 s, over its 15-minute budget; 8 seeds x 5
-# lengths x 2 families = 80 members keep it within. The issue's 16 seeds (160 members):
-# `python -m vsibf reproduce --only 10_robustness -p n_seeds=16`, then `--only
-# 13_claims_ledger`; the log resumes, so it can run in pieces, and
-# `vsibf.judge.ensemble.run_ensemble` takes any `concurrent.futures` executor (e.g. a
-# dask.distributed client's) to run it on a cluster. The ledger's bootstrap intervals show
-# what 8 seeds can and cannot decide (`undecided`).
+# Size: the first `n_seeds` of `seeds` at every correlation length and family: 16 x 5 x 2 =
+# 160 members. A member costs about 4 s on one core here (seed 3, 50 mm, 3.85-4.00 s;
+# `benchmarks/bench_member.py`), 1.77x less than with scipy's trf as the line solver in the
+# same process (the compiled `"lm"` of `vsibf.line.lm` is the default since issue 19);
+# members run whole on the pool, two at a time on two cores (`benchmarks/bench_ensemble.py`).
+# In a fresh clone the 160 members took 468 s of this notebook and `make reproduce` 11 min
+# 50 s in all. A smaller ensemble: `-p n_seeds=8`; the log resumes, so a run can go in
+# pieces, and `vsibf.judge.ensemble.run_ensemble` takes any `concurrent.futures` executor
+# (e.g. a dask.distributed client's) to run it on a cluster. The ledger's bootstrap
+# intervals show what 16 seeds can and cannot decide (`undecided`).
 #
 # Line changes with the beam on: every member row also carries the residual with the
 # removal of the beam during the line changes (`*_beam_on_nm`, `line_change_peak_nm`;
