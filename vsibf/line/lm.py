@@ -186,6 +186,8 @@ def _iteration(
         w[a] = max(w[a], 0.0)
     coef = V.T @ gF
     gnorm = math.sqrt(float(np.dot(gF, gF)))
+    if gnorm == 0.0:  # a stationary point of the model (an exact fit): no step lowers it
+        return NO_DECREASE
     cost = state[0]
     zz = float(np.dot(z, z))
     for _ in range(max_trials):
@@ -196,7 +198,7 @@ def _iteration(
             lam = max(gnorm / radius - w[0], 1e-12)
             for _k in range(_NEWTON_STEPS):
                 nd = _norm_at(coef, w, lam)
-                if abs(nd - radius) < _RADIUS_RTOL * radius:
+                if nd == 0.0 or abs(nd - radius) < _RADIUS_RTOL * radius:
                     break
                 dq = 0.0
                 for a in range(nf):
