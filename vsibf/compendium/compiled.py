@@ -14,8 +14,8 @@ this way.
 (the ufuncs and gufuncs of :mod:`vsibf.core.motion`) and solves a small line, which compiles
 the lazily compiled kernels with the argument types the pipeline uses;
 :func:`warm_in_subprocess` runs it in a child process (the runner imports no numba).  The
-runner and the test suite call it before they start processes side by side: 15 s with an
-empty cache, 3 s with a full one, here.
+runner and the test suite call it before they start processes side by side: 25 s with an
+empty cache, 2 s with a full one, here (15 s and 3 s before the compiled lm solver).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def warm_in_subprocess(env: Mapping[str, str] | None = None, timeout_s: float = 
     env : mapping, optional
         The child's environment (default ``os.environ``: the caller's pins apply).
     timeout_s : float
-        Longest wait, s (an empty cache took 15 s here).
+        Longest wait, s (an empty cache took 25 s here).
 
     Raises
     ------
