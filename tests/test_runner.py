@@ -6,6 +6,7 @@ real manifest's notebooks only where a check needs one (``-p`` on notebook 02).
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import os
@@ -322,6 +323,31 @@ def test_cell_timeout(tiny_notebook, tmp_path, capfd):
         rp.reproduce(manifest=[e], out=tmp_path, cell_timeout_s=1, stream=open(os.devnull, "w"))
     assert time.monotonic() - t0 < 40
     assert "Traceback" not in capfd.readouterr().err
+
+
+def test_default_cell_timeout_scales_with_the_notebooks_expected_time():
+    """A long notebook's cells get HUNG_FACTOR x its expected time; a user's value is kept."""
+    by_name = {e.name: e for e in rp.MANIFEST}
+    ensemble = by_name["10_robustness"]
+    assert rp.cell_timeout_for(ensemble) == rp.HUNG_FACTOR * 60.0 * ensemble.est_minutes
+    # the ensemble cell on a host 3.6x slower than the estimate, in a slow hour (1.5x)
+    assert rp.cell_timeout_for(ensemble) > 3.6 * 1.5 * 60.0 * ensemble.est_minutes
+    assert rp.cell_timeout_for(by_name["02_removal_function"]) == rp.DEFAULT_CELL_TIMEOUT_S
+    assert rp.cell_timeout_for(ensemble, 5) == 5.0  # what the user set, even if shorter
+    with pytest.raises(rp.RunnerInputError, match="-1.*positive"):
+        rp.cell_timeout_for(ensemble, -1)
+
+
+def test_default_cell_timeout_message_says_how_to_allow_more(tiny_notebook, tmp_path, monkeypatch):
+    e = dataclasses.replace(
+        tiny_notebook("sleeps", "", "import time\ntime.sleep(60)"), est_minutes=0.05
+    )
+    monkeypatch.setattr(rp, "DEFAULT_CELL_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(rp, "HUNG_FACTOR", 1.0)  # 3 s for this notebook
+    t0 = time.monotonic()
+    with pytest.raises(rp.ReproduceError, match=r"default timeout 3 s .*--cell-timeout S"):
+        rp.reproduce(manifest=[e], out=tmp_path, stream=open(os.devnull, "w"))
+    assert 2.5 < time.monotonic() - t0 < 40
 
 
 def test_output_netcdf_is_checked_after_the_run(tiny_notebook, tmp_path):

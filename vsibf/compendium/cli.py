@@ -106,9 +106,10 @@ def _parser() -> _Parser:
     rep.add_argument(
         "--cell-timeout",
         type=_positive_seconds,
-        default=reproduce.DEFAULT_CELL_TIMEOUT_S,
+        default=None,
         metavar="S",
-        help=f"per-cell timeout, s (default {reproduce.DEFAULT_CELL_TIMEOUT_S:g})",
+        help=f"per-cell timeout, s (default: the larger of {reproduce.DEFAULT_CELL_TIMEOUT_S:g} s "
+        f"and {reproduce.HUNG_FACTOR:g} x the notebook's expected time)",
     )
     rpt = sub.add_parser(
         "report",

@@ -73,8 +73,14 @@ QUICK_OUT = REPO_ROOT / "build" / "quick"
 RUN_LOG = Path("build") / "run-log.json"
 #: Executed notebooks, relative to the output root.
 EXECUTED_DIR = Path("build") / "notebooks"
-#: Default per-cell timeout, s.
+#: The shortest default per-cell timeout, s (:func:`cell_timeout_for`).
 DEFAULT_CELL_TIMEOUT_S = 1800.0
+#: By default a cell counts as hung once it has run this many times its notebook's
+#: expected full-run time on 2 cores (``NotebookEntry.est_minutes``).  A fixed 30 min
+#: stopped a slow host's ensemble cell: one 2-core host ran every notebook 3-3.6x slower
+#: than this one, whose own speed drifts by up to 1.5x within an hour, and notebook 10's
+#: one ensemble cell takes about 8 min here.
+HUNG_FACTOR = 10.0
 #: Notebooks run at once by default, each in its own process (:func:`reproduce`).  Two
 #: fill the core that a one-core notebook (papermill's kernel, most of the manifest)
 #: leaves idle; the ensemble notebooks use every core through their pools anyway, so more
@@ -425,8 +431,11 @@ def check_inputs(
                 )
 
 
-def check_cell_timeout(cell_timeout_s: float) -> float:
-    """The per-cell timeout as a float; :class:`RunnerInputError` unless finite and > 0."""
+def check_cell_timeout(cell_timeout_s: float | None) -> float | None:
+    """The per-cell timeout (s) as a float, or None (each notebook's default,
+    :func:`cell_timeout_for`); :class:`RunnerInputError` unless finite and > 0."""
+    if cell_timeout_s is None:
+        return None
     try:
         t = float(cell_timeout_s)
     except (TypeError, ValueError):
@@ -436,6 +445,16 @@ def check_cell_timeout(cell_timeout_s: float) -> float:
             f"--cell-timeout {cell_timeout_s!r}: must be a positive number of seconds"
         )
     return t
+
+
+def cell_timeout_for(e: NotebookEntry, cell_timeout_s: float | None = None) -> float:
+    """The per-cell timeout (s) of notebook ``e``: the user's ``cell_timeout_s`` when given,
+    else the larger of :data:`DEFAULT_CELL_TIMEOUT_S` and :data:`HUNG_FACTOR` times its
+    expected full-run time (``e.est_minutes``, min)."""
+    t = check_cell_timeout(cell_timeout_s)
+    if t is not None:
+        return t
+    return max(DEFAULT_CELL_TIMEOUT_S, HUNG_FACTOR * 60.0 * float(e.est_minutes))
 
 
 # ----------------------------------------------------------------------------- normalising
@@ -634,7 +653,7 @@ def run_notebook(
     *,
     quick: bool = False,
     parameters: Mapping[str, Any] | None = None,
-    cell_timeout_s: float = DEFAULT_CELL_TIMEOUT_S,
+    cell_timeout_s: float | None = None,
     manifest: Sequence[NotebookEntry] = MANIFEST,
     stream: TextIO | None = None,
     platform: Mapping[str, Any] | None = None,
@@ -647,7 +666,7 @@ def run_notebook(
     from papermill.exceptions import PapermillExecutionError
 
     out_root = Path(out_root).resolve()
-    timeout = check_cell_timeout(cell_timeout_s)
+    timeout = cell_timeout_for(e, cell_timeout_s)
     params = run_parameters(e, quick=quick, user=parameters)
     validate(e, {k: v for k, v in params.items() if k not in RUNNER_PARAMETERS})
     check_output_root(out_root)
@@ -713,7 +732,14 @@ def run_notebook(
         if isinstance(exc, DeadKernelError):
             what = "its kernel died (killed, e.g. out of memory?)"
         elif isinstance(exc, CellTimeoutError):
-            what = f"a cell ran longer than --cell-timeout {timeout:g} s"
+            if cell_timeout_s is not None:
+                what = f"a cell ran longer than --cell-timeout {timeout:g} s"
+            else:
+                what = (
+                    f"a cell ran longer than its default timeout {timeout:g} s (the larger of "
+                    f"{DEFAULT_CELL_TIMEOUT_S:g} s and {HUNG_FACTOR:g} x the notebook's expected "
+                    f"{e.est_minutes:g} min); allow more with --cell-timeout S"
+                )
         else:
             first = str(exc).splitlines()[0] if str(exc) else ""
             what = f"{type(exc).__name__}: {first}"
@@ -1057,7 +1083,7 @@ def preflight(
     *,
     quick: bool = False,
     parameters: Mapping[str, Any] | None = None,
-    cell_timeout_s: float = DEFAULT_CELL_TIMEOUT_S,
+    cell_timeout_s: float | None = None,
     manifest: Sequence[NotebookEntry] = MANIFEST,
 ) -> None:
     """Every check that can be made before the first notebook runs (module docstring).
@@ -1309,7 +1335,7 @@ def reproduce(
     only: Iterable[str] | None = None,
     out: str | Path | None = None,
     parameters: Mapping[str, Any] | None = None,
-    cell_timeout_s: float = DEFAULT_CELL_TIMEOUT_S,
+    cell_timeout_s: float | None = None,
     manifest: Sequence[NotebookEntry] | None = None,
     stream: TextIO = sys.stdout,
     jobs: int = DEFAULT_JOBS,
@@ -1327,8 +1353,8 @@ def reproduce(
     parameters : mapping, optional
         User parameters (``-p``), passed to every selected notebook; each must be one of
         its parameters.
-    cell_timeout_s : float
-        Per-cell timeout, s (> 0).
+    cell_timeout_s : float, optional
+        Per-cell timeout, s (> 0); default each notebook's own (:func:`cell_timeout_for`).
     manifest : sequence of NotebookEntry, optional
         The entries to choose from (default :data:`vsibf.compendium.manifest.MANIFEST`).
     jobs : int
