@@ -270,12 +270,17 @@ display(programs.head())
 # `manifest.json`; the manifest as a table: `measured_surface_job.csv`.
 
 # %%
-job = lab_job(
-    first,
-    step_speed_mm_s=stage_v_max_mm_s,
-    step_accel_mm_s2=stage_a_max_mm_s2,
-    machine_name=f"{phi_min_mm:g}-{phi_max_mm:g} mm in {full_range_s:g} s, phi0 {phi0_mm:g} mm",
-)
+executor = default_executor(workers or None)  # the lines' G-code compiled side by side
+try:
+    job = lab_job(
+        first,
+        step_speed_mm_s=stage_v_max_mm_s,
+        step_accel_mm_s2=stage_a_max_mm_s2,
+        machine_name=f"{phi_min_mm:g}-{phi_max_mm:g} mm in {full_range_s:g} s, phi0 {phi0_mm:g} mm",
+        executor=executor,
+    )
+finally:
+    executor.shutdown()
 slug = "".join(ch if ch.isalnum() else "_" for ch in label).strip("_")
 manifest = write_lab_job(job, build_dir / "lab_job" / slug)
 n_gcode = sum(len(ln.gcode) for ln in job.lines)

@@ -33,6 +33,16 @@ def job(result):
     return hw.lab_job(result, machine_name="Table 1")
 
 
+def test_lab_job_on_a_process_pool_is_the_same_job(result, job):
+    # the lines' G-code compiled in worker processes (pickled programs and settings)
+    import concurrent.futures as cf
+
+    with cf.ProcessPoolExecutor(max_workers=2) as pool:
+        pooled = hw.lab_job(result, machine_name="Table 1", executor=pool)
+    assert [ln.gcode for ln in pooled.lines] == [ln.gcode for ln in job.lines]
+    assert pooled.manifest() == job.manifest()
+
+
 def test_grbl_settings_of_table1_motor():
     s = hw.grbl_settings(TABLE1.limits)
     # 1000 steps/mm, 600 steps/s = 36 mm/min, 30 steps/s^2 = 0.03 mm/s^2 (grbl-motor.md)

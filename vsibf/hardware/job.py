@@ -23,6 +23,7 @@ writes each file atomically, the manifest last.  Units: mm, mm/s, s, steps; GRBL
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import json
 import math
 import re
@@ -35,6 +36,7 @@ import pandas as pd
 from ..core.atomic import write_text
 from ..core.motion import MachineLimits
 from ..core.validation import check_scalar
+from ..pipeline.linejobs import InlineExecutor
 from ..pipeline.process import (
     DEFAULT_STEP_ACCEL_MM_S2,
     line_schedule,
@@ -207,6 +209,19 @@ class LabJob:
         }
 
 
+def _line_gcode(prog, settings: GrblSettings, sample_dt_s: float) -> list[str]:
+    """One line's G-code (:func:`program_to_gcode` with the job's GRBL settings)."""
+    return program_to_gcode(
+        prog,
+        settings.steps_per_mm,
+        sample_dt_s=sample_dt_s,
+        max_rate_mm_min=settings.max_rate_mm_min,
+        accel_mm_s2=settings.accel_mm_s2,
+        travel_mm=settings.travel_mm,
+        idle_lock_s=settings.idle_lock_ms / 1000.0,
+    )
+
+
 def lab_job(
     result,
     *,
@@ -214,6 +229,7 @@ def lab_job(
     step_speed_mm_s: float | None = None,
     step_accel_mm_s2: float = DEFAULT_STEP_ACCEL_MM_S2,
     machine_name: str = "",
+    executor: cf.Executor | None = None,
 ) -> LabJob:
     """The lab job of a finished case: every line's G-code compiled and checked in memory.
 
@@ -228,6 +244,9 @@ def lab_job(
         acceleration (mm/s^2), as :func:`vsibf.pipeline.process_time`.
     machine_name : str
         A label for the manifest.
+    executor : concurrent.futures.Executor, optional
+        Compiles the lines' G-code side by side (e.g. the planner's process pool); default
+        one after another here.  The same lines either way.
 
     Raises
     ------
@@ -245,7 +264,7 @@ def lab_job(
     changes = process_time(
         result, step_speed_mm_s=step_speed_mm_s, step_accel_mm_s2=step_accel_mm_s2
     ).change_s
-    out = []
+    programs = []
     for ln in schedule:
         prog = getattr(ln.trajectory, "program", None)
         if prog is None or not prog.moves:
@@ -253,16 +272,13 @@ def lab_job(
                 f"line {ln.order + 1} (programming {ln.programming}, line {ln.line}) has no "
                 "motor program: run the case with the pattern-search optimiser"
             )
+        programs.append(prog)
+    pool = InlineExecutor() if executor is None else executor
+    futures = [pool.submit(_line_gcode, p, settings, sample_dt_s) for p in programs]
+    out = []
+    for ln, prog, fut in zip(schedule, programs, futures):
         try:
-            gcode = program_to_gcode(
-                prog,
-                settings.steps_per_mm,
-                sample_dt_s=sample_dt_s,
-                max_rate_mm_min=settings.max_rate_mm_min,
-                accel_mm_s2=settings.accel_mm_s2,
-                travel_mm=settings.travel_mm,
-                idle_lock_s=settings.idle_lock_ms / 1000.0,
-            )
+            gcode = fut.result()
         except ValueError as exc:
             raise ValueError(
                 f"line {ln.order + 1} (programming {ln.programming}, line {ln.line}): {exc}"
