@@ -133,9 +133,7 @@ save_figure(fig, "fig08_error_distribution", figures_dir)
 # ## Fig. 10: centre and margin of case 2's error map
 
 # %%
-fig = fig10_centre_and_margin(
-    by_name["case 2"].error, settings.centre_size_mm or 0.8 * length_mm, "case 2"
-)
+fig = fig10_centre_and_margin(by_name["case 2"].error, title="case 2", **by_name["case 2"].regions)
 save_figure(fig, "fig10_centre_margin", figures_dir)
 
 # %% [markdown]

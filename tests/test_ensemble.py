@@ -150,6 +150,20 @@ def test_error_budget_parts_add_up_to_the_error(small_results):
     )
 
 
+def test_error_budget_takes_the_cases_own_centre_region(small_results):
+    # A case whose centre is the aperture less a 15 mm margin (a measured part's way): the
+    # budget's centre is that region, as its metrics' (not a fixed 240 mm square).
+    res = dataclasses.replace(small_results[1], centre_size_mm=None, centre_margin_mm=15.0)
+    assert res.regions == {"centre_margin_mm": 15.0}
+    b = en.error_budget_row(res)
+    m = res.metrics()
+    assert b["total_rms_centre_nm"] == pytest.approx(m["rms_centre_nm"], rel=1e-12)
+    assert b["total_rms_whole_nm"] == pytest.approx(m["rms_whole_nm"], rel=1e-12)
+    assert m["rms_centre_nm"] != pytest.approx(m["rms_whole_nm"], rel=1e-3)  # a real region
+    with pytest.raises(ValueError, match="centre_size_mm or centre_margin_mm"):
+        _ = dataclasses.replace(res, centre_margin_mm=None).regions
+
+
 def test_run_ensemble_logs_resumes_and_drops_a_torn_row(tmp_path, monkeypatch):
     calls = []
     real = en.run_cases

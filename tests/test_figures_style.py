@@ -315,3 +315,12 @@ def test_the_papers_reference_values_are_drawn():
     finally:
         plt.close(fig)
     assert TABLE1.limits.phi_max_mm > 0  # the machine the figures draw against exists
+
+
+def test_fig10_needs_exactly_one_centre_region():
+    # no hidden 240 mm square: the case's own region, one of the two
+    z = 0.1 * _map(seed=2) - 1.5
+    with pytest.raises(ValueError, match="exactly one"):
+        fig10_centre_and_margin(z, title="case 2")
+    with pytest.raises(ValueError, match="exactly one"):
+        fig10_centre_and_margin(z, 240.0, "case 2", centre_margin_mm=30.0)

@@ -308,7 +308,7 @@ def fig09_programming_rmsd(
 
 def fig10_centre_and_margin(
     error: xr.DataArray,
-    centre_size_mm: float = 240.0,
+    centre_size_mm: float | None = None,
     title: str = "",
     *,
     centre_margin_mm: float | None = None,
@@ -317,11 +317,17 @@ def fig10_centre_and_margin(
     """(a) centre and (b) margin of an error map (piston removed over the whole aperture).
 
     The centre is the square of side ``centre_size_mm`` or, with ``centre_margin_mm``,
-    the clear aperture eroded by that width (see :mod:`vsibf.maps.metrics`).  Each panel's
+    the clear aperture eroded by that width (see :mod:`vsibf.maps.metrics`); give one,
+    e.g. a case's own ``**CaseResult.regions``.  Each panel's
     title gives our RMS/PV (nm) and the paper's (``paper``: ``rms_centre_nm``,
     ``pv_centre_nm``, ``rms_margin_nm``, ``pv_margin_nm``; default the paper's Table 2 row
     when ``title`` names one of its cases).
     """
+    if (centre_size_mm is None) == (centre_margin_mm is None):
+        raise ValueError(
+            f"give centre_size_mm ({centre_size_mm!r}) or centre_margin_mm "
+            f"({centre_margin_mm!r}) in mm: exactly one"
+        )
     if paper is None:
         paper = PAPER_TABLE2.get(title.strip())
     error = _on_aperture(error)

@@ -47,7 +47,7 @@ from ..core.paper import PAPER_TABLE2
 from ..core.validation import check_int, check_scalar
 from ..line import solve as line_solve
 from ..maps.grid import map_coords
-from ..maps.metrics import pv, rms, surface_metrics
+from ..maps.metrics import pv, rms
 from ..maps.surface import SURFACE_FAMILIES, power_law_surface, random_rough_surface
 from ..pipeline.case import (
     TABLE2_COLUMNS,
@@ -56,6 +56,7 @@ from ..pipeline.case import (
     FiguringSettings,
     run_cases,
 )
+from ..pipeline.cases import PAPER_SURFACE
 from ..pipeline.linejobs import InlineExecutor
 from ..pipeline.process import (
     DEFAULT_STEP_ACCEL_MM_S2,
@@ -95,10 +96,10 @@ def ensemble_surface(
     seed: int,
     corr_length_mm: float,
     *,
-    n_cells: int = 300,
-    length_mm: float = 300.0,
-    rms_nm: float = 12.9,
-    pv_nm: float = 60.0,
+    n_cells: int = PAPER_SURFACE["n_cells"],
+    length_mm: float = PAPER_SURFACE["length_mm"],
+    rms_nm: float = PAPER_SURFACE["rms_nm"],
+    pv_nm: float = PAPER_SURFACE["pv_nm"],
     family: str = "gaussian",
 ) -> xr.DataArray:
     """The notebook-07 surface for one seed and correlation length (nm over mm), exact RMS/PV.
@@ -150,10 +151,10 @@ def error_budget_row(result: CaseResult) -> dict[str, float]:
     pred = result.predicted.transpose("x1", "x2")
     out = {}
     for name, err in (("programming", desired - sup), ("dynamics", sup - pred)):
-        m = surface_metrics(err, result.centre_size_mm)
+        m = result.region_metrics(err)
         out[f"{name}_rms_centre_nm"] = m["rms_centre_nm"]
         out[f"{name}_rms_whole_nm"] = m["rms_whole_nm"]
-    m = surface_metrics(desired - pred, result.centre_size_mm)
+    m = result.region_metrics(desired - pred)
     out["total_rms_centre_nm"] = m["rms_centre_nm"]
     out["total_rms_whole_nm"] = m["rms_whole_nm"]
     return out
@@ -405,9 +406,12 @@ def run_ensemble(
             f"surface_families must hold values of {SURFACE_FAMILIES}, got {surface_families!r}"
         )
     surface_kwargs = dict(surface_kwargs or {})
-    for c in cls:  # every surface must be constructible before any work
-        if c < surface_kwargs.get("length_mm", 300.0) / surface_kwargs.get("n_cells", 300):
-            raise ValueError(f"corr_lengths_mm holds {c!r}, below the cell size")
+    # every surface must be constructible before any work (ensemble_surface's defaults)
+    shape = {**PAPER_SURFACE, **surface_kwargs}
+    cell_mm = float(shape["length_mm"]) / float(shape["n_cells"])
+    for c in cls:
+        if c < cell_mm:
+            raise ValueError(f"corr_lengths_mm holds {c!r}, below the cell size ({cell_mm:g} mm)")
     log = Path(log_path)
     meta_path = log.with_suffix(".json")
     for p in (log, meta_path):

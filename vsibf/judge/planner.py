@@ -151,11 +151,7 @@ def _settings(machine: Machine) -> FiguringSettings:
 
 
 def _metrics(err: xr.DataArray, size: float | None, margin: float | None) -> dict[str, float]:
-    m = (
-        surface_metrics(err, centre_margin_mm=margin)
-        if margin is not None
-        else surface_metrics(err, size)
-    )
+    m = surface_metrics(err, size, centre_margin_mm=margin)  # one of them is None (centre_region)
     return {
         "rms_ca_nm": m["rms_whole_nm"],
         "pv_ca_nm": m["pv_whole_nm"],

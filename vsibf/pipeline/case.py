@@ -603,17 +603,28 @@ class CaseResult:
             [[float(getattr(t, "rmsd_s", np.nan)) for t in ts] for ts in self.trajectories]
         )
 
+    @property
+    def regions(self) -> dict[str, float]:
+        """The centre region of the metrics as keywords of
+        :func:`vsibf.maps.metrics.surface_metrics`: ``{"centre_size_mm": ...}`` or
+        ``{"centre_margin_mm": ...}`` (mm)."""
+        if self.centre_margin_mm is not None:
+            return {"centre_margin_mm": float(self.centre_margin_mm)}
+        if self.centre_size_mm is None:
+            raise ValueError("a CaseResult needs centre_size_mm or centre_margin_mm, got neither")
+        return {"centre_size_mm": float(self.centre_size_mm)}
+
+    def region_metrics(self, da: xr.DataArray) -> dict[str, float]:
+        """RMS/PV (map units, nm) of any map on the case's grid over its regions."""
+        return surface_metrics(da, **self.regions)
+
     def metrics(self) -> dict[str, float]:
         """RMS/PV (nm) of the error over the clear aperture, its centre and margin."""
-        if self.centre_margin_mm is not None:
-            return surface_metrics(self.error, centre_margin_mm=self.centre_margin_mm)
-        return surface_metrics(self.error, self.centre_size_mm)
+        return self.region_metrics(self.error)
 
     def initial_metrics(self) -> dict[str, float]:
         """RMS/PV (nm) of the map to figure (the desired map) over the same regions."""
-        if self.centre_margin_mm is not None:
-            return surface_metrics(self.desired, centre_margin_mm=self.centre_margin_mm)
-        return surface_metrics(self.desired, self.centre_size_mm)
+        return self.region_metrics(self.desired)
 
     def row(self) -> dict:
         """Table 2 row (:data:`TABLE2_COLUMNS`)."""

@@ -28,7 +28,6 @@ import xarray as xr
 
 from ..core.validation import check_scalar
 from ..maps.aperture import APERTURE_COORD, masked
-from ..maps.metrics import surface_metrics
 from ..maps.surface import masked_rough_surface
 from .process import time_columns
 
@@ -103,12 +102,6 @@ def synthetic_measured_map(
     return out
 
 
-def _regions(result) -> dict:
-    if result.centre_margin_mm is not None:
-        return {"centre_margin_mm": result.centre_margin_mm}
-    return {"centre_size_mm": result.centre_size_mm}
-
-
 def measured_row(result, surface: xr.DataArray | None = None, **time_kwargs) -> dict:
     """One row of the measured-surface table (:data:`MEASURED_COLUMNS`), nm, urad, min.
 
@@ -122,10 +115,9 @@ def measured_row(result, surface: xr.DataArray | None = None, **time_kwargs) -> 
         Passed to :func:`vsibf.pipeline.process.time_columns` (stage speed and acceleration).
     """
 
-    reg = _regions(result)
     ini = result.initial_metrics()
     res = result.metrics()
-    meas = surface_metrics(surface, **reg) if surface is not None else ini
+    meas = result.region_metrics(surface) if surface is not None else ini
     pt = result.piston_tilt or {}
     spec = result.spec
     return {

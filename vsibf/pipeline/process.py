@@ -48,7 +48,6 @@ from ..core.motion import fastest_move, trapezoid_distance, trapezoid_duration_s
 from ..core.removal import FOUR_LN2
 from ..core.validation import check_scalar
 from ..maps.grid import map_coords, part_extent
-from ..maps.metrics import surface_metrics
 from .case import build_programmings, scan_speeds
 
 #: Stage acceleration for line changes, mm/s^2 (a modest stage; see the module docstring).
@@ -315,10 +314,7 @@ def beam_on_metrics(result, removal: xr.DataArray | None = None, **kwargs) -> di
     if rem.shape != err.shape:
         raise ValueError(f"removal shape {rem.shape} does not match the error map {err.shape}")
     e = err.copy(data=err.values - rem.values)
-    if result.centre_margin_mm is not None:
-        m = surface_metrics(e, centre_margin_mm=result.centre_margin_mm)
-    else:
-        m = surface_metrics(e, result.centre_size_mm)
+    m = result.region_metrics(e)
     out = {k.replace("_nm", "_beam_on_nm"): v for k, v in m.items()}
     ok = result.aperture
     out["line_change_peak_nm"] = float(np.max(rem.values[ok])) if ok.any() else float("nan")
