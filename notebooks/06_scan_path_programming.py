@@ -44,7 +44,7 @@ from vsibf.core import write_table
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig04_scan_path_programming, fig09_programming_rmsd
 from vsibf.maps import pv, random_rough_surface, rms
-from vsibf.pipeline import desired_depth, programming_rmsd_grid
+from vsibf.pipeline import desired_depth, paper_cases, programming_rmsd_grid
 
 surface = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
 depth = desired_depth(surface)
@@ -73,7 +73,7 @@ grid = programming_rmsd_grid(surface, widths_mm, layers_list, margin_mm=margin_m
 write_table(
     grid, "fig09_programming_rmsd", tables_dir, caption="RMSD of desired and programmed maps (nm)"
 )
-cases = [("case 1", 24.0, 2, True), ("case 2", 24.0, 4, False), ("case 3", 12.0, 2, False)]
+cases = [(c.name, c.width_mm, c.layers, c.crossed) for c in paper_cases(margin_mm)]
 fig = fig09_programming_rmsd(grid, cases)
 save_figure(fig, "fig09_programming_rmsd", figures_dir)
 grid

@@ -42,7 +42,8 @@
 # Targets are rounded to motor steps exactly as GRBL rounds them (half a step away from
 # zero), so a target half-way between two steps is no error. Readings are appended to
 # `build/calibration/` as they are taken; after an interruption, `resume = True` continues
-# where it stopped (a reading torn by the interruption is taken again).
+# where it stopped (a reading torn by the interruption is taken again). `status_poll_s` is
+# how often (s) the driver asks the controller for its status while it waits for a move.
 
 # %% tags=["parameters"]
 port = "emulator"
@@ -57,6 +58,7 @@ overrun_mm = 1.0
 dwell_s = 1.0
 dynamics_distance_mm = 20.0
 travel_mm = [0.0, 36.0]
+status_poll_s = 0.25
 resume = False
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
@@ -94,7 +96,7 @@ url
 # machine time; on the real machine it takes the half hour.
 
 # %%
-with hw.GrblMotor(url, travel_mm=tuple(travel_mm), poll_interval_s=0.25) as motor:
+with hw.GrblMotor(url, travel_mm=tuple(travel_mm), poll_interval_s=status_poll_s) as motor:
     settings = motor.settings()
     result = run_traverse(motor, config, workdir, reference=reference, resume=resume)
 {

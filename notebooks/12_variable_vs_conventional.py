@@ -118,7 +118,7 @@ if round_part:
     ]
     maps.append(
         (
-            f"round mirror {part.attrs.get('diameter_mm', 50):g} mm",
+            f"round mirror {part.attrs['aperture_diameter_mm']:g} mm",
             part,
             round_specs,
             round_settings,

@@ -112,7 +112,10 @@ CASES = [
     # target spline and division points
     ("s_mm", lambda: target_spline(S[:4], T[:4])),
     ("smoothing", lambda: target_spline(S, T, -1.0)),
-    ("min_prominence", lambda: division_points(target_spline(S, T), 0, 120, min_prominence=2)),
+    (
+        "min_prominence",
+        lambda: division_points(target_spline(S, T), 0, 120, min_segment_mm=15.0, min_prominence=2),
+    ),
     # the line problem and its solution
     ("target_etching_time_s", lambda: _line(target=-T)),
     ("target_etching_time_s", lambda: _line(target=np.r_[np.nan, T[1:]])),

@@ -171,7 +171,7 @@ def test_optimize_line_takes_a_line_problem_only():
 def test_division_points_of_a_cosine():
     T = 20 + 5 * np.cos(2 * np.pi * (S - 60) / 120)
     sp = target_spline(S, T)
-    dp = division_points(sp, 0, 300)
+    dp = division_points(sp, 0, 300, min_segment_mm=15.0)
     np.testing.assert_allclose(dp.s_mm, [60, 120, 180, 240], atol=0.5)
     np.testing.assert_array_equal(dp.kind, [1, -1, 1, -1])
 
@@ -193,8 +193,8 @@ def test_shoulder_becomes_a_division_point():
     # shoulder division point (kind 0) when asked for, and none with the paper's rule.
     T = 10 + 5 * np.tanh((S - 80) / 20) + 5 * np.tanh((S - 220) / 20)
     sp = target_spline(S, T, 2.0)
-    paper = division_points(sp, 0, 300)
-    ours = division_points(sp, 0, 300, shoulder_slope_ratio=1.0)
+    paper = division_points(sp, 0, 300, min_segment_mm=15.0)
+    ours = division_points(sp, 0, 300, min_segment_mm=15.0, shoulder_slope_ratio=1.0)
     assert paper.s_mm.size == 0
     assert ours.s_mm.size == 1 and ours.kind[0] == 0
     assert ours.s_mm[0] == pytest.approx(150, abs=3)

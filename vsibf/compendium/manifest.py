@@ -678,6 +678,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             dwell_s=_r(0, 3600, "s"),
             dynamics_distance_mm=_r(0, 1e3, "mm", lo_open=True),
             travel_mm=_r(0, 1e3, "mm"),
+            status_poll_s=_r(0, 1.0, "s", lo_open=True),
         ),
         est_minutes=0.1,
         optional=True,

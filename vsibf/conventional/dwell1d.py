@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
-from ..core.etching import etching_time
+from ..core.etching import DEFAULT_CUTOFF_FWHM, etching_time
 from ..core.motion import trapezoid_distance, trapezoid_phases, trapezoid_time_s
 from ..core.removal import SIGMA_PER_FWHM, normalized_removal_1d
 from ..core.validation import (
@@ -58,7 +58,7 @@ RADIUS_FWHM = 3.0 * SIGMA_PER_FWHM
 
 
 def gaussian_kernel(
-    pitch_mm: float, fwhm_mm: float, phi0_mm: float, cutoff_fwhm: float = 3.0
+    pitch_mm: float, fwhm_mm: float, phi0_mm: float, cutoff_fwhm: float = DEFAULT_CUTOFF_FWHM
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fixed-spot normalized removal function sampled on a centred, odd-length grid.
 
@@ -278,7 +278,7 @@ def richardson_lucy_dwell(
     rtol: float = 1e-4,
     piston_nm: float = 0.0,
     extension_mm: float | None = None,
-    cutoff_fwhm: float = 3.0,
+    cutoff_fwhm: float = DEFAULT_CUTOFF_FWHM,
 ) -> DwellSolution:
     """Dwell times of a fixed Gaussian spot by Richardson-Lucy deconvolution.
 
@@ -436,7 +436,7 @@ def inverse_filter_dwell(
     n_piston_iter: int = 10,
     gamma: float | None = None,
     extension_mm: float | None = None,
-    cutoff_fwhm: float = 3.0,
+    cutoff_fwhm: float = DEFAULT_CUTOFF_FWHM,
 ) -> DwellSolution:
     """Dwell times by the thresholded inverse filter with the RIFTA piston loop (1-D).
 

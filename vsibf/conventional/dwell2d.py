@@ -102,6 +102,7 @@ from scipy.sparse.linalg import LinearOperator, lsmr, svds
 from scipy.spatial import cKDTree
 from scipy.special import erf
 
+from ..core.etching import DEFAULT_CUTOFF_FWHM
 from ..core.motion import trapezoid_distance, trapezoid_duration_s, trapezoid_phases
 from ..core.removal import FOUR_LN2, GAUSS_AREA_PER_FWHM, SIGMA_PER_FWHM
 from ..core.units import is_millimetres
@@ -748,7 +749,7 @@ def removal_operator(
     dwell_pitch_mm: float | tuple[float, float] | None = None,
     extension_mm: float | None = None,
     spot_model: str = "raster",
-    cutoff_fwhm: float = 3.0,
+    cutoff_fwhm: float = DEFAULT_CUTOFF_FWHM,
 ) -> RemovalOperator:
     """The removal matrix of :func:`dwell_time_2d` for a map, without solving (same parameters)."""
     return _build_operator(
@@ -773,7 +774,7 @@ def dwell_time_2d(
     gamma: float | None = None,
     n_piston_iter: int = 10,
     n_iter: int = 1000,
-    cutoff_fwhm: float = 3.0,
+    cutoff_fwhm: float = DEFAULT_CUTOFF_FWHM,
     edge_width_mm: float | None = None,
 ) -> DwellMap2D:
     """Dwell map (s) of a fixed Gaussian spot for a desired removal map (nm) on a clear aperture.

@@ -27,7 +27,8 @@ from .removal import FOUR_LN2, GAUSS_AREA_PER_FWHM, check_apertures
 from .validation import as_float_array, check_increasing, check_same_length, check_scalar
 
 #: Gaussians are summed within this many FWHMs of their centre (beyond: below 1e-10 of the
-#: peak); the default of every etching-time sum and of a line's forward model.
+#: peak); the default of every etching-time sum, of a line's forward model and of the
+#: conventional (fixed-spot) kernels (:mod:`vsibf.conventional`).
 DEFAULT_CUTOFF_FWHM = 3.0
 
 

@@ -105,3 +105,8 @@ class SimulationParameters:
 
 #: The paper's Table 1.
 TABLE1 = SimulationParameters()
+
+#: Side of the paper's simulated part, mm (a 300 x 300 mm square, sec. 5; Table 2's maps and
+#: fig. 5's line).  A default for the paper's figures only: a part of your own brings its
+#: own extent (every length of a case derives from the map, the machine and the case).
+PAPER_PART_MM = 300.0

@@ -20,7 +20,7 @@ from scipy.interpolate import PchipInterpolator
 
 from ..core.etching import etching_time, plateau_etching_time
 from ..core.motion import MachineLimits
-from ..core.parameters import TABLE1
+from ..core.parameters import PAPER_PART_MM, TABLE1
 from ..core.validation import as_float_array, check_scalar
 
 
@@ -86,7 +86,7 @@ def hand_set_line(
     v_scan_mm_s: float,
     phi2_mm: float,
     r_etch_nm_s: float = TABLE1.r_etch_max_nm_s,
-    length_mm: float = 300.0,
+    length_mm: float = PAPER_PART_MM,
     limits: MachineLimits = TABLE1.limits,
     ds_mm: float = 1.0,
     dt_s: float = 0.5,

@@ -168,7 +168,7 @@ def division_points(
     s_lo: float,
     s_hi: float,
     *,
-    min_segment_mm: float = 15.0,
+    min_segment_mm: float,
     min_prominence: float = 0.01,
     shoulder_slope_ratio: float = 0.0,
 ) -> DivisionPoints:
@@ -182,7 +182,8 @@ def division_points(
         Ends of the target, mm.
     min_segment_mm : float
         Adjacent extrema closer than this (mm) are removed as a pair; an extremum
-        closer than half of it to an end is dropped.
+        closer than half of it to an end is dropped.  No default: it scales with the beam
+        (:func:`vsibf.line.problem.default_min_segment_mm`, the paper's 15 mm at 36 mm).
     min_prominence : float
         Adjacent extrema whose values differ by less than this fraction of the
         spline's range on ``[s_lo, s_hi]`` are removed as a pair.

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 
 from ..core.etching import etching_time
 from ..core.motion import MachineLimits, program_from_waypoints
-from ..core.parameters import TABLE1
+from ..core.parameters import PAPER_PART_MM, TABLE1
 from ..core.removal import GAUSS_AREA_PER_FWHM
 from .problem import DivisionOptions, line_problem
 from .solve import optimize_line
@@ -29,7 +29,7 @@ def fig5_max_etching_time_s(
 
 
 def fig5_demo_target(
-    s_mm: ArrayLike, length_mm: float = 300.0, t_max_s: float | None = None
+    s_mm: ArrayLike, length_mm: float = PAPER_PART_MM, t_max_s: float | None = None
 ) -> np.ndarray:
     """Fig. 5 demo target (s): four interior extrema over ``[0, length_mm]``.
 

@@ -7,6 +7,7 @@ scan (smaller ``r``), a narrower removal width and fine-tuned etch rates.
 
 from __future__ import annotations
 
+from ..core.parameters import PAPER_PART_MM
 from ..programming.scan import DEFAULT_MARGIN_MM
 from .case import CaseSpec
 
@@ -14,7 +15,7 @@ from .case import CaseSpec
 #: Correlation length and seed are ours (the paper gives neither); see notebook 06.
 PAPER_SURFACE = {
     "n_cells": 300,
-    "length_mm": 300.0,
+    "length_mm": PAPER_PART_MM,
     "rms_nm": 12.9,
     "pv_nm": 60.0,
     "corr_length_mm": 50.0,
