@@ -183,6 +183,24 @@ def test_non_square_full_map_centre_is_the_eroded_rectangle():
         surface_metrics(z, 96.0)
 
 
+def test_default_region_follows_the_map_not_the_papers_part():
+    # The paper's proportion (240 of 300 mm), never its 240 mm: a 100 mm square gets an
+    # 80 mm centre (a fixed 240 mm square would not fit and raise).
+    assert M.CENTRE_FRACTION * 300.0 == pytest.approx(240.0, rel=1e-15)
+    assert M.MARGIN_FRACTION * 300.0 == pytest.approx(30.0, rel=1e-15)
+    z = random_rough_surface(100, 100.0, 2.0, 10.0, seed=1)
+    assert M.default_region(z) == {"centre_size_mm": pytest.approx(80.0, rel=1e-12)}
+    assert int(centre_mask(z).sum()) == 80 * 80
+    assert surface_metrics(z) == surface_metrics(z, 80.0)
+    # A non-square or masked map: the aperture eroded by 0.1 x its smaller extent.
+    r = random_rough_surface(120, 120.0, 2.0, 10.0, seed=0).isel(x2=slice(0, 70))
+    assert M.default_region(r) == {"centre_margin_mm": pytest.approx(7.0, rel=1e-12)}
+    assert surface_metrics(r) == surface_metrics(r, centre_margin_mm=7.0)
+    x = (np.arange(100) + 0.5) * 1.0
+    disc = make_map(np.where(circular_mask(x, x, 60.0), 1.0, np.nan), x, x, "h")
+    assert M.default_region(disc) == {"centre_margin_mm": pytest.approx(6.0, rel=1e-12)}
+
+
 def test_centre_size_on_a_masked_map_is_centred_on_the_aperture():
     x = (np.arange(100) + 0.5) * 1.0
     ap = circular_mask(x, x, 40.0, centre_mm=(30.0, 60.0))

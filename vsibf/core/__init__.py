@@ -32,7 +32,7 @@ from .motion import (
     trapezoid_time_s,
 )
 from .paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_TABLE2
-from .parameters import PAPER_PART_MM, TABLE1
+from .parameters import PAPER_CENTRE_MM, PAPER_PART_MM, TABLE1
 from .removal import FOUR_LN2, GAUSS_AREA_PER_FWHM, normalized_removal_1d, normalized_removal_2d
 from .tables import write_table
 from .units import is_millimetres, length_scale_mm, length_scale_nm
@@ -59,6 +59,7 @@ __all__ = [
     "PAPER_MACHINE",
     "PAPER_ETCH_RATE_OPTIMUM",
     "PAPER_TABLE2",
+    "PAPER_CENTRE_MM",
     "PAPER_PART_MM",
     "TABLE1",
     "as_float_array",

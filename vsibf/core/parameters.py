@@ -110,3 +110,7 @@ TABLE1 = SimulationParameters()
 #: fig. 5's line).  A default for the paper's figures only: a part of your own brings its
 #: own extent (every length of a case derives from the map, the machine and the case).
 PAPER_PART_MM = 300.0
+#: Side of the paper's centre square ("centering area"), mm: 240 of the 300 mm part
+#: (Table 2).  Its proportion to the part sets the centre of any map given no region
+#: (:func:`vsibf.maps.metrics.default_region`).
+PAPER_CENTRE_MM = 240.0

@@ -22,22 +22,29 @@ means the whole aperture.  Two definitions of the centre:
   on the paper's 300 x 300 mm map, ``centre_margin_mm=30`` gives the same 240 x 240 mm
   centre as ``centre_size_mm=240``.
 
-The margin is the rest of the aperture.  Give one of the two (default: the paper's
-``centre_size_mm`` = :data:`DEFAULT_CENTRE_SIZE_MM`).
+The margin is the rest of the aperture.  Give one of the two; given neither, the centre
+follows the map in the paper's proportion (:func:`default_region`: 240 of 300 mm).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import xarray as xr
 from scipy import ndimage
 
+from ..core.parameters import PAPER_CENTRE_MM, PAPER_PART_MM
 from ..core.validation import check_scalar
 from .aperture import aperture_bounds, aperture_mask
 from .grid import check_mm_units, map_coords
 
-#: The paper's centre square, mm (240 of the 300 mm part).
-DEFAULT_CENTRE_SIZE_MM = 240.0
+#: Side of a map's default centre square over the side of its clear aperture: the
+#: paper's 240 of 300 mm.
+CENTRE_FRACTION = PAPER_CENTRE_MM / PAPER_PART_MM
+#: Width of a masked map's default margin over the aperture's smaller extent: half the
+#: rest, the paper's 30 of 300 mm (on a full square the same cells as the square).
+MARGIN_FRACTION = (PAPER_PART_MM - PAPER_CENTRE_MM) / (2 * PAPER_PART_MM)
 
 
 def rms(values: np.ndarray | xr.DataArray, *, remove_mean: bool = True) -> float:
@@ -140,6 +147,23 @@ def edge_distance_mm(da: xr.DataArray) -> xr.DataArray:
     )
 
 
+def default_region(da: xr.DataArray) -> dict[str, float]:
+    """The centre of a map given no region, as keywords of :func:`region_masks`.
+
+    A full square map: the centred square of :data:`CENTRE_FRACTION` of its side
+    (``{"centre_size_mm": 0.8 x side}``: the paper's 240 mm on its 300 mm part).  Any
+    other map (masked, or a non-square rectangle): the clear aperture eroded by
+    :data:`MARGIN_FRACTION` of its smaller extent (``{"centre_margin_mm": 0.1 x ...}``).
+    Every length derives from the map's own extent (mm).
+    """
+    _check_mm(da)
+    (lo1, hi1), (lo2, hi2) = aperture_bounds(da)
+    e1, e2 = hi1 - lo1, hi2 - lo2
+    if bool(_aperture_da(da).all()) and math.isclose(e1, e2, rel_tol=1e-9):
+        return {"centre_size_mm": CENTRE_FRACTION * e1}
+    return {"centre_margin_mm": MARGIN_FRACTION * min(e1, e2)}
+
+
 def region_masks(
     da: xr.DataArray,
     centre_size_mm: float | None = None,
@@ -148,8 +172,8 @@ def region_masks(
 ) -> dict[str, xr.DataArray]:
     """Boolean ``aperture``, ``centre`` and ``margin`` masks (dims ``x1, x2``) of a map.
 
-    See the module docstring; give ``centre_size_mm`` or ``centre_margin_mm`` (neither:
-    ``centre_size_mm`` = :data:`DEFAULT_CENTRE_SIZE_MM`).
+    See the module docstring; give ``centre_size_mm`` or ``centre_margin_mm`` (mm;
+    neither: :func:`default_region`).
     """
     _check_mm(da)
     if centre_size_mm is not None and centre_margin_mm is not None:
@@ -157,6 +181,8 @@ def region_masks(
             f"give centre_size_mm ({centre_size_mm!r}) or centre_margin_mm "
             f"({centre_margin_mm!r}), not both"
         )
+    if centre_size_mm is None and centre_margin_mm is None:
+        return region_masks(da, **default_region(da))
     ap = _aperture_da(da)
     if centre_margin_mm is not None:
         m = check_scalar("centre_margin_mm", centre_margin_mm, lo=0)
@@ -164,12 +190,7 @@ def region_masks(
         tol = 1e-9 * float(max(np.ptp(da.x1.values), np.ptp(da.x2.values), 1.0))
         centre = ap & (e >= m - tol)
     else:
-        size = check_scalar(
-            "centre_size_mm",
-            DEFAULT_CENTRE_SIZE_MM if centre_size_mm is None else centre_size_mm,
-            lo=0,
-            lo_open=True,
-        )
+        size = check_scalar("centre_size_mm", centre_size_mm, lo=0, lo_open=True)
         centre = _centre_square(da, size) if bool(ap.all()) else _centre_square_masked(da, ap, size)
     return {"aperture": ap, "centre": centre, "margin": ap & ~centre}
 
@@ -183,8 +204,8 @@ def centre_mask(
     """Boolean mask (dims ``x1, x2``) of a map's centre region (see the module docstring).
 
     The map must have 1-D coordinates ``x1`` and ``x2`` in mm.  ``centre_size_mm``:
-    the centred square of that side (default :data:`DEFAULT_CENTRE_SIZE_MM`);
-    ``centre_margin_mm``: the clear aperture eroded by that width.
+    the centred square of that side; ``centre_margin_mm``: the clear aperture eroded by
+    that width (neither: :func:`default_region`).
     """
     return region_masks(da, centre_size_mm, centre_margin_mm=centre_margin_mm)["centre"]
 

@@ -61,7 +61,6 @@ rates and its optimum is the least-squares solution
 from __future__ import annotations
 
 import concurrent.futures as cf
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -81,7 +80,6 @@ from ..maps.aperture import (
     APERTURE_COORD,
     DEFAULT_EXTENSION,
     EXTENSION_METHODS,
-    aperture_bounds,
     aperture_mask,
     extend_map,
     is_full,
@@ -89,7 +87,7 @@ from ..maps.aperture import (
     remove_piston_tilt,
 )
 from ..maps.grid import map_coords
-from ..maps.metrics import surface_metrics
+from ..maps.metrics import default_region, surface_metrics
 from ..prediction.etchrate import (
     etch_rate_closed_form,
 )
@@ -250,7 +248,8 @@ class FiguringSettings:
         Centre of the metrics = the clear aperture eroded by this width, mm (any
         shape).  When neither this nor ``centre_size_mm`` is given: a full map's centre
         is the centred square of 0.8 x its extent (the paper's 240 of 300 mm), a masked
-        map's the aperture eroded by 0.1 x the aperture's smaller extent.
+        map's the aperture eroded by 0.1 x the aperture's smaller extent
+        (:func:`vsibf.maps.metrics.default_region`).
     """
 
     limits: MachineLimits = TABLE1.limits
@@ -419,20 +418,17 @@ def centre_region(
 ) -> tuple[float | None, float | None]:
     """``(centre_size_mm, centre_margin_mm)`` of the metrics for a map (one is None).
 
-    The settings' value when given; otherwise a full square map gets the centred
-    square of 0.8 x its extent (the paper's 240 of 300 mm), and any other map (masked,
-    or a non-square rectangle) the clear aperture eroded by 0.1 x the aperture's
-    smaller extent (on a square the same cells as the 0.8 x square).
+    The settings' value when given; otherwise the map's own
+    (:func:`vsibf.maps.metrics.default_region`: a full square map's centred square of
+    0.8 x its extent, the paper's 240 of 300 mm; any other map's clear aperture eroded by
+    0.1 x its smaller extent).
     """
     if settings.centre_margin_mm is not None:
         return None, float(settings.centre_margin_mm)
     if settings.centre_size_mm is not None:
         return float(settings.centre_size_mm), None
-    (lo1, hi1), (lo2, hi2) = aperture_bounds(surface)
-    e1, e2 = hi1 - lo1, hi2 - lo2
-    if is_full(surface) and math.isclose(e1, e2, rel_tol=1e-9):
-        return 0.8 * e1, None
-    return None, 0.1 * min(e1, e2)
+    region = default_region(surface)
+    return region.get("centre_size_mm"), region.get("centre_margin_mm")
 
 
 def check_case(surface: xr.DataArray, spec: CaseSpec, settings: FiguringSettings) -> dict:
