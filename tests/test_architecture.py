@@ -154,3 +154,48 @@ def test_notebooks_import_from_subpackages_only():
                 if len(parts) > 2 and parts[1] not in ("figures", "hardware"):
                     bad.append(f"{nb.name}:{node.lineno}: {node.module}")
     assert not bad, "\n".join(bad)
+
+
+#: Defaults that live once: a public signature with one of these parameters takes the
+#: named constant (or None), never a retyped number (``None`` = the caller's or the case's).
+_ONE_DEFAULT = {
+    "margin_mm": ("vsibf.programming.scan", "DEFAULT_MARGIN_MM"),
+    "regularization": ("vsibf.programming.scan", "DEFAULT_REGULARIZATION"),
+}
+
+
+def _public_callables():
+    import inspect
+    import pkgutil
+
+    import vsibf
+
+    for m in pkgutil.walk_packages(vsibf.__path__, "vsibf."):
+        if m.name.endswith("__main__"):
+            continue
+        mod = importlib.import_module(m.name)
+        for name, obj in vars(mod).items():
+            if name.startswith("_") or getattr(obj, "__module__", None) != m.name:
+                continue
+            if inspect.isfunction(obj) or inspect.isclass(obj):
+                yield f"{m.name}.{name}", obj
+
+
+def test_shared_defaults_are_the_named_constants_not_retyped():
+    import inspect
+
+    bad, seen = [], 0
+    for qual, obj in _public_callables():
+        try:
+            params = inspect.signature(obj).parameters
+        except (TypeError, ValueError):
+            continue
+        for pname, (mod, const) in _ONE_DEFAULT.items():
+            p = params.get(pname)
+            if p is None or p.default is inspect.Parameter.empty or p.default is None:
+                continue
+            seen += 1
+            if p.default is not getattr(importlib.import_module(mod), const):
+                bad.append(f"{qual}({pname}={p.default!r}): use {mod}.{const}")
+    assert seen >= 8, f"only {seen} signatures checked: the scan found too little"
+    assert not bad, "\n".join(bad)

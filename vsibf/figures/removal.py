@@ -13,7 +13,7 @@ from ._style import style_context
 
 
 def removal_function_map(
-    phi1_mm: float, phi2_mm: float, phi0_mm: float, grid_step_mm: float = 0.5
+    phi1_mm: float, phi2_mm: float, phi0_mm: float, grid_step_mm: float
 ) -> xr.DataArray:
     """Normalized removal ``B_n(x1, x2)`` (dimensionless) centred at 0 on a square grid (mm)."""
     half = 1.25 * phi0_mm
@@ -30,7 +30,7 @@ def removal_function_map(
 
 
 def fig02_removal_function(
-    phi1_mm: float = 18.0, phi2_mm: float = 36.0, phi0_mm: float = 36.0, grid_step_mm: float = 0.5
+    phi1_mm: float, phi2_mm: float, phi0_mm: float, grid_step_mm: float
 ) -> Figure:
     """Normalized Gaussian removal function (paper Fig. 2): surface plot and aperture.
 

@@ -17,9 +17,7 @@ def _arrow(ax, p, q, **kw):
     )
 
 
-def fig01_ibf_diaphragm(
-    phi1_mm: float = 18.0, phi2_mm: float = 24.0, phi0_mm: float = 36.0
-) -> Figure:
+def fig01_ibf_diaphragm(phi1_mm: float, phi2_mm: float, phi0_mm: float) -> Figure:
     """Schematic of IBF with the variable diaphragm (paper Fig. 1).
 
     (a) Side view: a broad round ion beam from a Kaufman source is collimated by the

@@ -24,7 +24,7 @@ from ..core.paper import PAPER_ETCH_RATE_OPTIMUM, PAPER_ETCH_RATE_VALLEY_NM_S, P
 from ..maps.aperture import APERTURE_COORD, masked
 from ..maps.grid import cell_edges, map_coords, part_extent
 from ..maps.metrics import centre_mask, pv, rms
-from ..programming.scan import belt_maps, program, programmed_map, raster
+from ..programming.scan import DEFAULT_MARGIN_MM, belt_maps, program, programmed_map, raster
 from ._style import style_context
 
 
@@ -70,12 +70,15 @@ def show_map(
 
 def fig04_scan_path_programming(
     depth: xr.DataArray,
-    width_mm: float = 24.0,
-    layers: int = 2,
-    margin_mm: float = 30.0,
+    width_mm: float,
+    layers: int,
+    margin_mm: float = DEFAULT_MARGIN_MM,
     show_lines: int | None = None,
 ) -> Figure:
     """Scan path programming on a real map: rastering, grouping, belt-like surfaces, superposing.
+
+    ``width_mm`` (removal width W, mm) and ``layers`` (``n``) are the notebook's; the
+    margin (mm) is the programming's default (:data:`vsibf.programming.DEFAULT_MARGIN_MM`).
 
     (a) the desired map with the boustrophedon raster (lines coloured by layer, run into
     the margin); (b), (c) the belt-like surfaces of the first two layers with their bands;

@@ -98,6 +98,7 @@ from ..prediction.predict import (
 )
 from ..programming.scan import (
     DEFAULT_MARGIN_MM,
+    DEFAULT_REGULARIZATION,
     Programming,
     check_case_geometry,
     check_layers,
@@ -178,7 +179,7 @@ class CaseSpec:
     speed: str = "global"
     fine_tune: bool = False
     margin_mm: float | None = None
-    regularization: float = 1e-4
+    regularization: float = DEFAULT_REGULARIZATION
     r: float | None = None
     extra_piston_nm: float = 0.0
 

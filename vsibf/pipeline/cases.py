@@ -8,7 +8,7 @@ scan (smaller ``r``), a narrower removal width and fine-tuned etch rates.
 from __future__ import annotations
 
 from ..core.parameters import PAPER_PART_MM
-from ..programming.scan import DEFAULT_MARGIN_MM
+from ..programming.scan import DEFAULT_MARGIN_MM, DEFAULT_REGULARIZATION
 from .case import CaseSpec
 
 #: The paper's surface recipe (notebook 07's parameters; notebook 10 draws every member with it).
@@ -24,9 +24,6 @@ PAPER_SURFACE = {
 
 #: Name of the improved row the ensemble judges against the paper's method (notebook 10).
 BEST_IMPROVED = "deconvolution 2n=2"
-
-#: Regularisation of the deconvolution programming (ridge weight, see ``CaseSpec``).
-DEFAULT_REGULARIZATION = 1e-4
 
 
 def paper_cases(margin_mm: float = DEFAULT_MARGIN_MM) -> list[CaseSpec]:

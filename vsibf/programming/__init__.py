@@ -4,6 +4,7 @@ superposition, crossing, and the bounded deconvolution. Imports core and maps.
 
 from .scan import (
     DEFAULT_MARGIN_MM,
+    DEFAULT_REGULARIZATION,
     Programming,
     belt_maps,
     check_case_geometry,
@@ -19,6 +20,7 @@ from .scan import (
 
 __all__ = [
     "DEFAULT_MARGIN_MM",
+    "DEFAULT_REGULARIZATION",
     "Programming",
     "belt_maps",
     "check_case_geometry",

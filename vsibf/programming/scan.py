@@ -104,6 +104,9 @@ from ..maps.metrics import region_masks
 
 #: Default preallocated margin around the part, mm (paper-consistent, see module docstring).
 DEFAULT_MARGIN_MM = 30.0
+#: Default Tikhonov weight of the line-time deconvolution (relative to the normal matrix's
+#: scale; see :func:`deconvolve_lines`).
+DEFAULT_REGULARIZATION = 1e-4
 #: Default weight of extension cells (outside the aperture) in the deconvolution.
 DEFAULT_OUTSIDE_WEIGHT = 0.1
 
@@ -501,7 +504,7 @@ def deconvolve_lines(
     *,
     r_etch_nm_s: float,
     floor_s: float | np.ndarray = 0.0,
-    regularization: float = 1e-4,
+    regularization: float = DEFAULT_REGULARIZATION,
     weights: np.ndarray | None = None,
 ) -> np.ndarray:
     """Line etching times (s) whose superposed cross-profiles reproduce ``depth`` (nm).
@@ -576,7 +579,7 @@ def program_deconvolution(
     margin_mm: float = DEFAULT_MARGIN_MM,
     r_etch_nm_s: float = 1.0,
     floor_s: float | np.ndarray = 0.0,
-    regularization: float = 1e-4,
+    regularization: float = DEFAULT_REGULARIZATION,
     rotated: bool = False,
     extension: str = DEFAULT_EXTENSION,
     outside_weight: float = DEFAULT_OUTSIDE_WEIGHT,
@@ -828,6 +831,7 @@ def check_case_geometry(
 
 __all__ = [
     "DEFAULT_MARGIN_MM",
+    "DEFAULT_REGULARIZATION",
     "DEFAULT_OUTSIDE_WEIGHT",
     "aperture_bounds",
     "check_case_geometry",
