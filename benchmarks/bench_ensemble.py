@@ -39,6 +39,7 @@ from vsibf.pipeline import (  # noqa: E402
 )
 from vsibf.pipeline import case as f2  # noqa: E402
 from vsibf.pipeline.cases import BEST_IMPROVED  # noqa: E402
+from vsibf.programming import DEFAULT_MARGIN_MM  # noqa: E402
 
 
 def main() -> None:
@@ -53,7 +54,7 @@ def main() -> None:
         margin, centre, cl = 15.0, 72.0, 16.0
     else:
         surface = {k: PAPER_SURFACE[k] for k in ("n_cells", "length_mm", "rms_nm", "pv_nm")}
-        margin, centre, cl = 30.0, 240.0, 50.0
+        margin, centre, cl = DEFAULT_MARGIN_MM, None, 50.0  # None: the map's own centre
     known = paper_cases(margin) + improved_cases(margin)
     specs = [case_by_name(n, known) for n in ("case 1", "case 2", "case 3", BEST_IMPROVED)]
     settings = f2.FiguringSettings(centre_size_mm=centre)

@@ -44,8 +44,8 @@ def main() -> None:
     ap.add_argument("--maps", type=int, default=2)
     args = ap.parse_args()
     warnings.simplefilter("ignore")
-    st = f2.FiguringSettings.for_machine(PAPER_MACHINE, centre_size_mm=240.0)
-    known = paper_cases(30.0) + improved_cases(30.0)
+    st = f2.FiguringSettings.for_machine(PAPER_MACHINE)
+    known = paper_cases() + improved_cases()
     specs = [case_by_name(c, known) for c in ("case 2", "improved")]
     seeds = [3, 0, 1, 2, 4, 5][: args.maps]
     maps = [

@@ -37,11 +37,8 @@ from vsibf.pipeline import case as f2  # noqa: E402
 def member(seed: int, cl: float, family: str, method: str = "trf"):
     """``(wall s, rows)`` of one member with line solver ``method`` (default: trf, whose
     paths the legacy modules replace; the compiled ``"lm"`` calls the kernels directly)."""
-    margin = 30.0
-    specs = paper_cases(margin) + [
-        s for s in improved_cases(margin) if s.name == "deconvolution 2n=2"
-    ]
-    settings = f2.FiguringSettings(centre_size_mm=240.0, optimizer_options={"method": method})
+    specs = paper_cases() + [s for s in improved_cases() if s.name == "deconvolution 2n=2"]
+    settings = f2.FiguringSettings(optimizer_options={"method": method})
     z = en.ensemble_surface(seed, cl, family=family)
     t0 = time.perf_counter()
     results = f2.run_cases(z, specs, settings, executor=InlineExecutor(), progress=False)

@@ -40,9 +40,9 @@ def main() -> None:
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     surface = {k: PAPER_SURFACE[k] for k in ("n_cells", "length_mm", "rms_nm", "pv_nm")}
-    known = paper_cases(30.0) + improved_cases(30.0)
+    known = paper_cases() + improved_cases()
     specs = [case_by_name(n, known) for n in ("case 1", "case 2", "case 3", BEST_IMPROVED)]
-    settings = f2.FiguringSettings(centre_size_mm=240.0)
+    settings = f2.FiguringSettings()
     grid = [(f, c) for f in ("gaussian", "power-law") for c in LENGTHS_MM]
     todo = [(*grid[i % len(grid)], i // len(grid)) for i in range(args.members)]
     pools = {

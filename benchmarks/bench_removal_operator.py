@@ -37,8 +37,8 @@ FLOORS = [0.0, 0.1, 0.2, 0.4]
 
 def main() -> None:
     warnings.simplefilter("ignore")
-    st = f2.FiguringSettings.for_machine(PAPER_MACHINE, centre_size_mm=240.0)
-    spec = case_by_name("case 2", paper_cases(30.0))
+    st = f2.FiguringSettings.for_machine(PAPER_MACHINE)
+    spec = case_by_name("case 2", paper_cases())
     z = ensemble_surface(3, PAPER_SURFACE["corr_length_mm"])
     desired = f2.run_cases(z, [spec], st, executor=InlineExecutor(), progress=False)[0].desired
     runs = {}

@@ -27,12 +27,14 @@
 # %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
-n_cells = 300
-length_mm = 300.0
-rms_nm = 12.9
-pv_nm = 60.0
-corr_length_mm = 50.0
-seed = 3
+# Surface: None = the paper's recipe (vsibf.pipeline.cases.PAPER_SURFACE: 300 cells over
+# 300 mm, RMS 12.9 nm, PV 60 nm, 50 mm, seed 3); a value replaces the recipe's.
+n_cells = None
+length_mm = None
+rms_nm = None
+pv_nm = None
+corr_length_mm = None
+seed = None
 margin_mm = 30.0
 fig4_width_mm = 24.0
 fig4_layers = 2
@@ -43,10 +45,10 @@ layers_list = [2, 4, 6, 8]
 from vsibf.core import write_table
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig04_scan_path_programming, fig09_programming_rmsd
-from vsibf.maps import pv, random_rough_surface, rms
-from vsibf.pipeline import desired_depth, paper_cases, programming_rmsd_grid
+from vsibf.maps import pv, rms
+from vsibf.pipeline import desired_depth, paper_cases, paper_surface, programming_rmsd_grid
 
-surface = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
+surface = paper_surface(n_cells, length_mm, rms_nm, pv_nm, corr_length_mm, seed)
 depth = desired_depth(surface)
 print(
     f"surface: RMS {rms(surface):.2f} nm, PV {pv(surface):.2f} nm, tail stretch beta "

@@ -35,14 +35,16 @@
 # %% tags=["parameters"]
 figures_dir = "../figures"
 tables_dir = "../paper_tables"
-n_cells = 300
-length_mm = 300.0
-rms_nm = 12.9
-pv_nm = 60.0
-corr_length_mm = 50.0
-seed = 3
+# Surface: None = the paper's recipe (vsibf.pipeline.cases.PAPER_SURFACE: 300 cells over
+# 300 mm, RMS 12.9 nm, PV 60 nm, 50 mm, seed 3); a value replaces the recipe's.
+n_cells = None
+length_mm = None
+rms_nm = None
+pv_nm = None
+corr_length_mm = None
+seed = None
 margin_mm = 30.0
-centre_size_mm = 240.0
+centre_size_mm = None  # mm; None: the map's own, 0.8 x its side (240 mm on the paper's part)
 max_iter = 240
 r = 0.9
 r_etch_nm_s = 1.0
@@ -59,17 +61,17 @@ from IPython.display import display
 from vsibf.core import TABLE1, write_table
 from vsibf.figures import save_figure
 from vsibf.figures.twod import fig07_error_maps, fig08_error_distribution, fig10_centre_and_margin
-from vsibf.maps import random_rough_surface
 from vsibf.pipeline import (
     add_time_columns,
     default_executor,
     improved_cases,
     paper_cases,
+    paper_surface,
     save_case_maps,
 )
 from vsibf.pipeline import case as f2
 
-surface = random_rough_surface(n_cells, length_mm, rms_nm, corr_length_mm, seed, pv_nm=pv_nm)
+surface = paper_surface(n_cells, length_mm, rms_nm, pv_nm, corr_length_mm, seed)
 settings = f2.FiguringSettings(
     limits=TABLE1.limits,
     r=r,

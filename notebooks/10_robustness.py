@@ -69,7 +69,7 @@ reference_corr_length_mm = 50.0
 n_cells = None
 length_mm = None
 margin_mm = 30.0
-centre_size_mm = 240.0
+centre_size_mm = None  # mm; None: the map's own, 0.8 x its side (240 mm on the paper's part)
 max_iter = None
 workers = 0
 

@@ -554,3 +554,24 @@ def test_ctrl_c_keeps_the_finished_lines(surface, tmp_path, monkeypatch, capsys)
         assert ds.sizes["line"] == 3
     assert len(list(lj.lines_folder(part).glob("*.nc"))) == 3
     assert "3 of" in capsys.readouterr().out
+
+
+def test_paper_surface_is_the_recipe_and_a_given_value_replaces_its_own():
+    from vsibf.maps.metrics import default_region, pv, rms
+    from vsibf.pipeline import PAPER_SURFACE, paper_surface
+
+    r = PAPER_SURFACE
+    ref = random_rough_surface(
+        r["n_cells"], r["length_mm"], r["rms_nm"], r["corr_length_mm"], r["seed"], pv_nm=r["pv_nm"]
+    )
+    z = paper_surface()
+    assert np.array_equal(z.values, ref.values) and z.attrs == ref.attrs
+    assert rms(z) == pytest.approx(12.9, rel=1e-9) and pv(z) == pytest.approx(60.0, rel=1e-9)
+    # The notebooks' centre (None) is the map's own: the paper's 240 mm on its part...
+    assert default_region(z) == {"centre_size_mm": pytest.approx(240.0, rel=1e-12)}
+    # ... and follows a teacher's smaller part (a fixed 240 mm would not fit in 96 mm).
+    small = paper_surface(n_cells=32, length_mm=96.0, seed=1)
+    assert small.shape == (32, 32) and float(small.x1[-1] - small.x1[0]) == pytest.approx(93.0)
+    assert rms(small) == pytest.approx(12.9, rel=1e-9)
+    assert default_region(small) == {"centre_size_mm": pytest.approx(76.8, rel=1e-12)}
+    assert not np.array_equal(small.values, paper_surface(n_cells=32, length_mm=96.0).values)

@@ -13,7 +13,7 @@ from .case import (
     run_cases,
 )
 from .casefiles import load_unit_maps, save_case_maps
-from .cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases
+from .cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases, paper_surface
 from .linejobs import InlineExecutor, default_executor
 from .measured import (
     measured_maps,
@@ -52,6 +52,7 @@ __all__ = [
     "measured_table",
     "moves_table",
     "paper_cases",
+    "paper_surface",
     "process_time",
     "programming_rmsd_grid",
     "programs_table",

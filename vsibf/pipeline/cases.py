@@ -7,11 +7,15 @@ scan (smaller ``r``), a narrower removal width and fine-tuned etch rates.
 
 from __future__ import annotations
 
+import xarray as xr
+
 from ..core.parameters import PAPER_PART_MM
+from ..maps.surface import random_rough_surface
 from ..programming.scan import DEFAULT_MARGIN_MM, DEFAULT_REGULARIZATION
 from .case import CaseSpec
 
-#: The paper's surface recipe (notebook 07's parameters; notebook 10 draws every member with it).
+#: The paper's surface recipe (notebooks 06 and 07 draw it, :func:`paper_surface`; notebook 10
+#: draws every member with it).
 #: Correlation length and seed are ours (the paper gives neither); see notebook 06.
 PAPER_SURFACE = {
     "n_cells": 300,
@@ -21,6 +25,34 @@ PAPER_SURFACE = {
     "corr_length_mm": 50.0,
     "seed": 3,
 }
+
+
+def paper_surface(
+    n_cells: int | None = None,
+    length_mm: float | None = None,
+    rms_nm: float | None = None,
+    pv_nm: float | None = None,
+    corr_length_mm: float | None = None,
+    seed: int | None = None,
+) -> xr.DataArray:
+    """The paper's test surface (nm over mm, Gaussian statistics, exact RMS and PV).
+
+    :func:`vsibf.maps.surface.random_rough_surface` with :data:`PAPER_SURFACE`; a value
+    given replaces the recipe's, ``None`` keeps it (a notebook's ``None`` parameter).
+    """
+    given = {
+        "n_cells": n_cells,
+        "length_mm": length_mm,
+        "rms_nm": rms_nm,
+        "pv_nm": pv_nm,
+        "corr_length_mm": corr_length_mm,
+        "seed": seed,
+    }
+    r = {k: PAPER_SURFACE[k] if v is None else v for k, v in given.items()}
+    return random_rough_surface(
+        r["n_cells"], r["length_mm"], r["rms_nm"], r["corr_length_mm"], r["seed"], pv_nm=r["pv_nm"]
+    )
+
 
 #: Name of the improved row the ensemble judges against the paper's method (notebook 10).
 BEST_IMPROVED = "deconvolution 2n=2"
