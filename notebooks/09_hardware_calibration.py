@@ -57,7 +57,7 @@ repetitions = 5
 overrun_mm = 1.0
 dwell_s = 1.0
 dynamics_distance_mm = 20.0
-travel_mm = [0.0, 36.0]
+travel_mm = None  # [lo, hi] mm; None: the Table 1 diaphragm's, 0 to phi0 (hw.DEFAULT_TRAVEL_MM)
 status_poll_s = 0.25
 resume = False
 figures_dir = "../figures"
@@ -79,13 +79,14 @@ if port == "emulator":
     )
 else:
     url = port
+travel = hw.DEFAULT_TRAVEL_MM if travel_mm is None else tuple(travel_mm)
 config = TraverseConfig(
     targets_mm=tuple(targets_mm),
     repetitions=repetitions,
     overrun_mm=overrun_mm,
     dwell_s=dwell_s,
     dynamics_distance_mm=dynamics_distance_mm,
-    travel_mm=tuple(travel_mm),
+    travel_mm=travel,
 )
 workdir = Path(tables_dir).parent / "build" / "calibration"
 url
@@ -96,7 +97,7 @@ url
 # machine time; on the real machine it takes the half hour.
 
 # %%
-with hw.GrblMotor(url, travel_mm=tuple(travel_mm), poll_interval_s=status_poll_s) as motor:
+with hw.GrblMotor(url, travel_mm=travel, poll_interval_s=status_poll_s) as motor:
     settings = motor.settings()
     result = run_traverse(motor, config, workdir, reference=reference, resume=resume)
 {

@@ -22,6 +22,7 @@ if "vsibf.hardware" not in serial.protocol_handler_packages:
 from .clock import ScaledClock, VirtualClock, WallClock  # noqa: E402
 from .codes import ALARM_CODES, ERROR_CODES, SETTING_CODES  # noqa: E402
 from .driver import (
+    DEFAULT_TRAVEL_MM,
     GrblAlarm,
     GrblDisconnected,
     GrblError,
@@ -50,6 +51,7 @@ from .job import (  # noqa: E402
 )
 
 __all__ = [
+    "DEFAULT_TRAVEL_MM",
     "ALARM_CODES",
     "ERROR_CODES",
     "ExecutedJobLine",

@@ -49,6 +49,7 @@ from ..core.atomic import write_netcdf, write_text
 from ..core.motion import trapezoid_distance, trapezoid_duration_s
 from ..core.validation import as_float_array, strict_flag, strict_integer, strict_pair, strict_real
 from .driver import (
+    DEFAULT_TRAVEL_MM,
     GrblAlarm,
     GrblDisconnected,
     GrblMotor,
@@ -175,7 +176,7 @@ class TraverseConfig:
     datum_readings: int = 3
     dynamics_distance_mm: float = 20.0
     poll_s: float = 0.02
-    travel_mm: tuple[float, float] = (0.0, 36.0)
+    travel_mm: tuple[float, float] = DEFAULT_TRAVEL_MM
     home: bool = True
     retries: int = 2
 

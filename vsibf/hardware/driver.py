@@ -57,6 +57,7 @@ import numpy as np
 import serial
 
 from ..core.motion import MotorProgram, trapezoid_duration_s, trapezoid_phases
+from ..core.parameters import TABLE1
 from ..core.validation import strict_flag, strict_integer, strict_pair, strict_real
 from .clock import WallClock
 from .codes import (
@@ -93,6 +94,10 @@ _STATES = ("Idle", "Run", "Hold", "Jog", "Alarm", "Door", "Check", "Home", "Slee
 #: unsupported/duplicated/conflicting words, missing values, jog syntax and jog travel).
 #: State errors (``5``-``10``, ``12``-``14``, ``17``) are never taken for line noise.
 TRANSMISSION_ERROR_CODES: frozenset[int] = frozenset({1, 2, 3, 11, 15, 16, *range(20, 39)})
+
+#: The diaphragm axis's default travel, mm: closed (0) to the Table 1 machine's largest
+#: aperture ``phi0`` (the driver's soft limits and the calibration traverse's).
+DEFAULT_TRAVEL_MM = (0.0, TABLE1.limits.phi_max_mm)
 
 
 # --------------------------------------------------------------------------------------
@@ -374,8 +379,8 @@ class GrblMotor:
         ``now()``/``sleep(dt)`` in s; default: the port's ``clock`` if it has one (the
         emulator's virtual clock), else the wall clock.
     travel_mm : (float, float)
-        Soft limits enforced by the driver (mm); nothing outside is ever sent.  Default:
-        the paper's aperture range ``[0, phi0 = 36]`` mm.
+        Soft limits enforced by the driver (mm); nothing outside is ever sent.  Default
+        :data:`DEFAULT_TRAVEL_MM` (the paper's ``[0, phi0 = 36]`` mm).
     rx_buffer_bytes : int
         GRBL's serial receive buffer (128 on an ATmega328p).
     poll_interval_s : float
@@ -414,7 +419,7 @@ class GrblMotor:
         baudrate: int = 115200,
         timeout_s: float = 2.0,
         clock=None,
-        travel_mm: tuple[float, float] = (0.0, 36.0),
+        travel_mm: tuple[float, float] = DEFAULT_TRAVEL_MM,
         rx_buffer_bytes: int = 128,
         poll_interval_s: float = 0.1,
         startup_timeout_s: float = 5.0,

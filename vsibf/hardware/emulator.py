@@ -53,6 +53,7 @@ from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
 
+from ..core.parameters import TABLE1
 from .clock import ScaledClock, VirtualClock
 from .codes import GRBL_DEFAULTS, INTEGER_SETTINGS, SETTING_CODES
 from .numerics import (
@@ -593,13 +594,17 @@ class SessionConfig:
 
 
 def table1_eeprom(homing: bool = False, travel_mm: float = 40.0) -> dict[int, float]:
-    """GRBL defaults with the paper's diaphragm axis: ``$100=1000``, ``$110=36``, ``$120=0.03``.
+    """GRBL defaults with the paper's diaphragm axis (Table 1's limits): ``$100 = 1 / k``
+    = 1000 steps/mm, ``$110 = 60 v_max k`` = 36 mm/min, ``$120 = a_max k`` = 0.03 mm/s^2.
 
     With ``homing``, ``$22=1`` and ``$23=1`` (search towards the closed end), ``$24=6``,
     ``$25=30`` mm/min, ``$27=1`` mm.  ``$130`` is ``travel_mm``.
     """
+    lim = TABLE1.limits
+    k = lim.mm_per_step
+    axis = {100: 1.0 / k, 110: 60.0 * lim.v_max_steps_s * k, 120: lim.a_max_steps_s2 * k}
     s = dict(GRBL_DEFAULTS)
-    s.update({100: 1000.0, 110: 36.0, 120: 0.03, 130: float(travel_mm), 1: 255})
+    s.update({**axis, 130: float(travel_mm), 1: 255})
     if homing:
         s.update({22: 1, 23: 1, 24: 6.0, 25: 30.0, 27: 1.0})
     return s
