@@ -59,14 +59,16 @@ def test_seed3_surface_is_notebook07s():
 
 @pytest.mark.parametrize("name", ["06_scan_path_programming", "07_figuring_2d"])
 def test_notebook_surface_parameters_are_the_recipe(name):
-    """Notebooks 06 and 07 show the recipe in their parameters cells (so a reader can turn
-    it); they must not drift from ``vsibf.pipeline.cases.PAPER_SURFACE``, which notebooks 10 and 12
-    draw their surfaces with."""
+    """Notebooks 06 and 07 draw the recipe (``vsibf.pipeline.cases.PAPER_SURFACE``, as
+    notebooks 10 and 12 do) without retyping it: each surface parameter is ``None`` (a
+    reader turns it by giving a value), and the notebook draws with ``paper_surface``."""
     from vsibf.compendium.reproduce import notebook_parameters
 
     p = notebook_parameters(REPO / "notebooks" / f"{name}.ipynb")
-    for k, v in PAPER_SURFACE.items():
-        assert float(p[k]["default"]) == v, k
+    for k in PAPER_SURFACE:
+        assert p[k]["default"] == "None", (k, p[k]["default"])
+    src = (REPO / "notebooks" / f"{name}.py").read_text()
+    assert "paper_surface(n_cells, length_mm, rms_nm, pv_nm, corr_length_mm, seed)" in src
 
 
 def test_process_time_adds_line_changes(small_results):

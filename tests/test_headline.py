@@ -70,12 +70,12 @@ def test_line_quality_table_matches_the_committed_one():
 @pytest.mark.deadline(240)
 def test_case_2_of_table_2_matches_the_committed_row(deadline):
     from vsibf.core import TABLE1
-    from vsibf.maps import random_rough_surface
     from vsibf.pipeline import case as f2
+    from vsibf.pipeline import paper_surface
 
     p = params("07_figuring_2d")
-    surface = random_rough_surface(
-        p["n_cells"], p["length_mm"], p["rms_nm"], p["corr_length_mm"], p["seed"], pv_nm=p["pv_nm"]
+    surface = paper_surface(
+        p["n_cells"], p["length_mm"], p["rms_nm"], p["pv_nm"], p["corr_length_mm"], p["seed"]
     )
     settings = f2.FiguringSettings(
         limits=TABLE1.limits,
