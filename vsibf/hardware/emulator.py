@@ -56,6 +56,7 @@ import numpy as np
 from ..core.parameters import TABLE1
 from .clock import ScaledClock, VirtualClock
 from .codes import GRBL_DEFAULTS, INTEGER_SETTINGS, SETTING_CODES
+from .job import grbl_settings
 from .numerics import (
     BUILDS,
     GRBL_MAX_STEP_RATE_HZ,
@@ -594,15 +595,14 @@ class SessionConfig:
 
 
 def table1_eeprom(homing: bool = False, travel_mm: float = 40.0) -> dict[int, float]:
-    """GRBL defaults with the paper's diaphragm axis (Table 1's limits): ``$100 = 1 / k``
-    = 1000 steps/mm, ``$110 = 60 v_max k`` = 36 mm/min, ``$120 = a_max k`` = 0.03 mm/s^2.
+    """GRBL defaults with the paper's diaphragm axis: Table 1's limits as a lab job sets them
+    (:func:`vsibf.hardware.job.grbl_settings`: ``$100=1000``, ``$110=36``, ``$120=0.03``).
 
     With ``homing``, ``$22=1`` and ``$23=1`` (search towards the closed end), ``$24=6``,
     ``$25=30`` mm/min, ``$27=1`` mm.  ``$130`` is ``travel_mm``.
     """
-    lim = TABLE1.limits
-    k = lim.mm_per_step
-    axis = {100: 1.0 / k, 110: 60.0 * lim.v_max_steps_s * k, 120: lim.a_max_steps_s2 * k}
+    g = grbl_settings(TABLE1.limits)
+    axis = {100: g.steps_per_mm, 110: g.max_rate_mm_min, 120: g.accel_mm_s2}
     s = dict(GRBL_DEFAULTS)
     s.update({**axis, 130: float(travel_mm), 1: 255})
     if homing:
