@@ -53,10 +53,11 @@ planted_gear = 1.002
 planted_backlash_mm = 0.015
 gauge_noise_mm = 0.0005
 targets_mm = [3.0, 8.96, 15.12, 21.04, 27.17, 33.0]
-repetitions = 5
-overrun_mm = 1.0
-dwell_s = 1.0
-dynamics_distance_mm = 20.0
+# None: TraverseConfig's own default (5 approaches, 1 mm overrun, 1 s dwell, 20 mm moves)
+repetitions = None
+overrun_mm = None  # mm
+dwell_s = None  # s
+dynamics_distance_mm = None  # mm
 travel_mm = None  # [lo, hi] mm; None: the Table 1 diaphragm's, 0 to phi0 (hw.DEFAULT_TRAVEL_MM)
 status_poll_s = 0.25
 resume = False
@@ -80,13 +81,16 @@ if port == "emulator":
 else:
     url = port
 travel = hw.DEFAULT_TRAVEL_MM if travel_mm is None else tuple(travel_mm)
+given = {
+    "repetitions": repetitions,
+    "overrun_mm": overrun_mm,
+    "dwell_s": dwell_s,
+    "dynamics_distance_mm": dynamics_distance_mm,
+}
 config = TraverseConfig(
     targets_mm=tuple(targets_mm),
-    repetitions=repetitions,
-    overrun_mm=overrun_mm,
-    dwell_s=dwell_s,
-    dynamics_distance_mm=dynamics_distance_mm,
     travel_mm=travel,
+    **{name: value for name, value in given.items() if value is not None},
 )
 workdir = Path(tables_dir).parent / "build" / "calibration"
 url

@@ -199,3 +199,36 @@ def test_shared_defaults_are_the_named_constants_not_retyped():
                 bad.append(f"{qual}({pname}={p.default!r}): use {mod}.{const}")
     assert seen >= 8, f"only {seen} signatures checked: the scan found too little"
     assert not bad, "\n".join(bad)
+
+
+def test_notebook_09_leaves_the_traverse_defaults_to_traverse_config():
+    """A parameter named like a `TraverseConfig` field holds None (the config's default).
+
+    Otherwise the notebook retypes the default and a change in the config would not reach
+    `make reproduce`.
+    """
+    import dataclasses
+    import json
+
+    from vsibf.hardware.calibration import TraverseConfig
+
+    path = PKG.parent / "notebooks" / "09_hardware_calibration.ipynb"
+    cell = next(
+        c
+        for c in json.loads(path.read_text())["cells"]
+        if "parameters" in c.get("metadata", {}).get("tags", [])
+    )
+    values = {
+        t.id: ast.literal_eval(node.value)
+        for node in ast.parse("".join(cell["source"])).body
+        if isinstance(node, ast.Assign)
+        for t in node.targets
+        if isinstance(t, ast.Name)
+    }
+    defaulted = {
+        f.name for f in dataclasses.fields(TraverseConfig) if f.default is not dataclasses.MISSING
+    }
+    shared = sorted(defaulted & set(values))
+    assert len(shared) >= 5, f"only {shared} shared with TraverseConfig: the scan found too little"
+    retyped = {n: values[n] for n in shared if values[n] is not None}
+    assert not retyped, f"notebook 09 retypes TraverseConfig defaults: {retyped}"
