@@ -30,15 +30,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _legacy_trajectory as legacy  # noqa: E402
 
+from vsibf.core import TABLE1  # noqa: E402
 from vsibf.maps import random_rough_surface  # noqa: E402
+from vsibf.pipeline import PAPER_SURFACE, case_by_name, paper_cases, paper_surface  # noqa: E402
 from vsibf.pipeline import case as f2  # noqa: E402
 from vsibf.pipeline.linejobs import optimize_line_job, run_line_job  # noqa: E402
 from vsibf.prediction.predict import predict_programming  # noqa: E402
 
+#: The beam's largest aperture (Table 1's phi0), mm.
+PHI0_MM = TABLE1.limits.phi_max_mm
+PAPER_MM = PAPER_SURFACE["length_mm"]
 
-def surface(n, length, pv_nm=None):
-    cl = 50.0 * length / 300.0
-    return random_rough_surface(n, length, 12.9, cl, seed=3, pv_nm=pv_nm)
+
+def surface(n, length):
+    """The paper's recipe (``PAPER_SURFACE``: RMS, seed) on ``n`` cells over ``length`` mm,
+    its correlation length scaled with the part; no PV target (a given PV is not reachable
+    from every size's draw)."""
+    cl = PAPER_SURFACE["corr_length_mm"] * length / PAPER_MM
+    return random_rough_surface(n, length, PAPER_SURFACE["rms_nm"], cl, seed=PAPER_SURFACE["seed"])
 
 
 def prepared(z, spec, st=None):
@@ -54,9 +63,9 @@ def main():
     ap.add_argument("--step", type=int, default=4, help="compare every STEP-th line of case 2")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
-    spec = f2.CaseSpec("case 2", 4, 24.0)
+    spec = case_by_name("case 2", paper_cases())
 
-    z = surface(300, 300.0, pv_nm=60.0)  # the benchmark map of notebook 07
+    z = paper_surface()  # the map of notebook 07
     t0 = time.perf_counter()
     desired, progs, jobs = prepared(z, spec)
     t_prog = time.perf_counter() - t0
@@ -71,7 +80,8 @@ def main():
         rows.append((t1 - t0, c1 - c0, old.rmsd_s, t2 - t1, c2 - c1, new.rmsd_s))
     a = np.array(rows)
     print(
-        f"case 2 lines (every {args.step}th of {len(jobs)}; 300 mm + 2 x 30 mm at "
+        f"case 2 lines (every {args.step}th of {len(jobs)}; {PAPER_MM:g} mm + 2 x "
+        f"{spec.margin_mm:g} mm at "
         f"v = {jobs[0].v_scan_mm_s:.3f} mm/s, one core; load average {os.getloadavg()[0]:.2f}):"
     )
     print(
@@ -99,7 +109,7 @@ def main():
         after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the pool's workers, reaped
         workers_cpu = after.ru_utime + after.ru_stime - kids.ru_utime - kids.ru_stime
         t0 = time.perf_counter()
-        predict_programming(res.programmings[0], res.trajectories[0], 36.0)
+        predict_programming(res.programmings[0], res.trajectories[0], PHI0_MM)
         t_pred = time.perf_counter() - t0
         print(
             f"case 2 full run (process pool, {os.cpu_count()} cores): {wall:.1f} s wall "
@@ -121,26 +131,27 @@ def main():
             ref = run_line_job(optimize_line_job, jb[len(jb) // 2])
         t0 = time.perf_counter()
         d, pr, jb = prepared(zz, spec)
-        predict_programming(pr[0], [ref] * len(pr[0].path.lines), 36.0)
+        predict_programming(pr[0], [ref] * len(pr[0].path.lines), PHI0_MM)
         print(
             f"  {L:4d} mm: {len(jb):3d} lines, {L * L:6d} cells: {time.perf_counter() - t0:.2f} s"
         )
 
     print("programming + prediction vs cell size (300 mm map, case 2):")
     for n in (300, 150, 100):
-        zz = surface(n, 300.0)
+        zz = surface(n, PAPER_MM)
         t0 = time.perf_counter()
         d, pr, jb = prepared(zz, spec)
-        predict_programming(pr[0], [ref] * len(pr[0].path.lines), 36.0)
-        print(f"  {300 / n:.0f} mm cells: {time.perf_counter() - t0:.2f} s")
+        predict_programming(pr[0], [ref] * len(pr[0].path.lines), PHI0_MM)
+        print(f"  {PAPER_MM / n:.0f} mm cells: {time.perf_counter() - t0:.2f} s")
 
     print("one line's optimisation vs the grid of its target (case 2, middle line):")
     for n in (300, 150, 100):
-        zz = surface(n, 300.0)
+        zz = surface(n, PAPER_MM)
         d, pr, jb = prepared(zz, spec)
         t0 = time.perf_counter()
         run_line_job(optimize_line_job, jb[len(jb) // 2])
-        print(f"  {300 / n:.0f} mm cells ({n} target points): {time.perf_counter() - t0:.2f} s")
+        dt = time.perf_counter() - t0
+        print(f"  {PAPER_MM / n:.0f} mm cells ({n} target points): {dt:.2f} s")
 
 
 if __name__ == "__main__":

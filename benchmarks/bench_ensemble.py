@@ -29,6 +29,7 @@ from pathlib import Path  # noqa: E402
 
 import pandas as pd  # noqa: E402
 
+from vsibf.compendium.manifest import entry  # noqa: E402
 from vsibf.judge import run_ensemble  # noqa: E402
 from vsibf.pipeline import (  # noqa: E402
     PAPER_SURFACE,
@@ -46,14 +47,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--members", type=int, default=4)
     ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--quick", action="store_true", help="a 96 mm map at 3 mm cells")
+    ap.add_argument(
+        "--quick", action="store_true", help="notebook 10's quick run (a 96 mm map at 3 mm cells)"
+    )
     args = ap.parse_args()
     warnings.simplefilter("ignore")
+    surface = {k: PAPER_SURFACE[k] for k in ("n_cells", "length_mm", "rms_nm", "pv_nm")}
     if args.quick:
-        surface = {"n_cells": 32, "length_mm": 96.0, "rms_nm": 12.9, "pv_nm": 60.0}
-        margin, centre, cl = 15.0, 72.0, 16.0
+        # Notebook 10's quick run (the manifest's configuration, not a copy of it).
+        q = entry("10_robustness").quick
+        surface.update(n_cells=q["n_cells"], length_mm=q["length_mm"])
+        margin, centre, cl = q["margin_mm"], q["centre_size_mm"], q["reference_corr_length_mm"]
     else:
-        surface = {k: PAPER_SURFACE[k] for k in ("n_cells", "length_mm", "rms_nm", "pv_nm")}
         margin, centre, cl = DEFAULT_MARGIN_MM, None, 50.0  # None: the map's own centre
     known = paper_cases(margin) + improved_cases(margin)
     specs = [case_by_name(n, known) for n in ("case 1", "case 2", "case 3", BEST_IMPROVED)]

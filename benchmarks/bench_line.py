@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _legacy_trajectory as legacy  # noqa: E402
 
+from vsibf.core import PAPER_PART_MM, TABLE1  # noqa: E402
 from vsibf.line import demo_targets, line_problem, planted_target  # noqa: E402
 from vsibf.line import solve as tj  # noqa: E402
 
@@ -55,10 +56,10 @@ def main():
     args = ap.parse_args()
     warnings.simplefilter("ignore", tj.UnreachableTargetWarning)
     warnings.simplefilter("ignore", legacy.UnreachableTargetWarning)
-    s = np.arange(0.0, 300.5, 1.0)
+    s = np.arange(0.0, PAPER_PART_MM + 0.5, 1.0)  # the paper's part at 1 mm cells
     rows = []
     for name, T in demo_targets(s).items():
-        kw = dict(phi2_mm=36.0)
+        kw = dict(phi2_mm=TABLE1.limits.phi_max_mm)  # the full beam, phi2 = phi0
         if name == "planted_chain":
             _, start, end = planted_target(s)
             kw.update(v_scan_mm_s=1.1, start_mm=start, end_mm=end)
@@ -83,7 +84,7 @@ def main():
             found.append((label, t, r.search.n_evals, r.rmsd_s))
         rows += [(name, *f, span, t_leg) for f in found]
     print(
-        "one 300 mm line, Table 1 limits, v_scan from eq. 6 (r = 0.9); "
+        f"one {PAPER_PART_MM:g} mm line, Table 1 limits, v_scan from eq. 6 (r = 0.9); "
         f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
     )
     head = f"{'target':14s} {'method':30s} {'CPU (s)':>8s} {'wall (s)':>8s} {'x faster':>9s} "

@@ -35,13 +35,13 @@ def timed(f):
     return time.process_time() - c, time.perf_counter() - w
 
 from vsibf.core import TABLE1
-from vsibf.maps import random_rough_surface
+from vsibf.pipeline import case_by_name, paper_cases, paper_surface
 from vsibf.pipeline import case as f2
 from vsibf.conventional import dwell_time_2d, rough_strip
 
-surface = random_rough_surface(150, 300.0, 12.9, 50.0, 3, pv_nm=60.0)
+surface = paper_surface(n_cells=150)  # the paper's recipe on a 2 mm grid
 settings = f2.FiguringSettings(limits=TABLE1.limits)
-spec = f2.CaseSpec("case 2", 4, 24.0)
+spec = case_by_name("case 2", paper_cases())
 
 def lines():
     # case 2 on a 2 mm grid: programming, 61 line optimisations on the process pool

@@ -34,6 +34,7 @@ from grbl_oracle import build, compare, missing_reason, run  # noqa: E402
 
 from vsibf.core import TABLE1, MotorProgram, fastest_move  # noqa: E402
 from vsibf.core.motion import TrapezoidalMove, timed_move  # noqa: E402
+from vsibf.hardware import DEFAULT_TRAVEL_MM  # noqa: E402
 from vsibf.hardware.gcode import program_to_gcode  # noqa: E402
 
 SETTINGS = fw.SETTINGS  # Table 1's motor
@@ -94,7 +95,7 @@ def main() -> None:
             sample_dt_s=1.0,
             max_rate_mm_min=settings[110],
             accel_mm_s2=settings[120],
-            travel_mm=NUDT_TRAVEL_MM if settings is NUDT else (0.0, 36.0),
+            travel_mm=NUDT_TRAVEL_MM if settings is NUDT else DEFAULT_TRAVEL_MM,
         )
         t0 = time.perf_counter()
         log = run(
