@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from scurve_reference import shoulders_one_by_one
 
 from vsibf.core import (
     TABLE1,  # noqa: E402
@@ -186,6 +187,41 @@ def test_division_points_ignore_small_wiggles():
     T2 = 20 + np.interp(S, [0, 100, 101, 103, 104, 200, 300], [0, 5, 4.99, 5.01, 5, 0, 5])
     dp2 = division_points(target_spline(S, T2, 0.0), 0, 300, min_segment_mm=15.0)
     assert np.all(np.diff(dp2.s_mm) >= 15.0)
+
+
+def test_shared_derivatives_are_scipys_bit_for_bit():
+    # division_points builds each derivative once, as the derivative of the one before;
+    # that must be the very spline scipy's derivative(j) gives (the same splder step).
+    from vsibf.line.scurve import _derivatives
+
+    rng = np.random.default_rng(1)
+    sp = target_spline(S, 20 + np.cumsum(rng.standard_normal(S.size)) / 10)
+    for j, d in enumerate(_derivatives(sp, 3), start=1):
+        ref = sp.derivative(j)
+        assert d.k == ref.k == sp.k - j
+        np.testing.assert_array_equal(d.t, ref.t)
+        np.testing.assert_array_equal(d.c, ref.c)
+
+
+@pytest.mark.parametrize("ratio", [0.5, 1.0, 2.0])
+def test_shoulder_search_equals_the_rule_point_by_point(ratio):
+    # division_points evaluates the shoulder rule on arrays (one spline call per quantity);
+    # it must accept exactly the points the rule accepts one by one, on targets with
+    # several ramps and shoulders (random steps of tanh, smoothed).
+    rng = np.random.default_rng(7)
+    n_shoulders = 0
+    for _ in range(12):
+        c = np.sort(rng.uniform(20, 280, 4))
+        h = rng.uniform(1, 5, 4) * rng.choice([-1, 1], 4)
+        T = 20 + sum(hi * np.tanh((S - ci) / rng.uniform(8, 25)) for hi, ci in zip(h, c))
+        sp = target_spline(S, T, 2.0)
+        paper = division_points(sp, 0, 300, min_segment_mm=15.0)
+        ours = division_points(sp, 0, 300, min_segment_mm=15.0, shoulder_slope_ratio=ratio)
+        ref = shoulders_one_by_one(sp, 0.0, 300.0, paper.s_mm, 15.0, ratio)
+        np.testing.assert_array_equal(ours.s_mm[ours.kind == 0], ref)
+        np.testing.assert_array_equal(ours.s_mm[ours.kind != 0], paper.s_mm)
+        n_shoulders += len(ref)
+    assert n_shoulders >= 3  # the targets exercise the rule, not just its empty case
 
 
 def test_shoulder_becomes_a_division_point():

@@ -239,15 +239,16 @@ class LinePattern:
     ) -> np.ndarray:
         """Decision vector from its parts (``shift_s`` defaults to zeros)."""
         m = self.n_moves
-        parts = [
-            np.broadcast_to(np.asarray(aperture_mm, float), (m + 1,)),
-            np.broadcast_to(np.asarray(sigma, float), (m,)),
-            np.broadcast_to(np.asarray(omega, float), (m,)),
-        ]
+        # Filled in place (a scalar or a part's length broadcasts, anything else raises):
+        # a line's solve packs thousands of vectors, and broadcast_to + concatenate cost
+        # more than the copy.
+        x = np.empty(self.size)
+        x[: m + 1] = np.asarray(aperture_mm, float)
+        x[m + 1 : 2 * m + 1] = np.asarray(sigma, float)
+        x[2 * m + 1 : 3 * m + 1] = np.asarray(omega, float)
         if self.shifts:
-            sh = np.zeros(m - 1) if shift_s is None else np.asarray(shift_s, float)
-            parts.append(np.broadcast_to(sh, (m - 1,)))
-        return np.concatenate(parts)
+            x[3 * m + 1 :] = 0.0 if shift_s is None else np.asarray(shift_s, float)
+        return x
 
     def unpack(self, x: ArrayLike) -> PatternParts:
         """Parts of a decision vector (views; shifts are zeros without shifts)."""

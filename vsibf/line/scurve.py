@@ -139,12 +139,27 @@ class DivisionPoints:
     kind: np.ndarray
 
 
+def _derivatives(spline: BSpline, n: int) -> list[BSpline]:
+    """The first ``n`` derivatives of ``spline``, each the derivative of the one before.
+
+    The same splines as ``spline.derivative(j)`` (scipy's ``splder`` applies the same step
+    ``j`` times), built once per line and shared: building them cost more than using them.
+    """
+    out = [spline.derivative()]
+    for _ in range(n - 1):
+        out.append(out[-1].derivative())
+    return out
+
+
 def stationary_points(spline: BSpline, s_lo: float, s_hi: float) -> DivisionPoints:
     """All interior extrema of ``spline`` on ``(s_lo, s_hi)`` (no simplification)."""
-    d1 = spline.derivative()
+    return _stationary_points(spline, *_derivatives(spline, 2), s_lo, s_hi)
+
+
+def _stationary_points(spline, d1, d2, s_lo, s_hi) -> DivisionPoints:
     roots = PPoly.from_spline(d1).roots(extrapolate=False)
     roots = np.unique(roots[np.isfinite(roots) & (roots > s_lo) & (roots < s_hi)])
-    d2 = spline.derivative(2)(roots) if roots.size else np.array([])
+    d2 = d2(roots) if roots.size else np.array([])
     keep = d2 != 0  # inflection-type double roots are not extrema
     roots, d2 = roots[keep], d2[keep]
     kind = -np.sign(d2).astype(int)
@@ -193,7 +208,8 @@ def division_points(
     """
     min_segment_mm = check_scalar("min_segment_mm", min_segment_mm, lo=0)
     min_prominence = check_scalar("min_prominence", min_prominence, lo=0, hi=1)
-    dp = stationary_points(spline, s_lo, s_hi)
+    derivs = _derivatives(spline, 3 if shoulder_slope_ratio > 0 else 2)
+    dp = _stationary_points(spline, derivs[0], derivs[1], s_lo, s_hi)
     s, v, k = list(dp.s_mm), list(dp.value_s), list(dp.kind)
     grid = np.linspace(s_lo, s_hi, 2001)
     vals = spline(grid)
@@ -214,11 +230,13 @@ def division_points(
     while s and (s_hi - s[-1]) < 0.5 * min_segment_mm:
         del s[-1], v[-1], k[-1]
     if shoulder_slope_ratio > 0:
-        s, v, k = _add_shoulders(spline, s_lo, s_hi, s, v, k, min_segment_mm, shoulder_slope_ratio)
+        s, v, k = _add_shoulders(
+            spline, derivs, s_lo, s_hi, s, v, k, min_segment_mm, shoulder_slope_ratio
+        )
     return DivisionPoints(np.asarray(s, float), np.asarray(v, float), np.asarray(k, int))
 
 
-def _add_shoulders(spline, s_lo, s_hi, s, v, k, min_segment_mm, ratio):
+def _add_shoulders(spline, derivs, s_lo, s_hi, s, v, k, min_segment_mm, ratio):
     """Split monotone stretches at shoulders (kind 0).
 
     A shoulder is a local minimum of ``|T'|`` (an inflection point where the slope
@@ -229,21 +247,27 @@ def _add_shoulders(spline, s_lo, s_hi, s, v, k, min_segment_mm, ratio):
     trapezoid per stretch could not form the shoulder.  Flattest shoulders are taken
     first, each at least ``min_segment_mm`` from every other division point.
     """
-    d1, d2, d3 = spline.derivative(), spline.derivative(2), spline.derivative(3)
+    d1, d2, d3 = derivs  # the first three derivatives (:func:`_derivatives`)
     infl = PPoly.from_spline(d2).roots(extrapolate=False)
     infl = np.unique(infl[np.isfinite(infl) & (infl > s_lo) & (infl < s_hi)])
-    # local minima of |T'|: d/ds |T'| = sign(T') T'' crosses zero upwards
-    cand = [x for x in infl if np.sign(d1(x)) * d3(x) > 0]
+    # local minima of |T'|: d/ds |T'| = sign(T') T'' crosses zero upwards.  The splines
+    # are evaluated on arrays (one call per quantity, not per candidate: the calls'
+    # overhead was most of this function's cost); the values are the same point by point.
+    slope_at = d1(infl)
+    is_cand = np.sign(slope_at) * d3(infl) > 0
+    cand, slope_c = infl[is_cand], np.abs(slope_at[is_cand])
     extrema = [s_lo] + list(s) + [s_hi]
+    ends = np.asarray(extrema, dtype=float)
+    at_ends = spline(ends)
+    i_c = np.searchsorted(ends, cand)
+    a_c, b_c = ends[i_c - 1], ends[i_c]
+    mean_c = np.abs(at_ends[i_c] - at_ends[i_c - 1]) / (b_c - a_c)
+    left_c = np.max(np.abs(d1(np.linspace(a_c, cand, 64, axis=1))), axis=1, initial=0.0)
+    right_c = np.max(np.abs(d1(np.linspace(cand, b_c, 64, axis=1))), axis=1, initial=0.0)
     accepted = []
-    for x in sorted(cand, key=lambda x: abs(float(d1(x)))):
-        i = int(np.searchsorted(extrema, x))
-        a, b = extrema[i - 1], extrema[i]
-        mean_slope = abs(float(spline(b) - spline(a))) / (b - a)
-        slope = abs(float(d1(x)))
-        left = np.max(np.abs(d1(np.linspace(a, x, 64))))
-        right = np.max(np.abs(d1(np.linspace(x, b, 64))))
-        if slope > ratio * mean_slope or min(left, right) - slope < 0.25 * mean_slope:
+    for j in np.argsort(slope_c, kind="stable"):  # flattest first
+        x, slope, mean_slope = float(cand[j]), float(slope_c[j]), float(mean_c[j])
+        if slope > ratio * mean_slope or min(left_c[j], right_c[j]) - slope < 0.25 * mean_slope:
             continue
         others = extrema + accepted
         if min(abs(x - o) for o in others) < min_segment_mm:

@@ -81,18 +81,26 @@ def _check_mm(da: xr.DataArray) -> None:
 
 
 def _aperture_da(da: xr.DataArray) -> xr.DataArray:
-    m = aperture_mask(da)
+    return _mask_da(aperture_mask(da), da)
+
+
+def _mask_da(m: np.ndarray, da: xr.DataArray) -> xr.DataArray:
+    """A boolean ``(x1, x2)`` array as a mask on ``da``'s grid.
+
+    The masks are combined in numpy and wrapped once: xarray's aligned arithmetic cost
+    most of :func:`region_masks`, which the pipeline calls for every map it measures.
+    """
     return xr.DataArray(m, dims=("x1", "x2"), coords={"x1": da.x1, "x2": da.x2})
 
 
-def _centre_square(da: xr.DataArray, size: float) -> xr.DataArray:
+def _centre_square(da: xr.DataArray, size: float) -> np.ndarray:
     """The paper's centred square on a full map (the original definition, unchanged)."""
     masks = []
     for dim in ("x1", "x2"):
-        x = da[dim]
+        x = np.asarray(da[dim].values, dtype=float)
         lo, hi = float(x.min()), float(x.max())
         # The part's extent includes half a cell at each end (cell-centred grid).
-        dx = float(np.median(np.diff(x.values))) if x.size > 1 else 0.0
+        dx = float(np.median(np.diff(x))) if x.size > 1 else 0.0
         mid = 0.5 * (lo + hi)
         if size > (hi - lo + dx) * (1 + 1e-12):
             raise ValueError(
@@ -100,10 +108,10 @@ def _centre_square(da: xr.DataArray, size: float) -> xr.DataArray:
                 "mm)"
             )
         masks.append(np.abs(x - mid) <= 0.5 * size)
-    return masks[0] & masks[1]
+    return masks[0][:, None] & masks[1][None, :]
 
 
-def _centre_square_masked(da: xr.DataArray, ap: xr.DataArray, size: float) -> xr.DataArray:
+def _centre_square_masked(da: xr.DataArray, ap: np.ndarray, size: float) -> np.ndarray:
     """Centred square of side ``size`` on the aperture's bounding box, within the aperture."""
 
     bounds = aperture_bounds(da)
@@ -114,8 +122,10 @@ def _centre_square_masked(da: xr.DataArray, ap: xr.DataArray, size: float) -> xr
                 f"centre_size_mm={size!r} exceeds the clear aperture's extent along {dim} "
                 f"({hi - lo:g} mm); give centre_margin_mm for a centre relative to the aperture"
             )
-        masks.append(np.abs(da[dim] - 0.5 * (lo + hi)) <= 0.5 * size)
-    return masks[0] & masks[1] & ap
+        masks.append(
+            np.abs(np.asarray(da[dim].values, dtype=float) - 0.5 * (lo + hi)) <= 0.5 * size
+        )
+    return masks[0][:, None] & masks[1][None, :] & ap
 
 
 def edge_distance_mm(da: xr.DataArray) -> xr.DataArray:
@@ -183,16 +193,20 @@ def region_masks(
         )
     if centre_size_mm is None and centre_margin_mm is None:
         return region_masks(da, **default_region(da))
-    ap = _aperture_da(da)
+    ap = aperture_mask(da)
     if centre_margin_mm is not None:
         m = check_scalar("centre_margin_mm", centre_margin_mm, lo=0)
-        e = edge_distance_mm(da)
+        e = edge_distance_mm(da).values
         tol = 1e-9 * float(max(np.ptp(da.x1.values), np.ptp(da.x2.values), 1.0))
         centre = ap & (e >= m - tol)
     else:
         size = check_scalar("centre_size_mm", centre_size_mm, lo=0, lo_open=True)
         centre = _centre_square(da, size) if bool(ap.all()) else _centre_square_masked(da, ap, size)
-    return {"aperture": ap, "centre": centre, "margin": ap & ~centre}
+    return {
+        "aperture": _mask_da(ap, da),
+        "centre": _mask_da(centre, da),
+        "margin": _mask_da(ap & ~centre, da),
+    }
 
 
 def centre_mask(
