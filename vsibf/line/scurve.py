@@ -262,8 +262,8 @@ def _add_shoulders(spline, derivs, s_lo, s_hi, s, v, k, min_segment_mm, ratio):
     i_c = np.searchsorted(ends, cand)
     a_c, b_c = ends[i_c - 1], ends[i_c]
     mean_c = np.abs(at_ends[i_c] - at_ends[i_c - 1]) / (b_c - a_c)
-    left_c = np.max(np.abs(d1(np.linspace(a_c, cand, 64, axis=1))), axis=1, initial=0.0)
-    right_c = np.max(np.abs(d1(np.linspace(cand, b_c, 64, axis=1))), axis=1, initial=0.0)
+    left_c = np.max(np.abs(d1(np.linspace(a_c, cand, 64, axis=1))), axis=1)
+    right_c = np.max(np.abs(d1(np.linspace(cand, b_c, 64, axis=1))), axis=1)
     accepted = []
     for j in np.argsort(slope_c, kind="stable"):  # flattest first
         x, slope, mean_slope = float(cand[j]), float(slope_c[j]), float(mean_c[j])

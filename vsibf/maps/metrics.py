@@ -80,10 +80,6 @@ def _check_mm(da: xr.DataArray) -> None:
         check_mm_units(da, dim, "map")
 
 
-def _aperture_da(da: xr.DataArray) -> xr.DataArray:
-    return _mask_da(aperture_mask(da), da)
-
-
 def _mask_da(m: np.ndarray, da: xr.DataArray) -> xr.DataArray:
     """A boolean ``(x1, x2)`` array as a mask on ``da``'s grid.
 
@@ -169,7 +165,7 @@ def default_region(da: xr.DataArray) -> dict[str, float]:
     _check_mm(da)
     (lo1, hi1), (lo2, hi2) = aperture_bounds(da)
     e1, e2 = hi1 - lo1, hi2 - lo2
-    if bool(_aperture_da(da).all()) and math.isclose(e1, e2, rel_tol=1e-9):
+    if bool(aperture_mask(da).all()) and math.isclose(e1, e2, rel_tol=1e-9):
         return {"centre_size_mm": CENTRE_FRACTION * e1}
     return {"centre_margin_mm": MARGIN_FRACTION * min(e1, e2)}
 
