@@ -33,10 +33,8 @@ from vsibf.compendium.manifest import entry  # noqa: E402
 from vsibf.judge import run_ensemble  # noqa: E402
 from vsibf.pipeline import (  # noqa: E402
     PAPER_SURFACE,
-    case_by_name,
+    cases_named,
     default_executor,
-    improved_cases,
-    paper_cases,
 )
 from vsibf.pipeline import case as f2  # noqa: E402
 from vsibf.pipeline.cases import BEST_IMPROVED  # noqa: E402
@@ -60,8 +58,7 @@ def main() -> None:
         margin, centre, cl = q["margin_mm"], q["centre_size_mm"], q["reference_corr_length_mm"]
     else:
         margin, centre, cl = DEFAULT_MARGIN_MM, None, 50.0  # None: the map's own centre
-    known = paper_cases(margin) + improved_cases(margin)
-    specs = [case_by_name(n, known) for n in ("case 1", "case 2", "case 3", BEST_IMPROVED)]
+    specs = cases_named(("case 1", "case 2", "case 3", BEST_IMPROVED), margin)
     settings = f2.FiguringSettings(centre_size_mm=centre)
     seeds = list(range(args.members))
     times, rows = {}, {}

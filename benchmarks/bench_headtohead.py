@@ -28,10 +28,8 @@ from vsibf.judge.headtohead import COLUMNS, conventional_side  # noqa: E402
 from vsibf.pipeline import (  # noqa: E402
     PAPER_SURFACE,
     InlineExecutor,
-    case_by_name,
+    cases_named,
     default_executor,
-    improved_cases,
-    paper_cases,
 )
 from vsibf.pipeline import case as f2  # noqa: E402
 
@@ -45,8 +43,7 @@ def main() -> None:
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     st = f2.FiguringSettings.for_machine(PAPER_MACHINE)
-    known = paper_cases() + improved_cases()
-    specs = [case_by_name(c, known) for c in ("case 2", "improved")]
+    specs = cases_named(("case 2", "improved"))
     seeds = [3, 0, 1, 2, 4, 5][: args.maps]
     maps = [
         (f"seed {s}", ensemble_surface(s, PAPER_SURFACE["corr_length_mm"]), specs, st)

@@ -25,9 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_line_paths import identical  # noqa: E402
 
 from vsibf.judge.ensemble import run_member  # noqa: E402
-from vsibf.pipeline import PAPER_SURFACE, case_by_name, default_executor  # noqa: E402
+from vsibf.pipeline import PAPER_SURFACE, cases_named, default_executor  # noqa: E402
 from vsibf.pipeline import case as f2  # noqa: E402
-from vsibf.pipeline.cases import BEST_IMPROVED, improved_cases, paper_cases  # noqa: E402
+from vsibf.pipeline.cases import BEST_IMPROVED  # noqa: E402
 
 LENGTHS_MM = (30.0, 50.0, 75.0, 100.0, 150.0)
 
@@ -40,8 +40,7 @@ def main() -> None:
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     surface = {k: PAPER_SURFACE[k] for k in ("n_cells", "length_mm", "rms_nm", "pv_nm")}
-    known = paper_cases() + improved_cases()
-    specs = [case_by_name(n, known) for n in ("case 1", "case 2", "case 3", BEST_IMPROVED)]
+    specs = cases_named(("case 1", "case 2", "case 3", BEST_IMPROVED))
     settings = f2.FiguringSettings()
     grid = [(f, c) for f in ("gaussian", "power-law") for c in LENGTHS_MM]
     todo = [(*grid[i % len(grid)], i // len(grid)) for i in range(args.members)]

@@ -85,6 +85,7 @@ from vsibf.figures import save_figure
 from vsibf.figures.judge import fig13_robustness, fig14_error_budget
 from vsibf.judge import (
     best_matching,
+    ensemble_setup,
     ensemble_surface,
     error_budget_table,
     margin_time_table,
@@ -93,26 +94,17 @@ from vsibf.judge import (
     same_surface_ratio,
     summarise,
 )
-from vsibf.pipeline import (
-    PAPER_SURFACE,
-    case_by_name,
-    default_executor,
-    improved_cases,
-    paper_cases,
-)
 from vsibf.pipeline import case as f2
+from vsibf.pipeline import default_executor
 
 member_seeds = seeds[:n_seeds]
-surface_kwargs = {
-    "n_cells": n_cells or PAPER_SURFACE["n_cells"],
-    "length_mm": length_mm or PAPER_SURFACE["length_mm"],
-    "rms_nm": PAPER_SURFACE["rms_nm"],
-    "pv_nm": PAPER_SURFACE["pv_nm"],
-}
-known = paper_cases(margin_mm) + improved_cases(margin_mm)
-specs = [case_by_name(name, known) for name in cases]
-settings = f2.FiguringSettings(
-    centre_size_mm=centre_size_mm, **({} if max_iter is None else {"max_iter": max_iter})
+specs, settings, surface_kwargs = ensemble_setup(
+    cases,
+    margin_mm=margin_mm,
+    centre_size_mm=centre_size_mm,
+    max_iter=max_iter,
+    n_cells=n_cells,
+    length_mm=length_mm,
 )
 log_path = Path(tables_dir).parent / "build" / "ensemble" / "ensemble_rows.csv"
 executor = default_executor(workers or None)

@@ -68,10 +68,8 @@ from vsibf.figures.judge import fig16_vs_conventional
 from vsibf.judge import ensemble_surface, head_to_head, median_verdicts, verdicts
 from vsibf.pipeline import (
     PAPER_SURFACE,
-    case_by_name,
+    cases_named,
     default_executor,
-    improved_cases,
-    paper_cases,
     synthetic_measured_map,
 )
 from vsibf.pipeline import case as f2
@@ -81,8 +79,7 @@ opt = {} if max_iter is None else {"max_iter": max_iter}
 paper_settings = f2.FiguringSettings.for_machine(
     PAPER_MACHINE, centre_size_mm=centre_size_mm, **opt
 )
-known = paper_cases(margin_mm) + improved_cases(margin_mm)
-specs = [case_by_name(c, known) for c in cases]
+specs = cases_named(cases, margin_mm)
 families = [("gaussian", "", seeds), ("power-law", ", power-law", power_law_seeds)]
 maps = [
     (

@@ -2,6 +2,8 @@
 
 ``python -m vsibf reproduce [--quick] [--only NAME]... [-p NAME=VALUE]... [--out DIR]
 [--cell-timeout S] [--jobs N] [--list]`` runs the notebooks (:mod:`vsibf.compendium.reproduce`);
+``reproduce --estimate [--only NAME]...`` prints their expected times on this host
+(:mod:`vsibf.compendium.calibrate`);
 ``python -m vsibf report [--build DIR] [--out DIR]`` builds the static report
 (:mod:`vsibf.compendium.report`).
 
@@ -19,7 +21,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from . import report, reproduce, verify
+from . import calibrate, report, reproduce, verify
 from .manifest import MANIFEST
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -95,6 +97,12 @@ def _parser() -> _Parser:
         "--list", action="store_true", help="list the notebooks and their outputs, then exit"
     )
     rep.add_argument(
+        "--estimate",
+        action="store_true",
+        help="time notebook 10's reference member here (about 30 s) and print each selected "
+        "notebook's expected time on this host, then exit (runs no notebook)",
+    )
+    rep.add_argument(
         "-j",
         "--jobs",
         type=_at_least_one,
@@ -161,6 +169,37 @@ def _list() -> int:
     return EXIT_OK
 
 
+def _estimate(args: argparse.Namespace) -> int:
+    """``reproduce --estimate``: the expected times here (:mod:`vsibf.compendium.calibrate`)."""
+    given = [
+        flag
+        for flag, used in (
+            ("--quick", args.quick),
+            ("-p", bool(args.parameters)),
+            ("--out", args.out is not None),
+            ("--list", args.list),
+            ("--cell-timeout", args.cell_timeout is not None),
+            ("--jobs", args.jobs != reproduce.DEFAULT_JOBS),
+        )
+        if used
+    ]
+    if given:
+        print(
+            f"python -m vsibf: error: --estimate scales the expected times of a full run "
+            f"with every default (--only selects notebooks); it takes no {', '.join(given)}",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    try:
+        calibrate.estimate(args.only)
+    except reproduce.ReproduceError:
+        raise  # a bad --only: main's exit code 2
+    except RuntimeError as exc:  # the child that compiles or times failed
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
@@ -202,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "reproduce":
             if args.list:
                 return _list()
+            if args.estimate:
+                return _estimate(args)
 
             reproduce.reproduce(
                 quick=args.quick,

@@ -188,6 +188,12 @@ def notebook_parameters(path: Path) -> dict:
     return dict(_inspect(str(path.resolve()), st.st_mtime_ns, st.st_size))
 
 
+def notebook_defaults(path: Path) -> dict:
+    """The defaults of the notebook's ``parameters`` cell as Python values (``...`` where one
+    is not a literal); :class:`RunnerInputError` as :func:`notebook_parameters`."""
+    return {name: _default_value(spec) for name, spec in notebook_parameters(path).items()}
+
+
 @functools.lru_cache(maxsize=64)
 def _inspect(path: str, _mtime_ns: int, _size: int) -> dict:
     import papermill

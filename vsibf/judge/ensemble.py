@@ -30,6 +30,8 @@ import concurrent.futures as cf
 import json
 import math
 import os
+import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from io import StringIO
@@ -46,6 +48,7 @@ from ..core.atomic import write_text
 from ..core.paper import PAPER_TABLE2
 from ..core.validation import check_int, check_scalar
 from ..line import solve as line_solve
+from ..line.problem import UnreachableTargetWarning
 from ..maps.grid import map_coords
 from ..maps.metrics import pv, rms
 from ..maps.surface import SURFACE_FAMILIES, power_law_surface, random_rough_surface
@@ -56,7 +59,7 @@ from ..pipeline.case import (
     FiguringSettings,
     run_cases,
 )
-from ..pipeline.cases import PAPER_SURFACE
+from ..pipeline.cases import PAPER_SURFACE, cases_named
 from ..pipeline.linejobs import InlineExecutor
 from ..pipeline.process import (
     DEFAULT_STEP_ACCEL_MM_S2,
@@ -131,6 +134,36 @@ def ensemble_surface(
 
 
 # --------------------------------------------------------------------------- one member
+
+
+def ensemble_setup(
+    cases: Sequence[str],
+    *,
+    margin_mm: float,
+    centre_size_mm: float | None = None,
+    max_iter: int | None = None,
+    n_cells: int | None = None,
+    length_mm: float | None = None,
+) -> tuple[list[CaseSpec], FiguringSettings, dict]:
+    """What every member of notebook 10 runs, from its parameters: ``(specs, settings,
+    surface_kwargs)``.
+
+    ``cases`` by name (:func:`vsibf.pipeline.cases.cases_named`, each with a ``margin_mm``
+    mm margin); ``centre_size_mm`` (mm) and ``max_iter`` go to :class:`FiguringSettings`
+    (None: its own defaults); ``n_cells`` and ``length_mm`` (mm) size the surfaces (None:
+    the paper's recipe, :data:`vsibf.pipeline.cases.PAPER_SURFACE`, which also gives the
+    RMS and PV).
+    """
+    specs = cases_named(cases, margin_mm)
+    opt = {} if max_iter is None else {"max_iter": max_iter}
+    settings = FiguringSettings(centre_size_mm=centre_size_mm, **opt)
+    surface_kwargs = {
+        "n_cells": n_cells or PAPER_SURFACE["n_cells"],
+        "length_mm": length_mm or PAPER_SURFACE["length_mm"],
+        "rms_nm": PAPER_SURFACE["rms_nm"],
+        "pv_nm": PAPER_SURFACE["pv_nm"],
+    }
+    return specs, settings, surface_kwargs
 
 
 def _superposed_targets(result: CaseResult) -> xr.DataArray:
@@ -334,6 +367,37 @@ def run_member(
         pv_method=z.attrs["pv_method"],
         surface_family=surface_family,
     )
+
+
+def timed_members(
+    surface_family: str,
+    corr_length_mm: float,
+    seed: int,
+    cases: Sequence[str],
+    *,
+    repeat: int,
+    **setup: Any,
+) -> list[float]:
+    """Wall times (s) of ``repeat`` runs of one member (:func:`run_member`, in this process),
+    after one untimed run that loads numba's kernels and fills the caches.
+
+    ``cases`` by name and ``setup`` (the keywords of :func:`ensemble_setup`) as notebook 10
+    takes them; the calibration of ``python -m vsibf reproduce --estimate``
+    (:mod:`vsibf.compendium.calibrate`).
+    """
+    repeat = check_int("repeat", repeat, lo=1)
+    specs, settings, surface_kwargs = ensemble_setup(cases, **setup)
+    args = (surface_family, float(corr_length_mm), int(seed), specs, settings, surface_kwargs)
+    times = []
+    with warnings.catch_warnings():
+        # The lines warn as they do in notebook 10; only the time is wanted here.
+        warnings.simplefilter("ignore", UnreachableTargetWarning)
+        for i in range(repeat + 1):
+            t0 = time.perf_counter()
+            run_member(*args)
+            if i:
+                times.append(time.perf_counter() - t0)
+    return times
 
 
 class EnsembleMemberError(RuntimeError):

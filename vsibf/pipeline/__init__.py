@@ -13,7 +13,14 @@ from .case import (
     run_cases,
 )
 from .casefiles import load_unit_maps, save_case_maps
-from .cases import PAPER_SURFACE, case_by_name, improved_cases, paper_cases, paper_surface
+from .cases import (
+    PAPER_SURFACE,
+    case_by_name,
+    cases_named,
+    improved_cases,
+    paper_cases,
+    paper_surface,
+)
 from .linejobs import InlineExecutor, default_executor
 from .measured import (
     measured_maps,
@@ -43,6 +50,7 @@ __all__ = [
     "TABLE2_COLUMNS",
     "add_time_columns",
     "case_by_name",
+    "cases_named",
     "default_executor",
     "desired_depth",
     "improved_cases",

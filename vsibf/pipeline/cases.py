@@ -7,6 +7,8 @@ scan (smaller ``r``), a narrower removal width and fine-tuned etch rates.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import xarray as xr
 
 from ..core.parameters import PAPER_PART_MM
@@ -94,3 +96,10 @@ def case_by_name(name: str, specs: list[CaseSpec]) -> CaseSpec:
         if s.name == name:
             return s
     raise ValueError(f"no case named {name!r}; known: {[s.name for s in specs]}")
+
+
+def cases_named(names: Sequence[str], margin_mm: float = DEFAULT_MARGIN_MM) -> list[CaseSpec]:
+    """The specs called ``names`` (or their aliases) among the paper's and the improved
+    cases, each with a ``margin_mm`` (mm) margin; ``ValueError`` for an unknown name."""
+    known = paper_cases(margin_mm) + improved_cases(margin_mm)
+    return [case_by_name(name, known) for name in names]
