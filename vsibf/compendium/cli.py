@@ -99,8 +99,8 @@ def _parser() -> _Parser:
     rep.add_argument(
         "--estimate",
         action="store_true",
-        help="time notebook 10's reference member here (about 30 s) and print each selected "
-        "notebook's expected time on this host, then exit (runs no notebook)",
+        help="time notebook 10's reference member here (on its pool; about 30 s) and print "
+        "each selected notebook's expected time on this host, then exit (runs no notebook)",
     )
     rep.add_argument(
         "-j",

@@ -47,10 +47,11 @@ from ..core.parameters import TABLE1
 REPO_ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 
-#: The calibration member's best time (s, one core; :mod:`vsibf.compendium.calibrate`)
-#: timed by ``reproduce --estimate`` in the fresh clone whose notebook times are the
-#: entries' ``est_minutes`` (the README's Times paragraph): ``--estimate`` scales them by it.
-REFERENCE_MEMBER_S = 4.0
+#: The calibration round's best time (s; :mod:`vsibf.compendium.calibrate`) and its pool's
+#: workers, timed by ``reproduce --estimate`` in the fresh clone whose notebook times are
+#: the entries' ``est_minutes`` (the README's Times paragraph): ``--estimate`` scales them.
+REFERENCE_ROUND_S = 4.0
+REFERENCE_WORKERS = 2
 
 
 @dataclass(frozen=True)

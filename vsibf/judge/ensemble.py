@@ -60,7 +60,7 @@ from ..pipeline.case import (
     run_cases,
 )
 from ..pipeline.cases import PAPER_SURFACE, cases_named
-from ..pipeline.linejobs import InlineExecutor
+from ..pipeline.linejobs import InlineExecutor, default_executor, default_workers
 from ..pipeline.process import (
     DEFAULT_STEP_ACCEL_MM_S2,
     beam_on_metrics,
@@ -369,35 +369,48 @@ def run_member(
     )
 
 
-def timed_members(
+def timed_rounds(
     surface_family: str,
     corr_length_mm: float,
     seed: int,
     cases: Sequence[str],
     *,
     repeat: int,
+    workers: int | None = None,
     **setup: Any,
-) -> list[float]:
-    """Wall times (s) of ``repeat`` runs of one member (:func:`run_member`, in this process),
-    after one untimed run that loads numba's kernels and fills the caches.
+) -> dict:
+    """Wall times (s) of ``repeat`` rounds of one member run on every worker of a pool at
+    once, as notebook 10 runs its members, after one untimed round (each worker loads
+    numba's kernels and fills its caches).
 
     ``cases`` by name and ``setup`` (the keywords of :func:`ensemble_setup`) as notebook 10
-    takes them; the calibration of ``python -m vsibf reproduce --estimate``
-    (:mod:`vsibf.compendium.calibrate`).
+    takes them; ``workers`` the pool's (None: :func:`vsibf.pipeline.linejobs.default_workers`,
+    notebook 10's default).  Returns ``{"workers": n, "round_s": [s, ...]}``: the
+    calibration of ``python -m vsibf reproduce --estimate`` (:mod:`vsibf.compendium.calibrate`).
     """
     repeat = check_int("repeat", repeat, lo=1)
+    n = default_workers() if workers is None else check_int("workers", workers, lo=1)
     specs, settings, surface_kwargs = ensemble_setup(cases, **setup)
     args = (surface_family, float(corr_length_mm), int(seed), specs, settings, surface_kwargs)
     times = []
-    with warnings.catch_warnings():
-        # The lines warn as they do in notebook 10; only the time is wanted here.
-        warnings.simplefilter("ignore", UnreachableTargetWarning)
+    executor = default_executor(n)
+    try:
         for i in range(repeat + 1):
             t0 = time.perf_counter()
-            run_member(*args)
+            for fut in [executor.submit(_quiet_member, *args) for _ in range(n)]:
+                fut.result()
             if i:
                 times.append(time.perf_counter() - t0)
-    return times
+    finally:
+        executor.shutdown()
+    return {"workers": n, "round_s": times}
+
+
+def _quiet_member(*args: Any) -> list[dict]:
+    """:func:`run_member` without its lines' warnings (a timing wants only the time)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UnreachableTargetWarning)
+        return run_member(*args)
 
 
 class EnsembleMemberError(RuntimeError):

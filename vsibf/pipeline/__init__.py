@@ -21,7 +21,7 @@ from .cases import (
     paper_cases,
     paper_surface,
 )
-from .linejobs import InlineExecutor, default_executor
+from .linejobs import InlineExecutor, default_executor, default_workers
 from .measured import (
     measured_maps,
     measured_table,
@@ -52,6 +52,7 @@ __all__ = [
     "case_by_name",
     "cases_named",
     "default_executor",
+    "default_workers",
     "desired_depth",
     "improved_cases",
     "line_schedule",

@@ -214,12 +214,15 @@ def default_executor(max_workers: int | None = None) -> cf.Executor:
     plain pool and on this one).
     """
     if max_workers is None:
-        max_workers = (
-            len(os.sched_getaffinity(0))
-            if hasattr(os, "sched_getaffinity")
-            else (os.cpu_count() or 1)
-        )
+        max_workers = default_workers()
     return cf.ProcessPoolExecutor(max_workers=max_workers, initializer=_one_blas_thread)
+
+
+def default_workers() -> int:
+    """The workers of :func:`default_executor`'s pool: the cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def _one_blas_thread() -> None:
@@ -364,6 +367,7 @@ __all__ = [
     "LineOptions",
     "default_executor",
     "default_optimizer",
+    "default_workers",
     "lines_folder",
     "optimize_line_job",
     "optimize_lines",
