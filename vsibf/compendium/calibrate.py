@@ -17,8 +17,9 @@ on every worker of notebook 10's default pool at once
 (:func:`vsibf.judge.ensemble.timed_rounds`), in a child process with the runner's pins,
 after numba's kernels are compiled (or loaded); one untimed round, then ``repeat`` timed
 ones, the best of which is the host's.  Timing the pool, not one process, matters where
-the cores are shared: with a busy loop beside each core, one member alone took 3.8-4.2x
-its time, the pool notebooks 1.9-2.4x theirs.
+the cores are shared: with a busy loop beside each core (the README's emulated slow host),
+one member alone took 3.8-4.2x its time here, a round 2.6-2.7x, notebooks 11 and 12
+1.75-2.4x theirs.
 
 ``python -m vsibf reproduce --estimate [--only NAME]...`` prints the table and runs nothing
 else.  Why by hand: the question is this compendium's own cost model; no library has it.
@@ -48,7 +49,7 @@ from .reproduce import notebook_defaults, select
 ENSEMBLE_NOTEBOOK = "10_robustness"
 #: Timed rounds after the untimed one (the best of them is the host's time).
 DEFAULT_REPEAT = 2
-#: Longest wait for the child that times the rounds, s (here: about 20 s in all).
+#: Longest wait for the child that times the rounds, s (here: about 30 s in all).
 CHILD_TIMEOUT_S = 1800.0
 
 #: What the child runs (the runner itself imports no numerical code); argv[1] is the member.

@@ -47,10 +47,12 @@ from ..core.parameters import TABLE1
 REPO_ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 
-#: The calibration round's best time (s; :mod:`vsibf.compendium.calibrate`) and its pool's
-#: workers, timed by ``reproduce --estimate`` in the fresh clone whose notebook times are
-#: the entries' ``est_minutes`` (the README's Times paragraph): ``--estimate`` scales them.
-REFERENCE_ROUND_S = 4.0
+#: The calibration round's time (s; :mod:`vsibf.compendium.calibrate`) and its pool's
+#: workers where the entries' ``est_minutes`` were measured: a fresh clone at 97f0b1e on
+#: this 2-core AMD EPYC host (the README's Times paragraph), the geometric mean of the best
+#: rounds ``reproduce --estimate`` timed right before (4.55 s) and right after (5.64 s) its
+#: ``make reproduce``.  ``--estimate`` scales the expected times by it.
+REFERENCE_ROUND_S = 5.07
 REFERENCE_WORKERS = 2
 
 
@@ -390,7 +392,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             shoulder_slope_ratio=_r(0, 100, lo_open=True),
         ),
-        est_minutes=0.4,
+        est_minutes=0.2,
     ),
     NotebookEntry(
         name="06_scan_path_programming",
@@ -417,7 +419,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             widths_mm=APERTURE_MM,
             layers_list=LAYERS,
         ),
-        est_minutes=0.1,
+        est_minutes=0.2,
     ),
     NotebookEntry(
         name="07_figuring_2d",
@@ -458,7 +460,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             regularization=_r(0, 1e3),
             workers=WORKERS,
         ),
-        est_minutes=0.4,
+        est_minutes=0.3,
     ),
     NotebookEntry(
         name="08_etch_rate_tuning",
@@ -475,7 +477,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
         inputs=("paper_tables/maps_case1.nc",),
         quick={"n_rates": 21},
         ranges=_ranges(pad_nm_s=_r(0, 100, "nm/s"), n_rates=_r(2, 10_001, integer=True)),
-        est_minutes=0.2,
+        est_minutes=0.1,
     ),
     NotebookEntry(
         name="10_robustness",
@@ -523,7 +525,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
-        est_minutes=8.0,
+        est_minutes=8.9,
         pool=True,
     ),
     NotebookEntry(
@@ -586,7 +588,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             max_iter=ITERATIONS,
             workers=WORKERS,
         ),
-        est_minutes=1.4,
+        est_minutes=0.9,
         pool=True,
         file_parameters={"surface_file": SURFACE_FILE},
     ),
@@ -634,7 +636,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             round_phi0_mm=_r(0, 1e3, "mm", lo_open=True),
             workers=WORKERS,
         ),
-        est_minutes=1.8,
+        est_minutes=1.6,
         pool=True,
     ),
     NotebookEntry(
@@ -686,7 +688,7 @@ MANIFEST: tuple[NotebookEntry, ...] = (
             travel_mm=_r(0, 1e3, "mm"),
             status_poll_s=_r(0, 1.0, "s", lo_open=True),
         ),
-        est_minutes=0.1,
+        est_minutes=0.2,
         optional=True,
     ),
 )

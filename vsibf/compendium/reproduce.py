@@ -79,7 +79,7 @@ DEFAULT_CELL_TIMEOUT_S = 1800.0
 #: expected full-run time on 2 cores (``NotebookEntry.est_minutes``).  A fixed 30 min
 #: stopped a slow host's ensemble cell: one 2-core host ran every notebook 3-3.6x slower
 #: than this one, whose own speed drifts by up to 1.5x within an hour, and notebook 10's
-#: one ensemble cell takes about 8 min here.
+#: one ensemble cell takes 8-9 min here.
 HUNG_FACTOR = 10.0
 #: Notebooks run at once by default, each in its own process (:func:`reproduce`).  Two
 #: fill the core that a one-core notebook (papermill's kernel, most of the manifest)
