@@ -114,6 +114,20 @@ def round_times_s(repeat: int = DEFAULT_REPEAT, timeout_s: float = CHILD_TIMEOUT
     return {"workers": int(out["workers"]), "round_s": [float(t) for t in out["round_s"]]}
 
 
+def _factors(
+    round_s: float, workers: int, reference_s: float, reference_workers: int
+) -> tuple[float, float]:
+    """``(every notebook's, a pool notebook's)`` time here over there; inputs checked."""
+    for name, value in (("round_s", round_s), ("reference_s", reference_s)):
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name}={value!r}: must be a positive, finite number of seconds")
+    for name, value in (("workers", workers), ("reference_workers", reference_workers)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name}={value!r}: must be a whole number of workers >= 1")
+    factor = round_s / reference_s
+    return factor, factor * reference_workers / workers
+
+
 def scaled_minutes(
     entries: Sequence[NotebookEntry],
     round_s: float,
@@ -130,14 +144,7 @@ def scaled_minutes(
     Raises ``ValueError`` naming the argument for a time that is not a positive, finite
     number of seconds or a worker count that is not a whole number >= 1.
     """
-    for name, value in (("round_s", round_s), ("reference_s", reference_s)):
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{name}={value!r}: must be a positive, finite number of seconds")
-    for name, value in (("workers", workers), ("reference_workers", reference_workers)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name}={value!r}: must be a whole number of workers >= 1")
-    factor = round_s / reference_s
-    pool = factor * reference_workers / workers
+    factor, pool = _factors(round_s, workers, reference_s, reference_workers)
     return [(e.name, e.est_minutes, e.est_minutes * (pool if e.pool else factor)) for e in entries]
 
 
@@ -186,11 +193,12 @@ def estimate(
     times, n = timed["round_s"], timed["workers"]
     best = min(times)
     rows = scaled_minutes(entries, best, n)
+    factor, pool = _factors(best, n, REFERENCE_ROUND_S, REFERENCE_WORKERS)
     print(
         f"  here: {', '.join(f'{t:.2f} s' for t in times)} on {n} worker(s) (best "
         f"{best:.2f} s); where the expected times were measured: {REFERENCE_ROUND_S:.2f} s on "
-        f"{REFERENCE_WORKERS}; this host takes {best / REFERENCE_ROUND_S:.2f}x those times, "
-        f"{best / REFERENCE_ROUND_S * REFERENCE_WORKERS / n:.2f}x for a pool notebook (*)",
+        f"{REFERENCE_WORKERS}; this host takes {factor:.2f}x those times, "
+        f"{pool:.2f}x for a pool notebook (*)",
         file=stream,
     )
     pools = {e.name for e in entries if e.pool}
