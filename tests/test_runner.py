@@ -282,6 +282,36 @@ def test_normalise_drops_progress_bars_and_keeps_the_rest(tmp_path):
     assert [o["text"] for o in fast.cells[0].outputs] == ["\nwarning: x\n", "\rkept on stdout\n"]
 
 
+def test_normalise_fixes_the_order_of_a_cells_two_streams(tmp_path):
+    """The kernel flushes stdout and stderr apart: the same cell's outputs come in either
+    order, and one stream's text in one or more pieces."""
+    import nbformat
+
+    def executed(*streams, display=False):
+        nb = nbformat.v4.new_notebook()
+        cell = nbformat.v4.new_code_cell("run()")
+        cell["id"] = "c1"
+        cell.outputs = [nbformat.v4.new_output("stream", name=n, text=t) for n, t in streams]
+        if display:  # a figure ends a run of streams: what follows stays after it
+            cell.outputs.append(nbformat.v4.new_output("display_data", data={"text/plain": "f"}))
+            cell.outputs.append(nbformat.v4.new_output("stream", name="stdout", text="after\n"))
+        nb.cells = [cell]
+        return rp.normalise_executed(
+            nb, source=tmp_path / "x.ipynb", executed=tmp_path / "y", out_root=tmp_path
+        )
+
+    a = executed(("stdout", "a\n"), ("stderr", "w\n"), ("stdout", "b\n"), display=True)
+    b = executed(("stderr", "w\n"), ("stdout", "a\nb\n"), display=True)
+    assert nbformat.writes(a) == nbformat.writes(b)
+    outs = a.cells[0].outputs
+    assert [(o.get("name"), o.get("text")) for o in outs] == [
+        ("stderr", "w\n"),
+        ("stdout", "a\nb\n"),
+        (None, None),
+        ("stdout", "after\n"),
+    ]
+
+
 # ----------------------------------------------------------------------------- failures
 
 

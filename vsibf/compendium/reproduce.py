@@ -478,6 +478,39 @@ def _relative_to(path: Path, root: Path) -> str:
         return path.name
 
 
+#: The order of a cell's streams in a run of adjacent stream outputs (fixed; any would do).
+_STREAM_ORDER = ("stderr", "stdout")
+
+
+def _streams_in_fixed_order(outputs: list) -> list:
+    """Each run of adjacent stream outputs as at most one stderr, then one stdout output.
+
+    ipykernel sends stdout and stderr through separate buffers, each flushed on its own
+    timer, so how a cell's prints and warnings interleave, and where one stream's text is
+    cut into outputs, varies from run to run (a fresh clone's ``make test`` saw a print and
+    a warning swap); within one stream the text keeps its order.
+    """
+    merged: list = []
+    run: list = []
+
+    def flush() -> None:
+        for name in _STREAM_ORDER:
+            parts = [o for o in run if o.get("name") == name]
+            if parts:
+                parts[0]["text"] = "".join(o.get("text", "") for o in parts)
+                merged.append(parts[0])
+        run.clear()
+
+    for out in outputs:
+        if out.get("output_type") == "stream":
+            run.append(out)
+        else:
+            flush()
+            merged.append(out)
+    flush()
+    return merged
+
+
 def normalise_executed(nb, *, source: Path, executed: Path, out_root: Path):
     """Make an executed notebook byte-stable across runs and machines; returns ``nb``.
 
@@ -488,7 +521,9 @@ def normalise_executed(nb, *, source: Path, executed: Path, out_root: Path):
     - text outputs: the output root and repository prefixes removed, ipykernel's per-PID
       cell file names (``/tmp/ipykernel_1234/``) replaced by ``ipykernel/``;
     - progress bars (carriage-return lines on stderr: times, rates) removed, and a stderr
-      output left empty by that dropped.
+      output left empty by that dropped;
+    - each run of adjacent stream outputs merged into one stderr, then one stdout output
+      (:func:`_streams_in_fixed_order`: the kernel's two streams interleave by timing).
     """
     pm = nb.metadata.setdefault("papermill", {})
     for k in ("start_time", "end_time", "duration"):
@@ -522,11 +557,13 @@ def normalise_executed(nb, *, source: Path, executed: Path, out_root: Path):
             for out in outputs:
                 if out.get("output_type") == "stream" and out.get("name") == "stderr":
                     out["text"] = _PROGRESS.sub("", out.get("text", ""))
-            cell["outputs"] = outputs = [
-                out
-                for out in outputs
-                if not (out.get("name") == "stderr" and not out.get("text", "").strip())
-            ]
+            cell["outputs"] = outputs = _streams_in_fixed_order(
+                [
+                    out
+                    for out in outputs
+                    if not (out.get("name") == "stderr" and not out.get("text", "").strip())
+                ]
+            )
             for out in outputs:
                 if "text" in out:
                     out["text"] = clean(out["text"])
