@@ -185,15 +185,6 @@ same
 # %%
 by_name = {s.name: s for s in specs}
 c3, c2 = by_name["case 3"], by_name["case 2"]
-margins = margin_time_table(
-    member_seeds,
-    corr_lengths_mm,
-    c3,
-    c2,
-    settings,
-    case3_margins_mm,
-    surface_kwargs=surface_kwargs,
-)
 ref_rows = rows[
     (rows["surface_family"] == "gaussian")
     & (rows["seed"] == reference_seed)
@@ -201,8 +192,18 @@ ref_rows = rows[
 ].set_index("case")
 z_ref = ensemble_surface(reference_seed, reference_corr_length_mm, **surface_kwargs)
 ref_rms = []
-executor = f2.default_executor(workers or None)
+executor = default_executor(workers or None)
 try:
+    margins = margin_time_table(
+        member_seeds,
+        corr_lengths_mm,
+        c3,
+        c2,
+        settings,
+        case3_margins_mm,
+        surface_kwargs=surface_kwargs,
+        executor=executor,
+    )
     for m in case3_margins_mm:
         if m == c3.margin_mm and "case 3" in ref_rows.index:
             ref_rms.append(float(ref_rows.loc["case 3", "rms_centre_nm"]))

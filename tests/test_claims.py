@@ -1,11 +1,13 @@
 """The claims ledger's rules can fail, carry their uncertainty and keep their ids."""
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from vsibf.core import write_table
 from vsibf.judge import claims as cl
 from vsibf.pipeline.case import PAPER_TABLE2
 
@@ -286,3 +288,35 @@ def test_case3_notes_say_unexplained_and_judge_the_margin_times():
     # Residuals at the paper's: no "unexplained" label.
     near = pd.DataFrame({"claim_id": ids, "ours": paper})
     assert set(cl._notes({"margins": margins}, near)) == {"C21"}
+
+
+# ----------------------------------------------------------- the committed ledger
+
+PAPER_TABLES = Path(__file__).resolve().parents[1] / "paper_tables"
+#: Notebook 13's decimals of the two tables (its ``write_table`` calls).
+LEDGER_DECIMALS = {"claims": 3, "claims_by_surface": 4}
+
+
+def test_committed_ledger_is_its_rules_applied_to_the_committed_tables(tmp_path):
+    """A referee's check: the committed ledger is what its rules give on the named CSVs.
+
+    Text (verdicts, rules, the surfaces elsewhere, the evidence) must match exactly; a
+    number may differ by one unit of its written decimals (another CPU's last bit).
+    """
+    ledger, by = cl.build_claims(PAPER_TABLES)
+    for name, df in (("claims", ledger), ("claims_by_surface", by)):
+        d = LEDGER_DECIMALS[name]
+        write_table(df, name, tmp_path, float_decimals=d, formats=("csv",))
+        want = pd.read_csv(PAPER_TABLES / f"{name}.csv", dtype=str, keep_default_na=False)
+        got = pd.read_csv(tmp_path / f"{name}.csv", dtype=str, keep_default_na=False)
+        assert list(got.columns) == list(want.columns) and got.shape == want.shape, name
+        for col in want.columns:
+            if pd.api.types.is_float_dtype(df[col]):
+                w = pd.to_numeric(want[col], errors="coerce").to_numpy()
+                g = pd.to_numeric(got[col], errors="coerce").to_numpy()
+                assert np.array_equal(np.isnan(w), np.isnan(g)), (name, col)
+                ok = ~np.isnan(w)
+                assert np.all(np.abs(g[ok] - w[ok]) <= 1.01 * 10.0**-d), (name, col)
+            else:
+                bad = want.index[want[col] != got[col]]
+                assert bad.empty, (name, col, want.loc[bad[:3], col].tolist())

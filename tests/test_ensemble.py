@@ -393,6 +393,19 @@ def test_margin_time_table_over_the_surfaces():
         en.margin_time_table([3], [16.0], c3, c2, SETTINGS, [-1.0], surface_kwargs=SMALL)
 
 
+def test_margin_time_table_on_a_process_pool_matches_the_inline_run():
+    """One surface per job on a pool: the same table, to the bit, as in this process."""
+    import concurrent.futures as cf
+
+    c1, c2, c3 = paper_cases(15.0)
+    args = ([3, 7], [16.0, 20.0], c3, c2, SETTINGS, [10.0, 15.0])
+    here = en.margin_time_table(*args, surface_kwargs=SMALL)
+    with cf.ProcessPoolExecutor(2) as pool:
+        there = en.margin_time_table(*args, surface_kwargs=SMALL, executor=pool)
+    pd.testing.assert_frame_equal(here, there, check_exact=True)
+    assert list(here["n"]) == [4, 4]
+
+
 def test_members_on_a_process_pool_match_the_inline_run(tmp_path):
     """Whole members in worker processes give the rows of members run here, to the bit."""
     import concurrent.futures as cf

@@ -790,6 +790,19 @@ def same_surface_ratio(rows: pd.DataFrame, improved: str, reference: str = "case
     }
 
 
+def _scan_times(
+    seed: int,
+    corr_length_mm: float,
+    family: str,
+    surface_kwargs: dict,
+    specs: Sequence[CaseSpec],
+    settings: FiguringSettings,
+) -> list[float]:
+    """Planned scan times (s) of ``specs`` on one ensemble surface (a job of a pool)."""
+    z = ensemble_surface(seed, corr_length_mm, family=family, **surface_kwargs)
+    return [planned_scan_time_s(z, sp, settings) for sp in specs]
+
+
 def margin_time_table(
     seeds: Sequence[int],
     corr_lengths_mm: Sequence[float],
@@ -800,26 +813,32 @@ def margin_time_table(
     *,
     surface_kwargs: dict | None = None,
     family: str = "gaussian",
+    executor=None,
 ) -> pd.DataFrame:
     """The margin's effect on a case's scan time, over the ensemble's surfaces.
 
     For every margin (mm) in ``margins_mm``: ``spec`` with that margin is programmed on every
     ``(seed, corr_length_mm)`` surface of ``family`` and timed without optimising
     (:func:`vsibf.pipeline.process.planned_scan_time_s`); ``reference`` (its own margin) too.
-    Columns: ``case, margin_mm, n``, the median scan time (min) and the median ratio to the
-    reference's, each with a bootstrap 95 % interval over the surfaces.
+    ``executor`` (any ``concurrent.futures`` executor; default: this process) runs one
+    surface per job: the times are the same wherever they run.  Columns: ``case,
+    margin_mm, n``, the median scan time (min) and the median ratio to the reference's, each
+    with a bootstrap 95 % interval over the surfaces.
     """
     margins = [check_scalar("margins_mm[i]", m, lo=0) for m in margins_mm]
     if not margins:
         raise ValueError("margins_mm must hold at least one margin")
     seeds = [check_int("seeds[i]", s, lo=0) for s in seeds]
     kw = dict(surface_kwargs or {})
-    surfaces = [ensemble_surface(s, c, family=family, **kw) for c in corr_lengths_mm for s in seeds]
-    ref_t = np.array([planned_scan_time_s(z, reference, settings) for z in surfaces])
+    specs = [reference] + [replace(spec, margin_mm=float(m)) for m in margins]
+    jobs = [(s, float(c)) for c in corr_lengths_mm for s in seeds]
+    run = InlineExecutor() if executor is None else executor
+    futures = [run.submit(_scan_times, s, c, family, kw, specs, settings) for s, c in jobs]
+    times = np.array([f.result() for f in futures]).reshape(len(jobs), len(specs))
+    ref_t = times[:, 0]
     out = []
-    for m in margins:
-        sp = replace(spec, margin_mm=float(m))
-        t = np.array([planned_scan_time_s(z, sp, settings) for z in surfaces])
+    for i, m in enumerate(margins, start=1):
+        t = times[:, i]
         lo, hi = bootstrap_ci(t / 60.0)
         rlo, rhi = bootstrap_ci(t / ref_t)
         out.append(
