@@ -16,10 +16,12 @@ surface family, ``reference_corr_length_mm``, ``reference_seed``, every case of 
 on every worker of notebook 10's default pool at once
 (:func:`vsibf.judge.ensemble.timed_rounds`), in a child process with the runner's pins,
 after numba's kernels are compiled (or loaded); one untimed round, then ``repeat`` timed
-ones, the best of which is the host's.  Timing the pool, not one process, matters where
-the cores are shared: with a busy loop beside each core (the README's emulated slow host),
-one member alone took 3.8-4.2x its time here, a round 2.6-2.7x, notebooks 11 and 12
-1.75-2.4x theirs.
+ones, the best of which is the host's.  On a host slowed uniformly 3.4-3.6x (the README's
+emulation: a busy loop beside each core, autogroup scheduling off) the estimate was 7 %
+long (30.9 min of notebooks predicted, 28.9 measured).  Timing the pool, not one process,
+matters where the cores are shared unevenly: with the busy loops and autogroup on, one
+member alone took 3.8-4.2x its time here, a round 2.6-2.7x, notebooks 11 and 12 1.75-2.4x
+theirs.
 
 ``python -m vsibf reproduce --estimate [--only NAME]...`` prints the table and runs nothing
 else.  Why by hand: the question is this compendium's own cost model; no library has it.
