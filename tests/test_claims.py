@@ -293,20 +293,23 @@ def test_case3_notes_say_unexplained_and_judge_the_margin_times():
 # ----------------------------------------------------------- the committed ledger
 
 PAPER_TABLES = Path(__file__).resolve().parents[1] / "paper_tables"
-#: Notebook 13's decimals of the two tables (its ``write_table`` calls).
-LEDGER_DECIMALS = {"claims": 3, "claims_by_surface": 4}
+
+
+def _decimals(text: str) -> int:
+    """Decimals a number was written with (``"2.2090"``: 4)."""
+    return len(text.partition(".")[2])
 
 
 def test_committed_ledger_is_its_rules_applied_to_the_committed_tables(tmp_path):
     """A referee's check: the committed ledger is what its rules give on the named CSVs.
 
     Text (verdicts, rules, the surfaces elsewhere, the evidence) must match exactly; a
-    number may differ by one unit of its written decimals (another CPU's last bit).
+    number may differ by one unit of the decimals it was written with (another CPU's last
+    bit), read from the committed file itself.
     """
     ledger, by = cl.build_claims(PAPER_TABLES)
     for name, df in (("claims", ledger), ("claims_by_surface", by)):
-        d = LEDGER_DECIMALS[name]
-        write_table(df, name, tmp_path, float_decimals=d, formats=("csv",))
+        write_table(df, name, tmp_path, float_decimals=12, formats=("csv",))
         want = pd.read_csv(PAPER_TABLES / f"{name}.csv", dtype=str, keep_default_na=False)
         got = pd.read_csv(tmp_path / f"{name}.csv", dtype=str, keep_default_na=False)
         assert list(got.columns) == list(want.columns) and got.shape == want.shape, name
@@ -315,8 +318,9 @@ def test_committed_ledger_is_its_rules_applied_to_the_committed_tables(tmp_path)
                 w = pd.to_numeric(want[col], errors="coerce").to_numpy()
                 g = pd.to_numeric(got[col], errors="coerce").to_numpy()
                 assert np.array_equal(np.isnan(w), np.isnan(g)), (name, col)
+                unit = np.array([10.0 ** -_decimals(t) for t in want[col]])
                 ok = ~np.isnan(w)
-                assert np.all(np.abs(g[ok] - w[ok]) <= 1.01 * 10.0**-d), (name, col)
+                assert np.all(np.abs(g[ok] - w[ok]) <= 1.01 * unit[ok]), (name, col)
             else:
                 bad = want.index[want[col] != got[col]]
                 assert bad.empty, (name, col, want.loc[bad[:3], col].tolist())
