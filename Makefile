@@ -89,6 +89,7 @@ benchmark: $(STAMP)
 	$(PY) benchmarks/bench_ensemble.py
 	$(PY) benchmarks/bench_headtohead.py
 	$(PY) benchmarks/bench_kernels.py
+	$(PY) benchmarks/bench_member_issue19.py
 	$(PY) benchmarks/bench_removal_operator.py
 	$(PY) benchmarks/bench_line_paths.py
 	$(PY) benchmarks/bench_pool_threads.py
